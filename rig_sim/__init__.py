@@ -1,0 +1,1 @@
+"""Emulator of the Inteco-style two-wheel ABS rig: physics, actuators, sensors, firmware."""
