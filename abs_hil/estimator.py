@@ -1,0 +1,131 @@
+"""Wheel speeds and slip from encoder counts at the 1 ms period.
+
+At 1 ms one count is 1.5 rad/s, so a one-sample difference is too coarse for slip.
+Each wheel has a steady-state Kalman filter (constant-acceleration model, white jerk,
+quantisation noise): an alpha-beta-gamma tracker whose three gains are computed once
+from the DARE, then run on scalars. It follows a constant deceleration without lag bias.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from firmware_protocol.encoder import COUNTS_PER_REV, RAD_PER_COUNT, count_delta
+from firmware_protocol.yamlconfig import check_range
+
+# The maker's calibrated rolling perimeters (RIG.md); at equal angular speed they read
+# as about 3 % slip compared with 2 pi r.
+CALIBRATED_WHEEL_PERIMETER_M = 0.6004
+CALIBRATED_ROAD_PERIMETER_M = 0.619
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    wheel_radius_m: float = 0.0995
+    road_radius_m: float = 0.099
+    # 'radius': v = omega r. 'calibrated_perimeter': v = counts / 4096 * perimeter.
+    distance_conversion: Literal["radius", "calibrated_perimeter"] = "radius"
+    jerk_noise: float = 1.0e6          # white-jerk spectral density q [rad^2/s^5], tuned on a braking trace
+    min_road_speed_mps: float = 0.5    # slip is not defined below this; reported as 0
+
+    def __post_init__(self):
+        check_range("wheel_radius_m", self.wheel_radius_m, 0.0, low_open=True)
+        check_range("road_radius_m", self.road_radius_m, 0.0, low_open=True)
+        check_range("jerk_noise", self.jerk_noise, 0.0, low_open=True)
+        check_range("min_road_speed_mps", self.min_road_speed_mps, 0.0, low_open=True)
+
+    def metres_per_radian(self) -> tuple[float, float]:
+        if self.distance_conversion == "radius":
+            return self.wheel_radius_m, self.road_radius_m
+        per_rad = COUNTS_PER_REV * RAD_PER_COUNT  # = 2 pi
+        return CALIBRATED_WHEEL_PERIMETER_M / per_rad, CALIBRATED_ROAD_PERIMETER_M / per_rad
+
+
+def tracker_gains(period_s: float, jerk_noise: float) -> tuple[float, float, float]:
+    """Steady-state Kalman gains (angle, speed, acceleration) for quantised angles."""
+    t = period_s
+    f = np.array([[1.0, t, t * t / 2], [0.0, 1.0, t], [0.0, 0.0, 1.0]])
+    q = jerk_noise * np.array([[t**5 / 20, t**4 / 8, t**3 / 6],
+                               [t**4 / 8, t**3 / 3, t**2 / 2],
+                               [t**3 / 6, t**2 / 2, t]])
+    r = RAD_PER_COUNT**2 / 12.0  # uniform quantisation noise of one count
+    h = np.array([[1.0, 0.0, 0.0]])
+    p = np.eye(3)
+    for _ in range(10000):
+        prior = f @ p @ f.T + q
+        k = prior @ h.T / (h @ prior @ h.T + r)
+        post = (np.eye(3) - k @ h) @ prior
+        if np.allclose(post, p, rtol=1e-12, atol=0.0):
+            break
+        p = post
+    return float(k[0, 0]), float(k[1, 0]), float(k[2, 0])
+
+
+class WheelSpeedTracker:
+    """Angle, speed [rad/s] and acceleration of one shaft from its wrapping counter."""
+
+    def __init__(self, period_s: float, gains: tuple[float, float, float]):
+        self.period_s = period_s
+        self.k_angle, self.k_speed, self.k_accel = gains
+        self.reset()
+
+    def update(self, count: int) -> float:
+        t = self.period_s
+        if self._last_count is None:
+            self._last_count = count
+            return self.omega_radps
+        self._measured += count_delta(count, self._last_count) * RAD_PER_COUNT
+        self._last_count = count
+        # Predict, then correct with the measured (unwrapped) angle.
+        angle = self.angle_rad + t * self.omega_radps + 0.5 * t * t * self.accel_radps2
+        omega = self.omega_radps + t * self.accel_radps2
+        residual = self._measured - angle
+        self.angle_rad = angle + self.k_angle * residual
+        self.omega_radps = omega + self.k_speed * residual
+        self.accel_radps2 += self.k_accel * residual
+        return self.omega_radps
+
+    def reset(self, omega_radps: float = 0.0) -> None:
+        """Forget the counter history; start from a known speed (e.g. both wheels at rest)."""
+        self._last_count: int | None = None
+        self._measured = 0.0  # unwrapped angle since reset [rad]
+        self.angle_rad = 0.0
+        self.omega_radps = omega_radps
+        self.accel_radps2 = 0.0
+
+
+class SlipEstimator:
+    """Road speed, wheel speed and slip from the two encoder counters."""
+
+    def __init__(self, config: EstimatorConfig, period_s: float):
+        self.config = config
+        gains = tracker_gains(period_s, config.jerk_noise)
+        self.wheel = WheelSpeedTracker(period_s, gains)
+        self.road = WheelSpeedTracker(period_s, gains)
+        self._m_per_rad_wheel, self._m_per_rad_road = config.metres_per_radian()
+        self.wheel_speed_mps = 0.0
+        self.road_speed_mps = 0.0
+        self.slip = 0.0
+
+    def reset(self, wheel_omega_radps: float = 0.0, road_omega_radps: float = 0.0) -> None:
+        self.wheel.reset(wheel_omega_radps)
+        self.road.reset(road_omega_radps)
+
+    def update(self, wheel_count: int, road_count: int) -> float:
+        """Take one sample of both counters; return the slip estimate."""
+        self.wheel_speed_mps = self.wheel.update(wheel_count) * self._m_per_rad_wheel
+        self.road_speed_mps = self.road.update(road_count) * self._m_per_rad_road
+        self.slip = slip_from_speeds(self.road_speed_mps, self.wheel_speed_mps,
+                                     self.config.min_road_speed_mps)
+        return self.slip
+
+
+def slip_from_speeds(road_speed_mps: float, wheel_speed_mps: float, min_road_speed_mps: float) -> float:
+    """Braking slip, eq. (5), clamped to [-1, 1]; 0 where the road speed is too low to tell."""
+    if road_speed_mps < min_road_speed_mps:
+        return 0.0
+    slip = (road_speed_mps - wheel_speed_mps) / road_speed_mps
+    return min(max(slip, -1.0), 1.0)

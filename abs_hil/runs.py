@@ -1,0 +1,31 @@
+"""Run folders and the human-readable run summary."""
+
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+
+
+def default_run_dir(kind: str, root: str | Path = "runs") -> Path:
+    """A new folder runs/YYYYmmdd-HHMMSS-kind (suffixed if that second is taken)."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path(root) / f"{stamp}-{kind}"
+    path, n = base, 1
+    while path.exists():
+        n += 1
+        path = base.with_name(f"{base.name}-{n}")
+    return path
+
+
+def format_summary(summary: dict) -> str:
+    lines = [f"controller {summary['controller']}  fidelity {summary['fidelity']}  "
+             f"learning law {summary.get('learning_law', '-')}  cycles {summary['cycles']}  "
+             f"simulated {summary['duration_s']:.3f} s"]
+    lines.append(f"{'road':14s} {'t_start':>8s} {'t_end':>8s} {'slip_ref':>9s} {'rms_err':>9s} {'pd_share':>9s}")
+    for seg in summary["segments"]:
+        share = "-" if seg["pd_share"] is None else f"{seg['pd_share']:.4f}"
+        lines.append(f"{seg['road']:14s} {seg['t_start_s']:8.3f} {seg['t_end_s']:8.3f} "
+                     f"{seg['slip_ref']:9.4f} {seg['slip_rms_error']:9.5f} {share:>9s}")
+    if summary.get("stop_distance_m") is not None:
+        lines.append(f"stopped after {summary['stop_time_s']:.3f} s, stop distance {summary['stop_distance_m']:.2f} m")
+    return "\n".join(lines)

@@ -1,0 +1,35 @@
+# SIL reproduction of the paper's simulation (§3.1): 20 m/s straight-line braking,
+# rough ice -> compact snow -> dry asphalt, 1 ms sample time, then braking on to a stop.
+# fidelity 'paper': the controller's torque is applied directly and it sees exact speeds.
+fidelity: paper
+period_s: 0.001
+
+plant:
+  params: manual          # paper Table 2 with Mg = 19.62 N m
+  substeps: 10            # RK4 sub-steps per 1 ms period
+
+scenario:
+  initial_speed_mps: 20.0
+  duration_s: 0.75
+  roads:
+    - {road: rough_ice, until_s: 0.25}
+    - {road: compact_snow, until_s: 0.5}
+    - {road: dry_asphalt}
+  run_to_standstill: true
+  abs_min_speed_mps: 3.0
+
+controller:
+  mode: nffc+pd
+  kp_nm: 60.0
+  kd_nms: 0.3
+  derivative_filter_s: 0.002
+  nffc:
+    learning:
+      law: printed        # eqs. (22)-(26) as printed; 'variant' for the published variant
+
+# Peak-friction slip of each simulated road by road speed [m/s] (the pseudo-static
+# curve); `rig-sim roads` prints these from the curves, a test keeps them in step.
+reference_slip:
+  rough_ice: [[0, 0.1], [2.5, 0.0995], [5, 0.099], [7.5, 0.0985], [10, 0.098], [12.5, 0.0975], [15, 0.0971], [17.5, 0.0966], [20, 0.0962], [22.5, 0.0957], [25, 0.0953], [30, 0.0945]]
+  compact_snow: [[0, 0.2], [2.5, 0.1981], [5, 0.1962], [7.5, 0.1945], [10, 0.1928], [12.5, 0.1911], [15, 0.1895], [17.5, 0.188], [20, 0.1865], [22.5, 0.1851], [25, 0.1837], [30, 0.181]]
+  dry_asphalt: [[0, 0.2999], [2.5, 0.2972], [5, 0.2946], [7.5, 0.292], [10, 0.2895], [12.5, 0.2871], [15, 0.2848], [17.5, 0.2825], [20, 0.2803], [22.5, 0.2781], [25, 0.276], [30, 0.272]]

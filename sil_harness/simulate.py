@@ -1,0 +1,170 @@
+"""`abs-hil simulate`: the closed loop at the sample time, controller against rig physics."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import os
+import time
+from pathlib import Path
+
+from abs_hil.controller import SlipController
+from abs_hil.estimator import SlipEstimator
+from abs_hil.figures import write_figures
+from abs_hil.metrics import segment_metrics
+from abs_hil.reference import ReferenceSlipTable
+from abs_hil.runs import default_run_dir, format_summary
+from abs_hil.trace import Trace
+from rig_sim.actuator import BrakeActuator, BrakeActuatorConfig
+from rig_sim.encoder import encoder_count
+from rig_sim.params import param_set
+from rig_sim.physics import RigPhysics
+from rig_sim.road import RoadSchedule
+
+from firmware_protocol.yamlconfig import ConfigError
+
+from .config import SilConfig, load
+
+STOPPED_OMEGA_RADPS = 0.01 * 2 * 3.141592653589793 / 60  # 0.01 rpm, the rig's criterion
+STOPPED_HOLD_S = 0.5
+
+COLUMNS = (
+    "t_s", "phase", "road", "wheel_omega_radps", "road_omega_radps", "road_speed_mps",
+    "road_speed_est_mps", "slip_true", "slip_est", "slip_ref", "e", "e_dot",
+    "tau_c", "tau_n", "tau", "brake_duty", "brake_torque_nm", "road_distance_m",
+    *(f"mf_c{i}" for i in range(1, 7)), *(f"mf_sigma{i}" for i in range(1, 7)),
+    *(f"f{i}{j}" for i in range(1, 4) for j in range(1, 4)),
+)
+
+
+def run(cfg: SilConfig) -> tuple[dict, Trace]:
+    """Simulate the scenario; return the summary and the per-cycle trace."""
+    period = cfg.period_s
+    sc = cfg.scenario
+    paper = cfg.fidelity == "paper"
+    params = param_set(cfg.plant.params)
+    schedule = RoadSchedule(sc.roads)
+    rig = RigPhysics(params, schedule.curve, substeps=cfg.plant.substeps, direct_brake=paper)
+    rig.reset(sc.initial_speed_mps / params.wheel_radius_m, sc.initial_speed_mps / params.road_radius_m)
+    actuator = BrakeActuator(params, BrakeActuatorConfig(
+        duty_clamp=cfg.plant.duty_clamp, quantise=cfg.plant.quantise_duty,
+        dead_time_ms=cfg.plant.dead_time_ms))
+    estimator = SlipEstimator(cfg.estimator, period)
+    # The encoders' speeds are known at brake start (the rig has just been spun up).
+    estimator.reset(rig.state.wheel_omega_radps, rig.state.road_omega_radps)
+    controller = SlipController(cfg.controller, period)
+    tables = {road: ReferenceSlipTable(points) for road, points in cfg.reference_slip.items()}
+    full_duty = cfg.controller.brake.duty_clamp
+    full_torque = cfg.controller.brake.max_torque_nm
+
+    trace = Trace(COLUMNS)
+    pending_duty = 0.0
+    stopped_since = None
+    stop_time = None
+    max_slip_abs = 0.0
+    cpu0 = time.process_time()
+    steps_max = round(sc.max_time_s / period)
+    for k in range(steps_max + 1):
+        t = k * period
+        schedule.update(t, rig.road_distance_m)
+        rig.road = schedule.curve
+        if paper:
+            slip, road_speed = rig.slip, rig.road_speed_mps
+        else:
+            slip = estimator.update(encoder_count(rig.state.wheel_angle_rad),
+                                    encoder_count(rig.state.road_angle_rad))
+            road_speed = estimator.road_speed_mps
+        slip_ref = tables[schedule.road].slip_ref(road_speed)
+        abs_on = road_speed >= sc.abs_min_speed_mps
+        if abs_on:
+            duty = controller.update(slip_ref, slip)
+            torque_cmd = controller.brake_torque_nm
+            max_slip_abs = max(max_slip_abs, rig.slip)
+        else:
+            duty, torque_cmd = full_duty, full_torque
+        trace.append(_row(t, "abs" if abs_on else "full_brake", schedule.road, rig, road_speed,
+                          slip, slip_ref, controller, abs_on, duty))
+        if rig.state.road_omega_radps < STOPPED_OMEGA_RADPS:
+            stopped_since = t if stopped_since is None else stopped_since
+            if t - stopped_since >= STOPPED_HOLD_S:
+                stop_time = stopped_since
+                break
+        else:
+            stopped_since = None
+        if not sc.run_to_standstill and t + period > sc.duration_s + 1e-9:
+            break
+        if paper:
+            rig.step(period, torque_cmd)
+        else:
+            # One cycle of transport delay: this command reaches the brake next period.
+            rig.step(period, actuator.command(pending_duty))
+            pending_duty = duty
+    cpu = time.process_time() - cpu0
+    return _summary(cfg, trace, stop_time, max_slip_abs, cpu), trace
+
+
+def _row(t, phase, road, rig, road_speed_est, slip_est, slip_ref, ctl, abs_on, duty):
+    st = rig.state
+    centres, widths = ctl.net.mf_params()
+    active = abs_on
+    return (t, phase, road, st.wheel_omega_radps, st.road_omega_radps, rig.road_speed_mps,
+            road_speed_est, rig.slip, slip_est, slip_ref,
+            ctl.error if active else 0.0, ctl.error_rate if active else 0.0,
+            ctl.tau_c if active else 0.0, ctl.tau_n if active else 0.0, ctl.tau if active else 0.0,
+            duty, st.brake_torque_nm, rig.road_distance_m, *centres, *widths, *ctl.net.f)
+
+
+def _summary(cfg: SilConfig, trace: Trace, stop_time, max_slip_abs, cpu_s) -> dict:
+    t = trace.column("t_s")
+    duration = float(t[-1]) if len(t) else 0.0
+    segments = segment_metrics(t, trace.column("road"), trace.column("slip_true"),
+                               trace.column("slip_ref"), trace.column("tau_c"),
+                               trace.column("tau"), cfg.scenario.duration_s)
+    return {
+        "controller": cfg.controller.mode,
+        "fidelity": cfg.fidelity,
+        "learning_law": cfg.controller.nffc.learning.law,
+        "params": cfg.plant.params,
+        "speed_conversion": cfg.estimator.distance_conversion if cfg.fidelity == "rig" else "exact",
+        "cycles": len(t),
+        "scenario_duration_s": cfg.scenario.duration_s,
+        "sliding_slope_per_s": (cfg.controller.kp_nm / cfg.controller.kd_nms
+                                if cfg.controller.kd_nms > 0 else None),
+        "duration_s": duration,
+        "stop_time_s": stop_time,
+        "stop_distance_m": float(trace.column("road_distance_m")[-1]) if stop_time is not None else None,
+        "distance_m": float(trace.column("road_distance_m")[-1]),
+        "max_slip_while_abs": max_slip_abs,
+        "segments": segments,
+        "cpu_s": round(cpu_s, 3),
+        "cpu_per_simulated_s": round(cpu_s / duration, 3) if duration else None,
+    }
+
+
+def write_run(out_dir: Path, summary: dict, trace: Trace, figures: bool = True) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    trace.write_csv(out_dir / "trace.csv")
+    if figures:
+        write_figures(trace.as_columns(), out_dir, summary)
+    tmp = out_dir / "summary.json.part"
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    os.replace(tmp, out_dir / "summary.json")
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    """The `abs-hil simulate` command (found by abs_hil through an entry point)."""
+    try:
+        cfg = load(args.config)
+    except ConfigError as exc:
+        print(f"abs-hil simulate: {exc}", file=sys.stderr)
+        return 2
+    if args.controller:
+        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, mode=args.controller))
+    out = Path(args.out) if args.out else default_run_dir("simulate")
+    summary, trace = run(cfg)
+    write_run(out, summary, trace, figures=not args.no_figures)
+    print(format_summary(summary))
+    print(f"run folder: {out}")
+    return 0
