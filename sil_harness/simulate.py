@@ -10,6 +10,8 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
+
 from abs_hil.controller import SlipController
 from abs_hil.estimator import SlipEstimator
 from abs_hil.figures import write_figures
@@ -137,9 +139,22 @@ def _summary(cfg: SilConfig, trace: Trace, stop_time, max_slip_abs, cpu_s) -> di
         "stop_distance_m": float(trace.column("road_distance_m")[-1]) if stop_time is not None else None,
         "distance_m": float(trace.column("road_distance_m")[-1]),
         "max_slip_while_abs": max_slip_abs,
+        "estimator": _estimator_errors(trace) if cfg.fidelity == "rig" else None,
         "segments": segments,
         "cpu_s": round(cpu_s, 3),
         "cpu_per_simulated_s": round(cpu_s / duration, 3) if duration else None,
+    }
+
+
+def _estimator_errors(trace: Trace) -> dict:
+    """The speed and slip estimates against the physics' truth, over the ABS phase."""
+    abs_on = trace.column("phase") == "abs"
+    slip_err = (trace.column("slip_est") - trace.column("slip_true"))[abs_on]
+    speed_err = (trace.column("road_speed_est_mps") - trace.column("road_speed_mps"))[abs_on]
+    return {
+        "slip_rms_error": float(np.sqrt(np.mean(slip_err ** 2))),
+        "slip_max_error": float(np.max(np.abs(slip_err))),
+        "road_speed_rms_error_mps": float(np.sqrt(np.mean(speed_err ** 2))),
     }
 
 

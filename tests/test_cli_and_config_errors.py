@@ -1,0 +1,84 @@
+"""Bad input: one clear line naming what is wrong and what is allowed, exit 2, nothing written."""
+
+import csv
+
+import pytest
+
+from conftest import run_cli
+
+
+@pytest.fixture
+def base_config(root):
+    return (root / "configs/paper_sim.yaml").read_text()
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("  kp_nm: 60.0", "  kp_nm: 60.0\n  kp_gain: 3"), "controller.kp_gain: unknown key, allowed:"),
+    (("  kp_nm: 60.0", "  kp_nm: fast"), "controller.kp_nm: expected a number"),
+    (("  kp_nm: 60.0", "  kp_nm: -1"), "kp_nm=-1 is out of range"),
+    (("  abs_min_speed_mps: 3.0", "  abs_min_speed_mps: 30.0"), "abs_min_speed_mps=30 is out of range"),
+    (("fidelity: paper", "fidelity: perfect"), "fidelity: 'perfect' is not allowed, allowed: 'paper', 'rig'"),
+    (("{road: rough_ice, until_s: 0.25}", "{road: mud, until_s: 0.25}"), "road='mud' unknown"),
+    (("  params: manual", "  params: mine"), "params='mine' unknown, allowed: manual, maker"),
+    (("  rough_ice: [[0, 0.1]", "  glacier: [[0, 0.1]"), "reference_slip has no table for road 'rough_ice'"),
+    (("fidelity: paper", "fidelity: [paper"), "invalid YAML"),
+])
+def test_config_error_is_one_line_with_file_and_key_and_exit_2(tmp_path, base_config, edit, message):
+    old, new = edit
+    assert old in base_config
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(base_config.replace(old, new, 1))
+    out = tmp_path / "run"
+    result = run_cli("abs-hil", "simulate", "--config", str(cfg), "--out", str(out))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert str(cfg) in lines[0] and message in lines[0], lines[0]
+    assert not out.exists()
+
+
+def test_missing_config_file_is_named(tmp_path):
+    result = run_cli("abs-hil", "simulate", "--config", str(tmp_path / "nope.yaml"))
+    assert result.returncode == 2
+    assert "nope.yaml: file not found" in result.stderr
+
+
+def test_open_loop_writes_one_row_per_millisecond_with_the_documented_columns(tmp_path):
+    out = tmp_path / "trace.csv"
+    result = run_cli("rig-sim", "open-loop", "--params", "manual", "--omega0", "180",
+                     "--brake-duty", "1.0", "--duration", "2.0", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == 2001
+    assert {"t_s", "wheel_omega_radps", "road_omega_radps", "brake_torque_nm", "slip"} <= set(rows[0])
+    assert float(rows[1]["t_s"]) == pytest.approx(0.001)
+    assert float(rows[-1]["road_omega_radps"]) < 180.0
+
+
+def test_open_loop_with_direct_torque(tmp_path):
+    out = tmp_path / "trace.csv"
+    result = run_cli("rig-sim", "open-loop", "--brake-torque", "3.5", "--duration", "0.1", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    rows = list(csv.DictReader(out.open()))
+    assert float(rows[-1]["brake_torque_nm"]) == pytest.approx(3.5)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--brake-duty", "1.5"], "is not a duty, allowed [0, 1]"),
+    (["--duration", "-1"], "must be > 0"),
+    (["--omega0", "fast"], "is not a number"),
+    (["--brake-duty", "0.5", "--brake-torque", "2"], "not allowed with argument"),
+])
+def test_open_loop_rejects_bad_arguments_without_writing(tmp_path, args, message):
+    out = tmp_path / "trace.csv"
+    result = run_cli("rig-sim", "open-loop", *args, "--out", str(out))
+    assert result.returncode == 2
+    assert message in result.stderr
+    assert not out.exists()
+
+
+def test_help_explains_the_commands():
+    result = run_cli("abs-hil", "simulate", "--help")
+    assert result.returncode == 0 and "--controller" in result.stdout
+    result = run_cli("rig-sim", "open-loop", "--help")
+    assert result.returncode == 0 and "--brake-torque" in result.stdout

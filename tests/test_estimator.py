@@ -1,0 +1,69 @@
+"""The speed estimator against the physics' true speeds on an open-loop braking trace."""
+
+import math
+
+import pytest
+
+from abs_hil.estimator import (EstimatorConfig, SlipEstimator, WheelSpeedTracker, slip_from_speeds,
+                               tracker_gains)
+from firmware_protocol.encoder import RAD_PER_COUNT, count_delta
+from rig_sim.encoder import encoder_count
+from rig_sim.friction import ROADS
+from rig_sim.params import param_set
+from rig_sim.physics import RigPhysics
+
+PERIOD = 0.001
+
+
+def braking_trace(angle_offset_rad=0.0):
+    """Partial then full brake from 180 rad/s: deceleration, wheel lock, release of nothing."""
+    p = param_set("maker")
+    rig = RigPhysics(p, ROADS["rig"])
+    rig.reset(180.0, 180.0)
+    rows = []
+    for k in range(1500):
+        rig.step(PERIOD, p.brake_torque_nm(0.6 if k < 700 else 1.0))
+        st = rig.state
+        rows.append((st.wheel_omega_radps, encoder_count(st.wheel_angle_rad + angle_offset_rad)))
+    return rows
+
+
+def rms(values):
+    return math.sqrt(sum(v * v for v in values) / len(values))
+
+
+def test_tracker_beats_one_sample_difference_by_far_on_a_braking_trace():
+    rows = braking_trace()
+    tracker = WheelSpeedTracker(PERIOD, tracker_gains(PERIOD, EstimatorConfig().jerk_noise))
+    tracker.reset(180.0)
+    tracked = [tracker.update(count) - omega for omega, count in rows]
+    diff = [count_delta(c1, c0) * RAD_PER_COUNT / PERIOD - w1
+            for (_, c0), (w1, c1) in zip(rows, rows[1:])]
+    err_tracker, err_diff = rms(tracked[50:]), rms(diff[50:])
+    print(f"speed error rms: tracker {err_tracker:.3f} rad/s, one-sample difference {err_diff:.3f} rad/s")
+    assert err_tracker < 0.2
+    assert err_tracker < err_diff / 4
+
+
+def test_tracker_is_unaffected_by_the_counter_wrap():
+    near_wrap = (2**32 - 3000) * RAD_PER_COUNT
+    plain, wrapped = braking_trace(), braking_trace(near_wrap)
+    a = WheelSpeedTracker(PERIOD, tracker_gains(PERIOD, 1e6))
+    b = WheelSpeedTracker(PERIOD, tracker_gains(PERIOD, 1e6))
+    for (_, ca), (_, cb) in zip(plain, wrapped):
+        assert a.update(ca) == pytest.approx(b.update(cb), abs=1e-6)
+
+
+def test_slip_estimate_is_zero_below_the_minimum_road_speed_and_clamped():
+    assert slip_from_speeds(0.2, 0.0, 0.5) == 0.0
+    assert slip_from_speeds(10.0, -5.0, 0.5) == 1.0
+    assert slip_from_speeds(10.0, 8.0, 0.5) == pytest.approx(0.2)
+
+
+def test_calibrated_perimeters_read_about_3_percent_slip_at_equal_angular_speed():
+    est = SlipEstimator(EstimatorConfig(distance_conversion="calibrated_perimeter"), PERIOD)
+    angle = 0.0
+    for _ in range(300):
+        angle += 150.0 * PERIOD
+        slip = est.update(encoder_count(angle), encoder_count(angle))
+    assert slip == pytest.approx(1 - 0.6004 / 0.619, abs=0.002)

@@ -1,0 +1,72 @@
+import math
+
+import pytest
+
+from rig_sim.friction import ROADS
+from rig_sim.open_loop import OpenLoopRun, simulate
+from rig_sim.params import PARAM_SETS, param_set
+from rig_sim.physics import RigPhysics
+
+
+def first_time_below(rows, column, threshold):
+    return next(r[0] for r in rows if r[column] < threshold)
+
+
+def test_full_brake_from_180_radps_stops_road_wheel_in_1_5_to_1_8_s_with_maker_set():
+    rows = simulate(OpenLoopRun(params="maker", omega0_radps=180.0, brake_duty=1.0, duration_s=2.5))
+    # 'Stopped' here: road wheel below 1 rad/s (0.1 m/s); the remaining creep is bearing friction.
+    assert 1.5 <= first_time_below(rows, 2, 1.0) <= 1.8
+    # ... and the upper wheel locks within about 0.3 s.
+    assert 0.2 <= first_time_below(rows, 1, 1.0) <= 0.4
+
+
+@pytest.mark.parametrize("params", sorted(PARAM_SETS))
+def test_states_stay_finite_and_non_negative_through_spin_up_braking_and_standstill(params):
+    rig = RigPhysics(param_set(params), ROADS["rig"])
+    p = rig.params
+    for k in range(12000):
+        drive = 1.0 if k < 5000 else 0.0
+        brake = 0.0 if k < 5000 else p.brake_torque_nm(1.0)
+        rig.step(0.001, brake, drive)
+        st = rig.state
+        values = (st.wheel_omega_radps, st.road_omega_radps, st.brake_torque_nm, rig.slip)
+        assert all(math.isfinite(v) for v in values), (k, st)
+        assert st.wheel_omega_radps >= 0.0 and st.road_omega_radps >= 0.0
+        assert -1.0 <= rig.slip <= 1.0
+    assert rig.state.road_omega_radps < 0.01  # at rest after 7 s of full brake
+
+
+def test_drive_spins_road_wheel_to_70_kmh_in_a_few_seconds():
+    rig = RigPhysics(param_set("maker"), ROADS["rig"])
+    threshold = 70 / 3.6 / rig.params.road_radius_m
+    for k in range(1, 10001):
+        rig.step(0.001, 0.0, 1.0)
+        if rig.state.road_omega_radps >= threshold:
+            break
+    assert 3.0 <= k / 1000 <= 6.0
+    assert abs(rig.slip) < 0.02  # the upper wheel rolls along
+
+
+def test_sub_steps_converge():
+    def final(substeps):
+        rig = RigPhysics(param_set("manual"), ROADS["rig"], substeps=substeps)
+        rig.reset(180.0, 180.0)
+        for _ in range(300):
+            rig.step(0.001, 3.0)
+        return rig.state.wheel_omega_radps, rig.state.road_omega_radps
+
+    coarse, fine = final(10), final(40)
+    assert coarse == pytest.approx(fine, rel=1e-4)
+
+
+def test_brake_torque_follows_first_order_lag_c31():
+    p = param_set("manual")
+    rows = simulate(OpenLoopRun(params="manual", omega0_radps=150.0, brake_duty=1.0, duration_s=0.2))
+    target = p.brake_torque_nm(1.0)
+    tau_ms = round(1000 / p.brake_lag_per_s)  # 49 ms
+    assert rows[tau_ms][3] == pytest.approx(target * (1 - math.exp(-tau_ms / 1000 * p.brake_lag_per_s)), rel=0.01)
+
+
+def test_direct_brake_torque_needs_no_actuator():
+    rows = simulate(OpenLoopRun(omega0_radps=100.0, brake_duty=None, brake_torque_nm=2.0, duration_s=0.01))
+    assert all(r[3] == 2.0 for r in rows[1:])

@@ -1,0 +1,82 @@
+"""What the SIL must show (issue: paper fidelity and rig fidelity results)."""
+
+import json
+
+import pytest
+
+from conftest import run_cli
+
+
+@pytest.fixture(scope="module")
+def paper_runs(tmp_path_factory):
+    out = {}
+    for mode in ("nffc+pd", "pd"):
+        folder = tmp_path_factory.mktemp(mode.replace("+", "_"))
+        result = run_cli("abs-hil", "simulate", "--config", "configs/paper_sim.yaml",
+                         "--controller", mode, "--out", str(folder))
+        assert result.returncode == 0, result.stderr
+        out[mode] = (folder, json.loads((folder / "summary.json").read_text()))
+    return out
+
+
+@pytest.fixture(scope="module")
+def rig_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("rig")
+    result = run_cli("abs-hil", "simulate", "--config", "configs/rig_sim.yaml", "--out", str(folder),
+                     "--no-figures")
+    assert result.returncode == 0, result.stderr
+    return folder, json.loads((folder / "summary.json").read_text())
+
+
+def test_paper_fidelity_nffc_tracks_every_road_and_takes_over_from_pd(paper_runs):
+    summary = paper_runs["nffc+pd"][1]
+    assert [s["road"] for s in summary["segments"]] == ["rough_ice", "compact_snow", "dry_asphalt"]
+    for seg in summary["segments"]:
+        assert seg["slip_rms_error"] <= 0.005, seg
+        assert seg["pd_share"] <= 0.05, seg
+
+
+def test_paper_fidelity_pd_alone_is_at_least_five_times_worse_on_every_road(paper_runs):
+    nffc = paper_runs["nffc+pd"][1]["segments"]
+    pd = paper_runs["pd"][1]["segments"]
+    for a, b in zip(nffc, pd):
+        assert b["slip_rms_error"] >= 5 * a["slip_rms_error"], (a, b)
+
+
+def test_rig_fidelity_tracks_within_0_03_and_never_locks_the_wheel_above_min_speed(rig_run):
+    summary = rig_run[1]
+    for seg in summary["segments"]:
+        assert seg["slip_rms_error"] <= 0.03, seg
+    assert summary["max_slip_while_abs"] < 0.9
+    assert summary["estimator"]["slip_rms_error"] < 0.01
+
+
+def test_run_folder_has_summary_trace_and_the_papers_figures(paper_runs):
+    folder, summary = paper_runs["nffc+pd"]
+    for key in ("controller", "fidelity", "cycles", "duration_s", "stop_distance_m", "segments"):
+        assert key in summary
+    assert summary["controller"] == "nffc+pd" and summary["fidelity"] == "paper"
+    for seg in summary["segments"]:
+        assert set(seg) >= {"road", "t_start_s", "t_end_s", "slip_ref", "slip_rms_error", "pd_share"}
+    header = (folder / "trace.csv").read_text().splitlines()[0].split(",")
+    for col in ("t_s", "wheel_omega_radps", "road_omega_radps", "slip_true", "slip_est", "slip_ref",
+                "e", "e_dot", "tau_c", "tau_n", "tau", "brake_duty", "brake_torque_nm", "road",
+                "mf_c1", "mf_c6", "mf_sigma1", "mf_sigma6"):
+        assert col in header
+    rows = (folder / "trace.csv").read_text().splitlines()
+    assert len(rows) == summary["cycles"] + 1
+    for name in ("fig5_slip.png", "fig6_control.png", "fig7_phase.png", "fig9_10_mfs.png"):
+        assert (folder / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert summary["stop_distance_m"] > 0
+
+
+def test_variant_learning_law_is_selectable_and_recorded(tmp_path, root):
+    text = (root / "configs/paper_sim.yaml").read_text().replace("law: printed", "law: variant")
+    cfg = tmp_path / "variant.yaml"
+    cfg.write_text(text)
+    result = run_cli("abs-hil", "simulate", "--config", str(cfg), "--out", str(tmp_path / "run"),
+                     "--no-figures")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["learning_law"] == "variant"
+    assert all(seg["slip_rms_error"] <= 0.005 for seg in summary["segments"])
