@@ -25,7 +25,9 @@ def format_summary(summary: dict) -> str:
     for seg in summary["segments"]:
         share = "-" if seg["pd_share"] is None else f"{seg['pd_share']:.4f}"
         lines.append(f"{seg['road']:14s} {seg['t_start_s']:8.3f} {seg['t_end_s']:8.3f} "
-                     f"{seg['slip_ref']:9.4f} {seg['slip_rms_error']:9.5f} {share:>9s}")
+                     f"{seg['slip_ref']:9.4f} {seg['slip_rms_error']:9.2e} {share:>9s}")
     if summary.get("stop_distance_m") is not None:
         lines.append(f"stopped after {summary['stop_time_s']:.3f} s, stop distance {summary['stop_distance_m']:.2f} m")
+    if summary.get("cpu_per_simulated_s") is not None:
+        lines.append(f"CPU {summary['cpu_s']:.2f} s, {summary['cpu_per_simulated_s']:.3f} s per simulated second")
     return "\n".join(lines)

@@ -141,9 +141,19 @@ def _summary(cfg: SilConfig, trace: Trace, stop_time, max_slip_abs, cpu_s) -> di
         "max_slip_while_abs": max_slip_abs,
         "estimator": _estimator_errors(trace) if cfg.fidelity == "rig" else None,
         "segments": segments,
+        "mf_at_scenario_end": _mf_params(trace, cfg.scenario.duration_s),
         "cpu_s": round(cpu_s, 3),
         "cpu_per_simulated_s": round(cpu_s / duration, 3) if duration else None,
     }
+
+
+def _mf_params(trace: Trace, t_s: float) -> dict:
+    """Unnormalised MF centres and widths (e's three, then de/dt's), as Figs. 9-10 report them."""
+    i = min(int(np.searchsorted(trace.column("t_s"), t_s)), len(trace.rows) - 1)
+    row = dict(zip(trace.columns, trace.rows[i]))
+    return {"t_s": row["t_s"],
+            "centres": [round(row[f"mf_c{k}"], 4) for k in range(1, 7)],
+            "widths": [round(row[f"mf_sigma{k}"], 4) for k in range(1, 7)]}
 
 
 def _estimator_errors(trace: Trace) -> dict:
