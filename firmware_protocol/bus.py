@@ -1,0 +1,64 @@
+"""Which CAN bus to join: one config for both sides, opened through python-can.
+
+- `udp_multicast` (the default): host-local, hop_limit 0, so no frame leaves the
+  machine. It echoes a node's own frames back to it (receivers filter by ID), has no
+  back-pressure (about 256 unread frames fill the socket buffer; later ones are dropped
+  silently) and isolates buses by port, not by group address: Linux delivers every group
+  bound on a port to each socket on that port. Two rigs on one host need two ports.
+- `socketcan` on `vcan0` or `can0` where the kernel has SocketCAN.
+- any other python-can interface (a USB adapter) by name, with its channel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import can
+
+UDP_DEFAULT_GROUP = "239.74.163.2"
+UDP_DEFAULT_PORT = 43113
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    interface: str = "udp_multicast"
+    channel: str = UDP_DEFAULT_GROUP
+    port: int = UDP_DEFAULT_PORT       # udp_multicast only
+    hop_limit: int = 0                 # udp_multicast only; must stay 0 (host-local)
+    bitrate: int = 1_000_000           # real adapters; the contract's bus load assumes 1 Mbit/s
+
+    def __post_init__(self):
+        if not self.interface:
+            raise ValueError("interface must be a python-can interface name, e.g. udp_multicast, socketcan")
+        if self.interface == "udp_multicast" and self.hop_limit != 0:
+            raise ValueError(f"hop_limit={self.hop_limit} would let frames leave this host; "
+                             "allowed: 0 (udp_multicast is host-local only here)")
+        if not 1 <= self.port <= 65535:
+            raise ValueError(f"port={self.port} out of range, allowed [1, 65535]")
+        if self.bitrate not in (125_000, 250_000, 500_000, 1_000_000):
+            raise ValueError(f"bitrate={self.bitrate} not allowed, allowed: 125000, 250000, 500000, 1000000")
+
+    def describe(self) -> str:
+        if self.interface == "udp_multicast":
+            return f"udp_multicast {self.channel} port {self.port} (host-local, hop_limit 0)"
+        return f"{self.interface} {self.channel}"
+
+
+class BusUnavailable(RuntimeError):
+    """The configured bus cannot be opened; the message says what to check."""
+
+
+def open_bus(config: BusConfig) -> can.BusABC:
+    try:
+        if config.interface == "udp_multicast":
+            return can.Bus(interface="udp_multicast", channel=config.channel, port=config.port,
+                           hop_limit=0, fd=False, receive_own_messages=False)
+        if config.interface in ("socketcan", "virtual"):
+            return can.Bus(interface=config.interface, channel=config.channel)
+        return can.Bus(interface=config.interface, channel=config.channel, bitrate=config.bitrate)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        hint = ""
+        if config.interface == "socketcan":
+            hint = (f"; check that '{config.channel}' exists ('ip link show {config.channel}'; for vcan: "
+                    f"'modprobe vcan && ip link add dev {config.channel} type vcan && ip link set up {config.channel}')")
+        raise BusUnavailable(f"cannot open CAN bus {config.describe()}: {exc}{hint}") from None

@@ -1,0 +1,30 @@
+"""The timing and safety rules of the link (firmware_protocol/README.md explains them)."""
+
+from __future__ import annotations
+
+from .codec import CODECS
+
+PERIOD_S = 0.001                 # the controller sends BrakeCommand(k) at t0 + k * PERIOD_S
+CYCLE_COUNTER_MODULO = 4096      # BrakeCommand.CycleCounter / WheelEncoders.CycleEcho
+REPLY_DEADLINE_S = 0.0005        # WheelEncoders(k) must reach the controller by t_k + this
+FIRMWARE_REPLY_BUDGET_S = 0.0002 # the firmware queues the reply within this of receiving
+WATCHDOG_TIMEOUT_S = 0.020       # no usable BrakeCommand for this long -> firmware SAFE
+CONTROLLER_MAX_MISSED_REPLIES = 10   # consecutive cycles without a usable reply -> controller fault
+STOPPED_SPEED_RADPS = 0.01 * 2 * 3.141592653589793 / 60   # road wheel below 0.01 rpm ...
+STOPPED_HOLD_S = 0.5                                        # ... for this long: STOPPED
+
+
+def frame_bits_worst_case(data_bytes: int) -> int:
+    """Bits on the wire of a classic CAN frame with an 11-bit ID, worst-case stuffing.
+
+    47 bits of framing (SOF, ID, RTR, IDE, r0, DLC, CRC, delimiters, ACK, EOF and the
+    3-bit interframe space) plus the data; of these, the 34 + 8n bits from SOF to the
+    CRC are stuffed, at worst one stuff bit per 4 after the first (Davis et al., 2007).
+    """
+    return 47 + 8 * data_bytes + (34 + 8 * data_bytes - 1) // 4
+
+
+def bus_load(bitrate_bps: int) -> float:
+    """Worst-case fraction of the bus used by all cyclic frames of the contract."""
+    bits_per_s = sum(frame_bits_worst_case(c.length) / c.cycle_time_s for c in CODECS.values())
+    return bits_per_s / bitrate_bps

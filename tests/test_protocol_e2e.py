@@ -1,0 +1,74 @@
+"""E2E protection: every corruption is caught, every sequence fault classified and counted."""
+
+import pytest
+
+from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.e2e import E2EChecker, E2EStatus, crc8_sae_j1850
+from firmware_protocol.frames import BrakeCommand, Request, WheelEncoders
+from firmware_protocol.receiver import StreamReceiver
+
+
+def commands(n):
+    sender = E2ESender(BRAKE_COMMAND)
+    return [sender.encode(BrakeCommand(Request.BRAKE, k, 0.5, 0.0)) for k in range(n)]
+
+
+def test_crc_is_sae_j1850():
+    assert crc8_sae_j1850(b"123456789") == 0x4B
+
+
+@pytest.mark.parametrize("bit", range(64))
+def test_any_single_flipped_bit_is_wrong_crc(bit):
+    frame = bytearray(commands(1)[0])
+    frame[bit // 8] ^= 1 << (bit % 8)
+    rx = StreamReceiver(BRAKE_COMMAND)
+    assert rx.accept(bytes(frame)) is None
+    assert rx.status is E2EStatus.WRONG_CRC
+    assert rx.summary()["WRONG_CRC"] == 1
+
+
+def test_frame_of_another_type_with_same_payload_fails_the_crc():
+    # The data ID is part of the CRC: WheelEncoders bytes are not a valid BrakeCommand.
+    data = WHEEL_ENCODERS.encode(WheelEncoders(1, 2, 3, 4))
+    assert not BRAKE_COMMAND.crc_ok(data)
+
+
+def test_sequence_ok_repeated_some_lost_wrong_sequence_no_new_data():
+    frames = commands(12)
+    rx = StreamReceiver(BRAKE_COMMAND)
+    assert rx.accept(frames[0]).cycle_counter == 0 and rx.status is E2EStatus.OK
+    assert rx.accept(frames[1]) is not None and rx.status is E2EStatus.OK
+    assert rx.accept(frames[1]) is None and rx.status is E2EStatus.REPEATED
+    assert rx.accept(frames[4]) is not None and rx.status is E2EStatus.OK_SOME_LOST  # delta 3 = max
+    assert rx.accept(frames[9]) is None and rx.status is E2EStatus.WRONG_SEQUENCE    # delta 5
+    assert rx.accept(frames[10]) is not None and rx.status is E2EStatus.OK           # resynchronised
+    rx.missed()
+    assert rx.status is E2EStatus.NO_NEW_DATA
+    assert rx.summary() == {"OK": 3, "REPEATED": 1, "OK_SOME_LOST": 1, "WRONG_SEQUENCE": 1,
+                            "WRONG_CRC": 0, "NO_NEW_DATA": 1, "WRONG_LENGTH": 0, "UNDEFINED_VALUE": 0}
+    assert rx.rejected == 2
+
+
+def test_counter_wraps_from_14_to_0():
+    frames = commands(16)
+    rx = StreamReceiver(BRAKE_COMMAND)
+    statuses = [(rx.accept(f), rx.status)[1] for f in frames]
+    assert statuses == [E2EStatus.OK] * 16
+    assert frames[15][1] & 0x0F == 0
+
+
+def test_malformed_payloads_are_counted_not_raised():
+    rx = StreamReceiver(BRAKE_COMMAND)
+    assert rx.accept(b"\x00\x01") is None
+    good = BRAKE_COMMAND.encode(BrakeCommand(Request.BRAKE, 0, 0.1, 0.0))
+    undefined = bytearray(good)
+    undefined[1] = (undefined[1] & 0x0F) | 0x90  # Request 9
+    undefined[0] = crc8_sae_j1850(bytes([0x01, 0x1A]) + bytes(undefined[1:]))
+    assert rx.accept(bytes(undefined)) is None
+    assert rx.summary()["WRONG_LENGTH"] == 1 and rx.summary()["UNDEFINED_VALUE"] == 1
+    assert rx.rejected == 2
+
+
+def test_checker_limits():
+    with pytest.raises(ValueError):
+        E2EChecker(15)
