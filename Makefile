@@ -22,3 +22,10 @@ test: $(STAMP)
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info
+
+.PHONY: bench-codec c-code
+bench-codec: $(STAMP)
+	$(BIN)/python -m firmware_protocol.bench
+
+c-code: $(STAMP)
+	$(BIN)/python -m firmware_protocol.generate_c

@@ -35,7 +35,7 @@ def field_name(signal: cantools.database.Signal) -> str:
 class FrameCodec:
     """One frame type: typed value <-> 8 bytes, CRC computed on encode and checked on decode.
 
-    `encode` and `decode` are straight-line functions generated from the DBC's signal
+    `encode(frame, counter_override=None)` and `decode(data)` are straight-line functions generated from the DBC's signal
     layout when the codec is built (as collections.namedtuple does); `source` holds them.
     """
 
@@ -96,8 +96,10 @@ def _generate(name: str, length: int, frame_type, by_field) -> str:
     crc_steps = "".join(f"    s = T[s ^ b[{i}]]\n" for i in range(1, length))
     return (
         f"LIMITS = {limits!r}\n\n"
-        f"def encode(frame):\n"
+        f"def encode(frame, counter_override=None):\n"
         f"    {', '.join(fields)}, = frame\n"
+        f"    if counter_override is not None:\n"
+        f"        counter = counter_override\n"
         f"    if not ({' and '.join(ranges)}):\n"
         f"        raise FrameError(out_of_range({name!r}, frame, LIMITS))\n"
         f"    try:\n"
@@ -149,6 +151,6 @@ class E2ESender:
         self.counter = 0
 
     def encode(self, frame) -> bytes:
-        data = self.codec.encode(frame._replace(counter=self.counter))
+        data = self.codec.encode(frame, self.counter)
         self.counter = (self.counter + 1) % COUNTER_MODULO
         return data

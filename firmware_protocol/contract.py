@@ -10,6 +10,7 @@ REPLY_DEADLINE_S = 0.0005        # WheelEncoders(k) must reach the controller by
 FIRMWARE_REPLY_BUDGET_S = 0.0002 # the firmware queues the reply within this of receiving
 WATCHDOG_TIMEOUT_S = 0.020       # no usable BrakeCommand for this long -> firmware SAFE
 CONTROLLER_MAX_MISSED_REPLIES = 10   # consecutive cycles without a usable reply -> controller fault
+STATUS_TIMEOUT_S = 0.050         # no usable RigStatus for this long -> controller link fault
 STOPPED_SPEED_RADPS = 0.01 * 2 * 3.141592653589793 / 60   # road wheel below 0.01 rpm ...
 STOPPED_HOLD_S = 0.5                                        # ... for this long: STOPPED
 
