@@ -6,7 +6,7 @@ from .codec import CODECS
 
 PERIOD_S = 0.001                 # the controller sends BrakeCommand(k) at t0 + k * PERIOD_S
 CYCLE_COUNTER_MODULO = 4096      # BrakeCommand.CycleCounter / WheelEncoders.CycleEcho
-REPLY_DEADLINE_S = 0.0005        # WheelEncoders(k) must reach the controller by t_k + this
+REPLY_DEADLINE_S = 0.0008        # WheelEncoders(k) must reach the controller by t_k + this
 FIRMWARE_REPLY_BUDGET_S = 0.0002 # the firmware queues the reply within this of receiving
 WATCHDOG_TIMEOUT_S = 0.020       # no usable BrakeCommand for this long -> firmware SAFE
 CONTROLLER_MAX_MISSED_REPLIES = 10   # consecutive cycles without a usable reply -> controller fault

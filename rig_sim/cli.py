@@ -3,8 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
+from pathlib import Path
 
+from firmware_protocol.bus import BusUnavailable
+from firmware_protocol.yamlconfig import ConfigError
+
+from .config import EmulatorConfig, load
+from .faults import FaultEvent
 from .friction import ROADS, peak, reference_table
 from .open_loop import OpenLoopRun, simulate, write_csv
 from .params import PARAM_SETS
@@ -41,11 +48,46 @@ def _number(text: str) -> float:
     return value
 
 
+def _fraction(text: str) -> float:
+    value = _number(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text} is not a fraction, allowed [0, 1]")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rig-sim",
-        description="Emulator of the two-wheel laboratory ABS rig (Inteco-style).")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+        description="Emulator of the two-wheel laboratory ABS rig (Inteco-style). Without a "
+                    "command it joins the CAN bus and behaves like the rig's firmware "
+                    "(firmware_protocol/README.md) until SIGINT/SIGTERM. Exit codes: 0 clean "
+                    "stop, 1 runtime failure (e.g. the bus cannot be opened), 2 bad config or "
+                    "arguments.")
+    parser.add_argument("--config", metavar="YAML", help="emulator config (default: built-in "
+                        "defaults, the same as configs/emulator.yaml)")
+    parser.add_argument("--interface", help="python-can interface, overrides the config's bus")
+    parser.add_argument("--channel", help="bus channel (udp_multicast: group address; socketcan: vcan0, can0)")
+    parser.add_argument("--port", type=int, help="udp_multicast port (buses on one host differ by port)")
+    parser.add_argument("--clock", choices=("realtime", "lockstep"),
+                        help="realtime: physics on the host clock; lockstep: one period per command")
+    parser.add_argument("--out", metavar="DIR", help="write the truth trace (truth.csv) and "
+                        "emulator.json here on exit")
+    parser.add_argument("--duration", type=_positive, metavar="S",
+                        help="stop by itself after S seconds of firmware time")
+    faults = parser.add_argument_group("fault injection (seeded, reproducible)")
+    faults.add_argument("--seed", type=int, help="random seed of the fault decisions")
+    faults.add_argument("--drop-rx", type=_fraction, metavar="F", help="fraction of BrakeCommands lost")
+    faults.add_argument("--drop-tx", type=_fraction, metavar="F", help="fraction of outgoing frames lost")
+    faults.add_argument("--delay-fraction", type=_fraction, metavar="F", help="fraction of replies delayed")
+    faults.add_argument("--delay-ms", type=_non_negative, metavar="MS", help="delay of those replies")
+    faults.add_argument("--corrupt", type=_fraction, metavar="F", help="fraction of outgoing frames with a flipped bit")
+    faults.add_argument("--duplicate", type=_fraction, metavar="F", help="fraction of outgoing frames sent twice")
+    faults.add_argument("--glitch", type=_fraction, metavar="F", help="fraction of encoder samples glitched")
+    faults.add_argument("--stall", nargs=2, type=_non_negative, metavar=("AT_S", "MS"), action="append",
+                        help="the firmware stalls for MS milliseconds at AT_S seconds (repeatable)")
+    faults.add_argument("--drop-window", nargs=2, type=_non_negative, metavar=("AT_S", "MS"), action="append",
+                        help="drop every frame in both directions for MS ms at AT_S s (repeatable)")
+    sub = parser.add_subparsers(dest="command", required=False, metavar="COMMAND")
 
     ol = sub.add_parser(
         "open-loop", help="identification run without controller: constant brake, CSV trace",
@@ -69,14 +111,49 @@ def build_parser() -> argparse.ArgumentParser:
                     help="simulated time [s] (default 2.0)")
     ol.add_argument("--out", required=True, metavar="CSV", help="trace file to write")
 
+    bench = sub.add_parser("bench", help="benchmark: reply latency, drift and CPU of the realtime emulator",
+                           description="Starts rig-sim in realtime on a bus of its own and drives it "
+                                       "with 1 ms commands; prints reply latency p50/p99, clock drift "
+                                       "and CPU use.")
+    bench.add_argument("--duration", type=_positive, default=60.0, metavar="S", help="run length (default 60 s)")
+
     roads = sub.add_parser("roads", help="list friction curves with their peak (reference) slip")
     roads.add_argument("--speeds", type=_non_negative, nargs="+", default=[0, 5, 10, 15, 20, 25],
                        metavar="MPS", help="speeds of the reference table [m/s]")
     return parser
 
 
+def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
+    cfg = load(args.config) if args.config else EmulatorConfig()
+    bus = {k: v for k, v in (("interface", args.interface), ("channel", args.channel),
+                             ("port", args.port)) if v is not None}
+    if bus:
+        try:
+            cfg = dataclasses.replace(cfg, bus=dataclasses.replace(cfg.bus, **bus))
+        except ValueError as exc:
+            raise ConfigError(f"command line: {exc}") from None
+    if args.clock:
+        cfg = dataclasses.replace(cfg, clock=args.clock)
+    f = cfg.faults
+    changes = {k: v for k, v in (("seed", args.seed), ("drop_rx", args.drop_rx), ("drop_tx", args.drop_tx),
+                                 ("delay_fraction", args.delay_fraction), ("corrupt", args.corrupt),
+                                 ("duplicate", args.duplicate), ("glitch", args.glitch)) if v is not None}
+    if args.delay_ms is not None:
+        changes["delay_s"] = args.delay_ms / 1000
+    events = [FaultEvent(at, "stall", ms / 1000) for at, ms in args.stall or ()]
+    events += [FaultEvent(at, "drop", ms / 1000) for at, ms in args.drop_window or ()]
+    if events:
+        changes["timeline"] = f.timeline + tuple(events)
+    return dataclasses.replace(cfg, faults=dataclasses.replace(f, **changes)) if changes else cfg
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command is None:
+        return _run_emulator(args)
+    if args.command == "bench":
+        from .bench import main as bench_main
+        return bench_main(args.duration)
     if args.command == "open-loop":
         duty = 1.0 if args.brake_duty is None and args.brake_torque is None else args.brake_duty
         run = OpenLoopRun(params=args.params, road=args.road, omega0_radps=args.omega0,
@@ -95,6 +172,21 @@ def main(argv: list[str] | None = None) -> int:
         table = ", ".join(f"{v:g}: {s:.4f}" for v, s in reference_table(curve, tuple(args.speeds)))
         print(f"{name:24s} peak mu {mu:.4f} at slip {slip:.4f}  reference by speed [m/s]: {table}")
     return 0
+
+
+def _run_emulator(args: argparse.Namespace) -> int:
+    from .emulator import Emulator  # the bus stack only where it is used
+
+    try:
+        cfg = emulator_config(args)
+    except ConfigError as exc:
+        print(f"rig-sim: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return Emulator(cfg, Path(args.out) if args.out else None, args.duration).run()
+    except BusUnavailable as exc:
+        print(f"rig-sim: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

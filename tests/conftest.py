@@ -1,3 +1,5 @@
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -17,3 +19,41 @@ def run_cli(name: str, *args: str, cwd: Path = ROOT, timeout: float = 120) -> su
 @pytest.fixture(scope="session")
 def root() -> Path:
     return ROOT
+
+
+_next_port = [44000 + (os.getpid() % 400) * 20]
+
+
+def free_port() -> int:
+    """A udp_multicast port of this test's own: buses on one host are separated by port."""
+    _next_port[0] += 1
+    return _next_port[0]
+
+
+class RigSimProcess:
+    """A real rig-sim process on its own port, started and stopped by a test."""
+
+    def __init__(self, *args: str, port: int | None = None, out: Path | None = None):
+        self.port = port or free_port()
+        self.out = out
+        cmd = [str(BIN / "rig-sim"), "--port", str(self.port), *args]
+        if out is not None:
+            cmd += ["--out", str(out)]
+        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        if "ready" not in line:
+            self.proc.kill()
+            raise RuntimeError(f"rig-sim did not start: {line}{self.proc.stderr.read()}")
+
+    def stop(self, sig=signal.SIGTERM, timeout: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        return self.proc.wait(timeout)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()

@@ -1,0 +1,85 @@
+"""The emulator's config file (configs/emulator.yaml)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from firmware_protocol.bus import BusConfig
+from firmware_protocol.yamlconfig import build, check_range, load_yaml
+
+from .faults import FaultConfig
+from .friction import ROADS
+from .params import PARAM_SETS, param_set
+
+KMH = 1 / 3.6
+RPM = 2 * math.pi / 60
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    params: str = "maker"
+    road: str = "rig"
+    duty_clamp: float = 1.0          # brake driver clamp: 1.0 simulation, 0.7 the real rig
+    quantise_duty: bool = True       # 12-bit PWM
+    dead_time_ms: int = 0
+    # RK4 sub-step bounds: the slip dynamics stiffen as 1/speed, so fine steps are only
+    # needed near standstill (2 sub-steps per ms at speed differ from 10 by < 1e-6 rad/s).
+    substep_s: float = 5e-4
+    low_speed_substep_s: float = 1e-4
+    low_speed_mps: float = 2.0
+
+    def __post_init__(self):
+        if self.params not in PARAM_SETS:
+            raise ValueError(f"params={self.params!r} unknown, allowed: {', '.join(PARAM_SETS)}")
+        if self.road not in ROADS:
+            raise ValueError(f"road={self.road!r} unknown, allowed: {', '.join(ROADS)}")
+        check_range("duty_clamp", self.duty_clamp, 0.0, 1.0)
+        check_range("dead_time_ms", self.dead_time_ms, 0, 1000)
+        check_range("substep_s", self.substep_s, 1e-6, 1e-3)
+        check_range("low_speed_substep_s", self.low_speed_substep_s, 1e-6, self.substep_s)
+        check_range("low_speed_mps", self.low_speed_mps, 0.0)
+
+
+@dataclass(frozen=True)
+class ThresholdConfig:
+    """Road-speed thresholds of the firmware (RIG.md; the paper's experiment §3.2)."""
+    spin_up_speed_kmh: float = 70.0   # drive off, braking starts
+    min_speed_kmh: float = 10.8       # 3 m/s: below it full brake, no ABS
+    overspeed_rpm: float = 2344.0     # the real rig's hardware trip (road wheel)
+
+    def __post_init__(self):
+        check_range("min_speed_kmh", self.min_speed_kmh, 0.0, low_open=True)
+        if self.min_speed_kmh >= self.spin_up_speed_kmh:
+            raise ValueError(f"min_speed_kmh={self.min_speed_kmh:g} must be below "
+                             f"spin_up_speed_kmh={self.spin_up_speed_kmh:g}")
+        check_range("overspeed_rpm", self.overspeed_rpm, 0.0, 3900.0, low_open=True)
+
+    def road_omegas_radps(self, road_radius_m: float) -> tuple[float, float, float]:
+        """(spin-up, minimum, overspeed) as road-wheel angular speeds."""
+        spin_up = self.spin_up_speed_kmh * KMH / road_radius_m
+        minimum = self.min_speed_kmh * KMH / road_radius_m
+        over = self.overspeed_rpm * RPM
+        if spin_up >= over:
+            raise ValueError(f"spin_up_speed_kmh={self.spin_up_speed_kmh:g} is at or above the "
+                             f"overspeed trip ({over * road_radius_m / KMH:.1f} km/h)")
+        return spin_up, minimum, over
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    bus: BusConfig = field(default_factory=BusConfig)
+    # realtime: physics follows the host's monotonic clock. lockstep: one period per command.
+    clock: Literal["realtime", "lockstep"] = "realtime"
+    rig: RigConfig = field(default_factory=RigConfig)
+    thresholds: ThresholdConfig = field(default_factory=ThresholdConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
+
+    def __post_init__(self):
+        self.thresholds.road_omegas_radps(param_set(self.rig.params).road_radius_m)
+
+
+def load(path: str) -> EmulatorConfig:
+    return build(EmulatorConfig, load_yaml(path), str(path))
+

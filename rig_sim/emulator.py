@@ -1,0 +1,232 @@
+"""`rig-sim`: the emulator process on the bus, behaving like the rig firmware.
+
+realtime: a 1 ms firmware tick on the host's monotonic clock integrates the physics; a
+BrakeCommand is answered at once with encoders sampled at its arrival, then applied.
+lockstep: the physics advances exactly one period per cycle of BrakeCommand received
+(by its CycleCounter), nothing depends on the wall clock, and a run repeats bit for bit.
+"""
+
+from __future__ import annotations
+
+import csv
+import heapq
+import json
+import os
+import resource
+import signal
+import time
+from pathlib import Path
+
+import can
+
+from firmware_protocol.bus import open_bus
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S
+from firmware_protocol.e2e import E2EStatus
+from firmware_protocol.frames import WheelEncoders
+from firmware_protocol.receiver import StreamReceiver
+
+from .config import EmulatorConfig
+from .faults import FaultInjector
+from .firmware import RigFirmware
+
+STATUS_EVERY = round(RIG_STATUS.cycle_time_s / PERIOD_S)
+THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
+TRUTH_COLUMNS = ("t_s", "cycle", "state", "road", "wheel_omega_radps", "road_omega_radps", "slip",
+                 "brake_torque_nm", "brake_duty", "drive_duty", "road_speed_mps", "road_distance_m")
+_BAD = (E2EStatus.WRONG_CRC,)
+
+
+class Emulator:
+    def __init__(self, config: EmulatorConfig, out_dir: Path | None = None,
+                 duration_s: float | None = None, log=print):
+        self.config = config
+        self.out_dir = out_dir
+        self.duration_s = duration_s
+        self.log = log
+        self.fw = RigFirmware(config)
+        self.faults = FaultInjector(config.faults)
+        self.rx = StreamReceiver(BRAKE_COMMAND)
+        self.reply_tx = E2ESender(WHEEL_ENCODERS)
+        self.status_tx = E2ESender(RIG_STATUS)
+        self.thresholds_tx = E2ESender(RIG_THRESHOLDS)
+        self.truth: list[tuple] = []
+        self.last_cycle: int | None = None
+        self.ticks = 0
+        self.late_ticks = 0
+        self.replies = 0
+        self.other_frames = 0
+        self._pending: list[tuple[float, int, int, bytes]] = []  # (due, seq, id, data)
+        self._seq = 0
+        self._stop = False
+
+    # -- process --------------------------------------------------------------------------
+    def request_stop(self, *_args) -> None:
+        self._stop = True
+
+    def run(self) -> int:
+        previous = {s: signal.signal(s, self.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        bus = open_bus(self.config.bus)
+        self.bus = bus
+        cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+        wall0 = time.monotonic()
+        try:
+            self.log(f"rig-sim ready: {self.config.bus.describe()}, clock {self.config.clock}, "
+                     f"params {self.config.rig.params}", flush=True)
+            if self.config.clock == "realtime":
+                self._run_realtime()
+            else:
+                self._run_lockstep()
+        finally:
+            bus.shutdown()
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+            cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+            self.cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
+            self.wall_s = time.monotonic() - wall0
+            self._write_outputs()
+        return 0
+
+    # -- realtime -----------------------------------------------------------------------
+    def _run_realtime(self) -> None:
+        bus, fw = self.bus, self.fw
+        clock = time.monotonic
+        t0 = clock()
+        next_tick = PERIOD_S  # always (ticks + 1) * PERIOD_S: the schedule never drifts
+        cmd_id = BRAKE_COMMAND.frame_id
+        while not self._stop:
+            wake = next_tick if not self._pending else min(next_tick, self._pending[0][0])
+            timeout = wake - (clock() - t0)
+            msg = bus.recv(timeout if timeout > 0 else 0.0)
+            now = clock() - t0
+            if msg is not None:
+                if msg.arbitration_id == cmd_id and not msg.is_extended_id:
+                    if not self.faults.stalled(now):
+                        self._on_command(bytes(msg.data), now, t0)
+                elif msg.arbitration_id not in _OWN_IDS:
+                    self.other_frames += 1
+            self._send_due(now)
+            if now >= next_tick:
+                if now - next_tick > PERIOD_S:
+                    self.late_ticks += 1
+                fw.advance_to(next_tick)
+                self._tick(next_tick)
+                next_tick = (self.ticks + 1) * PERIOD_S
+                if self.duration_s is not None and self.ticks * PERIOD_S >= self.duration_s - 1e-9:
+                    break
+
+    def _on_command(self, data: bytes, now: float, t0: float) -> None:
+        if self.faults.drop_incoming(now):
+            return
+        cmd = self.rx.accept(data)
+        if cmd is None:
+            self._reject()
+            return
+        wheel, road = self.fw.encoder_counts(now, self.faults.glitch(now))
+        delay_us = min(round((time.monotonic() - t0 - now) * 1e6 / 4) * 4, 1020)
+        self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
+            WheelEncoders(cmd.cycle_counter, wheel, road, delay_us)), now)
+        self.replies += 1
+        self.fw.advance_to(now)
+        self.fw.on_command(cmd)
+        self.last_cycle = cmd.cycle_counter
+
+    # -- lockstep -----------------------------------------------------------------------
+    def _run_lockstep(self) -> None:
+        bus, fw = self.bus, self.fw
+        cmd_id = BRAKE_COMMAND.frame_id
+        while not self._stop:
+            msg = bus.recv(0.05)
+            if msg is None:
+                continue
+            if msg.arbitration_id != cmd_id or msg.is_extended_id:
+                if msg.arbitration_id not in _OWN_IDS:
+                    self.other_frames += 1
+                continue
+            t = fw.time_s
+            if self.faults.stalled(t) or self.faults.drop_incoming(t):
+                continue
+            cmd = self.rx.accept(bytes(msg.data))
+            if cmd is None:
+                self._reject()
+                continue
+            periods = 0 if self.last_cycle is None else (cmd.cycle_counter - self.last_cycle) % CYCLE_COUNTER_MODULO
+            for _ in range(periods):
+                t_next = (self.ticks + 1) * PERIOD_S
+                fw.advance_to(t_next)
+                self._tick(t_next)
+            wheel, road = fw.encoder_counts(fw.time_s, self.faults.glitch(fw.time_s))
+            # No wall-clock time in lockstep: ReplyDelay is 0, so replies repeat byte for byte.
+            self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
+                WheelEncoders(cmd.cycle_counter, wheel, road, 0)), fw.time_s, immediate=True)
+            self.replies += 1
+            fw.on_command(cmd)
+            self.last_cycle = cmd.cycle_counter
+            if self.duration_s is not None and fw.time_s >= self.duration_s:
+                break
+
+    # -- shared -------------------------------------------------------------------------
+    def _reject(self) -> None:
+        if self.rx.status in _BAD or self.rx.wrong_length or self.rx.undefined_value:
+            self.fw.on_bad_frame()
+
+    def _tick(self, t: float) -> None:
+        """The firmware's 1 ms tick: truth row, and the periodic status frames."""
+        self.ticks += 1
+        fw = self.fw
+        st = fw.physics.state
+        self.truth.append((round(t, 6), -1 if self.last_cycle is None else self.last_cycle, fw.state.name,
+                           self.config.rig.road, st.wheel_omega_radps, st.road_omega_radps,
+                           fw.physics.slip, st.brake_torque_nm, fw.actuator.applied_duty,
+                           fw.applied_drive_duty, fw.physics.road_speed_mps, fw.physics.road_distance_m))
+        if self.faults.stalled(t):
+            return
+        immediate = self.config.clock == "lockstep"
+        if self.ticks % STATUS_EVERY == 0:
+            self._send(RIG_STATUS.frame_id, self.status_tx.encode(fw.status()), t, immediate)
+        if self.ticks % THRESHOLDS_EVERY == 0:
+            self._send(RIG_THRESHOLDS.frame_id, self.thresholds_tx.encode(fw.thresholds()), t, immediate)
+
+    def _send(self, frame_id: int, data: bytes, t: float, immediate: bool = False) -> None:
+        for delay, payload in self.faults.outgoing(t, data):
+            if delay and not immediate:
+                self._seq += 1
+                heapq.heappush(self._pending, (t + delay, self._seq, frame_id, payload))
+            else:
+                self._transmit(frame_id, payload)
+
+    def _send_due(self, now: float) -> None:
+        while self._pending and self._pending[0][0] <= now:
+            _, _, frame_id, payload = heapq.heappop(self._pending)
+            self._transmit(frame_id, payload)
+
+    def _transmit(self, frame_id: int, payload: bytes) -> None:
+        try:
+            self.bus.send(can.Message(arbitration_id=frame_id, data=payload, is_extended_id=False))
+        except can.CanError as exc:
+            self.log(f"rig-sim: send failed: {exc}", flush=True)
+
+    def _write_outputs(self) -> None:
+        if self.out_dir is None:
+            return
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.out_dir / "truth.csv.part"
+        with open(tmp, "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(TRUTH_COLUMNS)
+            for row in self.truth:
+                writer.writerow([v if isinstance(v, (str, int)) else f"{v:.9g}" for v in row])
+        os.replace(tmp, self.out_dir / "truth.csv")
+        summary = {
+            "clock": self.config.clock, "params": self.config.rig.params, "ticks": self.ticks,
+            "late_ticks": self.late_ticks, "replies": self.replies, "final_state": self.fw.state.name,
+            "bad_frames": self.fw.bad_frames, "brake_command_rx": self.rx.summary(),
+            "other_frames": self.other_frames, "faults_injected": self.faults.injected,
+            "cpu_s": round(self.cpu_s, 3), "wall_s": round(self.wall_s, 3),
+        }
+        tmp = self.out_dir / "emulator.json.part"
+        tmp.write_text(json.dumps(summary, indent=2) + "\n")
+        os.replace(tmp, self.out_dir / "emulator.json")
+
+
+_OWN_IDS = frozenset((WHEEL_ENCODERS.frame_id, RIG_STATUS.frame_id, RIG_THRESHOLDS.frame_id))

@@ -1,0 +1,159 @@
+"""The rig firmware's behaviour (the contract's state machine) around the rig physics.
+
+No I/O here: the emulator feeds it commands and time, and sends what it returns.
+"""
+
+from __future__ import annotations
+
+import math
+
+from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS, WATCHDOG_TIMEOUT_S
+from firmware_protocol.encoder import COUNTER_BITS, RAD_PER_COUNT
+from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds
+
+from .actuator import BrakeActuator, BrakeActuatorConfig
+from .config import EmulatorConfig
+from .friction import road_curve
+from .params import param_set
+from .physics import RigPhysics
+
+_ACTIVE = (FirmwareState.SPIN_UP, FirmwareState.BRAKING, FirmwareState.FULL_BRAKE)
+_COUNT16 = 0xFFFF
+
+
+class RigFirmware:
+    def __init__(self, config: EmulatorConfig):
+        rig = config.rig
+        self.params = param_set(rig.params)
+        self.physics = RigPhysics(self.params, road_curve(rig.road), substeps=1)
+        self.rig_config = rig
+        self.actuator = BrakeActuator(self.params, BrakeActuatorConfig(
+            duty_clamp=rig.duty_clamp, quantise=rig.quantise_duty, dead_time_ms=rig.dead_time_ms))
+        self.duty_clamp = rig.duty_clamp
+        self.spin_up_radps, self.min_speed_radps, self.overspeed_radps = \
+            config.thresholds.road_omegas_radps(self.params.road_radius_m)
+        self.state = FirmwareState.IDLE
+        self.time_s = 0.0                 # firmware clock: physics is integrated up to here
+        self.last_command_s: float | None = None
+        self.fault_watchdog = False
+        self.fault_overspeed = False
+        self.bad_frames = 0
+        self.bad_frames_since_status = False
+        self.commanded_brake_duty = 0.0
+        self.commanded_drive_duty = 0.0
+        self.brake_target_nm = 0.0
+        self.applied_drive_duty = 0.0
+        self._stopped_since: float | None = None
+
+    # -- time ---------------------------------------------------------------------------
+    def advance_to(self, t_s: float) -> None:
+        """Integrate the physics to t_s with the outputs in force, checking limits each ms."""
+        while self.time_s < t_s - 1e-12:
+            dt = min(t_s - self.time_s, 0.001)
+            rig = self.rig_config
+            h = rig.low_speed_substep_s if self.physics.road_speed_mps < rig.low_speed_mps else rig.substep_s
+            self.physics.substeps = max(1, math.ceil(dt / h - 1e-9))
+            self.physics.step(dt, self.brake_target_nm, self.applied_drive_duty)
+            self.time_s += dt
+            self._check_limits()
+
+    def _check_limits(self) -> None:
+        road = self.physics.state.road_omega_radps
+        if road > self.overspeed_radps and not self.fault_overspeed:
+            self.fault_overspeed = True
+            self._enter_safe()
+        if self.fault_overspeed and road < STOPPED_SPEED_RADPS:
+            self.fault_overspeed = False  # the trip is latched until the road wheel stops
+        if (self.state in _ACTIVE and self.last_command_s is not None
+                and self.time_s - self.last_command_s > WATCHDOG_TIMEOUT_S):
+            self.fault_watchdog = True
+            self._enter_safe()
+        if self.state is FirmwareState.SPIN_UP and road >= self.spin_up_radps:
+            self.state = FirmwareState.BRAKING
+            self.applied_drive_duty = 0.0
+        if self.state is FirmwareState.BRAKING and road < self.min_speed_radps:
+            self._enter_full_brake()
+        if self.state is FirmwareState.FULL_BRAKE:
+            if road < STOPPED_SPEED_RADPS:
+                self._stopped_since = self.time_s if self._stopped_since is None else self._stopped_since
+                if self.time_s - self._stopped_since >= STOPPED_HOLD_S:
+                    self.state = FirmwareState.STOPPED
+                    self._outputs_off()
+            else:
+                self._stopped_since = None
+
+    # -- commands -----------------------------------------------------------------------
+    def on_command(self, cmd: BrakeCommand) -> None:
+        """A usable BrakeCommand, at the current firmware time."""
+        self.last_command_s = self.time_s
+        req, state = cmd.request, self.state
+        if req is Request.RESET:
+            if state is FirmwareState.SAFE and self.fault_overspeed:
+                pass  # not until the road wheel has stopped
+            elif state in (FirmwareState.SAFE, FirmwareState.STOPPED) or state in _ACTIVE:
+                self.state = FirmwareState.IDLE
+                self.fault_watchdog = False
+                self.bad_frames = 0
+                self._outputs_off()
+        elif req is Request.RELEASE:
+            if state in _ACTIVE:
+                self.state = FirmwareState.IDLE
+                self._outputs_off()
+        elif req is Request.SPIN_UP and state is FirmwareState.IDLE:
+            self.state = FirmwareState.SPIN_UP
+        elif req is Request.FULL_BRAKE and state is FirmwareState.BRAKING:
+            self._enter_full_brake()
+        self.commanded_brake_duty = cmd.brake_duty
+        self.commanded_drive_duty = cmd.drive_duty
+        self._apply_outputs()
+
+    def on_bad_frame(self) -> None:
+        self.bad_frames = min(self.bad_frames + 1, 255)
+        self.bad_frames_since_status = True
+
+    def _apply_outputs(self) -> None:
+        state = self.state
+        if state is FirmwareState.SPIN_UP:
+            self.applied_drive_duty = self.commanded_drive_duty
+            self.brake_target_nm = self.actuator.command(0.0)
+        elif state is FirmwareState.BRAKING:
+            self.applied_drive_duty = 0.0
+            self.brake_target_nm = self.actuator.command(self.commanded_brake_duty)
+        elif state is FirmwareState.FULL_BRAKE:
+            self.applied_drive_duty = 0.0
+            self.brake_target_nm = self.actuator.command(self.duty_clamp)
+        else:
+            self._outputs_off()
+
+    def _enter_full_brake(self) -> None:
+        self.state = FirmwareState.FULL_BRAKE
+        self._stopped_since = None
+        self._apply_outputs()
+
+    def _enter_safe(self) -> None:
+        self.state = FirmwareState.SAFE
+        self._outputs_off()
+
+    def _outputs_off(self) -> None:
+        self.applied_drive_duty = 0.0
+        self.brake_target_nm = self.actuator.command(0.0)
+
+    # -- what the firmware reports -----------------------------------------------------
+    def encoder_counts(self, t_s: float, glitch: int = 0) -> tuple[int, int]:
+        """Low 16 bits of both counters at t_s >= time_s (speed-extrapolated within the step)."""
+        st = self.physics.state
+        dt = max(t_s - self.time_s, 0.0)
+        wrap = 1 << COUNTER_BITS
+        wheel = math.floor((st.wheel_angle_rad + st.wheel_omega_radps * dt) / RAD_PER_COUNT) % wrap
+        road = math.floor((st.road_angle_rad + st.road_omega_radps * dt) / RAD_PER_COUNT) % wrap
+        return (wheel + glitch) & _COUNT16, road & _COUNT16
+
+    def status(self) -> RigStatus:
+        bad = self.bad_frames_since_status
+        self.bad_frames_since_status = False
+        return RigStatus(self.state, int(self.fault_watchdog), int(self.fault_overspeed), int(bad), 0,
+                         self.bad_frames, self.actuator.applied_duty, self.applied_drive_duty,
+                         int(self.time_s * 1000) % 4096)
+
+    def thresholds(self) -> RigThresholds:
+        return RigThresholds(self.spin_up_radps, self.min_speed_radps, self.overspeed_radps, self.duty_clamp)

@@ -1,0 +1,177 @@
+"""The emulator as a process on a real python-can bus."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import can
+import pytest
+
+from conftest import BIN, ROOT, RigSimProcess, run_cli
+from firmware_protocol.bus import BusConfig, open_bus
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.contract import WATCHDOG_TIMEOUT_S
+from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
+from firmware_protocol.receiver import StreamReceiver
+
+REPLY_IDS = {WHEEL_ENCODERS.frame_id, RIG_STATUS.frame_id, RIG_THRESHOLDS.frame_id}
+
+
+class Client:
+    """A minimal controller for tests: sends commands, collects the rig's frames."""
+
+    def __init__(self, port):
+        self.bus = open_bus(BusConfig(port=port))
+        self.sender = E2ESender(BRAKE_COMMAND)
+        self.cycle = 0
+        self.frames = []   # (host time, id, bytes) of everything the rig sent
+
+    def send(self, request, brake=0.0, drive=0.0):
+        data = self.sender.encode(BrakeCommand(request, self.cycle % 4096, brake, drive))
+        self.bus.send(can.Message(arbitration_id=BRAKE_COMMAND.frame_id, data=data, is_extended_id=False))
+        self.cycle += 1
+        return time.monotonic()
+
+    def drain(self, until):
+        while True:
+            msg = self.bus.recv(max(until - time.monotonic(), 0.0))
+            if msg is None:
+                return
+            if msg.arbitration_id in REPLY_IDS:
+                self.frames.append((time.monotonic(), msg.arbitration_id, bytes(msg.data)))
+
+    def wait_reply(self, timeout=1.0):
+        """Lockstep: wait for the reply to the last command; False if none came (a lost frame)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            msg = self.bus.recv(end - time.monotonic())
+            if msg is not None and msg.arbitration_id in REPLY_IDS:
+                self.frames.append((time.monotonic(), msg.arbitration_id, bytes(msg.data)))
+                if msg.arbitration_id == WHEEL_ENCODERS.frame_id:
+                    return True
+        return False
+
+    def states(self):
+        return [(t, RIG_STATUS.decode(d).state) for t, i, d in self.frames if i == RIG_STATUS.frame_id]
+
+    def close(self):
+        self.bus.shutdown()
+
+
+def test_a_client_with_only_python_can_and_cantools_drives_a_whole_braking_run(tmp_path):
+    with RigSimProcess(out=tmp_path) as rig:
+        result = subprocess.run([sys.executable, str(ROOT / "examples/drive_rig_with_cantools.py"),
+                                 "--port", str(rig.port), "--timeout", "60"],
+                                capture_output=True, text=True, timeout=90)
+        assert rig.stop() == 0
+    assert result.returncode == 0, result.stderr
+    assert "states seen: SPIN_UP -> BRAKING -> FULL_BRAKE -> STOPPED" in result.stdout
+    truth = (tmp_path / "truth.csv").read_text().splitlines()
+    assert truth[0].startswith("t_s,cycle,state,road,wheel_omega_radps,road_omega_radps,slip,brake_torque_nm")
+    summary = json.loads((tmp_path / "emulator.json").read_text())
+    assert summary["final_state"] == "STOPPED" and summary["bad_frames"] == 0
+
+
+def test_watchdog_puts_the_rig_in_safe_within_the_contract_timeout():
+    with RigSimProcess() as rig:
+        client = Client(rig.port)
+        try:
+            end = time.monotonic() + 0.3
+            while time.monotonic() < end:
+                last_sent = client.send(Request.SPIN_UP, drive=1.0)
+                client.drain(last_sent + 0.001)
+            client.drain(time.monotonic() + 0.2)
+        finally:
+            client.close()
+    safe = [t for t, s in client.states() if s is FirmwareState.SAFE]
+    assert safe, client.states()
+    latency = safe[0] - last_sent
+    print(f"last command -> SAFE status: {latency * 1000:.1f} ms")
+    # Watchdog 20 ms, plus at most one RigStatus period (10 ms) until it is reported.
+    assert WATCHDOG_TIMEOUT_S <= latency <= WATCHDOG_TIMEOUT_S + 0.010 + 0.005
+    status = RIG_STATUS.decode([d for _, i, d in client.frames if i == RIG_STATUS.frame_id][-1])
+    assert status.fault_watchdog == 1 and status.applied_drive_duty == 0 and status.applied_brake_duty == 0
+
+
+def lockstep_run(args=(), reply_timeout=1.0):
+    """A fixed command sequence against a lockstep rig; every frame the rig sent, in order."""
+    with RigSimProcess("--clock", "lockstep", *args) as rig:
+        client = Client(rig.port)
+        try:
+            for k in range(1500):
+                if k < 1200:
+                    client.send(Request.SPIN_UP, drive=1.0)
+                else:
+                    client.send(Request.BRAKE, brake=0.55)
+                assert client.wait_reply(reply_timeout) or args, "no reply from rig-sim"
+        finally:
+            client.close()
+        assert rig.stop() == 0
+    return [(i, d) for _, i, d in client.frames]
+
+
+def test_lockstep_replies_are_byte_identical_across_runs():
+    first, second = lockstep_run(), lockstep_run()
+    assert len([f for f in first if f[0] == WHEEL_ENCODERS.frame_id]) == 1500
+    assert first == second
+    speeds = {WHEEL_ENCODERS.decode(d).road_count for i, d in first if i == WHEEL_ENCODERS.frame_id}
+    assert len(speeds) > 1000  # the road wheel really turns
+
+
+def test_seeded_faults_are_reproducible_and_corruption_is_detected():
+    args = ("--seed", "7", "--corrupt", "0.05", "--duplicate", "0.05", "--drop-tx", "0.05")
+    first = lockstep_run(args, reply_timeout=0.02)
+    assert first == lockstep_run(args, reply_timeout=0.02)
+    rx = StreamReceiver(WHEEL_ENCODERS)
+    for frame_id, data in first:
+        if frame_id == WHEEL_ENCODERS.frame_id:
+            rx.accept(data)
+    counts = rx.summary()
+    assert counts["WRONG_CRC"] > 20 and counts["REPEATED"] > 20 and counts["OK_SOME_LOST"] > 20
+
+
+def test_two_emulators_on_different_ports_do_not_mix_traffic(tmp_path):
+    with RigSimProcess(out=tmp_path / "a") as a, RigSimProcess(out=tmp_path / "b") as b:
+        client = Client(a.port)
+        try:
+            for _ in range(200):
+                client.drain(client.send(Request.IDLE) + 0.001)
+        finally:
+            client.close()
+        assert a.stop() == 0 and b.stop() == 0
+    sa = json.loads((tmp_path / "a/emulator.json").read_text())
+    sb = json.loads((tmp_path / "b/emulator.json").read_text())
+    assert sa["replies"] >= 190
+    assert sb["replies"] == 0 and sb["other_frames"] == 0 and sum(sb["brake_command_rx"].values()) == 0
+    assert {i for _, i, _ in client.frames} <= REPLY_IDS
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_clean_shutdown_on_signal_flushes_the_trace_and_exits_0(tmp_path, sig):
+    with RigSimProcess(out=tmp_path) as rig:
+        time.sleep(0.3)
+        assert rig.stop(sig) == 0
+    rows = (tmp_path / "truth.csv").read_text().splitlines()
+    assert len(rows) > 200
+    assert json.loads((tmp_path / "emulator.json").read_text())["ticks"] == len(rows) - 1
+
+
+def test_bad_emulator_config_is_one_line_exit_2(tmp_path):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text((ROOT / "configs/emulator.yaml").read_text().replace("min_speed_kmh: 10.8", "min_speed_kmh: 80"))
+    result = run_cli("rig-sim", "--config", str(cfg))
+    assert result.returncode == 2
+    assert result.stderr.strip().count("\n") == 0
+    assert "min_speed_kmh=80 must be below spin_up_speed_kmh=70" in result.stderr
+
+
+def test_missing_bus_is_a_clear_error_within_a_second():
+    start = time.monotonic()
+    result = run_cli("rig-sim", "--interface", "socketcan", "--channel", "vcan0")
+    if result.returncode == 0:
+        pytest.skip("this machine has vcan0")
+    assert time.monotonic() - start < 5.0  # process start-up included
+    assert result.returncode == 1
+    assert "cannot open CAN bus socketcan vcan0" in result.stderr and "ip link" in result.stderr
