@@ -20,7 +20,7 @@ from pathlib import Path
 import can
 
 from firmware_protocol.bus import open_bus
-from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender, FrameError
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S
 from firmware_protocol.e2e import E2EStatus
 from firmware_protocol.frames import WheelEncoders
@@ -143,14 +143,16 @@ class Emulator:
                 if msg.arbitration_id not in _OWN_IDS:
                     self.other_frames += 1
                 continue
-            t = fw.time_s
-            if self.faults.stalled(t) or self.faults.drop_incoming(t):
+            data = bytes(msg.data)
+            # A command's time is set by its CycleCounter; stall and drop windows use it.
+            periods = self._periods_to(data)
+            t_cmd = (self.ticks + periods) * PERIOD_S
+            if self.faults.stalled(t_cmd) or self.faults.drop_incoming(t_cmd):
                 continue
-            cmd = self.rx.accept(bytes(msg.data))
+            cmd = self.rx.accept(data)
             if cmd is None:
                 self._reject()
                 continue
-            periods = 0 if self.last_cycle is None else (cmd.cycle_counter - self.last_cycle) % CYCLE_COUNTER_MODULO
             for _ in range(periods):
                 t_next = (self.ticks + 1) * PERIOD_S
                 fw.advance_to(t_next)
@@ -164,6 +166,16 @@ class Emulator:
             self.last_cycle = cmd.cycle_counter
             if self.duration_s is not None and fw.time_s >= self.duration_s:
                 break
+
+    def _periods_to(self, data: bytes) -> int:
+        """Periods from the last accepted command to this one (0 if it cannot be read)."""
+        if self.last_cycle is None or len(data) != BRAKE_COMMAND.length or not BRAKE_COMMAND.crc_ok(data):
+            return 0
+        try:
+            cycle = BRAKE_COMMAND.decode(data).cycle_counter
+        except FrameError:
+            return 0
+        return (cycle - self.last_cycle) % CYCLE_COUNTER_MODULO
 
     # -- shared -------------------------------------------------------------------------
     def _reject(self) -> None:

@@ -175,3 +175,41 @@ def test_missing_bus_is_a_clear_error_within_a_second():
     assert time.monotonic() - start < 5.0  # process start-up included
     assert result.returncode == 1
     assert "cannot open CAN bus socketcan vcan0" in result.stderr and "ip link" in result.stderr
+
+
+def test_scripted_stall_silences_the_firmware_and_its_watchdog_then_trips():
+    frames = lockstep_run(("--stall", "0.5", "30"), reply_timeout=0.02)
+    replies = [WHEEL_ENCODERS.decode(d) for i, d in frames if i == WHEEL_ENCODERS.frame_id]
+    cycles = [r.cycle_echo for r in replies]
+    assert 499 in cycles and 531 in cycles
+    assert not set(range(501, 530)) & set(cycles)  # 30 ms without replies
+    states = [RIG_STATUS.decode(d).state for i, d in frames if i == RIG_STATUS.frame_id]
+    assert FirmwareState.SAFE in states  # 30 ms without a command > 20 ms watchdog
+
+
+def test_encoder_glitches_offset_the_wheel_count_of_single_samples():
+    clean = [WHEEL_ENCODERS.decode(d) for i, d in lockstep_run() if i == WHEEL_ENCODERS.frame_id]
+    glitched = [WHEEL_ENCODERS.decode(d) for i, d in lockstep_run(("--glitch", "0.02", "--seed", "3"))
+                if i == WHEEL_ENCODERS.frame_id]
+    offsets = [(g.wheel_count - c.wheel_count) % 65536 for c, g in zip(clean, glitched)]
+    hits = [o for o in offsets if o]
+    assert 10 < len(hits) < 80 and set(hits) == {40}
+    assert [c.road_count for c in clean] == [g.road_count for g in glitched]
+
+
+def test_delayed_replies_arrive_late_in_realtime():
+    with RigSimProcess("--delay-fraction", "1.0", "--delay-ms", "3") as rig:
+        client = Client(rig.port)
+        try:
+            sent = {}
+            for _ in range(100):
+                k = client.cycle % 4096
+                sent[k] = client.send(Request.IDLE)
+                client.drain(sent[k] + 0.001)
+            client.drain(time.monotonic() + 0.02)
+        finally:
+            client.close()
+    delays = [t - sent[WHEEL_ENCODERS.decode(d).cycle_echo] for t, i, d in client.frames
+              if i == WHEEL_ENCODERS.frame_id]
+    assert len(delays) >= 95
+    assert min(delays) >= 0.003
