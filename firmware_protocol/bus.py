@@ -3,8 +3,10 @@
 - `udp_multicast` (the default): host-local, hop_limit 0, so no frame leaves the
   machine. It echoes a node's own frames back to it (receivers filter by ID), has no
   back-pressure (about 256 unread frames fill the socket buffer; later ones are dropped
-  silently) and isolates buses by port, not by group address: Linux delivers every group
-  bound on a port to each socket on that port. Two rigs on one host need two ports.
+  silently). python-can binds every bus to the port on all addresses, and Linux then
+  delivers each multicast group on that port to every such socket; open_bus turns that
+  off (IP_MULTICAST_ALL = 0) so buses on one host are separated by group address
+  (channel) as well as by port.
 - `socketcan` on `vcan0` or `can0` where the kernel has SocketCAN.
 - any other python-can interface (a USB adapter) by name, with its channel.
 """
@@ -13,10 +15,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import socket
+
 import can
 
 UDP_DEFAULT_GROUP = "239.74.163.2"
 UDP_DEFAULT_PORT = 43113
+_IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # Linux; not in Python's socket module
 
 
 @dataclass(frozen=True)
@@ -44,6 +49,15 @@ class BusConfig:
         return f"{self.interface} {self.channel}"
 
 
+def _receive_own_group_only(bus: can.BusABC) -> None:
+    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
+    if sock is not None and sock.family == socket.AF_INET:
+        try:
+            sock.setsockopt(socket.IPPROTO_IP, _IP_MULTICAST_ALL, 0)
+        except OSError:
+            pass  # not Linux: buses then need distinct ports to stay apart
+
+
 class BusUnavailable(RuntimeError):
     """The configured bus cannot be opened; the message says what to check."""
 
@@ -51,8 +65,10 @@ class BusUnavailable(RuntimeError):
 def open_bus(config: BusConfig) -> can.BusABC:
     try:
         if config.interface == "udp_multicast":
-            return can.Bus(interface="udp_multicast", channel=config.channel, port=config.port,
-                           hop_limit=0, fd=False, receive_own_messages=False)
+            bus = can.Bus(interface="udp_multicast", channel=config.channel, port=config.port,
+                          hop_limit=0, fd=False, receive_own_messages=False)
+            _receive_own_group_only(bus)
+            return bus
         if config.interface in ("socketcan", "virtual"):
             return can.Bus(interface=config.interface, channel=config.channel)
         return can.Bus(interface=config.interface, channel=config.channel, bitrate=config.bitrate)

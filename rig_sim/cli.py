@@ -67,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "defaults, the same as configs/emulator.yaml)")
     parser.add_argument("--interface", help="python-can interface, overrides the config's bus")
     parser.add_argument("--channel", help="bus channel (udp_multicast: group address; socketcan: vcan0, can0)")
-    parser.add_argument("--port", type=int, help="udp_multicast port (buses on one host differ by port)")
+    parser.add_argument("--port", type=int, help="udp_multicast port (buses on one host differ by channel or port)")
     parser.add_argument("--clock", choices=("realtime", "lockstep"),
                         help="realtime: physics on the host clock; lockstep: one period per command")
     parser.add_argument("--out", metavar="DIR", help="write the truth trace (truth.csv) and "
