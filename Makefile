@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/abs-hil simulate --config configs/paper_sim.yaml --controller nffc+pd
+	$(BIN)/abs-hil run
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -18,14 +18,55 @@ def build_parser() -> argparse.ArgumentParser:
         description="Closed loop at the 1 ms sample time against the rig physics in this "
                     "process. Writes summary.json, trace.csv and the paper's figures (PNG) "
                     "to the run folder.")
-    sim.add_argument("--config", default="configs/paper_sim.yaml",
+    sim.add_argument("--config", default=None,
                      help="SIL config (default configs/paper_sim.yaml; configs/rig_sim.yaml "
-                          "for rig fidelity)")
+                          "for rig fidelity; with --experiment a HIL config, default the built-in one)")
+    sim.add_argument("--experiment", action="store_true",
+                     help="run the rig experiment of 'abs-hil run' in one process instead: the same "
+                          "loop and emulator firmware on python-can's virtual bus, in lockstep")
     sim.add_argument("--controller", choices=("nffc+pd", "pd"), default=None,
                      help="override the config's controller: NFFC with PD, or PD alone")
     sim.add_argument("--out", default=None, metavar="DIR",
                      help="run folder (default: a new timestamped folder under runs/)")
     sim.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+    run = sub.add_parser(
+        "run", help="the HIL run: the paper's rig experiment in a 1 ms loop over CAN",
+        description="Without arguments: starts rig-sim on the host-local bus, spins the road wheel "
+                    "to 70 km/h, brakes with ABS (reference stepped up mid-brake, as in the paper's "
+                    "§3.2), applies full brake below 3 m/s, waits for STOPPED, stops the emulator and "
+                    "prints a summary. Exit codes: 0 STOPPED, 1 fault (safe command sent), 2 bad "
+                    "config or arguments, 3 interrupted by SIGINT/SIGTERM (safe command sent), "
+                    "4 bus or real-time setup unavailable.")
+    run.add_argument("--config", default=None, metavar="YAML",
+                     help="HIL config (default: built-in = configs/hil.yaml; configs/vcan0.yaml for "
+                          "SocketCAN vcan0, configs/rig.yaml for the real rig on can0)")
+    run.add_argument("--clock", choices=("realtime", "lockstep"), default=None,
+                     help="lockstep: the emulator advances one period per command and the loop does "
+                          "not wait, so the run is deterministic")
+    run.add_argument("--controller", choices=("nffc+pd", "pd"), default=None, help="override the controller")
+    run.add_argument("--out", default=None, metavar="DIR", help="run folder (default: new folder under runs/)")
+    run.add_argument("--arm", action="store_true",
+                     help="required by configs that drive a real rig: nothing is sent before it")
+    run.add_argument("--quiet", action="store_true", help="no live status line")
+
+    rep = sub.add_parser("replay", help="re-run a recorded run's controller offline and check its commands",
+                         description="Feeds the sensor frames of DIR/can.log back through the controller "
+                                     "built from DIR/config.yaml and checks that it produces the "
+                                     "recorded BrakeCommands bit for bit. Exit 0 when they all match.")
+    rep.add_argument("run_dir", metavar="DIR")
+
+    bench = sub.add_parser("bench", help="benchmark of the realtime loop against the emulator",
+                           description="A realtime run of repeated experiments against rig-sim; prints "
+                                       "wake lateness, round trip, compute time and missed cycles.")
+    bench.add_argument("--duration", type=float, default=60.0, metavar="S", help="length (default 60 s)")
+    bench.add_argument("--fifo", type=int, default=50, metavar="PRIO",
+                       help="SCHED_FIFO priority for the loop (0: normal scheduling; default 50)")
+    bench.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
+    bench.add_argument("--emulator-cpu", type=int, default=None, help="pin the emulator to this CPU")
+    bench.add_argument("--emulator-fifo", type=int, default=0, metavar="PRIO",
+                       help="SCHED_FIFO priority for the emulator (default 0: normal scheduling)")
+    bench.add_argument("--out", default=None, metavar="DIR", help="run folder (default: new folder under runs/)")
     return parser
 
 
@@ -33,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "simulate":
         return _simulator()(args)
-    raise AssertionError(args.command)
+    from . import commands  # the HIL stack only for the commands that use it
+    return {"run": commands.run, "replay": commands.replay, "bench": commands.bench}[args.command](args)
 
 
 def _simulator():

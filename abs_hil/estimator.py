@@ -13,7 +13,7 @@ from typing import Literal
 
 import numpy as np
 
-from firmware_protocol.encoder import COUNTS_PER_REV, RAD_PER_COUNT, count_delta
+from firmware_protocol.encoder import COUNTER_BITS, COUNTS_PER_REV, RAD_PER_COUNT, count_delta
 from firmware_protocol.yamlconfig import check_range
 
 # The maker's calibrated rolling perimeters (RIG.md); at equal angular speed they read
@@ -67,19 +67,21 @@ def tracker_gains(period_s: float, jerk_noise: float) -> tuple[float, float, flo
 class WheelSpeedTracker:
     """Angle, speed [rad/s] and acceleration of one shaft from its wrapping counter."""
 
-    def __init__(self, period_s: float, gains: tuple[float, float, float]):
+    def __init__(self, period_s: float, gains: tuple[float, float, float], counter_bits: int = COUNTER_BITS):
         self.period_s = period_s
         self.k_angle, self.k_speed, self.k_accel = gains
+        self.counter_bits = counter_bits
         self.reset()
 
-    def update(self, count: int) -> float:
-        t = self.period_s
+    def update(self, count: int, dt_s: float | None = None) -> float:
+        """Take a counter reading dt_s after the previous one (default: one period)."""
         if self._last_count is None:
             self._last_count = count
             return self.omega_radps
-        self._measured += count_delta(count, self._last_count) * RAD_PER_COUNT
+        self._measured += count_delta(count, self._last_count, self.counter_bits) * RAD_PER_COUNT
         self._last_count = count
-        # Predict, then correct with the measured (unwrapped) angle.
+        # Predict over the true sample interval, then correct with the measured angle.
+        t = self.period_s if dt_s is None else dt_s
         angle = self.angle_rad + t * self.omega_radps + 0.5 * t * t * self.accel_radps2
         omega = self.omega_radps + t * self.accel_radps2
         residual = self._measured - angle
@@ -87,6 +89,10 @@ class WheelSpeedTracker:
         self.omega_radps = omega + self.k_speed * residual
         self.accel_radps2 += self.k_accel * residual
         return self.omega_radps
+
+    def speed_after(self, dt_s: float) -> float:
+        """The speed dt_s after the last sample, extrapolated (for a cycle without one)."""
+        return self.omega_radps + dt_s * self.accel_radps2
 
     def reset(self, omega_radps: float = 0.0) -> None:
         """Forget the counter history; start from a known speed (e.g. both wheels at rest)."""
@@ -100,11 +106,11 @@ class WheelSpeedTracker:
 class SlipEstimator:
     """Road speed, wheel speed and slip from the two encoder counters."""
 
-    def __init__(self, config: EstimatorConfig, period_s: float):
+    def __init__(self, config: EstimatorConfig, period_s: float, counter_bits: int = COUNTER_BITS):
         self.config = config
         gains = tracker_gains(period_s, config.jerk_noise)
-        self.wheel = WheelSpeedTracker(period_s, gains)
-        self.road = WheelSpeedTracker(period_s, gains)
+        self.wheel = WheelSpeedTracker(period_s, gains, counter_bits)
+        self.road = WheelSpeedTracker(period_s, gains, counter_bits)
         self._m_per_rad_wheel, self._m_per_rad_road = config.metres_per_radian()
         self.wheel_speed_mps = 0.0
         self.road_speed_mps = 0.0
@@ -114,10 +120,19 @@ class SlipEstimator:
         self.wheel.reset(wheel_omega_radps)
         self.road.reset(road_omega_radps)
 
-    def update(self, wheel_count: int, road_count: int) -> float:
-        """Take one sample of both counters; return the slip estimate."""
-        self.wheel_speed_mps = self.wheel.update(wheel_count) * self._m_per_rad_wheel
-        self.road_speed_mps = self.road.update(road_count) * self._m_per_rad_road
+    def update(self, wheel_count: int, road_count: int, dt_s: float | None = None) -> float:
+        """Take one sample of both counters, dt_s after the previous; return the slip estimate."""
+        self.wheel.update(wheel_count, dt_s)
+        self.road.update(road_count, dt_s)
+        return self._refresh(self.wheel.omega_radps, self.road.omega_radps)
+
+    def coast(self, dt_s: float) -> float:
+        """No sample this cycle: speeds extrapolated dt_s past the last sample."""
+        return self._refresh(self.wheel.speed_after(dt_s), self.road.speed_after(dt_s))
+
+    def _refresh(self, wheel_omega_radps: float, road_omega_radps: float) -> float:
+        self.wheel_speed_mps = wheel_omega_radps * self._m_per_rad_wheel
+        self.road_speed_mps = road_omega_radps * self._m_per_rad_road
         self.slip = slip_from_speeds(self.road_speed_mps, self.wheel_speed_mps,
                                      self.config.min_road_speed_mps)
         return self.slip

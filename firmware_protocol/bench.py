@@ -39,7 +39,7 @@ def main() -> None:
     sender = E2ESender(BRAKE_COMMAND)
     command = BrakeCommand(Request.BRAKE, 1234, 0.5432, 0.0)
     reply_sender = E2ESender(WHEEL_ENCODERS)
-    replies = itertools.cycle([reply_sender.encode(WheelEncoders(1234, 40000, 51234, 120))
+    replies = itertools.cycle([reply_sender.encode(WheelEncoders(1234, 14000, 9234, 3120))
                                for _ in range(COUNTER_MODULO)])
     reply = next(replies)
     receiver = StreamReceiver(WHEEL_ENCODERS)

@@ -15,12 +15,13 @@ from typing import NamedTuple
 import cantools
 
 from .e2e import COUNTER_MODULO, CRC8_TABLE, crc8_prefix
-from .frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds, WheelEncoders
+from .frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds, RigTiming, WheelEncoders
 
 DBC_PATH = Path(__file__).with_name("abs_rig.dbc")
 _UNIT_SUFFIX = {"us": "_us", "ms": "_ms", "rad/s": "_radps"}
 _ENUMS = {("BrakeCommand", "Request"): Request, ("RigStatus", "State"): FirmwareState}
-FRAME_TYPES: dict[str, type] = {t.__name__: t for t in (BrakeCommand, WheelEncoders, RigStatus, RigThresholds)}
+FRAME_TYPES: dict[str, type] = {t.__name__: t for t in (BrakeCommand, WheelEncoders, RigStatus, RigTiming,
+                                                          RigThresholds)}
 
 
 class FrameError(ValueError):
@@ -55,6 +56,7 @@ class FrameCodec:
         if set(by_field) != set(frame_type._fields):
             raise ValueError(f"{message.name}: DBC signals {sorted(by_field)} differ from "
                              f"{frame_type.__name__} fields {sorted(frame_type._fields)}")
+        self.signal_bits = {f: sig.length for f, sig in by_field.items()}
         self.source = _generate(message.name, self.length, frame_type, by_field)
         namespace = {"T": CRC8_TABLE, "START": crc8_prefix(self.data_id), "FrameError": FrameError,
                      "make": frame_type._make, "out_of_range": out_of_range,
@@ -140,6 +142,7 @@ BRAKE_COMMAND = CODECS["BrakeCommand"]
 WHEEL_ENCODERS = CODECS["WheelEncoders"]
 RIG_STATUS = CODECS["RigStatus"]
 RIG_THRESHOLDS = CODECS["RigThresholds"]
+RIG_TIMING = CODECS["RigTiming"]
 BY_ID = {c.frame_id: c for c in CODECS.values()}
 
 

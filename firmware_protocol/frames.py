@@ -38,9 +38,9 @@ class BrakeCommand(NamedTuple):
 class WheelEncoders(NamedTuple):
     """Rig -> controller, the reply to BrakeCommand(k)."""
     cycle_echo: int             # the command's cycle_counter
-    wheel_count: int            # low 16 bits of the upper wheel's counter
-    road_count: int             # low 16 bits of the road wheel's counter
-    reply_delay_us: int         # firmware: command received -> reply queued
+    wheel_count: int            # low 14 bits of the upper wheel's counter
+    road_count: int             # low 14 bits of the road wheel's counter
+    sample_time_us: int         # firmware clock at sampling, mod 4096 us
     counter: int = 0
     crc: int = 0
 
@@ -56,6 +56,15 @@ class RigStatus(NamedTuple):
     applied_brake_duty: float
     applied_drive_duty: float
     firmware_time_ms: int
+    counter: int = 0
+    crc: int = 0
+
+
+class RigTiming(NamedTuple):
+    """Rig -> controller, every 10 ms: the firmware's own reply timing."""
+    reply_delay_last_us: int
+    reply_delay_max_us: int
+    replies: int
     counter: int = 0
     crc: int = 0
 

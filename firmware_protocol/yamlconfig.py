@@ -53,8 +53,12 @@ def check_range(name: str, value: float, low: float | None = None, high: float |
         raise ValueError(f"{name}={value:g} is out of range, allowed {bracket}{lo}, {hi}]")
 
 
-def build(cls: type, data: Any, source: str, where: str = "") -> Any:
-    """Instantiate dataclass `cls` from a mapping, checking keys, types and ranges."""
+def build(cls: type, data: Any, source: str, where: str = "", base: Any = None) -> Any:
+    """Instantiate dataclass `cls` from a mapping, checking keys, types and ranges.
+
+    Keys left out keep their defaults; with `base` (an instance) they keep base's values,
+    so a config may override one key of a section whose defaults are not the class's.
+    """
     label = where or "top level"
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: {label}: expected a mapping, got {_kind(data)}")
@@ -68,20 +72,23 @@ def build(cls: type, data: Any, source: str, where: str = "") -> Any:
     for name, field in fields.items():
         key = _join(where, name)
         if name in data:
-            kwargs[name] = _convert(hints[name], data[name], source, key)
-        elif field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
+            inner_base = getattr(base, name) if base is not None else (
+                field.default if dataclasses.is_dataclass(field.default) else None)
+            kwargs[name] = _convert(hints[name], data[name], source, key, inner_base)
+        elif (base is None and field.default is dataclasses.MISSING
+              and field.default_factory is dataclasses.MISSING):
             raise ConfigError(f"{source}: {key}: required key is missing")
     try:
-        return cls(**kwargs)
+        return dataclasses.replace(base, **kwargs) if base is not None else cls(**kwargs)
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"{source}: {label}: {exc}") from None
 
 
-def _convert(hint: Any, value: Any, source: str, key: str) -> Any:
+def _convert(hint: Any, value: Any, source: str, key: str, base: Any = None) -> Any:
     origin = typing.get_origin(hint)
     args = typing.get_args(hint)
     if dataclasses.is_dataclass(hint):
-        return build(hint, value, source, key)
+        return build(hint, value, source, key, base)
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None

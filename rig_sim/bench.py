@@ -2,8 +2,8 @@
 
 Starts `rig-sim` as a child process on a bus of its own, drives it through repeated
 spin-up / brake / stop runs with commands on an absolute 1 ms schedule, and prints the
-firmware's reply latency (its own ReplyDelay timestamp: command received -> reply
-queued), the client's round trip, the emulator's clock drift against the host clock
+firmware's reply latency (RigTiming: command received -> reply queued, by the
+firmware's clock; the last reply of every 10 ms window, and the window's maximum), the client's round trip, the emulator's clock drift against the host clock
 (from RigStatus.FirmwareTime) and its CPU use.
 """
 
@@ -22,7 +22,7 @@ from pathlib import Path
 import can
 
 from firmware_protocol.bus import BusConfig, open_bus
-from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_TIMING, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 
 SPIN = 0.00015  # sleep until this long before a deadline, then spin
@@ -41,6 +41,7 @@ def run(duration_s: float, port: int) -> dict:
     bus = open_bus(BusConfig(port=port))
     sender = E2ESender(BRAKE_COMMAND)
     reply_delays, round_trips, fw_clock = [], [], []
+    reply_delay_max = 0
     state = FirmwareState.IDLE
     clock = time.monotonic
     t0 = clock() + 0.01
@@ -65,8 +66,11 @@ def run(duration_s: float, port: int) -> dict:
                     reply = WHEEL_ENCODERS.decode(bytes(msg.data))
                     if reply.cycle_echo == k % 4096:
                         round_trips.append(clock() - sent)
-                        reply_delays.append(reply.reply_delay_us)
                         break
+                elif msg.arbitration_id == RIG_TIMING.frame_id:
+                    timing = RIG_TIMING.decode(bytes(msg.data))
+                    reply_delays.append(timing.reply_delay_last_us)
+                    reply_delay_max = max(reply_delay_max, timing.reply_delay_max_us)
                 elif msg.arbitration_id == RIG_STATUS.frame_id:
                     status = RIG_STATUS.decode(bytes(msg.data))
                     state = status.state
@@ -83,7 +87,7 @@ def run(duration_s: float, port: int) -> dict:
     return {
         "commands": k, "replies": len(round_trips),
         "reply_delay_us": {"p50": percentile(reply_delays, 0.5), "p99": percentile(reply_delays, 0.99),
-                           "max": reply_delays[-1]},
+                           "max": reply_delay_max},
         "round_trip_us": {"p50": 1e6 * percentile(round_trips, 0.5), "p99": 1e6 * percentile(round_trips, 0.99)},
         "drift_ms": drift_ms, "emulator_cpu_share": emulator["cpu_s"] / emulator["wall_s"],
         "late_ticks": emulator["late_ticks"], "ticks": emulator["ticks"],
@@ -114,7 +118,7 @@ def main(duration_s: float) -> int:
     print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     print(f"realtime emulator, {duration_s:g} s, {r['commands']} commands, {r['replies']} replies in time")
     d, rt = r["reply_delay_us"], r["round_trip_us"]
-    print(f"firmware reply latency (ReplyDelay): p50 {d['p50']} us, p99 {d['p99']} us, max {d['max']} us")
+    print(f"firmware reply latency (RigTiming): p50 {d['p50']} us, p99 {d['p99']} us, max {d['max']} us")
     print(f"client round trip: p50 {rt['p50']:.0f} us, p99 {rt['p99']:.0f} us")
     print(f"emulator clock drift vs host over the run: {r['drift_ms']:+.1f} ms "
           f"(status frames carry whole ms); late ticks {r['late_ticks']} of {r['ticks']}")

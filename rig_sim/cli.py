@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from firmware_protocol.bus import BusUnavailable
+from firmware_protocol.realtime import RealtimeConfig, apply
 from firmware_protocol.yamlconfig import ConfigError
 
 from .config import EmulatorConfig, load
@@ -74,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "emulator.json here on exit")
     parser.add_argument("--duration", type=_positive, metavar="S",
                         help="stop by itself after S seconds of firmware time")
+    parser.add_argument("--fifo", type=int, default=0, metavar="PRIO",
+                        help="run under SCHED_FIFO at this priority (best effort; reported)")
+    parser.add_argument("--cpu", type=int, default=None, help="pin the emulator to this CPU (best effort)")
     faults = parser.add_argument_group("fault injection (seeded, reproducible)")
     faults.add_argument("--seed", type=int, help="random seed of the fault decisions")
     faults.add_argument("--drop-rx", type=_fraction, metavar="F", help="fraction of BrakeCommands lost")
@@ -182,6 +186,13 @@ def _run_emulator(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"rig-sim: {exc}", file=sys.stderr)
         return 2
+    try:
+        rt = RealtimeConfig(sched_fifo_priority=args.fifo, cpu=args.cpu, freeze_gc=False, timer_slack_ns=None)
+    except ValueError as exc:
+        print(f"rig-sim: {exc}", file=sys.stderr)
+        return 2
+    for line in apply(rt):
+        print(f"rig-sim realtime: {line}", file=sys.stderr)
     try:
         return Emulator(cfg, Path(args.out) if args.out else None, args.duration).run()
     except BusUnavailable as exc:

@@ -9,21 +9,25 @@ lockstep: the physics advances exactly one period per cycle of BrakeCommand rece
 from __future__ import annotations
 
 import csv
+import gc
 import heapq
 import json
 import os
 import resource
 import signal
+import threading
 import time
 from pathlib import Path
 
 import can
+import numpy as np
 
 from firmware_protocol.bus import open_bus
-from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender, FrameError
+from firmware_protocol.codec import (BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS, E2ESender,
+                                     FrameError)
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S
 from firmware_protocol.e2e import E2EStatus
-from firmware_protocol.frames import WheelEncoders
+from firmware_protocol.frames import FirmwareState, RigTiming, WheelEncoders
 from firmware_protocol.receiver import StreamReceiver
 
 from .config import EmulatorConfig
@@ -50,7 +54,10 @@ class Emulator:
         self.reply_tx = E2ESender(WHEEL_ENCODERS)
         self.status_tx = E2ESender(RIG_STATUS)
         self.thresholds_tx = E2ESender(RIG_THRESHOLDS)
-        self.truth: list[tuple] = []
+        self.timing_tx = E2ESender(RIG_TIMING)
+        self.truth = _TruthTrace()
+        self.reply_delay_last_us = 0
+        self.reply_delay_max_us = 0
         self.last_cycle: int | None = None
         self.ticks = 0
         self.late_ticks = 0
@@ -65,12 +72,17 @@ class Emulator:
         self._stop = True
 
     def run(self) -> int:
-        previous = {s: signal.signal(s, self.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        in_main = threading.current_thread() is threading.main_thread()
+        previous = {s: signal.signal(s, self.request_stop) for s in (signal.SIGINT, signal.SIGTERM)} if in_main else {}
         bus = open_bus(self.config.bus)
         self.bus = bus
         cpu0 = resource.getrusage(resource.RUSAGE_SELF)
         wall0 = time.monotonic()
         try:
+            if in_main:
+                gc.collect()
+                gc.freeze()
+                gc.disable()  # no collector pauses while answering commands
             self.log(f"rig-sim ready: {self.config.bus.describe()}, clock {self.config.clock}, "
                      f"params {self.config.rig.params}", flush=True)
             if self.config.clock == "realtime":
@@ -78,6 +90,7 @@ class Emulator:
             else:
                 self._run_lockstep()
         finally:
+            gc.enable()
             bus.shutdown()
             for s, handler in previous.items():
                 signal.signal(s, handler)
@@ -123,10 +136,10 @@ class Emulator:
             self._reject()
             return
         wheel, road = self.fw.encoder_counts(now, self.faults.glitch(now))
-        delay_us = min(round((time.monotonic() - t0 - now) * 1e6 / 4) * 4, 1020)
+        sample_us = int(now * 1e6) % 4096
         self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
-            WheelEncoders(cmd.cycle_counter, wheel, road, delay_us)), now)
-        self.replies += 1
+            WheelEncoders(cmd.cycle_counter, wheel, road, sample_us)), now)
+        self._note_reply(min(round((time.monotonic() - t0 - now) * 1e6), 65535))
         self.fw.advance_to(now)
         self.fw.on_command(cmd)
         self.last_cycle = cmd.cycle_counter
@@ -158,10 +171,12 @@ class Emulator:
                 fw.advance_to(t_next)
                 self._tick(t_next)
             wheel, road = fw.encoder_counts(fw.time_s, self.faults.glitch(fw.time_s))
-            # No wall-clock time in lockstep: ReplyDelay is 0, so replies repeat byte for byte.
+            # No wall clock in lockstep: sample times are the periods', reply delays 0, so
+            # replies repeat byte for byte.
+            sample_us = round(self.ticks * PERIOD_S * 1e6) % 4096
             self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
-                WheelEncoders(cmd.cycle_counter, wheel, road, 0)), fw.time_s, immediate=True)
-            self.replies += 1
+                WheelEncoders(cmd.cycle_counter, wheel, road, sample_us)), fw.time_s, immediate=True)
+            self._note_reply(0)
             fw.on_command(cmd)
             self.last_cycle = cmd.cycle_counter
             if self.duration_s is not None and fw.time_s >= self.duration_s:
@@ -178,6 +193,11 @@ class Emulator:
         return (cycle - self.last_cycle) % CYCLE_COUNTER_MODULO
 
     # -- shared -------------------------------------------------------------------------
+    def _note_reply(self, delay_us: int) -> None:
+        self.replies += 1
+        self.reply_delay_last_us = delay_us
+        self.reply_delay_max_us = max(self.reply_delay_max_us, delay_us)
+
     def _reject(self) -> None:
         if self.rx.status in _BAD or self.rx.wrong_length or self.rx.undefined_value:
             self.fw.on_bad_frame()
@@ -187,15 +207,18 @@ class Emulator:
         self.ticks += 1
         fw = self.fw
         st = fw.physics.state
-        self.truth.append((round(t, 6), -1 if self.last_cycle is None else self.last_cycle, fw.state.name,
-                           self.config.rig.road, st.wheel_omega_radps, st.road_omega_radps,
-                           fw.physics.slip, st.brake_torque_nm, fw.actuator.applied_duty,
-                           fw.applied_drive_duty, fw.physics.road_speed_mps, fw.physics.road_distance_m))
+        self.truth.append((t, -1 if self.last_cycle is None else self.last_cycle, fw.state,
+                           st.wheel_omega_radps, st.road_omega_radps, fw.physics.slip, st.brake_torque_nm,
+                           fw.actuator.applied_duty, fw.applied_drive_duty, fw.physics.road_speed_mps,
+                           fw.physics.road_distance_m))
         if self.faults.stalled(t):
             return
         immediate = self.config.clock == "lockstep"
         if self.ticks % STATUS_EVERY == 0:
             self._send(RIG_STATUS.frame_id, self.status_tx.encode(fw.status()), t, immediate)
+            self._send(RIG_TIMING.frame_id, self.timing_tx.encode(RigTiming(
+                self.reply_delay_last_us, self.reply_delay_max_us, self.replies % 65536)), t, immediate)
+            self.reply_delay_max_us = 0
         if self.ticks % THRESHOLDS_EVERY == 0:
             self._send(RIG_THRESHOLDS.frame_id, self.thresholds_tx.encode(fw.thresholds()), t, immediate)
 
@@ -222,13 +245,7 @@ class Emulator:
         if self.out_dir is None:
             return
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        tmp = self.out_dir / "truth.csv.part"
-        with open(tmp, "w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(TRUTH_COLUMNS)
-            for row in self.truth:
-                writer.writerow([v if isinstance(v, (str, int)) else f"{v:.9g}" for v in row])
-        os.replace(tmp, self.out_dir / "truth.csv")
+        self.truth.write_csv(self.out_dir / "truth.csv", self.config.rig.road)
         summary = {
             "clock": self.config.clock, "params": self.config.rig.params, "ticks": self.ticks,
             "late_ticks": self.late_ticks, "replies": self.replies, "final_state": self.fw.state.name,
@@ -241,4 +258,35 @@ class Emulator:
         os.replace(tmp, self.out_dir / "emulator.json")
 
 
-_OWN_IDS = frozenset((WHEEL_ENCODERS.frame_id, RIG_STATUS.frame_id, RIG_THRESHOLDS.frame_id))
+_OWN_IDS = frozenset((WHEEL_ENCODERS.frame_id, RIG_STATUS.frame_id, RIG_TIMING.frame_id, RIG_THRESHOLDS.frame_id))
+
+
+class _TruthTrace:
+    """Per-tick truth rows in numpy blocks: no per-row objects for the collector to scan."""
+
+    BLOCK = 60_000
+
+    def __init__(self):
+        self._blocks = [np.empty((self.BLOCK, len(TRUTH_COLUMNS) - 1))]
+        self._n = 0
+
+    def append(self, row: tuple) -> None:
+        i = self._n % self.BLOCK
+        if i == 0 and self._n:
+            self._blocks.append(np.empty((self.BLOCK, len(TRUTH_COLUMNS) - 1)))
+        self._blocks[-1][i] = row
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def write_csv(self, path: Path, road: str) -> None:
+        tmp = path.with_name(path.name + ".part")
+        with open(tmp, "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(TRUTH_COLUMNS)
+            for n in range(self._n):
+                r = self._blocks[n // self.BLOCK][n % self.BLOCK]
+                writer.writerow([f"{r[0]:.6f}", int(r[1]), FirmwareState(int(r[2])).name, road,
+                                 *(f"{v:.9g}" for v in r[3:])])
+        os.replace(tmp, path)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+from firmware_protocol.codec import WHEEL_ENCODERS
 from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS, WATCHDOG_TIMEOUT_S
 from firmware_protocol.encoder import COUNTER_BITS, RAD_PER_COUNT
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds
@@ -18,7 +19,7 @@ from .params import param_set
 from .physics import RigPhysics
 
 _ACTIVE = (FirmwareState.SPIN_UP, FirmwareState.BRAKING, FirmwareState.FULL_BRAKE)
-_COUNT16 = 0xFFFF
+_COUNT_MASK = (1 << WHEEL_ENCODERS.signal_bits["wheel_count"]) - 1  # WheelEncoders carries the low bits
 
 
 class RigFirmware:
@@ -140,13 +141,13 @@ class RigFirmware:
 
     # -- what the firmware reports -----------------------------------------------------
     def encoder_counts(self, t_s: float, glitch: int = 0) -> tuple[int, int]:
-        """Low 16 bits of both counters at t_s >= time_s (speed-extrapolated within the step)."""
+        """Low bits of both counters at t_s >= time_s (speed-extrapolated within the step)."""
         st = self.physics.state
         dt = max(t_s - self.time_s, 0.0)
         wrap = 1 << COUNTER_BITS
         wheel = math.floor((st.wheel_angle_rad + st.wheel_omega_radps * dt) / RAD_PER_COUNT) % wrap
         road = math.floor((st.road_angle_rad + st.road_omega_radps * dt) / RAD_PER_COUNT) % wrap
-        return (wheel + glitch) & _COUNT16, road & _COUNT16
+        return (wheel + glitch) & _COUNT_MASK, road & _COUNT_MASK
 
     def status(self) -> RigStatus:
         bad = self.bad_frames_since_status

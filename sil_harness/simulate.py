@@ -180,8 +180,10 @@ def write_run(out_dir: Path, summary: dict, trace: Trace, figures: bool = True) 
 
 def run_from_args(args: argparse.Namespace) -> int:
     """The `abs-hil simulate` command (found by abs_hil through an entry point)."""
+    if args.experiment:
+        return _experiment_from_args(args)
     try:
-        cfg = load(args.config)
+        cfg = load(args.config or "configs/paper_sim.yaml")
     except ConfigError as exc:
         print(f"abs-hil simulate: {exc}", file=sys.stderr)
         return 2
@@ -193,3 +195,24 @@ def run_from_args(args: argparse.Namespace) -> int:
     print(format_summary(summary))
     print(f"run folder: {out}")
     return 0
+
+
+def _experiment_from_args(args: argparse.Namespace) -> int:
+    from abs_hil.commands import format_hil_summary
+    from abs_hil.config import HilConfig, load as load_hil
+    from rig_sim.config import EmulatorConfig, load as load_emulator
+
+    from .experiment import run_experiment
+    try:
+        cfg = load_hil(args.config) if args.config else HilConfig()
+        emu = load_emulator(cfg.emulator.config) if cfg.emulator.config else EmulatorConfig()
+    except ConfigError as exc:
+        print(f"abs-hil simulate: {exc}", file=sys.stderr)
+        return 2
+    if args.controller:
+        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, mode=args.controller))
+    out = Path(args.out) if args.out else default_run_dir("experiment")
+    code = run_experiment(cfg, emu, out)
+    print(format_hil_summary(json.loads((out / "summary.json").read_text())))
+    print(f"run folder: {out}")
+    return code

@@ -67,7 +67,7 @@ def test_a_client_with_only_python_can_and_cantools_drives_a_whole_braking_run(t
                                 capture_output=True, text=True, timeout=90)
         assert rig.stop() == 0
     assert result.returncode == 0, result.stderr
-    assert "states seen: SPIN_UP -> BRAKING -> FULL_BRAKE -> STOPPED" in result.stdout
+    assert "SPIN_UP -> BRAKING -> FULL_BRAKE -> STOPPED" in result.stdout
     truth = (tmp_path / "truth.csv").read_text().splitlines()
     assert truth[0].startswith("t_s,cycle,state,road,wheel_omega_radps,road_omega_radps,slip,brake_torque_nm")
     summary = json.loads((tmp_path / "emulator.json").read_text())
@@ -82,14 +82,14 @@ def test_watchdog_puts_the_rig_in_safe_within_the_contract_timeout():
             while time.monotonic() < end:
                 last_sent = client.send(Request.SPIN_UP, drive=1.0)
                 client.drain(last_sent + 0.001)
-            client.drain(time.monotonic() + 0.2)
+            client.drain(time.monotonic() + 0.3)
         finally:
             client.close()
     safe = [t for t, s in client.states() if s is FirmwareState.SAFE]
     assert safe, client.states()
     latency = safe[0] - last_sent
     print(f"last command -> SAFE status: {latency * 1000:.1f} ms")
-    # Watchdog 20 ms, plus at most one RigStatus period (10 ms) until it is reported.
+    # The watchdog timeout, plus at most one RigStatus period (10 ms) until it is reported.
     assert WATCHDOG_TIMEOUT_S <= latency <= WATCHDOG_TIMEOUT_S + 0.010 + 0.005
     status = RIG_STATUS.decode([d for _, i, d in client.frames if i == RIG_STATUS.frame_id][-1])
     assert status.fault_watchdog == 1 and status.applied_drive_duty == 0 and status.applied_brake_duty == 0
@@ -192,13 +192,13 @@ def test_missing_bus_is_a_clear_error_within_a_second():
 
 
 def test_scripted_stall_silences_the_firmware_and_its_watchdog_then_trips():
-    frames = lockstep_run(("--stall", "0.5", "30"), reply_timeout=0.02)
+    frames = lockstep_run(("--stall", "0.5", "60"), reply_timeout=0.02)
     replies = [WHEEL_ENCODERS.decode(d) for i, d in frames if i == WHEEL_ENCODERS.frame_id]
     cycles = [r.cycle_echo for r in replies]
-    assert 499 in cycles and 531 in cycles
-    assert not set(range(501, 530)) & set(cycles)  # 30 ms without replies
+    assert 499 in cycles and 561 in cycles
+    assert not set(range(501, 560)) & set(cycles)  # 60 ms without replies
     states = [RIG_STATUS.decode(d).state for i, d in frames if i == RIG_STATUS.frame_id]
-    assert FirmwareState.SAFE in states  # 30 ms without a command > 20 ms watchdog
+    assert FirmwareState.SAFE in states  # 60 ms without a command > 50 ms watchdog
 
 
 def test_encoder_glitches_offset_the_wheel_count_of_single_samples():

@@ -36,14 +36,14 @@ def pack_frames(tmp_path_factory, root):
 def random_frames(rng, n):
     """(line for the C driver, Python frame) pairs over the signals' ranges."""
     for _ in range(n):
-        k = rng.randrange(4)
+        k = rng.randrange(5)
         counter = rng.randrange(15)
         if k == 0:
             v = (rng.randrange(6), rng.randrange(4096), rng.random(), rng.random())
             yield f"BrakeCommand {counter} {v[0]} {v[1]} {v[2]!r} {v[3]!r}", \
                 CODECS["BrakeCommand"].frame_type(Request(v[0]), *v[1:], counter=counter)
         elif k == 1:
-            v = (rng.randrange(4096), rng.randrange(65536), rng.randrange(65536), 4 * rng.randrange(256))
+            v = (rng.randrange(4096), rng.randrange(16384), rng.randrange(16384), rng.randrange(4096))
             yield f"WheelEncoders {counter} {' '.join(map(str, v))}", \
                 CODECS["WheelEncoders"].frame_type(*v, counter=counter)
         elif k == 2:
@@ -51,6 +51,9 @@ def random_frames(rng, n):
                  rng.random(), rng.random(), rng.randrange(4096))
             yield f"RigStatus {counter} {' '.join(repr(x) for x in v)}", \
                 CODECS["RigStatus"].frame_type(FirmwareState(v[0]), *v[1:], counter=counter)
+        elif k == 3:
+            v = tuple(rng.randrange(65536) for _ in range(3))
+            yield f"RigTiming {counter} {' '.join(map(str, v))}", CODECS["RigTiming"].frame_type(*v, counter=counter)
         else:
             v = tuple(rng.uniform(0, 409.5) for _ in range(3)) + (rng.random(),)
             yield f"RigThresholds {counter} {' '.join(repr(x) for x in v)}", \

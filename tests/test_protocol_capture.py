@@ -11,7 +11,8 @@ import pytest
 
 from firmware_protocol.bus import BusConfig, BusUnavailable, open_bus
 from firmware_protocol.codec import CODECS, DBC_PATH, E2ESender, field_name
-from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds, WheelEncoders
+from firmware_protocol.frames import (BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds, RigTiming,
+                                      WheelEncoders)
 
 TEST_PORT = 43200 + os.getpid() % 500  # a bus of this test's own
 
@@ -21,10 +22,11 @@ def sample_frames():
     frames = []
     for k in range(20):
         frames.append(BrakeCommand(Request.BRAKE, k, k / 20, 0.0))
-        frames.append(WheelEncoders(k, (k * 977) % 65536, (k * 1013) % 65536, 4 * k))
+        frames.append(WheelEncoders(k, (k * 977) % 16384, (k * 1013) % 16384, (k * 997) % 4096))
         if k % 5 == 0:
             frames.append(RigStatus(FirmwareState.BRAKING, 0, 0, k % 2, 0, k, k / 20, 0.0, 10 * k))
             frames.append(RigThresholds(196.4, 30.3, 245.4, 0.7))
+            frames.append(RigTiming(20 + k, 300 + k, k))
     return [(CODECS[type(f).__name__].frame_id, senders[type(f).__name__].encode(f)) for f in frames]
 
 

@@ -300,10 +300,12 @@ int abs_rig_wheel_encoders_pack(
     dst_p[1] |= pack_left_shift_u16(src_p->cycle_echo, 4u, 0xf0u);
     dst_p[2] |= pack_right_shift_u16(src_p->cycle_echo, 4u, 0xffu);
     dst_p[3] |= pack_left_shift_u16(src_p->wheel_count, 0u, 0xffu);
-    dst_p[4] |= pack_right_shift_u16(src_p->wheel_count, 8u, 0xffu);
-    dst_p[5] |= pack_left_shift_u16(src_p->road_count, 0u, 0xffu);
-    dst_p[6] |= pack_right_shift_u16(src_p->road_count, 8u, 0xffu);
-    dst_p[7] |= pack_left_shift_u8(src_p->reply_delay, 0u, 0xffu);
+    dst_p[4] |= pack_right_shift_u16(src_p->wheel_count, 8u, 0x3fu);
+    dst_p[4] |= pack_left_shift_u16(src_p->road_count, 6u, 0xc0u);
+    dst_p[5] |= pack_right_shift_u16(src_p->road_count, 2u, 0xffu);
+    dst_p[6] |= pack_right_shift_u16(src_p->road_count, 10u, 0x0fu);
+    dst_p[6] |= pack_left_shift_u16(src_p->sample_time, 4u, 0xf0u);
+    dst_p[7] |= pack_right_shift_u16(src_p->sample_time, 4u, 0xffu);
 
     return (8);
 }
@@ -322,10 +324,12 @@ int abs_rig_wheel_encoders_unpack(
     dst_p->cycle_echo = unpack_right_shift_u16(src_p[1], 4u, 0xf0u);
     dst_p->cycle_echo |= unpack_left_shift_u16(src_p[2], 4u, 0xffu);
     dst_p->wheel_count = unpack_right_shift_u16(src_p[3], 0u, 0xffu);
-    dst_p->wheel_count |= unpack_left_shift_u16(src_p[4], 8u, 0xffu);
-    dst_p->road_count = unpack_right_shift_u16(src_p[5], 0u, 0xffu);
-    dst_p->road_count |= unpack_left_shift_u16(src_p[6], 8u, 0xffu);
-    dst_p->reply_delay = unpack_right_shift_u8(src_p[7], 0u, 0xffu);
+    dst_p->wheel_count |= unpack_left_shift_u16(src_p[4], 8u, 0x3fu);
+    dst_p->road_count = unpack_right_shift_u16(src_p[4], 6u, 0xc0u);
+    dst_p->road_count |= unpack_left_shift_u16(src_p[5], 2u, 0xffu);
+    dst_p->road_count |= unpack_left_shift_u16(src_p[6], 10u, 0x0fu);
+    dst_p->sample_time = unpack_right_shift_u16(src_p[6], 4u, 0xf0u);
+    dst_p->sample_time |= unpack_left_shift_u16(src_p[7], 4u, 0xffu);
 
     return (0);
 }
@@ -413,14 +417,12 @@ double abs_rig_wheel_encoders_wheel_count_decode(uint16_t value)
 
 bool abs_rig_wheel_encoders_wheel_count_is_in_range(uint16_t value)
 {
-    (void)value;
-
-    return (true);
+    return (value <= 16383u);
 }
 
 bool abs_rig_wheel_encoders_wheel_count_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 65535.0));
+    return ((value >= 0.0) && (value <= 16383.0));
 }
 
 uint16_t abs_rig_wheel_encoders_road_count_encode(double value)
@@ -435,36 +437,32 @@ double abs_rig_wheel_encoders_road_count_decode(uint16_t value)
 
 bool abs_rig_wheel_encoders_road_count_is_in_range(uint16_t value)
 {
-    (void)value;
-
-    return (true);
+    return (value <= 16383u);
 }
 
 bool abs_rig_wheel_encoders_road_count_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 65535.0));
+    return ((value >= 0.0) && (value <= 16383.0));
 }
 
-uint8_t abs_rig_wheel_encoders_reply_delay_encode(double value)
+uint16_t abs_rig_wheel_encoders_sample_time_encode(double value)
 {
-    return (uint8_t)(cantools_unsigned_from_double(round(value / 4.0)));
+    return (uint16_t)(cantools_unsigned_from_double(round(value)));
 }
 
-double abs_rig_wheel_encoders_reply_delay_decode(uint8_t value)
+double abs_rig_wheel_encoders_sample_time_decode(uint16_t value)
 {
-    return ((double)value * 4.0);
+    return ((double)value);
 }
 
-bool abs_rig_wheel_encoders_reply_delay_is_in_range(uint8_t value)
+bool abs_rig_wheel_encoders_sample_time_is_in_range(uint16_t value)
 {
-    (void)value;
-
-    return (true);
+    return (value <= 4095u);
 }
 
-bool abs_rig_wheel_encoders_reply_delay_is_in_phys_range(double value)
+bool abs_rig_wheel_encoders_sample_time_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 1020.0));
+    return ((value >= 0.0) && (value <= 4095.0));
 }
 
 int abs_rig_rig_status_pack(
@@ -756,6 +754,167 @@ bool abs_rig_rig_status_firmware_time_is_in_range(uint16_t value)
 bool abs_rig_rig_status_firmware_time_is_in_phys_range(double value)
 {
     return ((value >= 0.0) && (value <= 4095.0));
+}
+
+int abs_rig_rig_timing_pack(
+    uint8_t *dst_p,
+    const struct abs_rig_rig_timing_t *src_p,
+    size_t size)
+{
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 8);
+
+    dst_p[0] |= pack_left_shift_u8(src_p->crc, 0u, 0xffu);
+    dst_p[1] |= pack_left_shift_u8(src_p->counter, 0u, 0x0fu);
+    dst_p[2] |= pack_left_shift_u16(src_p->reply_delay_last, 0u, 0xffu);
+    dst_p[3] |= pack_right_shift_u16(src_p->reply_delay_last, 8u, 0xffu);
+    dst_p[4] |= pack_left_shift_u16(src_p->reply_delay_max, 0u, 0xffu);
+    dst_p[5] |= pack_right_shift_u16(src_p->reply_delay_max, 8u, 0xffu);
+    dst_p[6] |= pack_left_shift_u16(src_p->replies, 0u, 0xffu);
+    dst_p[7] |= pack_right_shift_u16(src_p->replies, 8u, 0xffu);
+
+    return (8);
+}
+
+int abs_rig_rig_timing_unpack(
+    struct abs_rig_rig_timing_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    dst_p->crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
+    dst_p->counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
+    dst_p->reply_delay_last = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
+    dst_p->reply_delay_last |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
+    dst_p->reply_delay_max = unpack_right_shift_u16(src_p[4], 0u, 0xffu);
+    dst_p->reply_delay_max |= unpack_left_shift_u16(src_p[5], 8u, 0xffu);
+    dst_p->replies = unpack_right_shift_u16(src_p[6], 0u, 0xffu);
+    dst_p->replies |= unpack_left_shift_u16(src_p[7], 8u, 0xffu);
+
+    return (0);
+}
+
+int abs_rig_rig_timing_init(struct abs_rig_rig_timing_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct abs_rig_rig_timing_t));
+
+    return 0;
+}
+
+uint8_t abs_rig_rig_timing_crc_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double abs_rig_rig_timing_crc_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool abs_rig_rig_timing_crc_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool abs_rig_rig_timing_crc_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint8_t abs_rig_rig_timing_counter_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double abs_rig_rig_timing_counter_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool abs_rig_rig_timing_counter_is_in_range(uint8_t value)
+{
+    return (value <= 14u);
+}
+
+bool abs_rig_rig_timing_counter_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 14.0));
+}
+
+uint16_t abs_rig_rig_timing_reply_delay_last_encode(double value)
+{
+    return (uint16_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double abs_rig_rig_timing_reply_delay_last_decode(uint16_t value)
+{
+    return ((double)value);
+}
+
+bool abs_rig_rig_timing_reply_delay_last_is_in_range(uint16_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool abs_rig_rig_timing_reply_delay_last_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 65535.0));
+}
+
+uint16_t abs_rig_rig_timing_reply_delay_max_encode(double value)
+{
+    return (uint16_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double abs_rig_rig_timing_reply_delay_max_decode(uint16_t value)
+{
+    return ((double)value);
+}
+
+bool abs_rig_rig_timing_reply_delay_max_is_in_range(uint16_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool abs_rig_rig_timing_reply_delay_max_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 65535.0));
+}
+
+uint16_t abs_rig_rig_timing_replies_encode(double value)
+{
+    return (uint16_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double abs_rig_rig_timing_replies_decode(uint16_t value)
+{
+    return ((double)value);
+}
+
+bool abs_rig_rig_timing_replies_is_in_range(uint16_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool abs_rig_rig_timing_replies_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 65535.0));
 }
 
 int abs_rig_rig_thresholds_pack(

@@ -48,24 +48,28 @@ extern "C" {
 #define ABS_RIG_BRAKE_COMMAND_FRAME_ID (0x100u)
 #define ABS_RIG_WHEEL_ENCODERS_FRAME_ID (0x101u)
 #define ABS_RIG_RIG_STATUS_FRAME_ID (0x110u)
+#define ABS_RIG_RIG_TIMING_FRAME_ID (0x112u)
 #define ABS_RIG_RIG_THRESHOLDS_FRAME_ID (0x111u)
 
 /* Frame lengths in bytes. */
 #define ABS_RIG_BRAKE_COMMAND_LENGTH (8u)
 #define ABS_RIG_WHEEL_ENCODERS_LENGTH (8u)
 #define ABS_RIG_RIG_STATUS_LENGTH (8u)
+#define ABS_RIG_RIG_TIMING_LENGTH (8u)
 #define ABS_RIG_RIG_THRESHOLDS_LENGTH (8u)
 
 /* Extended or standard frame types. */
 #define ABS_RIG_BRAKE_COMMAND_IS_EXTENDED (0)
 #define ABS_RIG_WHEEL_ENCODERS_IS_EXTENDED (0)
 #define ABS_RIG_RIG_STATUS_IS_EXTENDED (0)
+#define ABS_RIG_RIG_TIMING_IS_EXTENDED (0)
 #define ABS_RIG_RIG_THRESHOLDS_IS_EXTENDED (0)
 
 /* Frame cycle times in milliseconds. */
 #define ABS_RIG_BRAKE_COMMAND_CYCLE_TIME_MS (1u)
 #define ABS_RIG_WHEEL_ENCODERS_CYCLE_TIME_MS (1u)
 #define ABS_RIG_RIG_STATUS_CYCLE_TIME_MS (10u)
+#define ABS_RIG_RIG_TIMING_CYCLE_TIME_MS (10u)
 #define ABS_RIG_RIG_THRESHOLDS_CYCLE_TIME_MS (100u)
 
 /* Signal choices. */
@@ -87,6 +91,7 @@ extern "C" {
 #define ABS_RIG_BRAKE_COMMAND_NAME "BrakeCommand"
 #define ABS_RIG_WHEEL_ENCODERS_NAME "WheelEncoders"
 #define ABS_RIG_RIG_STATUS_NAME "RigStatus"
+#define ABS_RIG_RIG_TIMING_NAME "RigTiming"
 #define ABS_RIG_RIG_THRESHOLDS_NAME "RigThresholds"
 
 /* Signal Names. */
@@ -101,7 +106,7 @@ extern "C" {
 #define ABS_RIG_WHEEL_ENCODERS_CYCLE_ECHO_NAME "CycleEcho"
 #define ABS_RIG_WHEEL_ENCODERS_WHEEL_COUNT_NAME "WheelCount"
 #define ABS_RIG_WHEEL_ENCODERS_ROAD_COUNT_NAME "RoadCount"
-#define ABS_RIG_WHEEL_ENCODERS_REPLY_DELAY_NAME "ReplyDelay"
+#define ABS_RIG_WHEEL_ENCODERS_SAMPLE_TIME_NAME "SampleTime"
 #define ABS_RIG_RIG_STATUS_CRC_NAME "CRC"
 #define ABS_RIG_RIG_STATUS_COUNTER_NAME "Counter"
 #define ABS_RIG_RIG_STATUS_STATE_NAME "State"
@@ -113,6 +118,11 @@ extern "C" {
 #define ABS_RIG_RIG_STATUS_APPLIED_BRAKE_DUTY_NAME "AppliedBrakeDuty"
 #define ABS_RIG_RIG_STATUS_APPLIED_DRIVE_DUTY_NAME "AppliedDriveDuty"
 #define ABS_RIG_RIG_STATUS_FIRMWARE_TIME_NAME "FirmwareTime"
+#define ABS_RIG_RIG_TIMING_CRC_NAME "CRC"
+#define ABS_RIG_RIG_TIMING_COUNTER_NAME "Counter"
+#define ABS_RIG_RIG_TIMING_REPLY_DELAY_LAST_NAME "ReplyDelayLast"
+#define ABS_RIG_RIG_TIMING_REPLY_DELAY_MAX_NAME "ReplyDelayMax"
+#define ABS_RIG_RIG_TIMING_REPLIES_NAME "Replies"
 #define ABS_RIG_RIG_THRESHOLDS_CRC_NAME "CRC"
 #define ABS_RIG_RIG_THRESHOLDS_COUNTER_NAME "Counter"
 #define ABS_RIG_RIG_THRESHOLDS_SPIN_UP_SPEED_NAME "SpinUpSpeed"
@@ -215,31 +225,31 @@ struct abs_rig_wheel_encoders_t {
     uint16_t cycle_echo;
 
     /**
-     * Upper (braked) wheel encoder, low 16 bits of the 32-bit counter, 4096 counts/rev, wraps.
+     * Upper (braked) wheel encoder, low 14 bits of the 32-bit counter, 4096 counts/rev, wraps.
      *
-     * Range: 0..65535 (0..65535 counts)
+     * Range: 0..16383 (0..16383 counts)
      * Scale: 1
      * Offset: 0
      */
     uint16_t wheel_count;
 
     /**
-     * Lower (road) wheel encoder, low 16 bits of the 32-bit counter, 4096 counts/rev, wraps.
+     * Lower (road) wheel encoder, low 14 bits of the 32-bit counter, 4096 counts/rev, wraps.
      *
-     * Range: 0..65535 (0..65535 counts)
+     * Range: 0..16383 (0..16383 counts)
      * Scale: 1
      * Offset: 0
      */
     uint16_t road_count;
 
     /**
-     * Firmware time from BrakeCommand received to this frame queued, saturating.
+     * Firmware clock when the encoders were sampled, microseconds modulo 4096.
      *
-     * Range: 0..255 (0..1020 us)
-     * Scale: 4
+     * Range: 0..4095 (0..4095 us)
+     * Scale: 1
      * Offset: 0
      */
-    uint8_t reply_delay;
+    uint16_t sample_time;
 };
 
 /**
@@ -340,6 +350,56 @@ struct abs_rig_rig_status_t {
      * Offset: 0
      */
     uint16_t firmware_time;
+};
+
+/**
+ * Signals in message RigTiming.
+ *
+ * The firmware's own timing of its replies; every 10 ms.
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct abs_rig_rig_timing_t {
+    /**
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t crc;
+
+    /**
+     * Range: 0..14 (0..14 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t counter;
+
+    /**
+     * Firmware time from the last BrakeCommand received to its WheelEncoders queued.
+     *
+     * Range: 0..65535 (0..65535 us)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint16_t reply_delay_last;
+
+    /**
+     * Largest such time since the previous RigTiming.
+     *
+     * Range: 0..65535 (0..65535 us)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint16_t reply_delay_max;
+
+    /**
+     * WheelEncoders frames sent since RESET, wrapping.
+     *
+     * Range: 0..65535 (0..65535 frames)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint16_t replies;
 };
 
 /**
@@ -922,7 +982,7 @@ bool abs_rig_wheel_encoders_road_count_is_in_phys_range(double value);
  *
  * @return Encoded signal.
  */
-uint8_t abs_rig_wheel_encoders_reply_delay_encode(double value);
+uint16_t abs_rig_wheel_encoders_sample_time_encode(double value);
 
 /**
  * Decode given signal by applying scaling and offset.
@@ -931,7 +991,7 @@ uint8_t abs_rig_wheel_encoders_reply_delay_encode(double value);
  *
  * @return Decoded signal.
  */
-double abs_rig_wheel_encoders_reply_delay_decode(uint8_t value);
+double abs_rig_wheel_encoders_sample_time_decode(uint16_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -940,7 +1000,7 @@ double abs_rig_wheel_encoders_reply_delay_decode(uint8_t value);
  *
  * @return true if in range, false otherwise.
  */
-bool abs_rig_wheel_encoders_reply_delay_is_in_range(uint8_t value);
+bool abs_rig_wheel_encoders_sample_time_is_in_range(uint16_t value);
 
 /**
  * Check that given physical value is in allowed range before encoding.
@@ -953,7 +1013,7 @@ bool abs_rig_wheel_encoders_reply_delay_is_in_range(uint8_t value);
  *
  * @return true if in range, false otherwise.
  */
-bool abs_rig_wheel_encoders_reply_delay_is_in_phys_range(double value);
+bool abs_rig_wheel_encoders_sample_time_is_in_phys_range(double value);
 
 /**
  * Pack message RigStatus.
@@ -1431,6 +1491,243 @@ bool abs_rig_rig_status_firmware_time_is_in_range(uint16_t value);
  * @return true if in range, false otherwise.
  */
 bool abs_rig_rig_status_firmware_time_is_in_phys_range(double value);
+
+/**
+ * Pack message RigTiming.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int abs_rig_rig_timing_pack(
+    uint8_t *dst_p,
+    const struct abs_rig_rig_timing_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message RigTiming.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int abs_rig_rig_timing_unpack(
+    struct abs_rig_rig_timing_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from RigTiming.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int abs_rig_rig_timing_init(struct abs_rig_rig_timing_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t abs_rig_rig_timing_crc_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double abs_rig_rig_timing_crc_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_crc_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_crc_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t abs_rig_rig_timing_counter_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double abs_rig_rig_timing_counter_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_counter_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint16_t abs_rig_rig_timing_reply_delay_last_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double abs_rig_rig_timing_reply_delay_last_decode(uint16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_reply_delay_last_is_in_range(uint16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_reply_delay_last_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint16_t abs_rig_rig_timing_reply_delay_max_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double abs_rig_rig_timing_reply_delay_max_decode(uint16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_reply_delay_max_is_in_range(uint16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_reply_delay_max_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint16_t abs_rig_rig_timing_replies_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double abs_rig_rig_timing_replies_decode(uint16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_replies_is_in_range(uint16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_replies_is_in_phys_range(double value);
 
 /**
  * Pack message RigThresholds.

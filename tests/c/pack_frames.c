@@ -44,15 +44,14 @@ int main(void)
             abs_rig_e2e_protect(ABS_RIG_BRAKE_COMMAND_E2E_DATA_ID, frame, sizeof frame);
         } else if (strcmp(name, "WheelEncoders") == 0) {
             struct abs_rig_wheel_encoders_t m;
-            unsigned echo, wheel, road;
-            double delay;
+            unsigned echo, wheel, road, sample;
             abs_rig_wheel_encoders_init(&m);
-            if (sscanf(rest, "%u %u %u %lf", &echo, &wheel, &road, &delay) != 4) return 2;
+            if (sscanf(rest, "%u %u %u %u", &echo, &wheel, &road, &sample) != 4) return 2;
             m.counter = (uint8_t)counter;
             m.cycle_echo = (uint16_t)echo;
             m.wheel_count = (uint16_t)wheel;
             m.road_count = (uint16_t)road;
-            m.reply_delay = abs_rig_wheel_encoders_reply_delay_encode(delay);
+            m.sample_time = (uint16_t)sample;
             abs_rig_wheel_encoders_pack(frame, &m, sizeof frame);
             abs_rig_e2e_protect(ABS_RIG_WHEEL_ENCODERS_E2E_DATA_ID, frame, sizeof frame);
         } else if (strcmp(name, "RigStatus") == 0) {
@@ -74,6 +73,17 @@ int main(void)
             m.firmware_time = (uint16_t)time_ms;
             abs_rig_rig_status_pack(frame, &m, sizeof frame);
             abs_rig_e2e_protect(ABS_RIG_RIG_STATUS_E2E_DATA_ID, frame, sizeof frame);
+        } else if (strcmp(name, "RigTiming") == 0) {
+            struct abs_rig_rig_timing_t m;
+            unsigned last, max, replies;
+            abs_rig_rig_timing_init(&m);
+            if (sscanf(rest, "%u %u %u", &last, &max, &replies) != 3) return 2;
+            m.counter = (uint8_t)counter;
+            m.reply_delay_last = (uint16_t)last;
+            m.reply_delay_max = (uint16_t)max;
+            m.replies = (uint16_t)replies;
+            abs_rig_rig_timing_pack(frame, &m, sizeof frame);
+            abs_rig_e2e_protect(ABS_RIG_RIG_TIMING_E2E_DATA_ID, frame, sizeof frame);
         } else if (strcmp(name, "RigThresholds") == 0) {
             struct abs_rig_rig_thresholds_t m;
             double spin, min, over, clamp;

@@ -1,0 +1,103 @@
+"""The `abs-hil run`, `replay` and `bench` commands: arguments in, exit code out."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from firmware_protocol.bus import BusUnavailable
+from firmware_protocol.yamlconfig import ConfigError
+
+from . import hil
+from .config import HilConfig, load
+from firmware_protocol.realtime import RealtimeSetupError
+from .runs import default_run_dir
+
+EXIT_USAGE, EXIT_UNAVAILABLE = 2, 4
+
+
+def _config(args: argparse.Namespace) -> HilConfig:
+    cfg = load(args.config) if args.config else HilConfig()
+    if getattr(args, "clock", None):
+        cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, clock=args.clock))
+    if getattr(args, "controller", None):
+        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, mode=args.controller))
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        cfg = _config(args)
+    except ConfigError as exc:
+        print(f"abs-hil run: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if cfg.safety.require_arm and not args.arm:
+        print(f"abs-hil run: {args.config or 'this config'} drives a real rig; nothing was sent. "
+              "Check the rig, then run again with --arm", file=sys.stderr)
+        return EXIT_USAGE
+    if args.quiet:
+        cfg = dataclasses.replace(cfg, status_line=False)
+    return _run(cfg, Path(args.out) if args.out else default_run_dir("run"))
+
+
+def _run(cfg: HilConfig, out: Path) -> int:
+    try:
+        code = hil.run(cfg, out)
+    except (BusUnavailable, RealtimeSetupError) as exc:
+        print(f"abs-hil run: {exc}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
+    summary = json.loads((out / "summary.json").read_text())
+    print(format_hil_summary(summary))
+    print(f"run folder: {out}")
+    if code:
+        print(f"abs-hil run: {summary['result']}", file=sys.stderr)
+    return code
+
+
+def format_hil_summary(s: dict) -> str:
+    lines = [f"result: {s['result']}",
+             f"controller {s['controller']}  clock {s['clock']}  cycles {s['cycles']}  "
+             f"missed {s['missed_cycles']}  late {s['late_cycles']}  bad frames {s['frames']['bad_frames']}"]
+    for seg in s.get("segments", []):
+        share = "-" if seg["pd_share"] is None else f"{seg['pd_share']:.3f}"
+        lines.append(f"  {seg['road']:17s} slip_ref {seg['slip_ref']:.3f}  rms error {seg['slip_rms_error']:.4f}"
+                     f" ({s.get('slip_measured_against', '')})  PD share {share}")
+    if s.get("stop_distance_m") is not None:
+        lines.append(f"stop: {s['stop_distance_m']:.2f} m in {s['stop_time_s']:.2f} s ({s.get('stop_measured_by')})")
+    timing = s.get("timing_us")
+    if timing:
+        for name, p in timing.items():
+            if p and p["n"]:
+                lines.append(f"  {name:14s} p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  p99.9 {p['p99.9']:8.1f}"
+                             f"  max {p['max']:8.1f} us")
+    return "\n".join(lines)
+
+
+def replay(args: argparse.Namespace) -> int:
+    from .replay import replay_run
+    try:
+        report = replay_run(Path(args.run_dir))
+    except (OSError, ConfigError, ValueError) as exc:
+        print(f"abs-hil replay: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(report.text)
+    return 0 if report.ok else 1
+
+
+def bench(args: argparse.Namespace) -> int:
+    """A realtime run of repeated experiments for `duration`; its summary is the benchmark."""
+    base = HilConfig()
+    cfg = dataclasses.replace(
+        base, status_line=False,
+        experiment=dataclasses.replace(base.experiment, repeat=True, max_duration_s=args.duration),
+        realtime=dataclasses.replace(base.realtime, sched_fifo_priority=args.fifo, cpu=args.cpu, mlockall=args.fifo > 0),
+        # The emulator stays at normal priority by default: with both processes under
+        # SCHED_FIFO on 2 cores, packet delivery (ksoftirqd) starves and round trips grow.
+        emulator=dataclasses.replace(base.emulator, fifo_priority=args.emulator_fifo, cpu=args.emulator_cpu))
+    out = Path(args.out) if args.out else default_run_dir("bench")
+    code = _run(cfg, out)
+    # A bench ends at its duration by design: the 'did not reach STOPPED' fault is the expected end.
+    return 0 if code in (0, 1) and (out / "summary.json").exists() else code

@@ -1,0 +1,106 @@
+"""The HIL run's config file (configs/hil.yaml, vcan0.yaml, rig.yaml); defaults = `abs-hil run`."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from firmware_protocol.bus import BusConfig
+from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, PERIOD_S, STATUS_TIMEOUT_S
+from firmware_protocol.yamlconfig import build, check_range, load_yaml
+
+from .brake_map import BrakeMap
+from .controller import ControllerConfig, NFFCConfig
+from .estimator import EstimatorConfig
+from .learning import LearningRates
+from firmware_protocol.realtime import RealtimeConfig
+
+KMH = 1 / 3.6
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """The paper's rig experiment (§3.2): spin up, ABS with a reference step, full brake, stop."""
+    spin_up_speed_kmh: float = 70.0
+    min_speed_kmh: float = 10.8           # 3 m/s; below it the ABS law is not applied
+    overspeed_kmh: float = 85.0           # the controller's own trip (the rig's: 2344 rpm = 87 km/h)
+    drive_duty: float = 1.0
+    slip_ref: float = 0.10                # reference at brake start ("wet asphalt") ...
+    slip_ref_stepped: float = 0.1875      # ... stepped up to the rig curve's peak ("dry")
+    step_after_s: float = 0.6             # after this long in ABS
+    max_duration_s: float = 60.0          # a run that has not stopped by then is a fault
+    repeat: bool = False                  # start over after STOPPED (benchmarks)
+
+    def __post_init__(self):
+        check_range("min_speed_kmh", self.min_speed_kmh, 0.0, low_open=True)
+        if self.min_speed_kmh >= self.spin_up_speed_kmh:
+            raise ValueError(f"min_speed_kmh={self.min_speed_kmh:g} must be below "
+                             f"spin_up_speed_kmh={self.spin_up_speed_kmh:g}")
+        if self.overspeed_kmh <= self.spin_up_speed_kmh:
+            raise ValueError(f"overspeed_kmh={self.overspeed_kmh:g} must be above "
+                             f"spin_up_speed_kmh={self.spin_up_speed_kmh:g}")
+        check_range("drive_duty", self.drive_duty, 0.0, 1.0)
+        check_range("slip_ref", self.slip_ref, 0.0, 1.0, low_open=True)
+        check_range("slip_ref_stepped", self.slip_ref_stepped, 0.0, 1.0, low_open=True)
+        check_range("step_after_s", self.step_after_s, 0.0)
+        check_range("max_duration_s", self.max_duration_s, 0.0, 86400.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class EmulatorLaunch:
+    start: bool = True                    # start rig-sim as a child process (not for the real rig)
+    config: str | None = None             # its config file (default: rig-sim's built-in defaults)
+    clock: Literal["realtime", "lockstep"] = "realtime"
+    fifo_priority: int = 0                # SCHED_FIFO for the emulator (best effort); 0: normal
+    cpu: int | None = None                # pin the emulator to this CPU
+
+    def __post_init__(self):
+        check_range("fifo_priority", self.fifo_priority, 0, 99)
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    require_arm: bool = False             # the real rig: nothing is sent without --arm
+    max_missed_replies: int = CONTROLLER_MAX_MISSED_REPLIES
+    max_overruns: int = 25                # cycles in a row that overran before the run is stopped
+    status_timeout_s: float = STATUS_TIMEOUT_S
+
+    def __post_init__(self):
+        check_range("max_missed_replies", self.max_missed_replies, 1, 1000)
+        check_range("max_overruns", self.max_overruns, 1, 1000)
+        check_range("status_timeout_s", self.status_timeout_s, 0.011, 10.0)
+
+
+# The emulator's default rig is the maker's model: its brake dead zone is b's zero.
+_MAKER_BRAKE = BrakeMap(dead_zone_duty=6.21 / 15.24)
+# Rig fidelity gains of the SIL (configs/rig_sim.yaml): the actuator lag needs the damping.
+_HIL_CONTROLLER = ControllerConfig(kd_nms=1.0, brake=_MAKER_BRAKE,
+                                   nffc=NFFCConfig(learning=LearningRates(weight_rate=20.0)))
+
+
+@dataclass(frozen=True)
+class HilConfig:
+    bus: BusConfig = field(default_factory=BusConfig)
+    emulator: EmulatorLaunch = field(default_factory=EmulatorLaunch)
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+    controller: ControllerConfig = _HIL_CONTROLLER
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    status_line: bool = True
+
+    def __post_init__(self):
+        r2 = self.estimator.road_radius_m
+        # The controller enforces the rig's limits too: its overspeed below the hardware trip.
+        if self.experiment.overspeed_kmh * KMH / r2 > 2344 * 2 * math.pi / 60 + 1e-9:
+            raise ValueError(f"experiment.overspeed_kmh={self.experiment.overspeed_kmh:g} is above "
+                             f"the rig's 2344 rpm trip ({2344 * 2 * math.pi / 60 * r2 / KMH:.1f} km/h)")
+
+    @property
+    def period_s(self) -> float:
+        return PERIOD_S
+
+
+def load(path: str) -> HilConfig:
+    return build(HilConfig, load_yaml(path), str(path))

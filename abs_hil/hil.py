@@ -1,0 +1,222 @@
+"""`abs-hil run`: the deterministic 1 ms HIL loop against the rig or its emulator.
+
+Each cycle k: wait for t_k, send BrakeCommand(k), read frames until WheelEncoders(k)
+or the reply deadline, compute the next command (ControlCycle), hand the cycle's
+record to the telemetry rings. The loop does no other I/O.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import can
+import yaml
+
+from firmware_protocol.bus import BusUnavailable, open_bus
+from firmware_protocol.codec import BRAKE_COMMAND, E2ESender
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO, REPLY_DEADLINE_S
+from firmware_protocol.frames import FirmwareState, Request
+
+from .config import HilConfig
+from .cycle import ControlCycle
+from firmware_protocol.realtime import apply
+
+from .realtime import CycleClock
+from .summary import hil_summary
+from .supervisor import Phase
+from .telemetry import Telemetry
+
+TRACE_COLUMNS = (
+    "k", "t_s", "phase", "fw_state", "request", "reply", "wheel_count", "road_count", "road_speed_mps",
+    "wheel_speed_mps", "slip_est", "slip_ref", "e", "e_dot", "tau_c", "tau_n", "tau", "brake_duty",
+    "drive_duty", "lateness_us", "rtt_us", "compute_us", "late_cycles", "missed_cycles", "bad_frames",
+    "late_frame",   # the cycle's last frame was read after the reply deadline and not used
+    *(f"mf_c{i}" for i in range(1, 7)), *(f"mf_sigma{i}" for i in range(1, 7)),
+    *(f"f{i}{j}" for i in range(1, 4) for j in range(1, 4)),
+)
+ENUMS = {"phase": {p.value: p.name for p in Phase},
+         "fw_state": {-1: "NONE", **{s.value: s.name for s in FirmwareState}},
+         "request": {r.value: r.name for r in Request}}
+LATE_US = 100.0            # a wake-up this late counts as a late cycle
+SAFE_COMMAND_CYCLES = 5    # the safe command is repeated so a lost frame cannot hide it
+LOCKSTEP_REPLY_TIMEOUT_S = 0.5
+EXIT_STOPPED, EXIT_FAULT, EXIT_INTERRUPTED = 0, 1, 3
+
+
+def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None) -> int:
+    """One HIL run in `run_dir`; returns the process exit code (README: exit codes).
+
+    `emulator`: something with stop() -> exit code that runs the rig side (the SIL harness
+    passes an in-process one); by default rig-sim is started when the config says so.
+    """
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+    lockstep = cfg.emulator.clock == "lockstep"
+    if emulator is None and cfg.emulator.start:
+        emulator = EmulatorProcess(cfg, run_dir)
+    try:
+        bus = open_bus(cfg.bus)
+    except BusUnavailable:
+        if emulator is not None:
+            emulator.stop()
+        raise
+    telemetry = Telemetry(run_dir, TRACE_COLUMNS, ENUMS, cfg.status_line,
+                          cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0")
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    cycle = ControlCycle(cfg)
+    try:
+        for line in apply(cfg.realtime):
+            log(f"realtime: {line}")
+        log(f"abs-hil: {cfg.bus.describe()}, clock {cfg.emulator.clock}, controller {cfg.controller.mode}, "
+            f"run folder {run_dir}", flush=True)
+        gc.disable()
+        loop_stats = _loop(cfg, bus, cycle, telemetry, lockstep, stop)
+    finally:
+        gc.enable()
+        for s, h in previous.items():
+            signal.signal(s, h)
+        bus.shutdown()
+        emulator_rc = emulator.stop() if emulator is not None else None
+        telemetry_stats = telemetry.close()
+    sup = cycle.supervisor
+    if stop["signal"] is not None:
+        result, code = f"{sup.fault}; safe command sent", EXIT_INTERRUPTED
+    elif sup.fault is not None:
+        result, code = f"FAULT: {sup.fault}; safe command sent", EXIT_FAULT
+    else:
+        result, code = "STOPPED", EXIT_STOPPED
+    summary = hil_summary(cfg, run_dir, cycle, loop_stats, telemetry_stats, result, emulator_rc)
+    tmp = run_dir / "summary.json.part"
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    os.replace(tmp, run_dir / "summary.json")
+    return code
+
+
+def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telemetry,
+          lockstep: bool, stop: dict) -> dict:
+    clock = CycleClock(cfg.period_s, cfg.realtime.spin_s)
+    sender = E2ESender(BRAKE_COMMAND)
+    cmd_id = BRAKE_COMMAND.frame_id
+    now = time.monotonic
+    recv, send = bus.recv, bus.send
+    frame, row = telemetry.frame, telemetry.row
+    max_k = round(cfg.experiment.max_duration_s / cfg.period_s)
+    late = 0
+    spin = cfg.realtime.spin_s
+    safe_left = SAFE_COMMAND_CYCLES
+    while True:
+        k = clock.k
+        lateness = 0.0 if lockstep else clock.wait()
+        if lateness * 1e6 > LATE_US:
+            late += 1
+        command = cycle.command
+        data = sender.encode(command._replace(cycle_counter=k % CYCLE_COUNTER_MODULO))
+        t_sent = now()
+        send(can.Message(arbitration_id=cmd_id, data=data, is_extended_id=False))
+        frame(t_sent, cmd_id, data, False)
+        cycle.begin(k)
+        deadline = t_sent + LOCKSTEP_REPLY_TIMEOUT_S if lockstep else clock.deadline(k) + REPLY_DEADLINE_S
+        t_reply = None
+        late_frame = False
+        while True:
+            # Block until spin_s before the deadline, then poll: a blocking recv overshoots
+            # its timeout by 50-200 us here, which would eat the compute budget.
+            remaining = deadline - now()
+            if remaining <= 0.0:
+                break
+            msg = recv(remaining - spin if remaining > spin else 0.0)
+            if msg is None:
+                continue
+            fid = msg.arbitration_id
+            if fid == cmd_id:
+                continue  # our own frame, echoed by udp_multicast
+            payload = bytes(msg.data)
+            t_rx = now()
+            frame(t_rx, fid, payload, True)
+            if t_rx > deadline:
+                cycle.on_late_frame()  # read after the deadline (the loop was held up): not used
+                late_frame = True
+                continue
+            if cycle.on_frame(fid, payload):
+                t_reply = t_rx
+                break
+        t_compute = now()
+        cycle.compute()
+        compute_us = (now() - t_compute) * 1e6
+        if stop["signal"] is not None and cycle.supervisor.phase is not Phase.FAULT:
+            cycle.force_safe(f"interrupted by {signal.Signals(stop['signal']).name}")
+        row(_trace_row(cycle, k, lateness, t_reply - t_sent if t_reply else -1e-6, compute_us, late,
+                       clock.missed_total, late_frame))
+        if cycle.supervisor.phase is Phase.STOPPED:
+            break
+        if cycle.supervisor.phase is Phase.FAULT:
+            safe_left -= 1
+            if safe_left < 0:
+                break
+        elif k >= max_k:
+            cycle.supervisor.fail(f"the run did not reach STOPPED within {cfg.experiment.max_duration_s:g} s")
+        if lockstep:
+            clock.k += 1
+        else:
+            cycle.supervisor.note_overruns(clock.advance())
+    return {"cycles": clock.k + 1, "missed_cycles": clock.missed_total, "late_cycles": late}
+
+
+def _trace_row(cycle: ControlCycle, k, lateness_s, rtt_s, compute_us, late, missed, late_frame) -> tuple:
+    ctl, est, cmd, reply = cycle.controller, cycle.estimator, cycle.command, cycle.reply
+    abs_on = cycle.supervisor.phase is Phase.ABS
+    centres, widths = ctl.net.mf_params()
+    return (k, k * cycle.period_s, cycle.supervisor.phase, -1 if cycle.fw_state is None else cycle.fw_state,
+            cmd.request, reply is not None, reply.wheel_count if reply else -1, reply.road_count if reply else -1,
+            est.road_speed_mps, est.wheel_speed_mps, cycle.slip, cycle.slip_ref,
+            ctl.error if abs_on else 0.0, ctl.error_rate if abs_on else 0.0, ctl.tau_c if abs_on else 0.0,
+            ctl.tau_n if abs_on else 0.0, ctl.tau if abs_on else 0.0, cmd.brake_duty, cmd.drive_duty,
+            lateness_s * 1e6, rtt_s * 1e6, compute_us, late, missed, cycle.bad_frames + cycle.stale_replies,
+            late_frame,
+            *centres, *widths, *ctl.net.f)
+
+
+class EmulatorProcess:
+    """rig-sim as a child process on the run's bus, writing its truth into the run folder."""
+
+    def __init__(self, cfg: HilConfig, run_dir: Path):
+        exe = shutil.which("rig-sim", path=os.path.dirname(sys.executable)) or shutil.which("rig-sim")
+        cmd = [exe] if exe else [sys.executable, "-m", "rig_sim.cli"]
+        if cfg.emulator.config:
+            cmd += ["--config", cfg.emulator.config]
+        cmd += ["--interface", cfg.bus.interface, "--channel", cfg.bus.channel, "--clock", cfg.emulator.clock,
+                "--out", str(run_dir)]
+        if cfg.bus.interface == "udp_multicast":
+            cmd += ["--port", str(cfg.bus.port)]
+        if cfg.emulator.fifo_priority:
+            cmd += ["--fifo", str(cfg.emulator.fifo_priority)]
+        if cfg.emulator.cpu is not None:
+            cmd += ["--cpu", str(cfg.emulator.cpu)]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        if "ready" not in line:
+            self.proc.wait(5)
+            raise BusUnavailable(f"the emulator did not start: {(line + self.proc.stderr.read()).strip()}")
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait()

@@ -1,0 +1,113 @@
+"""summary.json of a HIL run: result, quality against the emulator's truth, timing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO
+
+from .config import HilConfig
+from .cycle import ControlCycle
+from .metrics import segment_metrics
+from .trace import read_csv
+
+
+def percentiles_us(values: np.ndarray) -> dict:
+    if len(values) == 0:
+        return {"p50": None, "p99": None, "p99.9": None, "max": None, "n": 0}
+    q = np.percentile(values, [50, 99, 99.9])
+    return {"p50": round(float(q[0]), 1), "p99": round(float(q[1]), 1), "p99.9": round(float(q[2]), 1),
+            "max": round(float(values.max()), 1), "n": int(len(values))}
+
+
+def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, telemetry: dict,
+                result: str, emulator_rc: int | None) -> dict:
+    trace = read_csv(run_dir / "trace.csv")
+    truth_path = run_dir / "truth.csv"
+    truth = read_csv(truth_path) if truth_path.exists() else None
+    summary = {
+        "result": result,
+        "controller": cfg.controller.mode,
+        "learning_law": cfg.controller.nffc.learning.law,
+        "clock": cfg.emulator.clock,
+        "bus": cfg.bus.describe(),
+        "cycles": loop["cycles"],
+        "duration_s": round(loop["cycles"] * cfg.period_s, 3),
+        "missed_cycles": loop["missed_cycles"],
+        "late_cycles": loop["late_cycles"],
+        "runs_completed": cycle.supervisor.runs_completed,
+        "frames": {"wheel_encoders": cycle.replies.summary(), "rig_status": cycle.statuses.summary(),
+                   "stale_replies": cycle.stale_replies, "foreign_frames": cycle.foreign_frames,
+                   "bad_frames": cycle.bad_frames},
+        "telemetry": telemetry,
+        "emulator_exit_code": emulator_rc,
+    }
+    if len(trace.get("k", [])) == 0:
+        return summary
+    replied = trace["reply"] == 1
+    summary["timing_us"] = {
+        "wake_lateness": percentiles_us(trace["lateness_us"]) if cfg.emulator.clock == "realtime" else None,
+        "round_trip": percentiles_us(trace["rtt_us"][replied]),
+        "compute": percentiles_us(trace["compute_us"]),
+    }
+    abs_rows = trace["phase"] == "ABS"
+    if abs_rows.any():
+        t = trace["t_s"]
+        brake_t0 = float(t[abs_rows][0])
+        label = np.where(trace["slip_ref"] == cfg.experiment.slip_ref, "slip_ref", "slip_ref_stepped")
+        truth_slip = _truth_at_cycles(truth, trace["k"]) if truth is not None else None
+        slip = truth_slip if truth_slip is not None else trace["slip_est"]
+        sel = abs_rows
+        summary["slip_measured_against"] = "emulator truth" if truth_slip is not None else "controller estimate"
+        summary["segments"] = segment_metrics(t[sel] - brake_t0, label[sel], slip[sel], trace["slip_ref"][sel],
+                                              trace["tau_c"][sel], trace["tau"][sel], float("inf"))
+        if truth_slip is not None:
+            err = trace["slip_est"][sel] - truth_slip[sel]
+            summary["estimator_slip_rms_error"] = float(np.sqrt(np.mean(err * err)))
+    summary.update(_stop(cfg, trace, truth))
+    return summary
+
+
+def _truth_at_cycles(truth: dict, ks: np.ndarray) -> np.ndarray | None:
+    """The emulator's true slip at each controller cycle's sample time t_k.
+
+    Truth rows are the firmware's 1 ms ticks, each tagged with the last cycle counter it
+    had accepted; the last tick tagged k - 1 is the state at t_k, when command k arrived.
+    """
+    cyc = truth["cycle"].astype(np.int64)
+    valid = cyc >= 0
+    if not valid.any():
+        return None
+    c = cyc[valid]
+    k0 = int(ks[0]) + (int(c[0]) - int(ks[0])) % CYCLE_COUNTER_MODULO
+    absolute = k0 + np.concatenate([[0], np.cumsum(np.diff(c) % CYCLE_COUNTER_MODULO)])
+    slips = truth["slip"][valid]
+    idx = np.searchsorted(absolute, ks - 1, side="right") - 1
+    return np.where(idx >= 0, slips[np.clip(idx, 0, len(slips) - 1)], np.nan)
+
+
+def _stop(cfg: HilConfig, trace: dict, truth: dict | None) -> dict:
+    """Stop distance and time from brake start (the rig's road-wheel distance when known)."""
+    phases = trace["phase"]
+    braking = np.isin(phases, ("ABS", "FULL_BRAKE", "STOPPED"))
+    if not braking.any():
+        return {"stop_distance_m": None, "stop_time_s": None}
+    t = trace["t_s"]
+    t0 = float(t[braking][0])
+    stopped = phases == "STOPPED"
+    t1 = float(t[stopped][0]) if stopped.any() else None
+    if truth is not None and t1 is not None:
+        states = truth["state"]
+        start = np.flatnonzero(states == "BRAKING")
+        end = np.flatnonzero(states == "STOPPED")
+        if len(start) and len(end):
+            d = truth["road_distance_m"]
+            return {"stop_distance_m": round(float(d[end[0]] - d[start[0]]), 3),
+                    "stop_time_s": round(float(truth["t_s"][end[0]] - truth["t_s"][start[0]]), 3),
+                    "stop_measured_by": "emulator truth (BRAKING to STOPPED)"}
+    speed = trace["road_speed_mps"][braking]
+    dist = float(np.sum(np.clip(speed, 0, None)) * cfg.period_s)
+    return {"stop_distance_m": round(dist, 3) if t1 else None, "stop_time_s": round(t1 - t0, 3) if t1 else None,
+            "stop_measured_by": "controller estimate"}

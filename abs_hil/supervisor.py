@@ -1,0 +1,104 @@
+"""The run's supervisor: the same phases as the firmware, and every reason to stop.
+
+It decides what the controller asks of the rig each cycle; the slip controller only
+runs in the ABS phase. Any fault latches FAULT, whose command is the safe one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+from firmware_protocol.frames import FirmwareState, Request
+
+
+class Phase(IntEnum):
+    RESTART = 0          # RESET until the rig is IDLE: at connection, and between repeated runs
+    SPIN_UP = 1
+    ABS = 2
+    FULL_BRAKE = 3
+    STOPPED = 4
+    FAULT = 5
+
+
+@dataclass(frozen=True)
+class Limits:
+    min_speed_mps: float           # below it: full brake, no ABS
+    overspeed_mps: float           # the controller's own trip, at or below the firmware's
+    max_missed_replies: int
+    max_overruns: int
+    status_timeout_cycles: int
+    connect_timeout_cycles: int = 2000   # the rig must answer and be IDLE within this
+
+
+class Supervisor:
+    def __init__(self, limits: Limits, repeat: bool = False):
+        self.limits = limits
+        self.repeat = repeat
+        # Start by making sure the rig answers and is IDLE (a real rig may still be STOPPED).
+        self.phase = Phase.RESTART
+        self.connected = False
+        self.last_reply_ok = False
+        self.runs_completed = 0
+        self.fault: str | None = None
+        self.missed_streak = 0
+        self.overrun_streak = 0
+        self.cycles_since_status = 0
+        self.brake_start_cycle: int | None = None
+
+    def fail(self, reason: str) -> None:
+        if self.fault is None:
+            self.fault = reason
+        self.phase = Phase.FAULT
+
+    def note_reply(self, ok: bool) -> None:
+        self.last_reply_ok = ok
+        if not self.connected:
+            return  # before the first answer, silence is start-up, not a fault
+        self.missed_streak = 0 if ok else self.missed_streak + 1
+        if self.missed_streak > self.limits.max_missed_replies:
+            self.fail(f"no usable WheelEncoders reply for {self.missed_streak} cycles in a row "
+                      f"(the rig or emulator stopped answering)")
+
+    def note_overruns(self, missed: int) -> None:
+        self.overrun_streak = self.overrun_streak + 1 if missed else 0
+        if self.overrun_streak > self.limits.max_overruns:
+            self.fail(f"the 1 ms loop overran {self.overrun_streak} cycles in a row")
+
+    def step(self, k: int, road_speed_mps: float, fw_state: FirmwareState | None, status_fresh: bool) -> Request:
+        """Advance the phase for cycle k; return the request to send."""
+        lim = self.limits
+        self.cycles_since_status = 0 if status_fresh else self.cycles_since_status + 1
+        if not self.connected:
+            if fw_state is not None and self.last_reply_ok:
+                self.connected = True
+            elif k > lim.connect_timeout_cycles:
+                self.fail(f"the rig did not answer within {lim.connect_timeout_cycles} ms of the first command")
+        if self.phase is not Phase.FAULT and self.connected:
+            if self.cycles_since_status > lim.status_timeout_cycles:
+                self.fail(f"no RigStatus for {self.cycles_since_status} ms")
+            elif fw_state is FirmwareState.SAFE:
+                self.fail("the rig firmware went to SAFE (watchdog or overspeed trip)")
+            elif road_speed_mps > lim.overspeed_mps:
+                self.fail(f"road speed {road_speed_mps:.1f} m/s above the overspeed limit {lim.overspeed_mps:.1f} m/s")
+        phase = self.phase
+        # The firmware decides when the threshold is reached (it switches the drive off).
+        if phase is Phase.SPIN_UP and fw_state is FirmwareState.BRAKING:
+            self.phase = phase = Phase.ABS
+            self.brake_start_cycle = k
+        if phase is Phase.ABS and (road_speed_mps < lim.min_speed_mps or fw_state is FirmwareState.FULL_BRAKE):
+            self.phase = phase = Phase.FULL_BRAKE
+        if phase is Phase.FULL_BRAKE and fw_state is FirmwareState.STOPPED:
+            self.runs_completed += 1
+            self.phase = phase = Phase.RESTART if self.repeat else Phase.STOPPED
+        if phase is Phase.RESTART and self.connected and fw_state is FirmwareState.IDLE:
+            self.phase = phase = Phase.SPIN_UP
+            self.brake_start_cycle = None
+        return _REQUEST[phase]
+
+    def seconds_braking(self, k: int, period_s: float) -> float:
+        return 0.0 if self.brake_start_cycle is None else (k - self.brake_start_cycle) * period_s
+
+
+_REQUEST = {Phase.RESTART: Request.RESET, Phase.SPIN_UP: Request.SPIN_UP, Phase.ABS: Request.BRAKE,
+            Phase.FULL_BRAKE: Request.FULL_BRAKE, Phase.STOPPED: Request.RELEASE, Phase.FAULT: Request.RELEASE}

@@ -1,0 +1,41 @@
+# abs-hil run against the REAL rig on SocketCAN can0. No emulator is started and nothing
+# is sent before --arm. The real rig's limits apply: brake duty clamp 0.7 (the driver's
+# current limit) and the overspeed trip; the controller enforces both as well.
+bus:
+  interface: socketcan
+  channel: can0
+  bitrate: 1000000
+
+emulator:
+  start: false
+
+realtime:
+  sched_fifo_priority: 50
+  mlockall: true
+  freeze_gc: true
+  timer_slack_ns: 1000
+  require: false
+
+experiment:
+  spin_up_speed_kmh: 70.0
+  min_speed_kmh: 10.8
+  overspeed_kmh: 80.0        # below the rig's own 2344 rpm (87 km/h) trip
+  slip_ref: 0.10
+  slip_ref_stepped: 0.1875
+  step_after_s: 0.6
+  max_duration_s: 60.0
+
+controller:
+  mode: nffc+pd
+  kp_nm: 60.0
+  kd_nms: 1.0
+  brake:
+    dead_zone_duty: 0.415    # the manual's value for the real brake
+    duty_clamp: 0.7          # the real rig's driver limit
+  nffc:
+    learning:
+      law: printed
+      weight_rate: 20.0
+
+safety:
+  require_arm: true

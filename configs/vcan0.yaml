@@ -1,0 +1,45 @@
+# abs-hil run on SocketCAN vcan0, with rig-sim started on the same interface.
+# Set up vcan0 first: sudo modprobe vcan; sudo ip link add dev vcan0 type vcan; sudo ip link set up vcan0
+bus:
+  interface: socketcan
+  channel: vcan0
+
+emulator:
+  start: true                # start rig-sim as a child process; it writes truth.csv
+  clock: realtime            # or lockstep: deterministic, the loop does not wait
+
+realtime:                    # each item opt-in; what cannot be set is reported
+  sched_fifo_priority: 0     # e.g. 50 (needs root or CAP_SYS_NICE)
+  cpu: null
+  mlockall: false
+  freeze_gc: true
+  timer_slack_ns: 1000
+  require: false             # true: refuse to run without what was asked
+
+experiment:
+  spin_up_speed_kmh: 70.0    # must equal the firmware's threshold (checked against RigThresholds)
+  min_speed_kmh: 10.8        # 3 m/s: below it full brake, no ABS
+  overspeed_kmh: 85.0        # the controller's own trip, below the rig's 2344 rpm (87 km/h)
+  drive_duty: 1.0
+  slip_ref: 0.10             # reference at brake start ...
+  slip_ref_stepped: 0.1875   # ... stepped up to the rig curve's peak (wet -> dry, the paper's §3.2)
+  step_after_s: 0.6
+  max_duration_s: 60.0
+
+controller:                  # the rig-fidelity tuning of configs/rig_sim.yaml
+  mode: nffc+pd
+  kp_nm: 60.0
+  kd_nms: 1.0
+  brake:
+    dead_zone_duty: 0.4074803149606299  # = 6.21 / 15.24, the maker's model the emulator runs
+    duty_clamp: 1.0
+  nffc:
+    learning:
+      law: printed
+      weight_rate: 20.0
+
+safety:
+  require_arm: false
+  max_missed_replies: 25     # consecutive cycles without a usable reply -> fault
+  max_overruns: 25
+  status_timeout_s: 0.1

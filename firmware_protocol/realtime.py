@@ -1,0 +1,87 @@
+"""Real-time setup of a process (SCHED_FIFO, affinity, mlockall, timer slack, gc), for
+the controller's loop and the emulator alike: each item opt-in, each outcome reported."""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import os
+from dataclasses import dataclass
+
+from .yamlconfig import check_range
+
+_PR_SET_TIMERSLACK = 29
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    """Each item is opt-in; what cannot be set is reported, and fatal only with `require`."""
+    sched_fifo_priority: int = 0      # 1..99 for SCHED_FIFO; 0 leaves normal scheduling
+    cpu: int | None = None            # pin the loop to this CPU
+    mlockall: bool = False            # lock all pages in RAM (no page faults in the loop)
+    freeze_gc: bool = True            # gc.freeze() after start-up, no collection inside the loop
+    timer_slack_ns: int | None = 1000 # PR_SET_TIMERSLACK for this thread (default is 50 us)
+    spin_s: float = 150e-6            # sleep until this long before a deadline, then spin
+    require: bool = False             # fail instead of running without what was asked
+
+    def __post_init__(self):
+        check_range("sched_fifo_priority", self.sched_fifo_priority, 0, 99)
+        if self.cpu is not None:
+            check_range("cpu", self.cpu, 0, 1023)
+        if self.timer_slack_ns is not None:
+            check_range("timer_slack_ns", self.timer_slack_ns, 1, 50_000_000)
+        check_range("spin_s", self.spin_s, 0.0, 0.001)
+
+
+class RealtimeSetupError(RuntimeError):
+    pass
+
+
+def apply(config: RealtimeConfig) -> list[str]:
+    """Set what the config asks for; return one line per item saying what happened."""
+    report, failed = [], []
+
+    def attempt(what: str, action) -> None:
+        try:
+            action()
+            report.append(f"{what}: set")
+        except (OSError, AttributeError, ValueError) as exc:
+            reason = getattr(exc, "strerror", None) or str(exc)
+            report.append(f"{what}: NOT set ({reason})")
+            failed.append(what)
+
+    if config.sched_fifo_priority:
+        attempt(f"SCHED_FIFO priority {config.sched_fifo_priority}",
+                lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(config.sched_fifo_priority)))
+    if config.cpu is not None:
+        attempt(f"CPU affinity {{{config.cpu}}}", lambda: os.sched_setaffinity(0, {config.cpu}))
+    if config.mlockall:
+        attempt("mlockall", _mlockall)
+    if config.timer_slack_ns is not None:
+        attempt(f"timer slack {config.timer_slack_ns} ns", lambda: _prctl(_PR_SET_TIMERSLACK, config.timer_slack_ns))
+    if config.freeze_gc:
+        gc.collect()
+        gc.freeze()
+        report.append("gc: frozen after start-up, disabled in the loop")
+    if failed and config.require:
+        raise RealtimeSetupError(f"real-time setup required but not possible: {', '.join(failed)} "
+                                 "(run as root or with CAP_SYS_NICE / CAP_IPC_LOCK, or set realtime.require: false)")
+    return report
+
+
+def _libc():
+    return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+
+
+def _mlockall() -> None:
+    if _libc().mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))
+
+
+def _prctl(option: int, value: int) -> None:
+    if _libc().prctl(option, ctypes.c_ulong(value), 0, 0, 0) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))

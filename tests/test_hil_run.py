@@ -1,0 +1,176 @@
+"""The 1 ms HIL loop against a real rig-sim process over a real python-can bus."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import BIN, ROOT, free_port, run_cli
+
+
+def hil_config(tmp_path, **changes):
+    """configs/hil.yaml on a port of this test's own, with text replacements."""
+    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {free_port()}")
+    for old, new in changes.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    path = tmp_path / "hil.yaml"
+    path.write_text(text)
+    return path
+
+
+def can_log_commands(run_dir):
+    return [line.split()[2] for line in (run_dir / "can.log").read_text().splitlines() if " 100#" in line]
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    """`abs-hil run` exactly as `make run` runs it: no config, no flags but --out."""
+    out = tmp_path_factory.mktemp("run") / "run"
+    result = run_cli("abs-hil", "run", "--out", str(out), timeout=120)
+    return result, out
+
+
+def test_default_run_reaches_stopped_with_the_nffc_taking_over(default_run):
+    result, out = default_run
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["result"] == "STOPPED"
+    assert summary["slip_measured_against"] == "emulator truth"
+    segs = {s["road"]: s for s in summary["segments"]}
+    assert set(segs) == {"slip_ref", "slip_ref_stepped"}
+    for seg in segs.values():
+        assert seg["slip_rms_error"] < 0.03, seg
+        assert seg["pd_share"] < 0.6, seg   # the NFFC carries most of the torque
+    assert summary["stop_distance_m"] > 5 and summary["stop_time_s"] > 1
+    assert "STOPPED" in result.stdout and "run folder" in result.stdout
+
+
+def test_run_folder_has_summary_traces_and_a_candump_log(default_run):
+    _, out = default_run
+    for name in ("summary.json", "trace.csv", "truth.csv", "can.log", "config.yaml", "emulator.json"):
+        assert (out / name).exists(), name
+    summary = json.loads((out / "summary.json").read_text())
+    timing = summary["timing_us"]
+    for key in ("wake_lateness", "round_trip", "compute"):
+        assert set(timing[key]) >= {"p50", "p99", "p99.9", "max"}
+    assert summary["telemetry"]["trace_rows_lost"] == 0
+    rows = (out / "trace.csv").read_text().splitlines()
+    assert len(rows) - 1 == summary["telemetry"]["trace_rows"]
+    # cantools, a third-party tool, reads the log with the contract's DBC.
+    decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", str(ROOT / "firmware_protocol/abs_rig.dbc")],
+                             stdin=(out / "can.log").open(), capture_output=True, text=True, check=True).stdout
+    assert "BrakeCommand(" in decoded and "WheelEncoders(" in decoded and "RigStatus(" in decoded
+
+
+def test_replay_of_a_realtime_run_reproduces_every_command(default_run):
+    _, out = default_run
+    result = run_cli("abs-hil", "replay", str(out))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "every BrakeCommand identical" in result.stdout
+
+
+def test_replay_detects_a_changed_command(default_run, tmp_path):
+    _, out = default_run
+    copy = tmp_path / "run"
+    copy.mkdir()
+    for name in ("config.yaml", "can.log", "trace.csv"):
+        (copy / name).write_text((out / name).read_text())
+    lines = (copy / "can.log").read_text().splitlines()
+    i = [n for n, line in enumerate(lines) if " 100#" in line][5000]
+    ts, ch, frame, d = lines[i].split()
+    data = bytearray(bytes.fromhex(frame.split("#")[1]))
+    data[4] ^= 0x10
+    lines[i] = f"{ts} {ch} 100#{data.hex().upper()} {d}"
+    (copy / "can.log").write_text("\n".join(lines) + "\n")
+    result = run_cli("abs-hil", "replay", str(copy))
+    assert result.returncode == 1 and "differs" in result.stdout
+
+
+@pytest.fixture(scope="module")
+def lockstep_runs(tmp_path_factory):
+    runs = []
+    for n in range(2):
+        tmp = tmp_path_factory.mktemp(f"lockstep{n}")
+        out = tmp / "run"
+        result = run_cli("abs-hil", "run", "--config", str(hil_config(tmp)), "--clock", "lockstep",
+                         "--quiet", "--out", str(out), timeout=120)
+        assert result.returncode == 0, result.stderr[-2000:]
+        runs.append(out)
+    return runs
+
+
+def test_two_lockstep_runs_send_identical_commands(lockstep_runs):
+    a, b = (can_log_commands(r) for r in lockstep_runs)
+    assert len(a) > 5000
+    assert [x.split("#")[1] for x in a] == [x.split("#")[1] for x in b]
+    assert (lockstep_runs[0] / "truth.csv").read_text() == (lockstep_runs[1] / "truth.csv").read_text()
+
+
+def test_in_process_sil_of_the_experiment_gives_the_lockstep_hil_trajectory(lockstep_runs, tmp_path):
+    out = tmp_path / "sil"
+    result = run_cli("abs-hil", "simulate", "--experiment", "--out", str(out), timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert (out / "truth.csv").read_text() == (lockstep_runs[0] / "truth.csv").read_text()
+    assert [x.split("#")[1] for x in can_log_commands(out)] == \
+        [x.split("#")[1] for x in can_log_commands(lockstep_runs[0])]
+
+
+def test_real_rig_config_sends_nothing_without_arm(tmp_path):
+    out = tmp_path / "run"
+    start = time.monotonic()
+    result = run_cli("abs-hil", "run", "--config", "configs/rig.yaml", "--out", str(out))
+    assert result.returncode == 2
+    assert "drives a real rig; nothing was sent" in result.stderr and "--arm" in result.stderr
+    assert not out.exists()
+    assert time.monotonic() - start < 5
+
+
+def test_real_rig_config_refuses_to_run_without_its_interface(tmp_path):
+    result = run_cli("abs-hil", "run", "--config", "configs/rig.yaml", "--arm", "--out", str(tmp_path / "run"))
+    if result.returncode == 0:
+        pytest.skip("this machine has can0")
+    assert result.returncode == 4
+    assert "cannot open CAN bus socketcan can0" in result.stderr
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("min_speed_kmh: 10.8", "min_speed_kmh: 90"), "min_speed_kmh=90 must be below spin_up_speed_kmh=70"),
+    (("duty_clamp: 1.0", "duty_clamp: 1.5"), "duty_clamp=1.5 is out of range"),
+    (("  port: ", "  prot: "), "bus.prot: unknown key"),
+    (("hop_limit", "hop_limit"), None),
+])
+def test_bad_hil_config_is_one_line_exit_2_and_nothing_started(tmp_path, edit, message):
+    if message is None:
+        text = (ROOT / "configs/hil.yaml").read_text().replace("  port: 43113", "  port: 43113\n  hop_limit: 1")
+        message = "hop_limit=1 would let frames leave this host"
+    else:
+        text = (ROOT / "configs/hil.yaml").read_text().replace(*edit, 1)
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(text)
+    out = tmp_path / "run"
+    result = run_cli("abs-hil", "run", "--config", str(cfg), "--out", str(out))
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr, result.stderr
+    assert not out.exists()
+
+
+def test_sigint_during_braking_sends_the_safe_command_and_writes_the_summary(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(hil_config(tmp_path)), "--quiet",
+                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6.5)  # spin-up takes about 4.5 s: this is mid-brake
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 3, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["result"].startswith("interrupted by SIGINT")
+    last = [line for line in (out / "can.log").read_text().splitlines() if " 100#" in line][-5:]
+    from firmware_protocol.codec import BRAKE_COMMAND
+    from firmware_protocol.frames import Request
+    for line in last:
+        cmd = BRAKE_COMMAND.decode(bytes.fromhex(line.split()[2].split("#")[1]))
+        assert cmd.request is Request.RELEASE and cmd.brake_duty == 0 and cmd.drive_duty == 0
