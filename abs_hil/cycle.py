@@ -6,7 +6,7 @@ Deterministic and free of I/O and wall-clock time: the HIL loop drives it over t
 
 from __future__ import annotations
 
-from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 from firmware_protocol.receiver import StreamReceiver
@@ -33,6 +33,8 @@ class ControlCycle:
         self.replies = StreamReceiver(WHEEL_ENCODERS)
         self.statuses = StreamReceiver(RIG_STATUS)
         self.thresholds = StreamReceiver(RIG_THRESHOLDS)
+        self.timing = StreamReceiver(RIG_TIMING)
+        self.firmware_reply_delay_max_us = 0
         self.brake_clamp = config.controller.brake.duty_clamp
         self.fw_state: FirmwareState | None = None
         self.stale_replies = 0
@@ -73,6 +75,10 @@ class ControlCycle:
             reported = self.thresholds.accept(data)
             if reported is not None and self._threshold_mismatch is None:
                 self._threshold_mismatch = self._check_thresholds(reported)
+        elif frame_id == RIG_TIMING.frame_id:
+            timing = self.timing.accept(data)
+            if timing is not None:
+                self.firmware_reply_delay_max_us = max(self.firmware_reply_delay_max_us, timing.reply_delay_max_us)
         elif frame_id != BRAKE_COMMAND.frame_id:  # our own frames come back on udp_multicast
             self.foreign_frames += 1
         return False
@@ -143,7 +149,7 @@ class ControlCycle:
 
     @property
     def bad_frames(self) -> int:
-        return self.replies.rejected + self.statuses.rejected + self.thresholds.rejected
+        return self.replies.rejected + self.statuses.rejected + self.thresholds.rejected + self.timing.rejected
 
     @property
     def done(self) -> bool:
