@@ -64,6 +64,9 @@ def tracker_gains(period_s: float, jerk_noise: float) -> tuple[float, float, flo
     return float(k[0, 0]), float(k[1, 0]), float(k[2, 0])
 
 
+RESYNC_AFTER_PERIODS = 1.5
+
+
 class WheelSpeedTracker:
     """Angle, speed [rad/s] and acceleration of one shaft from its wrapping counter."""
 
@@ -78,10 +81,18 @@ class WheelSpeedTracker:
         if self._last_count is None:
             self._last_count = count
             return self.omega_radps
-        self._measured += count_delta(count, self._last_count, self.counter_bits) * RAD_PER_COUNT
+        step = count_delta(count, self._last_count, self.counter_bits) * RAD_PER_COUNT
+        self._measured += step
         self._last_count = count
-        # Predict over the true sample interval, then correct with the measured angle.
         t = self.period_s if dt_s is None else dt_s
+        if t > RESYNC_AFTER_PERIODS * self.period_s:
+            # The gains are steady-state ones for one period; after a gap of missed samples
+            # they would overshoot, so restart from the mean speed over the gap.
+            self.angle_rad = self._measured
+            self.omega_radps = step / t
+            self.accel_radps2 = 0.0
+            return self.omega_radps
+        # Predict over the true sample interval, then correct with the measured angle.
         angle = self.angle_rad + t * self.omega_radps + 0.5 * t * t * self.accel_radps2
         omega = self.omega_radps + t * self.accel_radps2
         residual = self._measured - angle
@@ -91,8 +102,9 @@ class WheelSpeedTracker:
         return self.omega_radps
 
     def speed_after(self, dt_s: float) -> float:
-        """The speed dt_s after the last sample, extrapolated (for a cycle without one)."""
-        return self.omega_radps + dt_s * self.accel_radps2
+        """The speed dt_s after the last sample, extrapolated (for a cycle without one);
+        never below zero: the rig's wheels do not turn backwards."""
+        return max(self.omega_radps + dt_s * self.accel_radps2, 0.0)
 
     def reset(self, omega_radps: float = 0.0) -> None:
         """Forget the counter history; start from a known speed (e.g. both wheels at rest)."""
@@ -124,7 +136,7 @@ class SlipEstimator:
         """Take one sample of both counters, dt_s after the previous; return the slip estimate."""
         self.wheel.update(wheel_count, dt_s)
         self.road.update(road_count, dt_s)
-        return self._refresh(self.wheel.omega_radps, self.road.omega_radps)
+        return self._refresh(max(self.wheel.omega_radps, 0.0), max(self.road.omega_radps, 0.0))
 
     def coast(self, dt_s: float) -> float:
         """No sample this cycle: speeds extrapolated dt_s past the last sample."""

@@ -206,11 +206,14 @@ class EmulatorProcess:
             cmd += ["--fifo", str(cfg.emulator.fifo_priority)]
         if cfg.emulator.cpu is not None:
             cmd += ["--cpu", str(cfg.emulator.cpu)]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # Its messages go to a file: a pipe that nobody drains would block it mid-run.
+        self.log_path = run_dir / "emulator.log"
+        with open(self.log_path, "w") as log:
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
         line = self.proc.stdout.readline()
         if "ready" not in line:
             self.proc.wait(5)
-            raise BusUnavailable(f"the emulator did not start: {(line + self.proc.stderr.read()).strip()}")
+            raise BusUnavailable(f"the emulator did not start: {(line + self.log_path.read_text()).strip()}")
 
     def stop(self) -> int:
         if self.proc.poll() is None:

@@ -15,6 +15,7 @@ import json
 import os
 import resource
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -66,6 +67,8 @@ class Emulator:
         self._pending: list[tuple[float, int, int, bytes]] = []  # (due, seq, id, data)
         self._seq = 0
         self._stop = False
+        self.send_failures = 0
+        self._last_send_report = 0.0
 
     # -- process --------------------------------------------------------------------------
     def request_stop(self, *_args) -> None:
@@ -239,7 +242,13 @@ class Emulator:
         try:
             self.bus.send(can.Message(arbitration_id=frame_id, data=payload, is_extended_id=False))
         except can.CanError as exc:
-            self.log(f"rig-sim: send failed: {exc}", flush=True)
+            # Counted, and reported at most once a second: a stream of messages to a pipe
+            # nobody reads would block the firmware.
+            self.send_failures += 1
+            now = time.monotonic()
+            if now - self._last_send_report >= 1.0:
+                self._last_send_report = now
+                print(f"rig-sim: send failed ({self.send_failures} so far): {exc}", file=sys.stderr, flush=True)
 
     def _write_outputs(self) -> None:
         if self.out_dir is None:
@@ -250,7 +259,8 @@ class Emulator:
             "clock": self.config.clock, "params": self.config.rig.params, "ticks": self.ticks,
             "late_ticks": self.late_ticks, "replies": self.replies, "final_state": self.fw.state.name,
             "bad_frames": self.fw.bad_frames, "brake_command_rx": self.rx.summary(),
-            "other_frames": self.other_frames, "faults_injected": self.faults.injected,
+            "other_frames": self.other_frames, "send_failures": self.send_failures,
+            "faults_injected": self.faults.injected,
             "cpu_s": round(self.cpu_s, 3), "wall_s": round(self.wall_s, 3),
         }
         tmp = self.out_dir / "emulator.json.part"

@@ -67,3 +67,25 @@ def test_calibrated_perimeters_read_about_3_percent_slip_at_equal_angular_speed(
         angle += 150.0 * PERIOD
         slip = est.update(encoder_count(angle), encoder_count(angle))
     assert slip == pytest.approx(1 - 0.6004 / 0.619, abs=0.002)
+
+
+def test_a_gap_of_missed_samples_at_a_stop_restarts_from_the_mean_speed_without_overshoot():
+    # Decelerate at 150 rad/s^2 to standstill; lose the 10 samples around the stop.
+    angle, omega, rows = 0.0, 30.0, []
+    for _ in range(600):
+        omega = max(omega - 150 * PERIOD, 0.0)
+        angle += omega * PERIOD
+        rows.append((omega, math.floor(angle / RAD_PER_COUNT)))
+    stop = next(n for n, (w, _) in enumerate(rows) if w == 0)
+    tracker = WheelSpeedTracker(PERIOD, tracker_gains(PERIOD, EstimatorConfig().jerk_noise))
+    tracker.reset(30.0)
+    after_gap = []
+    for n, (w, count) in enumerate(rows):
+        if stop - 5 <= n < stop + 5:
+            continue
+        speed = tracker.update(count, PERIOD * (11 if n == stop + 5 else 1))
+        if n >= stop + 5:
+            after_gap.append(abs(speed - w))
+    # With the one-period gains across the 11 ms gap the error reaches 1.3 rad/s here.
+    assert max(after_gap) < 0.5
+    assert tracker.speed_after(10.0) >= 0.0
