@@ -7,6 +7,15 @@ import sys
 from importlib.metadata import entry_points
 
 
+def _add_rerun(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rerun", choices=("save", "spawn", "connect", "serve", "off"), default="save",
+                   help="live dashboard: save (default: run.rrd in the run folder), spawn (desktop viewer), "
+                        "connect (to --rerun-url), serve (web viewer on 127.0.0.1, URL printed), off. "
+                        "Every mode but off also writes run.rrd")
+    p.add_argument("--rerun-url", default="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
+                   help="viewer to connect to with --rerun connect")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="abs-hil",
@@ -29,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", default=None, metavar="DIR",
                      help="run folder (default: a new timestamped folder under runs/)")
     sim.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    _add_rerun(sim)
 
     run = sub.add_parser(
         "run", help="the HIL run: the paper's rig experiment in a 1 ms loop over CAN",
@@ -49,6 +59,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--arm", action="store_true",
                      help="required by configs that drive a real rig: nothing is sent before it")
     run.add_argument("--quiet", action="store_true", help="no live status line")
+    _add_rerun(run)
+
+    show = sub.add_parser("show", help="open a finished run's recording (run.rrd) in the Rerun viewer",
+                          description="Opens DIR/run.rrd in the desktop viewer, or with --web serves the web "
+                                      "viewer on 127.0.0.1 and prints its URL.")
+    show.add_argument("run_dir", metavar="DIR")
+    show.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1 instead")
 
     rep = sub.add_parser("replay", help="re-run a recorded run's controller offline and check its commands",
                          description="Feeds the sensor frames of DIR/can.log back through the controller "
@@ -67,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--emulator-fifo", type=int, default=0, metavar="PRIO",
                        help="SCHED_FIFO priority for the emulator (default 0: normal scheduling)")
     bench.add_argument("--out", default=None, metavar="DIR", help="run folder (default: new folder under runs/)")
+    _add_rerun(bench)
     return parser
 
 
@@ -75,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "simulate":
         return _simulator()(args)
     from . import commands  # the HIL stack only for the commands that use it
-    return {"run": commands.run, "replay": commands.replay, "bench": commands.bench}[args.command](args)
+    return {"run": commands.run, "replay": commands.replay, "bench": commands.bench,
+            "show": commands.show}[args.command](args)
 
 
 def _simulator():

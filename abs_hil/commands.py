@@ -40,12 +40,16 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     if args.quiet:
         cfg = dataclasses.replace(cfg, status_line=False)
-    return _run(cfg, Path(args.out) if args.out else default_run_dir("run"))
+    return _run(cfg, Path(args.out) if args.out else default_run_dir("run"), rerun_options(args))
 
 
-def _run(cfg: HilConfig, out: Path) -> int:
+def rerun_options(args: argparse.Namespace) -> dict:
+    return {"mode": args.rerun, "url": args.rerun_url}
+
+
+def _run(cfg: HilConfig, out: Path, rerun: dict) -> int:
     try:
-        code = hil.run(cfg, out)
+        code = hil.run(cfg, out, rerun=rerun)
     except (BusUnavailable, RealtimeSetupError) as exc:
         print(f"abs-hil run: {exc}", file=sys.stderr)
         return EXIT_UNAVAILABLE
@@ -98,6 +102,20 @@ def bench(args: argparse.Namespace) -> int:
         # SCHED_FIFO on 2 cores, packet delivery (ksoftirqd) starves and round trips grow.
         emulator=dataclasses.replace(base.emulator, fifo_priority=args.emulator_fifo, cpu=args.emulator_cpu))
     out = Path(args.out) if args.out else default_run_dir("bench")
-    code = _run(cfg, out)
+    code = _run(cfg, out, rerun_options(args))
     # A bench ends at its duration by design: the 'did not reach STOPPED' fault is the expected end.
     return 0 if code in (0, 1) and (out / "summary.json").exists() else code
+
+
+def show(args: argparse.Namespace) -> int:
+    from .dashboard import _rerun_cli
+    rrd = Path(args.run_dir) / "run.rrd"
+    if not rrd.exists():
+        print(f"abs-hil show: {rrd} not found (runs record it unless --rerun off)", file=sys.stderr)
+        return EXIT_USAGE
+    cmd = [_rerun_cli(), str(rrd)]
+    if args.web:
+        cmd += ["--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", "9090"]
+        print("web viewer: http://127.0.0.1:9090 (Ctrl-C to stop)", flush=True)
+    import subprocess
+    return subprocess.call(cmd)

@@ -52,7 +52,7 @@ LOCKSTEP_REPLY_TIMEOUT_S = 0.5
 EXIT_STOPPED, EXIT_FAULT, EXIT_INTERRUPTED = 0, 1, 3
 
 
-def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None) -> int:
+def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | None = None) -> int:
     """One HIL run in `run_dir`; returns the process exit code (README: exit codes).
 
     `emulator`: something with stop() -> exit code that runs the rig side (the SIL harness
@@ -69,8 +69,11 @@ def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None) -> int:
         if emulator is not None:
             emulator.stop()
         raise
+    ex = cfg.experiment
+    rerun = dict(rerun or {"mode": "save"},
+                 thresholds_kmh={"spin_up_threshold_kmh": ex.spin_up_speed_kmh, "min_threshold_kmh": ex.min_speed_kmh})
     telemetry = Telemetry(run_dir, TRACE_COLUMNS, ENUMS, cfg.status_line,
-                          cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0")
+                          cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0", rerun=rerun)
     stop = {"signal": None}
 
     def on_signal(signum, _frame):

@@ -59,7 +59,7 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
         t = trace["t_s"]
         brake_t0 = float(t[abs_rows][0])
         label = np.where(trace["slip_ref"] == cfg.experiment.slip_ref, "slip_ref", "slip_ref_stepped")
-        truth_slip = _truth_at_cycles(truth, trace["k"]) if truth is not None else None
+        truth_slip = truth_at_cycles(truth, trace["k"]) if truth is not None else None
         slip = truth_slip if truth_slip is not None else trace["slip_est"]
         sel = abs_rows
         summary["slip_measured_against"] = "emulator truth" if truth_slip is not None else "controller estimate"
@@ -72,7 +72,7 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
     return summary
 
 
-def _truth_at_cycles(truth: dict, ks: np.ndarray) -> np.ndarray | None:
+def truth_at_cycles(truth: dict, ks: np.ndarray) -> np.ndarray | None:
     """The emulator's true slip at each controller cycle's sample time t_k.
 
     Truth rows are the firmware's 1 ms ticks, each tagged with the last cycle counter it

@@ -54,7 +54,7 @@ class Telemetry:
     """The producer side, used by the loop."""
 
     def __init__(self, run_dir: Path, trace_columns: tuple[str, ...], enum_columns: dict[str, dict[int, str]],
-                 status_line: bool, can_channel: str, rows: int = 16384):
+                 status_line: bool, can_channel: str, rows: int = 16384, rerun: dict | None = None):
         self.run_dir = run_dir
         self.trace = Ring(rows, len(trace_columns))
         self.frames = Ring(4 * rows, len(FRAME_COLUMNS))
@@ -64,7 +64,8 @@ class Telemetry:
                 "rows": rows, "columns": list(trace_columns),
                 "enum_columns": {c: {str(k): v for k, v in names.items()} for c, names in enum_columns.items()},
                 "status_line": status_line, "can_channel": can_channel,
-                "wall_minus_mono": time.time() - time.monotonic(), "parent_pid": os.getpid()}
+                "wall_minus_mono": time.time() - time.monotonic(), "parent_pid": os.getpid(),
+                "rerun": rerun or {"mode": "off"}}
         self.process = subprocess.Popen([sys.executable, "-m", "abs_hil.telemetry", json.dumps(spec)])
         # Its start-up (imports) takes a core for a moment: let it finish before the loop runs.
         deadline = time.monotonic() + 15.0
@@ -95,14 +96,17 @@ class Telemetry:
 
 
 _PAD = (0,) * 8
+DASHBOARD_BATCH_S = 0.2  # one send_columns per series this often: the viewer lags by at most this
 
 
 def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, columns: list[str],
                 enum_columns: dict[str, dict[str, str]], status_line: bool, can_channel: str,
-                wall_minus_mono: float, parent_pid: int) -> None:
+                wall_minus_mono: float, parent_pid: int, rerun: dict) -> None:
     """The logger process: drains both rings every 50 ms until told to stop or orphaned."""
     out = Path(run_dir)
     columns = tuple(columns)
+    # Files and dashboard yield to the loop and to the emulator, which share these cores.
+    os.nice(10)
     enum_columns = {c: {int(k): v for k, v in names.items()} for c, names in enum_columns.items()}
     trace = Ring(rows, len(columns), trace_name)
     frames = Ring(4 * rows, len(FRAME_COLUMNS), frames_name)
@@ -127,14 +131,35 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
         done[key] = head
         return chunk
 
+    dash = None
+    if rerun.get("mode", "off") != "off":
+        from .dashboard import Dashboard
+        try:
+            dash = Dashboard(rerun["mode"], out, rerun.get("url"), rerun.get("thresholds_kmh"),
+                             log=lambda text: print(text, file=sys.stderr, flush=True))
+        except Exception as exc:  # the dashboard is never worth losing the run's files
+            print(f"dashboard: off ({exc})", file=sys.stderr, flush=True)
+    pending: list = []
+    last_dash = 0.0
     orphaned = False
     trace.header[2] = 1.0  # ready
     while True:
         finishing = trace.header[1] == 1.0
         orphaned = os.getppid() != parent_pid
-        for row in drain(trace, "trace"):
+        rows_now = drain(trace, "trace")
+        for row in rows_now:
             writer.writerow([enum_index[i].get(int(v), str(v)) if i in enum_index else _fmt(v)
                              for i, v in enumerate(row)])
+        if dash is not None:
+            pending.extend(rows_now)
+            if pending and (finishing or orphaned or time.monotonic() - last_dash >= DASHBOARD_BATCH_S):
+                last_dash = time.monotonic()
+                block = np.array(pending)
+                pending = []
+                cols = {c: block[:, i] for i, c in enumerate(columns)}
+                for i, names in enum_index.items():
+                    cols[columns[i]] = [names.get(int(v), str(v)) for v in block[:, i]]
+                dash.send(cols)
         for row in drain(frames, "frames"):
             dlc = int(row[3])
             can_log.on_message_received(can.Message(
@@ -154,11 +179,28 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
     fh.close()
     os.replace(trace_tmp, out / "trace.csv")
     can_log.stop()
+    if dash is not None:
+        _send_truth(dash, out)
+        dash.close()
     (out / "telemetry.json").write_text(json.dumps({
         "trace_rows": done["trace"], "frames": done["frames"], "trace_rows_lost": lost["trace"],
         "frames_lost": lost["frames"], "orphaned": orphaned}) + "\n")
     trace.close()
     frames.close()
+
+
+def _send_truth(dash, out: Path) -> None:
+    """The emulator's true slip, known once it has written truth.csv, aligned by cycle."""
+    from .summary import truth_at_cycles
+    from .trace import read_csv
+    truth_path = out / "truth.csv"
+    if not truth_path.exists():
+        return
+    trace = read_csv(out / "trace.csv")
+    if len(trace.get("k", [])):
+        slip = truth_at_cycles(read_csv(truth_path), trace["k"])
+        if slip is not None:
+            dash.send({"t_s": trace["t_s"], "slip_true": slip})
 
 
 def _fmt(v: float) -> str:

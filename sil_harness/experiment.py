@@ -39,9 +39,9 @@ class EmulatorThread:
         return self.rc
 
 
-def run_experiment(cfg: HilConfig, emulator_config: EmulatorConfig, run_dir: Path) -> int:
+def run_experiment(cfg: HilConfig, emulator_config: EmulatorConfig, run_dir: Path, rerun: dict | None = None) -> int:
     bus = BusConfig(interface="virtual", channel=f"sil-{os.getpid()}-{id(run_dir)}")
     cfg = dataclasses.replace(cfg, bus=bus, status_line=False,
                               emulator=dataclasses.replace(cfg.emulator, start=False, clock="lockstep"))
     emulator = EmulatorThread(dataclasses.replace(emulator_config, bus=bus, clock="lockstep"), run_dir)
-    return hil.run(cfg, run_dir, log=lambda *a, **k: None, emulator=emulator)
+    return hil.run(cfg, run_dir, log=lambda *a, **k: None, emulator=emulator, rerun=rerun)

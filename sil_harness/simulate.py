@@ -192,9 +192,22 @@ def run_from_args(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_run_dir("simulate")
     summary, trace = run(cfg)
     write_run(out, summary, trace, figures=not args.no_figures)
+    if args.rerun != "off":
+        _record(trace, out, args)
     print(format_summary(summary))
     print(f"run folder: {out}")
     return 0
+
+
+def _record(trace: Trace, out: Path, args: argparse.Namespace) -> None:
+    """The SIL run's recording: the same dashboard as a HIL run, written once at the end."""
+    from abs_hil.dashboard import Dashboard
+    cols = trace.as_columns()
+    cols["road_speed_mps"] = cols.pop("road_speed_est_mps")   # what the controller saw ...
+    cols["road_speed_true_mps"] = trace.column("road_speed_mps")
+    dash = Dashboard(args.rerun, out, args.rerun_url)
+    dash.send(cols)
+    dash.close()
 
 
 def _experiment_from_args(args: argparse.Namespace) -> int:
@@ -212,7 +225,7 @@ def _experiment_from_args(args: argparse.Namespace) -> int:
     if args.controller:
         cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, mode=args.controller))
     out = Path(args.out) if args.out else default_run_dir("experiment")
-    code = run_experiment(cfg, emu, out)
+    code = run_experiment(cfg, emu, out, rerun={"mode": args.rerun, "url": args.rerun_url})
     print(format_hil_summary(json.loads((out / "summary.json").read_text())))
     print(f"run folder: {out}")
     return code

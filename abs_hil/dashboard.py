@@ -1,0 +1,160 @@
+"""The live Rerun dashboard: a blueprint and batched time series, fed by the logger process.
+
+The loop never calls Rerun: the telemetry logger (abs_hil/telemetry.py) hands each 50 ms
+batch of trace rows to `Dashboard.send`, which sends one `send_columns` per series
+(fresh arrays, since Rerun keeps references to what it is given).
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+# entity -> (trace column, scale). The HIL trace and the SIL trace share these names.
+SERIES = {
+    "slip/estimated": ("slip_est", 1.0),
+    "slip/true": ("slip_true", 1.0),
+    "slip/reference": ("slip_ref", 1.0),
+    "speed/road_kmh": ("road_speed_mps", 3.6),
+    "speed/wheel_kmh": ("wheel_speed_mps", 3.6),
+    "control/tau_c": ("tau_c", 1.0),
+    "control/tau_n": ("tau_n", 1.0),
+    "control/tau": ("tau", 1.0),
+    "control/brake_duty": ("brake_duty", 1.0),
+    "control/brake_torque_nm": ("brake_torque_nm", 1.0),
+    "phase_plane/e": ("e", 1.0),
+    "phase_plane/e_dot": ("e_dot", 1.0),
+    "health/wake_lateness_us": ("lateness_us", 1.0),
+    "health/round_trip_us": ("rtt_us", 1.0),
+    "health/compute_us": ("compute_us", 1.0),
+    "health/missed_cycles": ("missed_cycles", 1.0),
+    "health/rejected_frames": ("bad_frames", 1.0),
+    **{f"nffc/centre/{i}": (f"mf_c{i}", 1.0) for i in range(1, 7)},
+    **{f"nffc/width/{i}": (f"mf_sigma{i}", 1.0) for i in range(1, 7)},
+    **{f"nffc/weight/f{i}{j}": (f"f{i}{j}", 1.0) for i in range(1, 4) for j in range(1, 4)},
+}
+MODES = ("save", "spawn", "connect", "serve", "off")
+
+
+def blueprint(window_s: float = 5.0):
+    import rerun.blueprint as rrb
+
+    recent = rrb.VisibleTimeRange("time", start=rrb.TimeRangeBoundary.cursor_relative(seconds=-window_s),
+                                  end=rrb.TimeRangeBoundary.cursor_relative())
+
+    def series(origin: str, name: str):
+        return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=recent)
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(series("slip", "Slip and reference (Fig. 5)"),
+                         series("speed", "Road and wheel speed [km/h]"),
+                         series("control", "Control: tau_c, tau_n, tau, brake (Fig. 6)")),
+            rrb.Vertical(rrb.Spatial2DView(origin="phase_plane_xy", name="Error phase plane e, de/dt (Fig. 7)",
+                                           time_ranges=recent),
+                         series("nffc/centre", "NFFC MF centres (Figs. 9-10)"),
+                         series("nffc/width", "NFFC MF widths"),
+                         series("nffc/weight", "NFFC weights f_ij")),
+            rrb.Vertical(series("health", "Loop health"),
+                         rrb.TextLogView(origin="events", name="States and faults")),
+        ),
+        collapse_panels=True,
+    )
+
+
+class Dashboard:
+    """One recording: sinks per mode, the blueprint, then batches of trace columns."""
+
+    def __init__(self, mode: str, run_dir: Path, url: str | None = None, thresholds_kmh: dict | None = None,
+                 sliding_slope_per_s: float | None = None, log=print):
+        import rerun as rr
+
+        self.rr = rr
+        self.rec = rr.RecordingStream("abs-hil")
+        self.path = run_dir / "run.rrd"
+        self.viewer = None
+        self.thresholds_kmh = thresholds_kmh or {}
+        self.slope = sliding_slope_per_s
+        sinks = [rr.FileSink(str(self.path))]
+        if mode == "connect":
+            sinks.append(rr.GrpcSink(url))
+        elif mode == "serve":
+            self.viewer, url = _serve_web(log)
+            sinks.append(rr.GrpcSink(url))
+        elif mode == "spawn":
+            self.viewer = _spawn_viewer(log)
+            if self.viewer is not None:
+                sinks.append(rr.GrpcSink("rerun+http://127.0.0.1:9876/proxy"))
+        self.rec.set_sinks(*sinks, default_blueprint=blueprint())
+        self.rr.send_blueprint(blueprint(), recording=self.rec)
+        self._last_phase = None
+        self._last_fw = None
+
+    def send(self, cols: dict[str, np.ndarray]) -> None:
+        rr, rec = self.rr, self.rec
+        t = np.asarray(cols["t_s"], dtype=np.float64).copy()
+        if len(t) == 0:
+            return
+        index = [rr.TimeColumn("time", duration=t)]
+        for entity, (name, scale) in SERIES.items():
+            if name in cols:
+                values = np.asarray(cols[name], dtype=np.float64) * scale
+                rr.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values.copy()),
+                                recording=rec)
+        for label, kmh in self.thresholds_kmh.items():
+            rr.send_columns(f"speed/{label}", indexes=index,
+                            columns=rr.Scalars.columns(scalars=np.full(len(t), kmh)), recording=rec)
+        if "e" in cols and "e_dot" in cols:
+            xy = np.column_stack([np.asarray(cols["e"], float), np.asarray(cols["e_dot"], float) / 100.0])
+            rr.send_columns("phase_plane_xy/error", indexes=index,
+                            columns=rr.Points2D.columns(positions=xy.copy()), recording=rec)
+        self._events(t, cols)
+
+    def _events(self, t: np.ndarray, cols: dict) -> None:
+        rr = self.rr
+        for key, attr in (("phase", "_last_phase"), ("fw_state", "_last_fw")):
+            if key not in cols:
+                continue
+            for i, value in enumerate(cols[key]):
+                if value != getattr(self, attr):
+                    setattr(self, attr, value)
+                    rr.set_time("time", duration=float(t[i]), recording=self.rec)
+                    level = "ERROR" if value in ("FAULT", "SAFE") else "INFO"
+                    rr.log("events", rr.TextLog(f"{key} -> {value}", level=level), recording=self.rec)
+
+    def event(self, t_s: float, text: str, level: str = "INFO") -> None:
+        self.rr.set_time("time", duration=t_s, recording=self.rec)
+        self.rr.log("events", self.rr.TextLog(text, level=level), recording=self.rec)
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def _rerun_cli() -> str | None:
+    return shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+
+
+def _serve_web(log, grpc_port: int = 9876, web_port: int = 9090):
+    """The viewer's own gRPC and web servers, bound to 127.0.0.1 only."""
+    cli = _rerun_cli()
+    proc = subprocess.Popen([cli, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
+                             "--web-viewer-port", str(web_port), "--expect-data-soon"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+    log(f"dashboard: http://127.0.0.1:{web_port}/?url={url}")
+    return proc, url
+
+
+def _spawn_viewer(log):
+    import os
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        log("dashboard: no display for the desktop viewer; recording to run.rrd only "
+            "(open it later with 'abs-hil show DIR')")
+        return None
+    return subprocess.Popen([_rerun_cli(), "--port", "9876", "--expect-data-soon"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
