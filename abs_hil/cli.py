@@ -66,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "viewer on 127.0.0.1 and prints its URL.")
     show.add_argument("run_dir", metavar="DIR")
     show.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1 instead")
+    show.add_argument("--web-port", type=int, default=9090, help="web viewer port (default 9090)")
+    show.add_argument("--grpc-port", type=int, default=9876, help="its gRPC port (default 9876)")
 
     rep = sub.add_parser("replay", help="re-run a recorded run's controller offline and check its commands",
                          description="Feeds the sensor frames of DIR/can.log back through the controller "

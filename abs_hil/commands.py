@@ -115,7 +115,17 @@ def show(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     cmd = [_rerun_cli(), str(rrd)]
     if args.web:
-        cmd += ["--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", "9090"]
-        print("web viewer: http://127.0.0.1:9090 (Ctrl-C to stop)", flush=True)
+        cmd += ["--serve-web", "--bind", "127.0.0.1", "--port", str(args.grpc_port),
+                "--web-viewer-port", str(args.web_port)]
+        print(f"web viewer: http://127.0.0.1:{args.web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A"
+              f"{args.grpc_port}%2Fproxy (Ctrl-C to stop)", flush=True)
+    import signal
     import subprocess
-    return subprocess.call(cmd)
+    viewer = subprocess.Popen(cmd)
+    # Whatever stops us (Ctrl-C, SIGTERM from a test) stops the viewer too.
+    signal.signal(signal.SIGTERM, lambda *_: viewer.terminate())
+    try:
+        return viewer.wait()
+    except KeyboardInterrupt:
+        viewer.terminate()
+        return viewer.wait()

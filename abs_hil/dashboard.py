@@ -10,6 +10,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -76,14 +77,15 @@ class Dashboard:
         self.rr = rr
         self.rec = rr.RecordingStream("abs-hil")
         self.path = run_dir / "run.rrd"
-        self.viewer = None
+        self.viewer = None    # a desktop viewer stays open after the run
+        self.serving = None   # a web viewer server stops with the run
         self.thresholds_kmh = thresholds_kmh or {}
         self.slope = sliding_slope_per_s
         sinks = [rr.FileSink(str(self.path))]
         if mode == "connect":
             sinks.append(rr.GrpcSink(url))
         elif mode == "serve":
-            self.viewer, url = _serve_web(log)
+            self.serving, url = _serve_web(log)
             sinks.append(rr.GrpcSink(url))
         elif mode == "spawn":
             self.viewer = _spawn_viewer(log)
@@ -133,9 +135,21 @@ class Dashboard:
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
+        if self.serving is not None:
+            self.serving.terminate()  # the run is over: `abs-hil show DIR --web` serves run.rrd
+            self.serving.wait(5)
 
 
 def _rerun_cli() -> str | None:
+    """The viewer binary itself: the `rerun` script in bin/ is a wrapper that starts it as
+    a child, so stopping the wrapper would leave the viewer running."""
+    try:
+        import rerun_cli
+        binary = Path(rerun_cli.__file__).with_name("rerun")
+        if binary.exists():
+            return str(binary)
+    except ImportError:
+        pass
     return shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 
 
@@ -146,7 +160,8 @@ def _serve_web(log, grpc_port: int = 9876, web_port: int = 9090):
                              "--web-viewer-port", str(web_port), "--expect-data-soon"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-    log(f"dashboard: http://127.0.0.1:{web_port}/?url={url}")
+    log(f"dashboard: http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}%2Fproxy")
+    time.sleep(1.0)  # let it bind before the SDK connects (it waits otherwise)
     return proc, url
 
 

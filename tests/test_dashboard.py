@@ -65,3 +65,53 @@ def test_sil_writes_the_same_recording(tmp_path):
 def test_show_names_a_missing_recording(tmp_path):
     result = run_cli("abs-hil", "show", str(tmp_path))
     assert result.returncode == 2 and "run.rrd not found" in result.stderr
+
+
+def coloured_pixels_in_lower_half(image) -> int:
+    hsv = np.asarray(image.convert("HSV"))
+    lower = hsv[hsv.shape[0] // 2:]
+    return int(np.count_nonzero((lower[..., 1] > 100) & (lower[..., 2] > 80)))
+
+
+def test_web_viewer_on_loopback_shows_the_dashboard_plots_in_headless_chromium(lockstep_run, tmp_path):
+    import subprocess
+    import time
+
+    from PIL import Image
+
+    import cdp
+    from conftest import BIN
+
+    if cdp.CHROMIUM is None:
+        pytest.skip("Debian's chromium is not installed (make test installs it when run as root)")
+    web, grpc = cdp.free_tcp_port(), cdp.free_tcp_port()
+    show = subprocess.Popen([str(BIN / "abs-hil"), "show", str(lockstep_run), "--web", "--web-port", str(web),
+                             "--grpc-port", str(grpc)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    browser = None
+    try:
+        url = show.stdout.readline().split("web viewer: ")[1].split(" ")[0]
+        assert url.startswith("http://127.0.0.1:")
+        browser = cdp.Browser()
+        browser.call("Page.navigate", url=url)
+        shot = tmp_path / "dashboard.png"
+        # The wasm viewer takes about 20 s to start under software rendering: wait for it.
+        deadline = time.monotonic() + 90
+        plotted = 0
+        while time.monotonic() < deadline:
+            time.sleep(3)
+            browser.screenshot(shot)
+            plotted = coloured_pixels_in_lower_half(Image.open(shot))
+            if plotted > 3000:
+                break
+        out_dir = ROOT / "test-output"
+        out_dir.mkdir(exist_ok=True)
+        (out_dir / "dashboard.png").write_bytes(shot.read_bytes())
+        print(f"screenshot: {out_dir / 'dashboard.png'} ({plotted} plotted pixels)")
+        # The viewer's welcome page and its loading screen are grey with a few accents;
+        # the dashboard's lower half is full of coloured series and the state table.
+        assert plotted > 3000, "the viewer showed no plots"
+    finally:
+        if browser is not None:
+            browser.close()
+        show.terminate()
+        show.wait(10)

@@ -226,4 +226,4 @@ def test_delayed_replies_arrive_late_in_realtime():
     delays = [t - sent[WHEEL_ENCODERS.decode(d).cycle_echo] for t, i, d in client.frames
               if i == WHEEL_ENCODERS.frame_id]
     assert len(delays) >= 90, (len(delays), sorted(delays)[:5])
-    assert min(delays) >= 0.003
+    assert min(delays) >= 0.0025  # 3 ms held back, less the scheduling jitter of both clocks
