@@ -93,6 +93,11 @@ class Dashboard:
                 sinks.append(rr.GrpcSink("rerun+http://127.0.0.1:9876/proxy"))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint())
         self.rr.send_blueprint(blueprint(), recording=self.rec)
+        if sliding_slope_per_s:
+            # Fig. 7's sliding line Sp = de/dt + w e = 0, in the view's units (de/dt / 100).
+            e = np.array([-0.05, 0.3])
+            rr.log("phase_plane_xy/sp_line", rr.LineStrips2D([np.column_stack([e, -sliding_slope_per_s * e / 100.0])],
+                                                             labels=["Sp = 0"]), static=True, recording=self.rec)
         self._last_phase = None
         self._last_fw = None
 

@@ -136,6 +136,7 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
         from .dashboard import Dashboard
         try:
             dash = Dashboard(rerun["mode"], out, rerun.get("url"), rerun.get("thresholds_kmh"),
+                             rerun.get("sliding_slope_per_s"),
                              log=lambda text: print(text, file=sys.stderr, flush=True))
         except Exception as exc:  # the dashboard is never worth losing the run's files
             print(f"dashboard: off ({exc})", file=sys.stderr, flush=True)

@@ -193,19 +193,21 @@ def run_from_args(args: argparse.Namespace) -> int:
     summary, trace = run(cfg)
     write_run(out, summary, trace, figures=not args.no_figures)
     if args.rerun != "off":
-        _record(trace, out, args)
+        _record(trace, out, args, cfg)
     print(format_summary(summary))
     print(f"run folder: {out}")
     return 0
 
 
-def _record(trace: Trace, out: Path, args: argparse.Namespace) -> None:
+def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -> None:
     """The SIL run's recording: the same dashboard as a HIL run, written once at the end."""
     from abs_hil.dashboard import Dashboard
     cols = trace.as_columns()
     cols["road_speed_mps"] = cols.pop("road_speed_est_mps")   # what the controller saw ...
     cols["road_speed_true_mps"] = trace.column("road_speed_mps")
-    dash = Dashboard(args.rerun, out, args.rerun_url)
+    ctl = cfg.controller
+    dash = Dashboard(args.rerun, out, args.rerun_url,
+                     sliding_slope_per_s=ctl.kp_nm / ctl.kd_nms if ctl.kd_nms > 0 else None)
     dash.send(cols)
     dash.close()
 

@@ -115,3 +115,8 @@ def test_web_viewer_on_loopback_shows_the_dashboard_plots_in_headless_chromium(l
             browser.close()
         show.terminate()
         show.wait(10)
+
+
+def test_the_sliding_line_of_fig_7_is_drawn_in_the_phase_plane(lockstep_run):
+    chunks = RrdReader(str(lockstep_run / "run.rrd")).stream().filter(content="/phase_plane_xy/sp_line").to_chunks()
+    assert chunks, "no Sp = 0 line in the recording"
