@@ -79,7 +79,7 @@ class ControlCycle:
             timing = self.timing.accept(data)
             if timing is not None:
                 self.firmware_reply_delay_max_us = max(self.firmware_reply_delay_max_us, timing.reply_delay_max_us)
-        elif frame_id != BRAKE_COMMAND.frame_id:  # our own frames come back on udp_multicast
+        elif frame_id != BRAKE_COMMAND.frame_id:  # our own frames come back on the host-local bus
             self.foreign_frames += 1
         return False
 

@@ -148,7 +148,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
                 continue
             fid = msg.arbitration_id
             if fid == cmd_id:
-                continue  # our own frame, echoed by udp_multicast
+                continue  # our own frame, echoed back by the host-local bus
             payload = bytes(msg.data)
             t_rx = now()
             frame(t_rx, fid, payload, True)
@@ -205,7 +205,7 @@ class EmulatorProcess:
             cmd += ["--config", cfg.emulator.config]
         cmd += ["--interface", cfg.bus.interface, "--channel", cfg.bus.channel, "--clock", cfg.emulator.clock,
                 "--out", str(run_dir)]
-        if cfg.bus.interface == "udp_multicast":
+        if cfg.bus.interface == "udp_multicast":  # host-local (hop_limit 0): buses differ by port too
             cmd += ["--port", str(cfg.bus.port)]
         if cfg.emulator.fifo_priority:
             cmd += ["--fifo", str(cfg.emulator.fifo_priority)]

@@ -26,7 +26,7 @@ _IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # Linux; not in Pyt
 
 @dataclass(frozen=True)
 class BusConfig:
-    interface: str = "udp_multicast"
+    interface: str = "udp_multicast"   # host-local; hop_limit below must stay 0
     channel: str = UDP_DEFAULT_GROUP
     port: int = UDP_DEFAULT_PORT       # udp_multicast only
     hop_limit: int = 0                 # udp_multicast only; must stay 0 (host-local)

@@ -18,27 +18,6 @@ from .open_loop import OpenLoopRun, simulate, write_csv
 from .params import PARAM_SETS
 
 
-def _positive(text: str) -> float:
-    value = _number(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text} must be > 0")
-    return value
-
-
-def _non_negative(text: str) -> float:
-    value = _number(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text} must be >= 0")
-    return value
-
-
-def _duty(text: str) -> float:
-    value = _number(text)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"{text} is not a duty, allowed [0, 1]")
-    return value
-
-
 def _number(text: str) -> float:
     try:
         value = float(text)
@@ -49,11 +28,20 @@ def _number(text: str) -> float:
     return value
 
 
-def _fraction(text: str) -> float:
-    value = _number(text)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"{text} is not a fraction, allowed [0, 1]")
-    return value
+def _checked(test, problem: str):
+    """An argparse type: a finite number for which test(value) holds, else `problem`."""
+    def parse(text: str) -> float:
+        value = _number(text)
+        if not test(value):
+            raise argparse.ArgumentTypeError(f"{text} {problem}")
+        return value
+    return parse
+
+
+_positive = _checked(lambda v: v > 0, "must be > 0")
+_non_negative = _checked(lambda v: v >= 0, "must be >= 0")
+_duty = _checked(lambda v: 0.0 <= v <= 1.0, "is not a duty, allowed [0, 1]")
+_fraction = _checked(lambda v: 0.0 <= v <= 1.0, "is not a fraction, allowed [0, 1]")
 
 
 def build_parser() -> argparse.ArgumentParser:
