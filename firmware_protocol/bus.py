@@ -65,8 +65,8 @@ class BusUnavailable(RuntimeError):
 def open_bus(config: BusConfig) -> can.BusABC:
     try:
         if config.interface == "udp_multicast":
-            bus = can.Bus(interface="udp_multicast", channel=config.channel, port=config.port,
-                          hop_limit=0, fd=False, receive_own_messages=False)
+            bus = can.Bus(interface="udp_multicast", hop_limit=0, channel=config.channel, port=config.port,
+                          fd=False, receive_own_messages=False)
             _receive_own_group_only(bus)
             return bus
         if config.interface in ("socketcan", "virtual"):
