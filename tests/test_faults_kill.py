@@ -1,0 +1,79 @@
+"""Either side killed (SIGKILL) mid-brake: the other side reaches its safe state in time."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+import can
+
+from conftest import BIN, ROOT, free_port
+from firmware_protocol.bus import BusConfig, open_bus
+from firmware_protocol.codec import RIG_STATUS
+from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, WATCHDOG_TIMEOUT_S
+from firmware_protocol.frames import FirmwareState
+
+
+def start_run(tmp_path, port):
+    cfg = tmp_path / "hil.yaml"
+    cfg.write_text((ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {port}"))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(cfg), "--quiet", "--out", str(out)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return proc, out
+
+
+def emulator_pid(port):
+    found = subprocess.run(["pgrep", "-f", f"rig-sim .*--port {port}"], capture_output=True, text=True).stdout.split()
+    assert found, "no rig-sim child found"
+    return int(found[0])
+
+
+def test_emulator_killed_mid_brake_is_detected_and_the_run_folder_is_complete(tmp_path):
+    port = free_port()
+    proc, out = start_run(tmp_path, port)
+    time.sleep(5.5)  # spin-up takes about 4.5 s: braking now
+    os.kill(emulator_pid(port), signal.SIGKILL)
+    killed = time.monotonic()
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 1, err
+    assert "no usable WheelEncoders reply" in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["result"].startswith("FAULT: no usable WheelEncoders reply")
+    messages = list(can.CanutilsLogReader(str(out / "can.log")))
+    assert len(messages) > 1000
+    safe = [m for m in messages[-10:] if m.arbitration_id == 0x100]
+    assert safe and all(bytes(m.data)[1] >> 4 == 4 for m in safe[-5:])  # Request RELEASE
+    trace = (out / "trace.csv").read_text().splitlines()
+    assert len(trace) - 1 == summary["telemetry"]["trace_rows"]
+    print(f"emulator killed -> process exit {time.monotonic() - killed:.2f} s "
+          f"(detection after {CONTROLLER_MAX_MISSED_REPLIES} missed cycles)")
+
+
+def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tmp_path):
+    port = free_port()
+    proc, out = start_run(tmp_path, port)
+    rig = None
+    try:
+        time.sleep(5.5)
+        rig = emulator_pid(port)
+        with open_bus(BusConfig(port=port)) as bus:
+            proc.kill()
+            killed = time.monotonic()
+            safe_at = None
+            while time.monotonic() - killed < 2.0 and safe_at is None:
+                msg = bus.recv(0.1)
+                if msg is not None and msg.arbitration_id == RIG_STATUS.frame_id:
+                    if RIG_STATUS.decode(bytes(msg.data)).state is FirmwareState.SAFE:
+                        safe_at = time.monotonic()
+        assert safe_at is not None, "the rig never reported SAFE"
+        latency = safe_at - killed
+        print(f"controller killed -> RigStatus SAFE after {latency * 1000:.1f} ms")
+        assert latency <= WATCHDOG_TIMEOUT_S + 0.010 + 0.030
+    finally:
+        proc.kill()
+        proc.wait()
+        if rig is not None:
+            os.kill(rig, signal.SIGTERM)
+        time.sleep(0.5)
