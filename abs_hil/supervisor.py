@@ -28,7 +28,7 @@ class Limits:
     max_missed_replies: int
     max_overruns: int
     status_timeout_cycles: int
-    connect_timeout_cycles: int = 2000   # the rig must answer and be IDLE within this
+    connect_timeout_cycles: int = 1000   # the rig must answer within this
 
 
 class Supervisor:
@@ -73,7 +73,9 @@ class Supervisor:
             if fw_state is not None and self.last_reply_ok:
                 self.connected = True
             elif k > lim.connect_timeout_cycles:
-                self.fail(f"the rig did not answer within {lim.connect_timeout_cycles} ms of the first command")
+                self.fail(f"nobody answered within {lim.connect_timeout_cycles} ms of the first command: check "
+                          "that the rig is powered and on this bus, or that rig-sim runs with the same channel "
+                          "and port")
         if self.phase is not Phase.FAULT and self.connected:
             if self.cycles_since_status > lim.status_timeout_cycles:
                 self.fail(f"no RigStatus for {self.cycles_since_status} ms")

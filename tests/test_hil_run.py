@@ -188,3 +188,15 @@ def test_sigint_during_braking_sends_the_safe_command_and_writes_the_summary(tmp
     for line in last:
         cmd = BRAKE_COMMAND.decode(bytes.fromhex(line.split()[2].split("#")[1]))
         assert cmd.request is Request.RELEASE and cmd.brake_duty == 0 and cmd.drive_duty == 0
+
+
+def test_nobody_answering_is_a_clear_error_within_a_second_of_the_first_command(tmp_path):
+    cfg = hil_config(tmp_path, **{"  start: true ": "  start: false "})
+    start = time.monotonic()
+    result = run_cli("abs-hil", "run", "--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(tmp_path / "run"))
+    elapsed = time.monotonic() - start
+    assert result.returncode == 1
+    assert "nobody answered within 1000 ms" in result.stderr and "same channel" in result.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["cycles"] <= 1010
+    print(f"nobody answering -> exit after {elapsed:.1f} s (process start-up included)")
