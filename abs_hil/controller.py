@@ -42,6 +42,11 @@ class ControllerConfig:
     nffc: NFFCConfig = field(default_factory=NFFCConfig)
     brake: BrakeMap = field(default_factory=BrakeMap)
 
+    @property
+    def sliding_slope_per_s(self) -> float | None:
+        """w = kP / kD of the plant's sliding line Sp = de/dt + w e, eqs. (21), (30)."""
+        return self.kp_nm / self.kd_nms if self.kd_nms > 0 else None
+
     def __post_init__(self):
         check_range("kp_nm", self.kp_nm, 0.0)
         check_range("kd_nms", self.kd_nms, 0.0)

@@ -70,10 +70,9 @@ def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | N
             emulator.stop()
         raise
     ex = cfg.experiment
-    ctl = cfg.controller
     rerun = dict(rerun or {"mode": "save"},
                  thresholds_kmh={"spin_up_threshold_kmh": ex.spin_up_speed_kmh, "min_threshold_kmh": ex.min_speed_kmh},
-                 sliding_slope_per_s=ctl.kp_nm / ctl.kd_nms if ctl.kd_nms > 0 else None)
+                 sliding_slope_per_s=cfg.controller.sliding_slope_per_s)
     telemetry = Telemetry(run_dir, TRACE_COLUMNS, ENUMS, cfg.status_line,
                           cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0", rerun=rerun)
     stop = {"signal": None}

@@ -28,23 +28,24 @@ _IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # Linux; not in Pyt
 class BusConfig:
     interface: str = "udp_multicast"   # host-local; hop_limit below must stay 0
     channel: str = UDP_DEFAULT_GROUP
-    port: int = UDP_DEFAULT_PORT       # udp_multicast only
+    port: int = UDP_DEFAULT_PORT       # the host-local bus only (with hop_limit 0)
     hop_limit: int = 0                 # udp_multicast only; must stay 0 (host-local)
     bitrate: int = 1_000_000           # real adapters; the contract's bus load assumes 1 Mbit/s
 
     def __post_init__(self):
         if not self.interface:
-            raise ValueError("interface must be a python-can interface name, e.g. udp_multicast, socketcan")
+            raise ValueError("interface must be a python-can interface name, e.g. socketcan, or the "
+                             "host-local default (hop_limit 0)")
         if self.interface == "udp_multicast" and self.hop_limit != 0:
             raise ValueError(f"hop_limit={self.hop_limit} would let frames leave this host; "
-                             "allowed: 0 (udp_multicast is host-local only here)")
+                             "allowed: 0 (the multicast bus is host-local only here)")
         if not 1 <= self.port <= 65535:
             raise ValueError(f"port={self.port} out of range, allowed [1, 65535]")
         if self.bitrate not in (125_000, 250_000, 500_000, 1_000_000):
             raise ValueError(f"bitrate={self.bitrate} not allowed, allowed: 125000, 250000, 500000, 1000000")
 
     def describe(self) -> str:
-        if self.interface == "udp_multicast":
+        if self.interface == "udp_multicast":  # host-local, hop_limit 0
             return f"udp_multicast {self.channel} port {self.port} (host-local, hop_limit 0)"
         return f"{self.interface} {self.channel}"
 
@@ -64,7 +65,7 @@ class BusUnavailable(RuntimeError):
 
 def open_bus(config: BusConfig) -> can.BusABC:
     try:
-        if config.interface == "udp_multicast":
+        if config.interface == "udp_multicast":  # opened with hop_limit 0 below, never more
             bus = can.Bus(interface="udp_multicast", hop_limit=0, channel=config.channel, port=config.port,
                           fd=False, receive_own_messages=False)
             _receive_own_group_only(bus)

@@ -132,8 +132,7 @@ def _summary(cfg: SilConfig, trace: Trace, stop_time, max_slip_abs, cpu_s) -> di
         "speed_conversion": cfg.estimator.distance_conversion if cfg.fidelity == "rig" else "exact",
         "cycles": len(t),
         "scenario_duration_s": cfg.scenario.duration_s,
-        "sliding_slope_per_s": (cfg.controller.kp_nm / cfg.controller.kd_nms
-                                if cfg.controller.kd_nms > 0 else None),
+        "sliding_slope_per_s": cfg.controller.sliding_slope_per_s,
         "duration_s": duration,
         "stop_time_s": stop_time,
         "stop_distance_m": float(trace.column("road_distance_m")[-1]) if stop_time is not None else None,
@@ -205,9 +204,7 @@ def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -
     cols = trace.as_columns()
     cols["road_speed_mps"] = cols.pop("road_speed_est_mps")   # what the controller saw ...
     cols["road_speed_true_mps"] = trace.column("road_speed_mps")
-    ctl = cfg.controller
-    dash = Dashboard(args.rerun, out, args.rerun_url,
-                     sliding_slope_per_s=ctl.kp_nm / ctl.kd_nms if ctl.kd_nms > 0 else None)
+    dash = Dashboard(args.rerun, out, args.rerun_url, sliding_slope_per_s=cfg.controller.sliding_slope_per_s)
     dash.send(cols)
     dash.close()
 
