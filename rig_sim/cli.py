@@ -55,8 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", metavar="YAML", help="emulator config (default: built-in "
                         "defaults, the same as configs/emulator.yaml)")
     parser.add_argument("--interface", help="python-can interface, overrides the config's bus")
-    parser.add_argument("--channel", help="bus channel (udp_multicast: group address; socketcan: vcan0, can0)")
-    parser.add_argument("--port", type=int, help="udp_multicast port (buses on one host differ by channel or port)")
+    parser.add_argument("--channel", help="bus channel (host-local bus, hop_limit 0: group address; socketcan: vcan0, can0)")
+    parser.add_argument("--port", type=int, help="port of the host-local bus, hop_limit 0 (buses on one host differ by channel or port)")
     parser.add_argument("--clock", choices=("realtime", "lockstep"),
                         help="realtime: physics on the host clock; lockstep: one period per command")
     parser.add_argument("--out", metavar="DIR", help="write the truth trace (truth.csv) and "

@@ -2,7 +2,7 @@
 firmware on python-can's in-process `virtual` bus, the emulator in lockstep.
 
 Same code on both sides as a lockstep HIL run; only the transport differs (a virtual bus
-between two threads instead of udp_multicast between two processes), so both must give
+between two threads instead of the host-local multicast bus (hop_limit 0) between two processes), so both must give
 the same trajectory and the same commands.
 """
 

@@ -25,7 +25,7 @@ _next_port = [44000 + (os.getpid() % 400) * 20]
 
 
 def free_port() -> int:
-    """A udp_multicast port of this test's own: buses on one host are separated by port."""
+    """A port of this test's own on the host-local bus (hop_limit 0): buses differ by port."""
     _next_port[0] += 1
     return _next_port[0]
 

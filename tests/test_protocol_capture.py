@@ -69,7 +69,7 @@ def _signals(name):
     return cantools.database.load_file(str(DBC_PATH)).get_message_by_name(name).signals
 
 
-def test_udp_multicast_must_stay_on_this_host():
+def test_the_multicast_bus_must_stay_on_this_host_hop_limit_0():
     with pytest.raises(ValueError, match="would let frames leave this host"):
         BusConfig(hop_limit=1)
 
