@@ -30,14 +30,14 @@ class ControlCycle:
             overspeed_mps=ex.overspeed_kmh * KMH, max_missed_replies=config.safety.max_missed_replies,
             max_overruns=config.safety.max_overruns,
             status_timeout_cycles=round(config.safety.status_timeout_s / period)), repeat=ex.repeat)
-        self.replies = StreamReceiver(WHEEL_ENCODERS)
+        self.replies = StreamReceiver(WHEEL_ENCODERS, is_current=self._answers_this_cycle)
         self.statuses = StreamReceiver(RIG_STATUS)
         self.thresholds = StreamReceiver(RIG_THRESHOLDS)
         self.timing = StreamReceiver(RIG_TIMING)
         self.firmware_reply_delay_max_us = 0
         self.brake_clamp = config.controller.brake.duty_clamp
         self.fw_state: FirmwareState | None = None
-        self.stale_replies = 0
+        self.late_frames = 0
         self.foreign_frames = 0
         self.k = 0
         self.reply = None
@@ -58,11 +58,8 @@ class ControlCycle:
     def on_frame(self, frame_id: int, data: bytes) -> bool:
         """Take one frame read from the bus; True when it is this cycle's reply."""
         if frame_id == WHEEL_ENCODERS.frame_id:
-            reply = self.replies.accept(data)
+            reply = self.replies.accept(data)  # an answer to an earlier cycle is STALE
             if reply is None:
-                return False
-            if reply.cycle_echo != self.k % CYCLE_COUNTER_MODULO:
-                self.stale_replies += 1  # an answer to an earlier cycle, too late to use
                 return False
             self.reply = reply
             return True
@@ -86,7 +83,10 @@ class ControlCycle:
     def on_late_frame(self) -> None:
         """A frame read after the cycle's deadline: counted, never used (a reply's sample
         time would be outside the window the estimator's interval reconstruction assumes)."""
-        self.stale_replies += 1
+        self.late_frames += 1
+
+    def _answers_this_cycle(self, reply) -> bool:
+        return reply.cycle_echo == self.k % CYCLE_COUNTER_MODULO
 
     def compute(self) -> BrakeCommand:
         """The next command (its cycle counter is set when it is sent)."""
@@ -149,6 +149,7 @@ class ControlCycle:
 
     @property
     def bad_frames(self) -> int:
+        """Frames rejected by the receivers (length, CRC, value, sequence, stale)."""
         return self.replies.rejected + self.statuses.rejected + self.thresholds.rejected + self.timing.rejected
 
     @property

@@ -189,7 +189,7 @@ def _trace_row(cycle: ControlCycle, k, lateness_s, rtt_s, compute_us, late, miss
             est.road_speed_mps, est.wheel_speed_mps, cycle.slip, cycle.slip_ref,
             ctl.error if abs_on else 0.0, ctl.error_rate if abs_on else 0.0, ctl.tau_c if abs_on else 0.0,
             ctl.tau_n if abs_on else 0.0, ctl.tau if abs_on else 0.0, cmd.brake_duty, cmd.drive_duty,
-            lateness_s * 1e6, rtt_s * 1e6, compute_us, late, missed, cycle.bad_frames + cycle.stale_replies,
+            lateness_s * 1e6, rtt_s * 1e6, compute_us, late, missed, cycle.bad_frames + cycle.late_frames,
             late_frame,
             *centres, *widths, *ctl.net.f)
 

@@ -41,6 +41,6 @@ controller:                  # the rig-fidelity tuning of configs/rig_sim.yaml
 
 safety:
   require_arm: false
-  max_missed_replies: 25     # consecutive cycles without a usable reply -> fault
+  max_missed_replies: 40     # consecutive cycles without a usable reply -> fault (below the 50 ms watchdog)
   max_overruns: 25
   status_timeout_s: 0.1

@@ -11,7 +11,8 @@ FIRMWARE_REPLY_BUDGET_S = 0.0002 # the firmware queues the reply within this of 
 # The two timeouts below leave room for the whole-machine stalls of 20-30 ms measured on
 # the project's VMs (both processes held up at once); a dedicated rig PC could halve them.
 WATCHDOG_TIMEOUT_S = 0.050       # no usable BrakeCommand for this long -> firmware SAFE
-CONTROLLER_MAX_MISSED_REPLIES = 25   # consecutive cycles without a usable reply -> controller fault
+CONTROLLER_MAX_MISSED_REPLIES = 40   # consecutive cycles without a usable reply -> controller fault
+# (40 rides out a 30 ms firmware or machine stall and still gives up before the watchdog)
 STATUS_TIMEOUT_S = 0.100         # no usable RigStatus for this long -> controller link fault
 STOPPED_SPEED_RADPS = 0.01 * 2 * 3.141592653589793 / 60   # road wheel below 0.01 rpm ...
 STOPPED_HOLD_S = 0.5                                        # ... for this long: STOPPED

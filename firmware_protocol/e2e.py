@@ -61,9 +61,11 @@ class E2EChecker:
     """Sequence check of one frame stream; counts every status for the user.
 
     delta = (counter - last counter) mod 15: 0 REPEATED, 1 OK, up to max_delta
-    OK_SOME_LOST, beyond WRONG_SEQUENCE (the stream then resynchronises on the new
-    counter). The first frame after a reset is OK. A CRC mismatch never moves the
-    sequence. Call no_new_data() for a period in which the frame did not arrive.
+    OK_SOME_LOST, beyond WRONG_SEQUENCE. The first frame after a reset is OK. A CRC
+    mismatch never moves the sequence, nor does one out-of-sequence frame: the stream
+    resynchronises only when the next frame follows that one (a restarted sender costs
+    one frame, a single stale replay none). Call no_new_data() for a period in which
+    the frame did not arrive.
     """
 
     def __init__(self, max_delta: int):
@@ -72,6 +74,14 @@ class E2EChecker:
         self.max_delta = max_delta
         self.counts = [0] * len(E2EStatus)
         self._last: int | None = None
+        self._candidate: int | None = None  # counter of the last out-of-sequence frame
+
+    def _classify(self, delta: int) -> E2EStatus:
+        if delta == 0:
+            return E2EStatus.REPEATED
+        if delta == 1:
+            return E2EStatus.OK
+        return E2EStatus.OK_SOME_LOST if delta <= self.max_delta else E2EStatus.WRONG_SEQUENCE
 
     def check(self, counter: int, crc_ok: bool) -> E2EStatus:
         if not crc_ok:
@@ -82,17 +92,16 @@ class E2EChecker:
             status = E2EStatus.OK
             self._last = counter
         else:
-            delta = (counter - self._last) % COUNTER_MODULO
-            if delta == 0:
-                status = E2EStatus.REPEATED
-            elif delta == 1:
-                status = E2EStatus.OK
-            elif delta <= self.max_delta:
-                status = E2EStatus.OK_SOME_LOST
-            else:
-                status = E2EStatus.WRONG_SEQUENCE
-            if delta:
-                self._last = counter
+            status = self._classify((counter - self._last) % COUNTER_MODULO)
+            candidate = self._candidate
+            if status is E2EStatus.WRONG_SEQUENCE:
+                if candidate is not None and self._classify((counter - candidate) % COUNTER_MODULO).usable:
+                    status = E2EStatus.OK_SOME_LOST  # two frames in sequence: the sender restarted
+                    self._last, self._candidate = counter, None
+                else:
+                    self._candidate = counter
+            elif status is not E2EStatus.REPEATED:
+                self._last, self._candidate = counter, None
         self.counts[status] += 1
         return status
 
@@ -104,4 +113,4 @@ class E2EChecker:
         return {s.name: self.counts[s] for s in E2EStatus}
 
     def reset(self) -> None:
-        self._last = None
+        self._last = self._candidate = None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any, Callable
+
 from .codec import FrameCodec, FrameError
 from .e2e import E2EChecker, E2EStatus
 
@@ -12,13 +14,20 @@ class StreamReceiver:
     `accept` returns the frame when its E2E status is usable (OK, OK_SOME_LOST), else
     None; `status` is the last classification. A payload of the wrong length or with an
     undefined enumeration value is rejected and counted, never raised.
+
+    `is_current(frame)`, if given, is asked before the sequence check about every frame
+    whose CRC holds: for frames that carry a cycle number it rejects stale replays,
+    which a 4-bit counter cannot tell from fresh frames after some loss. Those are
+    counted as STALE and leave the sequence alone.
     """
 
-    def __init__(self, codec: FrameCodec):
+    def __init__(self, codec: FrameCodec, is_current: Callable[[Any], bool] | None = None):
         self.codec = codec
+        self.is_current = is_current
         self.e2e = E2EChecker(codec.max_delta_counter)
         self.wrong_length = 0
         self.undefined_value = 0
+        self.stale = 0
         self.status = E2EStatus.NO_NEW_DATA
 
     def accept(self, data: bytes):
@@ -27,15 +36,22 @@ class StreamReceiver:
             self.wrong_length += 1
             self.status = E2EStatus.WRONG_CRC
             return None
-        status = self.e2e.check(data[1] & 0x0F, codec.crc_ok(data))  # counter: bits 8..11
+        crc_ok = codec.crc_ok(data)
+        frame = None
+        if crc_ok:
+            try:
+                frame = codec.decode(data)
+            except FrameError:
+                self.undefined_value += 1
+                self.status = E2EStatus.WRONG_CRC
+                return None
+            if self.is_current is not None and not self.is_current(frame):
+                self.stale += 1
+                self.status = E2EStatus.WRONG_SEQUENCE
+                return None
+        status = self.e2e.check(data[1] & 0x0F, crc_ok)  # counter: bits 8..11
         self.status = status
-        if status is not E2EStatus.OK and status is not E2EStatus.OK_SOME_LOST:
-            return None
-        try:
-            return codec.decode(data)
-        except FrameError:
-            self.undefined_value += 1
-            return None
+        return frame if status is E2EStatus.OK or status is E2EStatus.OK_SOME_LOST else None
 
     def missed(self) -> None:
         """This period's frame did not arrive."""
@@ -45,8 +61,8 @@ class StreamReceiver:
     def rejected(self) -> int:
         c = self.e2e.counts
         return (c[E2EStatus.REPEATED] + c[E2EStatus.WRONG_SEQUENCE] + c[E2EStatus.WRONG_CRC]
-                + self.wrong_length + self.undefined_value)
+                + self.wrong_length + self.undefined_value + self.stale)
 
     def summary(self) -> dict[str, int]:
         return {**self.e2e.summary(), "WRONG_LENGTH": self.wrong_length,
-                "UNDEFINED_VALUE": self.undefined_value}
+                "UNDEFINED_VALUE": self.undefined_value, "STALE": self.stale}

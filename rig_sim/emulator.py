@@ -26,7 +26,7 @@ import numpy as np
 from firmware_protocol.bus import open_bus
 from firmware_protocol.codec import (BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS, E2ESender,
                                      FrameError)
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S, WATCHDOG_TIMEOUT_S
 from firmware_protocol.e2e import E2EStatus
 from firmware_protocol.frames import FirmwareState, RigTiming, WheelEncoders
 from firmware_protocol.receiver import StreamReceiver
@@ -39,7 +39,6 @@ STATUS_EVERY = round(RIG_STATUS.cycle_time_s / PERIOD_S)
 THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
 TRUTH_COLUMNS = ("t_s", "cycle", "state", "road", "wheel_omega_radps", "road_omega_radps", "slip",
                  "brake_torque_nm", "brake_duty", "drive_duty", "road_speed_mps", "road_distance_m")
-_BAD = (E2EStatus.WRONG_CRC,)
 
 
 class Emulator:
@@ -51,7 +50,7 @@ class Emulator:
         self.log = log
         self.fw = RigFirmware(config)
         self.faults = FaultInjector(config.faults)
-        self.rx = StreamReceiver(BRAKE_COMMAND)
+        self.rx = StreamReceiver(BRAKE_COMMAND, is_current=self._is_newer)
         self.reply_tx = E2ESender(WHEEL_ENCODERS)
         self.status_tx = E2ESender(RIG_STATUS)
         self.thresholds_tx = E2ESender(RIG_THRESHOLDS)
@@ -60,6 +59,8 @@ class Emulator:
         self.reply_delay_last_us = 0
         self.reply_delay_max_us = 0
         self.last_cycle: int | None = None
+        self._new_session = True          # the next good command starts the sequence afresh
+        self._last_accept_wall = 0.0
         self.ticks = 0
         self.late_ticks = 0
         self.replies = 0
@@ -134,9 +135,8 @@ class Emulator:
     def _on_command(self, data: bytes, now: float, t0: float) -> None:
         if self.faults.drop_incoming(now):
             return
-        cmd = self.rx.accept(data)
+        cmd = self._accept(data)
         if cmd is None:
-            self._reject()
             return
         wheel, road = self.fw.encoder_counts(now, self.faults.glitch(now))
         sample_us = int(now * 1e6) % 4096
@@ -165,9 +165,8 @@ class Emulator:
             t_cmd = (self.ticks + periods) * PERIOD_S
             if self.faults.stalled(t_cmd) or self.faults.drop_incoming(t_cmd):
                 continue
-            cmd = self.rx.accept(data)
+            cmd = self._accept(data)
             if cmd is None:
-                self._reject()
                 continue
             for _ in range(periods):
                 t_next = (self.ticks + 1) * PERIOD_S
@@ -201,9 +200,29 @@ class Emulator:
         self.reply_delay_last_us = delay_us
         self.reply_delay_max_us = max(self.reply_delay_max_us, delay_us)
 
-    def _reject(self) -> None:
-        if self.rx.status in _BAD or self.rx.wrong_length or self.rx.undefined_value:
-            self.fw.on_bad_frame()
+    def _accept(self, data: bytes):
+        """The command if it is usable; bad ones are counted where the firmware reports them.
+
+        A command must be newer than the last one accepted, so a stale replay (an old
+        RESET mid-brake, say) is never acted on. After a silence longer than the watchdog
+        the next good command starts a new session (a new controller counts from 0).
+        """
+        wall = time.monotonic()
+        if wall - self._last_accept_wall > WATCHDOG_TIMEOUT_S and not self._new_session:
+            self._new_session = True
+            self.rx.e2e.reset()
+        cmd = self.rx.accept(data)
+        if cmd is None:
+            if self.rx.status is E2EStatus.WRONG_CRC:  # length, CRC or value: a corrupt frame
+                self.fw.on_bad_frame()
+            return None
+        self._new_session = False
+        self._last_accept_wall = wall
+        return cmd
+
+    def _is_newer(self, cmd) -> bool:
+        return (self._new_session or self.last_cycle is None
+                or 0 < (cmd.cycle_counter - self.last_cycle) % CYCLE_COUNTER_MODULO < CYCLE_COUNTER_MODULO // 2)
 
     def _tick(self, t: float) -> None:
         """The firmware's 1 ms tick: truth row, and the periodic status frames."""

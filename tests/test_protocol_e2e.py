@@ -41,12 +41,39 @@ def test_sequence_ok_repeated_some_lost_wrong_sequence_no_new_data():
     assert rx.accept(frames[1]) is None and rx.status is E2EStatus.REPEATED
     assert rx.accept(frames[4]) is not None and rx.status is E2EStatus.OK_SOME_LOST  # delta 3 = max
     assert rx.accept(frames[9]) is None and rx.status is E2EStatus.WRONG_SEQUENCE    # delta 5
-    assert rx.accept(frames[10]) is not None and rx.status is E2EStatus.OK           # resynchronised
+    assert rx.accept(frames[10]) is not None and rx.status is E2EStatus.OK_SOME_LOST  # resynchronised
+    assert rx.accept(frames[11]) is not None and rx.status is E2EStatus.OK
     rx.missed()
     assert rx.status is E2EStatus.NO_NEW_DATA
-    assert rx.summary() == {"OK": 3, "REPEATED": 1, "OK_SOME_LOST": 1, "WRONG_SEQUENCE": 1,
-                            "WRONG_CRC": 0, "NO_NEW_DATA": 1, "WRONG_LENGTH": 0, "UNDEFINED_VALUE": 0}
+    assert rx.summary() == {"OK": 3, "REPEATED": 1, "OK_SOME_LOST": 2, "WRONG_SEQUENCE": 1,
+                            "WRONG_CRC": 0, "NO_NEW_DATA": 1, "WRONG_LENGTH": 0, "UNDEFINED_VALUE": 0,
+                            "STALE": 0}
     assert rx.rejected == 2
+
+
+def test_one_stale_replay_does_not_cost_the_next_genuine_frame():
+    frames = commands(30)
+    rx = StreamReceiver(BRAKE_COMMAND)
+    for f in frames[:20]:
+        assert rx.accept(f) is not None
+    assert rx.accept(frames[12]) is None and rx.status is E2EStatus.WRONG_SEQUENCE  # 8 frames old
+    assert rx.accept(frames[20]) is not None and rx.status is E2EStatus.OK
+
+
+def test_a_stale_replay_the_counter_cannot_see_is_caught_by_the_cycle_number():
+    frames = commands(40)
+    last = [None]
+
+    def newer(cmd):
+        return last[0] is None or 0 < (cmd.cycle_counter - last[0]) % 4096 < 2048
+
+    rx = StreamReceiver(BRAKE_COMMAND, is_current=newer)
+    for f in frames[:30]:
+        last[0] = rx.accept(f).cycle_counter
+    # 13 frames old: the 4-bit counter is 2 ahead (mod 15), which alone would pass as OK_SOME_LOST
+    assert E2EChecker(3)._classify(((frames[16][1] & 0x0F) - (frames[29][1] & 0x0F)) % 15) is E2EStatus.OK_SOME_LOST
+    assert rx.accept(frames[16]) is None and rx.summary()["STALE"] == 1
+    assert rx.accept(frames[30]) is not None and rx.status is E2EStatus.OK
 
 
 def test_counter_wraps_from_14_to_0():
@@ -67,6 +94,7 @@ def test_malformed_payloads_are_counted_not_raised():
     assert rx.accept(bytes(undefined)) is None
     assert rx.summary()["WRONG_LENGTH"] == 1 and rx.summary()["UNDEFINED_VALUE"] == 1
     assert rx.rejected == 2
+    assert rx.accept(good) is not None  # neither moved the sequence
 
 
 def test_checker_limits():
