@@ -14,6 +14,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -50,6 +51,7 @@ LATE_US = 100.0            # a wake-up this late counts as a late cycle
 SAFE_COMMAND_CYCLES = 5    # the safe command is repeated so a lost frame cannot hide it
 LOCKSTEP_REPLY_TIMEOUT_S = 0.5
 EXIT_STOPPED, EXIT_FAULT, EXIT_INTERRUPTED = 0, 1, 3
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # each ends the run in order: exit 3
 
 
 def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | None = None) -> int:
@@ -58,6 +60,23 @@ def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | N
     `emulator`: something with stop() -> exit code that runs the rig side (the SIL harness
     passes an in-process one); by default rig-sim is started when the config says so.
     """
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    # From the first moment: a signal during start-up still ends with the safe command,
+    # a summary and no child left running.
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.signal(s, on_signal) for s in STOP_SIGNALS} if in_main else {}
+    try:
+        return _run(cfg, run_dir, log, emulator, rerun, stop)
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop: dict) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
     lockstep = cfg.emulator.clock == "lockstep"
@@ -75,12 +94,6 @@ def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | N
                  sliding_slope_per_s=cfg.controller.sliding_slope_per_s)
     telemetry = Telemetry(run_dir, TRACE_COLUMNS, ENUMS, cfg.status_line,
                           cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0", rerun=rerun)
-    stop = {"signal": None}
-
-    def on_signal(signum, _frame):
-        stop["signal"] = signum
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     cycle = ControlCycle(cfg)
     try:
         for line in apply(cfg.realtime):
@@ -91,8 +104,6 @@ def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | N
         loop_stats = _loop(cfg, bus, cycle, telemetry, lockstep, stop)
     finally:
         gc.enable()
-        for s, h in previous.items():
-            signal.signal(s, h)
         bus.shutdown()
         emulator_rc = emulator.stop() if emulator is not None else None
         telemetry_stats = telemetry.close()
@@ -122,6 +133,8 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
     late = 0
     spin = cfg.realtime.spin_s
     safe_left = SAFE_COMMAND_CYCLES
+    if stop["signal"] is not None:  # during start-up: not even the first RESET (it would clear a SAFE latch)
+        cycle.force_safe(f"interrupted by {signal.Signals(stop['signal']).name}")
     while True:
         k = clock.k
         lateness = 0.0 if lockstep else clock.wait()
@@ -203,17 +216,19 @@ class EmulatorProcess:
         if cfg.emulator.config:
             cmd += ["--config", cfg.emulator.config]
         cmd += ["--interface", cfg.bus.interface, "--channel", cfg.bus.channel, "--clock", cfg.emulator.clock,
-                "--out", str(run_dir)]
+                "--out", str(run_dir), "--stop-with-parent"]
         if cfg.bus.interface == "udp_multicast":  # host-local (hop_limit 0): buses differ by port too
             cmd += ["--port", str(cfg.bus.port)]
         if cfg.emulator.fifo_priority:
             cmd += ["--fifo", str(cfg.emulator.fifo_priority)]
         if cfg.emulator.cpu is not None:
             cmd += ["--cpu", str(cfg.emulator.cpu)]
-        # Its messages go to a file: a pipe that nobody drains would block it mid-run.
+        # Its messages go to a file: a pipe that nobody drains would block it mid-run. Its own
+        # session: a Ctrl-C at the terminal reaches the controller, which stops it after
+        # the safe command, as a real rig's firmware would see it.
         self.log_path = run_dir / "emulator.log"
         with open(self.log_path, "w") as log:
-            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, start_new_session=True)
         line = self.proc.stdout.readline()
         if "ready" not in line:
             self.proc.wait(5)

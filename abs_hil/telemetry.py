@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -105,6 +106,10 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
     """The logger process: drains both rings every 50 ms until told to stop or orphaned."""
     out = Path(run_dir)
     columns = tuple(columns)
+    # The loop's process decides when the files are complete (it says so, or it is gone):
+    # a Ctrl-C at the terminal, which reaches the whole process group, must not cut them short.
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, signal.SIG_IGN)
     # Files and dashboard yield to the loop and to the emulator, which share these cores.
     os.nice(10)
     enum_columns = {c: {int(k): v for k, v in names.items()} for c, names in enum_columns.items()}
@@ -120,6 +125,9 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
     lost = {"trace": 0, "frames": 0}
     last_status = 0.0
     tty = sys.stderr.isatty()
+    phase_i, k_i = columns.index("phase"), columns.index("k")
+    phase = None
+    cr = "\r" if tty else ""
 
     def drain(ring: Ring, key: str):
         head = int(ring.header[0])
@@ -151,6 +159,10 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
         for row in rows_now:
             writer.writerow([enum_index[i].get(int(v), str(v)) if i in enum_index else _fmt(v)
                              for i, v in enumerate(row)])
+            if status_line and row[phase_i] != phase:  # one line per phase change, for people and scripts
+                phase = row[phase_i]
+                print(f"{cr}phase {enum_index[phase_i].get(int(phase), '?')} at cycle {int(row[k_i])}",
+                      file=sys.stderr, flush=True)
         if dash is not None:
             pending.extend(rows_now)
             if pending and (finishing or orphaned or time.monotonic() - last_dash >= DASHBOARD_BATCH_S):

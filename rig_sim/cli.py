@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 from pathlib import Path
 
@@ -66,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--fifo", type=int, default=0, metavar="PRIO",
                         help="run under SCHED_FIFO at this priority (best effort; reported)")
     parser.add_argument("--cpu", type=int, default=None, help="pin the emulator to this CPU (best effort)")
+    parser.add_argument("--stop-with-parent", action="store_true",
+                        help="stop, as on SIGTERM, when the process that started rig-sim is gone "
+                             "(abs-hil passes this to the emulator it starts)")
     faults = parser.add_argument_group("fault injection (seeded, reproducible)")
     faults.add_argument("--seed", type=int, help="random seed of the fault decisions")
     faults.add_argument("--drop-rx", type=_fraction, metavar="F", help="fraction of BrakeCommands lost")
@@ -182,7 +186,8 @@ def _run_emulator(args: argparse.Namespace) -> int:
     for line in apply(rt):
         print(f"rig-sim realtime: {line}", file=sys.stderr)
     try:
-        return Emulator(cfg, Path(args.out) if args.out else None, args.duration).run()
+        return Emulator(cfg, Path(args.out) if args.out else None, args.duration,
+                        parent_pid=os.getppid() if args.stop_with_parent else None).run()
     except BusUnavailable as exc:
         print(f"rig-sim: {exc}", file=sys.stderr)
         return 1

@@ -35,6 +35,8 @@ from .config import EmulatorConfig
 from .faults import FaultInjector
 from .firmware import RigFirmware
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+PARENT_CHECK_TICKS = 500
 STATUS_EVERY = round(RIG_STATUS.cycle_time_s / PERIOD_S)
 THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
 TRUTH_COLUMNS = ("t_s", "cycle", "state", "road", "wheel_omega_radps", "road_omega_radps", "slip",
@@ -43,8 +45,9 @@ TRUTH_COLUMNS = ("t_s", "cycle", "state", "road", "wheel_omega_radps", "road_ome
 
 class Emulator:
     def __init__(self, config: EmulatorConfig, out_dir: Path | None = None,
-                 duration_s: float | None = None, log=print):
+                 duration_s: float | None = None, log=print, parent_pid: int | None = None):
         self.config = config
+        self.parent_pid = parent_pid
         self.out_dir = out_dir
         self.duration_s = duration_s
         self.log = log
@@ -77,7 +80,7 @@ class Emulator:
 
     def run(self) -> int:
         in_main = threading.current_thread() is threading.main_thread()
-        previous = {s: signal.signal(s, self.request_stop) for s in (signal.SIGINT, signal.SIGTERM)} if in_main else {}
+        previous = {s: signal.signal(s, self.request_stop) for s in STOP_SIGNALS} if in_main else {}
         bus = open_bus(self.config.bus)
         self.bus = bus
         cpu0 = resource.getrusage(resource.RUSAGE_SELF)
@@ -154,6 +157,7 @@ class Emulator:
         while not self._stop:
             msg = bus.recv(0.05)
             if msg is None:
+                self._check_parent()
                 continue
             if msg.arbitration_id != cmd_id or msg.is_extended_id:
                 if msg.arbitration_id not in _OWN_IDS:
@@ -224,9 +228,17 @@ class Emulator:
         return (self._new_session or self.last_cycle is None
                 or 0 < (cmd.cycle_counter - self.last_cycle) % CYCLE_COUNTER_MODULO < CYCLE_COUNTER_MODULO // 2)
 
+    def _check_parent(self) -> None:
+        """A child emulator outlives a controller killed with SIGKILL only this long."""
+        if self.parent_pid is not None and os.getppid() != self.parent_pid:
+            print("rig-sim: the process that started it is gone; stopping", file=sys.stderr, flush=True)
+            self._stop = True
+
     def _tick(self, t: float) -> None:
         """The firmware's 1 ms tick: truth row, and the periodic status frames."""
         self.ticks += 1
+        if self.ticks % PARENT_CHECK_TICKS == 0:
+            self._check_parent()
         fw = self.fw
         st = fw.physics.state
         self.truth.append((t, -1 if self.last_cycle is None else self.last_cycle, fw.state,

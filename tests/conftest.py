@@ -1,3 +1,4 @@
+import json
 import os
 import signal
 import subprocess
@@ -57,3 +58,23 @@ class RigSimProcess:
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
+
+
+FAULT_RESULTS = ROOT / "test-output" / "fault_matrix.json"
+FAULT_GROUPS = ("loss", "delay", "stall", "duplicate", "corrupt", "kill", "signal", "bus", "traffic", "input",
+                "config")
+
+
+def pytest_sessionstart(session):
+    # The README's fault table is printed from one test run's figures, never a mix of runs.
+    FAULT_RESULTS.unlink(missing_ok=True)
+
+
+def record_fault(group: str, case: str, expected: str, measured: str, **figures) -> None:
+    """One row of the README's fault table (tests/fault_table.py prints it), from this run."""
+    assert group in FAULT_GROUPS, group
+    FAULT_RESULTS.parent.mkdir(exist_ok=True)
+    data = json.loads(FAULT_RESULTS.read_text()) if FAULT_RESULTS.exists() else {}
+    data[f"{group}: {case}"] = {"group": group, "case": case, "expected": expected, "measured": measured,
+                                "figures": figures}
+    FAULT_RESULTS.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")

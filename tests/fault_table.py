@@ -4,14 +4,16 @@
 """
 
 import json
+import sys
 from pathlib import Path
 
-data = json.loads((Path(__file__).resolve().parent.parent / "test-output" / "fault_matrix.json").read_text())
-print("| fault (seeded) | result | replies missing | of cycles | worst slip RMS | loop overruns |")
-print("|---|---|---|---|---|---|")
-for case in sorted(data, key=lambda c: (c.split()[0], float(c.split()[1].rstrip("%")))):
-    f = data[case]
-    result = f["result"].split(";")[0]
-    slip = f"{f['slip_rms']:.4f}" if "slip_rms" in f else "-"
-    print(f"| {case} | {result} | {f.get('missed_replies', '-')} | {f['cycles']} | {slip} | "
-          f"{f.get('loop_missed_cycles', '-')} |")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from conftest import FAULT_GROUPS, FAULT_RESULTS  # noqa: E402
+
+if not FAULT_RESULTS.exists():
+    sys.exit(f"fault_table: {FAULT_RESULTS} is missing; run make test first")
+rows = json.loads(FAULT_RESULTS.read_text()).values()
+print("| fault | expected | measured in this run |")
+print("|---|---|---|")
+for row in sorted(rows, key=lambda r: (FAULT_GROUPS.index(r["group"]), r["figures"].get("order", 0), r["case"])):
+    print(f"| {row['case']} | {row['expected']} | {row['measured']} |")

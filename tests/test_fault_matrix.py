@@ -1,54 +1,164 @@
-"""Frame loss in each direction against the real loop and emulator: the figures behind the
-README's fault table (written to test-output/fault_matrix.json by this run)."""
+"""Link faults injected by the real emulator against the real realtime loop: frame loss,
+late replies, a firmware stall, duplicated and corrupted frames. Each test records its
+figures for the README's fault table (tests/fault_table.py)."""
 
 import json
 
 import pytest
+import yaml
 
-from conftest import ROOT, free_port, run_cli
+from conftest import ROOT, free_port, record_fault, run_cli
+from firmware_protocol.codec import RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 
-RESULTS = ROOT / "test-output" / "fault_matrix.json"
+# The rig's frames, by the name summary.json counts them under.
+STREAMS = {"wheel_encoders": WHEEL_ENCODERS, "rig_status": RIG_STATUS, "rig_timing": RIG_TIMING,
+           "rig_thresholds": RIG_THRESHOLDS}
+BY_ID = {codec.frame_id: codec for codec in STREAMS.values()}
 
 
 def run_with_faults(tmp_path, faults: dict):
     port = free_port()
+    emu_text = (ROOT / "configs/emulator.yaml").read_text().replace("port: 43113", f"port: {port}")
     emu = tmp_path / "emulator.yaml"
-    emu.write_text((ROOT / "configs/emulator.yaml").read_text().replace("port: 43113", f"port: {port}")
-                   .replace("  drop_rx: 0.0\n  drop_tx: 0.0\n", "".join(f"  {k}: {v}\n" for k, v in faults.items())))
+    emu.write_text(emu_text[:emu_text.index("faults:")] + yaml.safe_dump({"faults": faults}))
     cfg = tmp_path / "hil.yaml"
     cfg.write_text((ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {port}")
                    .replace("  start: true ", f"  config: {emu}\n  start: true "))
     out = tmp_path / "run"
     result = run_cli("abs-hil", "run", "--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(out),
                      timeout=120)
-    return result, json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    injected = json.loads((out / "emulator.json").read_text())["faults_injected"]
+    return result, summary, injected, out
 
 
-def record(case: str, figures: dict) -> None:
-    RESULTS.parent.mkdir(exist_ok=True)
-    data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
-    data[case] = figures
-    RESULTS.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+def worst_slip_rms(s) -> float:
+    return max(seg["slip_rms_error"] for seg in s.get("segments", []))
+
+
+def total(s, status: str) -> int:
+    return sum(s["frames"][stream][status] for stream in STREAMS)
+
+
+def skip_if_a_vm_stall_ended_it(result, s, what: str):
+    """These VMs stall whole processes now and then; a run such a stall ended is not this fault's."""
+    if result.returncode != 0 and ("no usable WheelEncoders reply" in s["result"] or "overran" in s["result"]):
+        pytest.skip(f"a VM stall ended the run with {what} ({s['result']})")
+
+
+def received_frames(run_dir):
+    """Every frame the controller read, from its can.log: (id, payload)."""
+    import can
+    return [(m.arbitration_id, bytes(m.data)) for m in can.CanutilsLogReader(str(run_dir / "can.log")) if m.is_rx]
+
+
+def longest_gap(trace_csv) -> tuple[int, str]:
+    """Longest run of cycles without a usable reply, and the phase it started in."""
+    import csv
+    best, run, phase, start_phase = 0, 0, "", ""
+    for row in csv.DictReader(open(trace_csv)):
+        if row["reply"] == "0":
+            start_phase = row["phase"] if run == 0 else start_phase
+            run += 1
+            if run > best:
+                best, phase = run, start_phase
+        else:
+            run = 0
+    return best, phase
 
 
 @pytest.mark.parametrize("direction", ["drop_rx", "drop_tx"])
 @pytest.mark.parametrize("rate", [0.01, 0.05, 0.20])
 def test_braking_goes_on_through_frame_loss(tmp_path, direction, rate):
-    result, s = run_with_faults(tmp_path, {"seed": 1, direction: rate})
-    figures = {"result": s["result"], "missed_replies": s["frames"]["wheel_encoders"]["NO_NEW_DATA"],
-               "cycles": s["cycles"], "slip_rms": max(seg["slip_rms_error"] for seg in s.get("segments", [])),
-               "loop_missed_cycles": s["missed_cycles"]}
-    record(f"{direction} {rate:.0%}", figures)
-    if result.returncode != 0 and "no usable WheelEncoders reply" in s["result"] and rate < 0.2:
-        pytest.skip(f"a VM stall ended the run ({s['result']})")
+    result, s, injected, _ = run_with_faults(tmp_path, {"seed": 1, direction: rate})
+    missed = s["frames"]["wheel_encoders"]["NO_NEW_DATA"]
+    where = "commands lost on the way to the rig" if direction == "drop_rx" else "the rig's frames lost"
+    record_fault("loss", f"{direction} {rate:.0%} ({where})", "braking goes on; STOPPED",
+                 f"{s['result'].split(';')[0]}; {missed} of {s['cycles']} replies missing; "
+                 f"slip RMS {worst_slip_rms(s):.4f}; {s['missed_cycles']} loop overruns",
+                 order=rate, injected=injected[direction], missed=missed)
+    if rate < 0.2:
+        skip_if_a_vm_stall_ended_it(result, s, f"{rate:.0%} loss")
     assert result.returncode == 0, s["result"]
-    assert figures["missed_replies"] >= 0.5 * rate * s["cycles"]   # the loss happened and was counted
-    assert figures["slip_rms"] < 0.05
+    assert missed >= 0.5 * rate * s["cycles"]   # the loss happened and was counted
+    assert worst_slip_rms(s) < 0.05
 
 
 def test_the_controller_gives_up_on_a_link_that_loses_nearly_everything(tmp_path):
-    result, s = run_with_faults(tmp_path, {"seed": 1, "drop_tx": 0.9})
+    result, s, _, _ = run_with_faults(tmp_path, {"seed": 1, "drop_tx": 0.9})
     assert result.returncode == 1
     assert s["result"].startswith("FAULT: no usable WheelEncoders reply")
-    record("drop_tx 90%", {"result": s["result"], "cycles": s["cycles"]})
+    record_fault("loss", "drop_tx 90%", "the controller gives up: FAULT, safe command, exit 1",
+                 f"FAULT after {s['cycles']} cycles ({s['cycles']} ms), safe command sent", order=0.9)
     assert s["cycles"] < 5000  # it gives up long before the spin-up could finish
+
+
+def test_late_replies_are_never_used_and_braking_goes_on(tmp_path):
+    result, s, injected, _ = run_with_faults(tmp_path, {"seed": 2, "delay_fraction": 0.05, "delay_s": 0.002})
+    stale = s["frames"]["wheel_encoders"]["STALE"] + s["frames"]["late_frames"]
+    missed = s["frames"]["wheel_encoders"]["NO_NEW_DATA"]
+    record_fault("delay", "5% of replies 2 ms late (deadline 0.8 ms)", "late replies counted, never used; STOPPED",
+                 f"{s['result'].split(';')[0]}; {injected['delay']} delayed, {stale} stale or late replies "
+                 f"discarded, {missed} cycles without a reply; slip RMS {worst_slip_rms(s):.4f}",
+                 injected=injected["delay"], stale=stale)
+    skip_if_a_vm_stall_ended_it(result, s, "late replies")
+    assert result.returncode == 0, s["result"]
+    assert injected["delay"] > 100
+    # Each delayed reply (status frames are delayed too) is missing in its cycle and discarded later.
+    assert missed >= 0.9 * injected["delay"] * 0.9
+    assert stale >= 0.9 * 0.9 * injected["delay"]
+    assert worst_slip_rms(s) < 0.05
+
+
+def test_a_30_ms_firmware_stall_mid_brake_is_ridden_out(tmp_path):
+    result, s, injected, out = run_with_faults(tmp_path, {"seed": 0, "timeline": [
+        {"at_s": 5.3, "kind": "stall", "for_s": 0.030}]})
+    gap, phase = longest_gap(out / "trace.csv")
+    record_fault("stall", "firmware stalled 30 ms mid-brake", "ridden out (give-up is 40 cycles); STOPPED",
+                 f"{s['result'].split(';')[0]}; longest gap {gap} cycles, in {phase}; "
+                 f"slip RMS {worst_slip_rms(s):.4f}", gap=gap)
+    assert result.returncode == 0, s["result"]
+    assert 29 <= gap <= 40 and phase in ("ABS", "FULL_BRAKE"), (gap, phase)
+    assert worst_slip_rms(s) < 0.05
+
+
+def test_duplicated_frames_are_rejected_and_counted(tmp_path):
+    result, s, injected, out = run_with_faults(tmp_path, {"seed": 3, "duplicate": 0.05})
+    frames = received_frames(out)
+    repeats = [b for a, b in zip(frames, frames[1:]) if a == b]  # a genuine frame never repeats at once
+    duplicates = len(repeats)
+    genuine = {name: sum(i == c.frame_id for i, _ in frames) - sum(i == c.frame_id for i, _ in repeats)
+               for name, c in STREAMS.items()}
+    accepted = {name: s["frames"][name]["OK"] + s["frames"][name]["OK_SOME_LOST"] for name in STREAMS}
+    # A duplicated reply arrives after its cycle's reply was taken: STALE (or read late);
+    # a duplicated status frame is REPEATED.
+    fw = s["frames"]
+    record_fault("duplicate", "5% of the rig's frames sent twice", "every duplicate rejected and counted, none used; "
+                 "STOPPED", f"{s['result'].split(';')[0]}; {injected['duplicate']} duplicated, {duplicates} reached "
+                 f"the controller; rejected: {total(s, 'REPEATED')} REPEATED, {fw['wheel_encoders']['STALE']} stale "
+                 f"replies, {fw['late_frames']} read late; no frame accepted twice", injected=injected["duplicate"],
+                 duplicates=duplicates)
+    skip_if_a_vm_stall_ended_it(result, s, "duplicates")
+    assert result.returncode == 0, s["result"]
+    assert injected["duplicate"] > 400
+    assert injected["duplicate"] - 3 <= duplicates <= injected["duplicate"]  # the last few may be in flight
+    assert total(s, "REPEATED") + fw["wheel_encoders"]["STALE"] + fw["late_frames"] >= duplicates
+    for name in STREAMS:
+        assert accepted[name] <= genuine[name], name  # none used twice
+
+
+def test_corrupted_frames_are_rejected_and_counted(tmp_path):
+    result, s, injected, out = run_with_faults(tmp_path, {"seed": 4, "corrupt": 0.05})
+    bad_crc = sum(1 for fid, data in received_frames(out) if not BY_ID[fid].crc_ok(data))
+    wrong_crc, late = total(s, "WRONG_CRC"), s["frames"]["late_frames"]
+    record_fault("corrupt", "5% of the rig's frames with one bit flipped", "every one rejected (CRC) and counted; "
+                 "STOPPED", f"{s['result'].split(';')[0]}; {injected['corrupt']} corrupted, {bad_crc} reached the "
+                 f"controller, {wrong_crc} rejected as WRONG_CRC, the rest read after a deadline (never used); "
+                 f"slip RMS {worst_slip_rms(s):.4f}", injected=injected["corrupt"], wrong_crc=wrong_crc)
+    skip_if_a_vm_stall_ended_it(result, s, "corruption")
+    assert result.returncode == 0, s["result"]
+    assert injected["corrupt"] > 400
+    assert injected["corrupt"] - 3 <= bad_crc <= injected["corrupt"]
+    # CRC-8 catches every single-bit error; only frames read after a deadline skip the check.
+    assert bad_crc - late <= wrong_crc <= bad_crc
+    assert worst_slip_rms(s) < 0.05

@@ -8,7 +8,7 @@ import time
 
 import can
 
-from conftest import BIN, ROOT, free_port
+from conftest import BIN, ROOT, free_port, record_fault
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import RIG_STATUS
 from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, WATCHDOG_TIMEOUT_S
@@ -47,8 +47,15 @@ def test_emulator_killed_mid_brake_is_detected_and_the_run_folder_is_complete(tm
     assert safe and all(bytes(m.data)[1] >> 4 == 4 for m in safe[-5:])  # Request RELEASE
     trace = (out / "trace.csv").read_text().splitlines()
     assert len(trace) - 1 == summary["telemetry"]["trace_rows"]
-    print(f"emulator killed -> process exit {time.monotonic() - killed:.2f} s "
-          f"(detection after {CONTROLLER_MAX_MISSED_REPLIES} missed cycles)")
+    exit_s = time.monotonic() - killed
+    last_reply = max(i for i, m in enumerate(messages) if m.arbitration_id == 0x101)
+    after = [m for m in messages[last_reply:] if m.arbitration_id == 0x100]
+    safe_ms = (after[-5].timestamp - messages[last_reply].timestamp) * 1000  # the first of the 5 safe commands
+    record_fault("kill", "emulator killed (SIGKILL) mid-brake", "detected within the give-up "
+                 f"({CONTROLLER_MAX_MISSED_REPLIES} cycles), safe command, exit 1, complete run folder",
+                 f"safe command {safe_ms:.0f} ms after the last reply; exit 1 {exit_s:.2f} s after the kill; "
+                 f"{len(messages)} frames in can.log", safe_ms=safe_ms)
+    assert safe_ms <= CONTROLLER_MAX_MISSED_REPLIES + 15  # cycles of 1 ms, a few of them overrun
 
 
 def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tmp_path):
@@ -69,7 +76,9 @@ def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tm
                         safe_at = time.monotonic()
         assert safe_at is not None, "the rig never reported SAFE"
         latency = safe_at - killed
-        print(f"controller killed -> RigStatus SAFE after {latency * 1000:.1f} ms")
+        record_fault("kill", "controller killed (SIGKILL) mid-brake", f"rig SAFE within the watchdog "
+                     f"({WATCHDOG_TIMEOUT_S * 1000:.0f} ms) plus one status period",
+                     f"RigStatus SAFE {latency * 1000:.1f} ms after the kill", safe_ms=latency * 1000)
         assert latency <= WATCHDOG_TIMEOUT_S + 0.010 + 0.030
     finally:
         proc.kill()

@@ -169,27 +169,6 @@ def test_bad_hil_config_is_one_line_exit_2_and_nothing_started(tmp_path, edit, m
     assert not out.exists()
 
 
-def test_sigint_during_braking_sends_the_safe_command_and_writes_the_summary(tmp_path):
-    out = tmp_path / "run"
-    # Lockstep, so that no VM stall can end the run before the signal does.
-    proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(hil_config(tmp_path)), "--quiet",
-                             "--clock", "lockstep", "--out", str(out)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)
-    assert proc.poll() is None, "the run ended before the signal"
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 3, err
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["result"].startswith("interrupted by SIGINT")
-    last = [line for line in (out / "can.log").read_text().splitlines() if " 100#" in line][-5:]
-    from firmware_protocol.codec import BRAKE_COMMAND
-    from firmware_protocol.frames import Request
-    for line in last:
-        cmd = BRAKE_COMMAND.decode(bytes.fromhex(line.split()[2].split("#")[1]))
-        assert cmd.request is Request.RELEASE and cmd.brake_duty == 0 and cmd.drive_duty == 0
-
-
 def test_nobody_answering_is_a_clear_error_within_a_second_of_the_first_command(tmp_path):
     cfg = hil_config(tmp_path, **{"  start: true ": "  start: false "})
     start = time.monotonic()
