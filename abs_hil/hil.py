@@ -77,17 +77,18 @@ def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | N
 
 
 def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop: dict) -> int:
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
-    lockstep = cfg.emulator.clock == "lockstep"
-    if emulator is None and cfg.emulator.start:
-        emulator = EmulatorProcess(cfg, run_dir)
+    bus = open_bus(cfg.bus)  # first: a missing interface leaves no run folder behind
+    created = not run_dir.exists()
     try:
-        bus = open_bus(cfg.bus)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+        if emulator is None and cfg.emulator.start:
+            emulator = EmulatorProcess(cfg, run_dir)
     except BusUnavailable:
-        if emulator is not None:
-            emulator.stop()
+        bus.shutdown()
+        _remove_unstarted(run_dir, created)
         raise
+    lockstep = cfg.emulator.clock == "lockstep"
     ex = cfg.experiment
     rerun = dict(rerun or {"mode": "save"},
                  thresholds_kmh={"spin_up_threshold_kmh": ex.spin_up_speed_kmh, "min_threshold_kmh": ex.min_speed_kmh},
@@ -119,6 +120,14 @@ def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop:
     tmp.write_text(json.dumps(summary, indent=2) + "\n")
     os.replace(tmp, run_dir / "summary.json")
     return code
+
+
+def _remove_unstarted(run_dir: Path, created: bool) -> None:
+    """A run that never started leaves nothing half-written (the error says why)."""
+    for name in ("config.yaml", "emulator.log", "emulator.json", "truth.csv"):
+        (run_dir / name).unlink(missing_ok=True)
+    if created and not any(run_dir.iterdir()):
+        run_dir.rmdir()
 
 
 def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telemetry,

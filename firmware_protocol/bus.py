@@ -33,9 +33,9 @@ class BusConfig:
     bitrate: int = 1_000_000           # real adapters; the contract's bus load assumes 1 Mbit/s
 
     def __post_init__(self):
-        if not self.interface:
-            raise ValueError("interface must be a python-can interface name, e.g. socketcan, or the "
-                             "host-local default (hop_limit 0)")
+        if self.interface not in can.interfaces.VALID_INTERFACES:
+            raise ValueError(f"interface={self.interface!r} is not a python-can interface; allowed: "
+                             f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
         if self.interface == "udp_multicast" and self.hop_limit != 0:
             raise ValueError(f"hop_limit={self.hop_limit} would let frames leave this host; "
                              "allowed: 0 (the multicast bus is host-local only here)")

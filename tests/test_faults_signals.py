@@ -88,7 +88,8 @@ def test_a_signal_in_any_phase_ends_the_run_in_order(tmp_path, phase, sig):
         proc.send_signal(sig)
     proc.wait(timeout=30)
     exit_s = time.monotonic() - sent
-    output = proc.stdout.read() if proc.stdout else ""
+    time.sleep(0.2)  # the reader thread drains the last lines
+    output = "".join(lines.queue)
     assert proc.returncode == 3, output
 
     summary = json.loads((out / "summary.json").read_text())

@@ -1,0 +1,72 @@
+"""The bus absent or wrong: a clear error within a second that says what to check, exit 4
+(1 when the bus is there but nobody answers), and no run folder left half-written."""
+
+import json
+import os
+import time
+
+import pytest
+
+from conftest import ROOT, free_port, record_fault, run_cli
+
+
+def hil_config(tmp_path, **changes):
+    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {free_port()}")
+    for old, new in changes.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    path = tmp_path / "hil.yaml"
+    path.write_text(text)
+    return path
+
+
+def timed_run(*args):
+    start = time.monotonic()
+    result = run_cli("abs-hil", "run", *args)
+    return result, time.monotonic() - start
+
+
+@pytest.mark.skipif(os.path.exists("/sys/class/net/vcan0"), reason="this machine has vcan0")
+def test_missing_vcan0_says_how_to_create_it(tmp_path):
+    cfg = ROOT / "configs/vcan0.yaml"
+    result, took_s = timed_run("--config", str(cfg), "--rerun", "off", "--out", str(tmp_path / "run"))
+    assert result.returncode == 4
+    assert "cannot open CAN bus socketcan vcan0" in result.stderr and "ip link add dev vcan0 type vcan" in result.stderr
+    assert not (tmp_path / "run").exists()
+    record_fault("bus", "no vcan0 (configs/vcan0.yaml)", "clear error within 1 s saying what to check, exit 4",
+                 f"exit 4 after {took_s:.2f} s: says how to create vcan0; no run folder", took_s=took_s)
+    assert took_s < 1.5  # process start-up included
+
+
+def test_real_rig_config_refuses_to_run_without_its_interface(tmp_path):
+    result, took_s = timed_run("--config", "configs/rig.yaml", "--arm", "--out", str(tmp_path / "run"))
+    if result.returncode == 0:
+        pytest.skip("this machine has can0")
+    assert result.returncode == 4
+    assert "cannot open CAN bus socketcan can0" in result.stderr and "ip link show can0" in result.stderr
+    assert not (tmp_path / "run").exists()
+    record_fault("bus", "no can0 (configs/rig.yaml --arm)", "clear error within 1 s saying what to check, exit 4",
+                 f"exit 4 after {took_s:.2f} s; nothing sent, no run folder", took_s=took_s)
+    assert took_s < 1.5
+
+
+def test_a_bad_interface_name_lists_the_allowed_ones(tmp_path):
+    cfg = hil_config(tmp_path, **{"interface: udp_multicast ": "interface: sockcan "})
+    result, took_s = timed_run("--config", str(cfg), "--out", str(tmp_path / "run"))
+    assert result.returncode == 2
+    assert "interface='sockcan' is not a python-can interface; allowed:" in result.stderr
+    assert "socketcan" in result.stderr and "udp_multicast" in result.stderr
+    record_fault("bus", "bad interface name", "clear error within 1 s naming the allowed ones, exit 2",
+                 f"exit 2 after {took_s:.2f} s, the python-can interfaces listed", took_s=took_s)
+
+
+def test_nobody_answering_is_a_clear_error_within_a_second_of_the_first_command(tmp_path):
+    cfg = hil_config(tmp_path, **{"  start: true ": "  start: false "})
+    result, took_s = timed_run("--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(tmp_path / "run"))
+    assert result.returncode == 1
+    assert "nobody answered within 1000 ms" in result.stderr and "same channel" in result.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["cycles"] <= 1010
+    record_fault("bus", "nobody answering", "fault within 1 s of the first command saying what to check, "
+                 "safe command, exit 1", f"fault after {summary['cycles']} cycles; exit 1 {took_s:.2f} s "
+                 "after start (process start-up included)", took_s=took_s)

@@ -1,0 +1,79 @@
+"""Bad configuration for `abs-hil run` and `rig-sim`: one line naming the file, the key and
+what is allowed, exit 2, and nothing started (no run folder, no process)."""
+
+import time
+
+import pytest
+
+from conftest import ROOT, free_port, record_fault, run_cli
+
+HIL_CASES = [
+    ("unknown key", ("  port: ", "  prot: "), "bus.prot: unknown key, allowed:"),
+    ("wrong type", ("  kp_nm: 60.0", "  kp_nm: fast"), "controller.kp_nm: expected a number"),
+    ("minimum speed above the spin-up threshold", ("min_speed_kmh: 10.8", "min_speed_kmh: 90"),
+     "min_speed_kmh=90 must be below spin_up_speed_kmh=70"),
+    ("duty clamp above 1", ("duty_clamp: 1.0", "duty_clamp: 1.5"), "duty_clamp=1.5 is out of range"),
+    ("invalid YAML", ("bus:\n", "bus: [\n"), "invalid YAML"),
+    ("bad interface name", ("interface: udp_multicast ", "interface: sockcan "),
+     "interface='sockcan' is not a python-can interface; allowed: "),
+    ("frames allowed off the host", ("  channel: 239.74.163.2", "  channel: 239.74.163.2\n  hop_limit: 1"),
+     "hop_limit=1 would let frames leave this host"),
+]
+
+
+def run_bad(tmp_path, tool, text, *args):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(text)
+    out = tmp_path / "run"
+    start = time.monotonic()
+    result = run_cli(tool, *args, "--config", str(cfg), "--out", str(out))
+    return result, time.monotonic() - start, cfg, out
+
+
+def check_one_line(result, cfg, message):
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(cfg) in lines[0] and message in lines[0], result.stderr
+    said = lines[0].split(f"{cfg}: ", 1)[1]  # for the table: what the user reads after the file name
+    return said if len(said) <= 110 else said[:110] + "…"
+
+
+@pytest.mark.parametrize("case, edit, message", HIL_CASES, ids=[c[0] for c in HIL_CASES])
+def test_bad_hil_config_is_one_line_exit_2_and_nothing_started(tmp_path, case, edit, message):
+    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {free_port()}", 1)
+    old, new = edit
+    assert old in text
+    result, took_s, cfg, out = run_bad(tmp_path, "abs-hil", text.replace(old, new, 1), "run")
+    said = check_one_line(result, cfg, message)
+    assert not out.exists()
+    record_fault("config", f"abs-hil run: {case}", "one line naming file and key, exit 2, nothing started",
+                 f"exit 2 after {took_s:.2f} s: `{said}`", order=HIL_CASES.index((case, edit, message)))
+
+
+def test_missing_config_file_is_named(tmp_path):
+    result = run_cli("abs-hil", "run", "--config", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "run"))
+    assert result.returncode == 2
+    assert result.stderr.strip() == f"abs-hil run: {tmp_path / 'nope.yaml'}: file not found"
+    assert not (tmp_path / "run").exists()
+    record_fault("config", "abs-hil run: missing file", "one line naming the file, exit 2", "exit 2: `file not found`",
+                 order=len(HIL_CASES))
+
+
+EMULATOR_CASES = [
+    ("duty clamp above 1", ("duty_clamp: 1.0", "duty_clamp: 1.5"), "duty_clamp=1.5 is out of range"),
+    ("minimum speed above the spin-up threshold", ("min_speed_kmh: 10.8", "min_speed_kmh: 80"),
+     "min_speed_kmh"),
+    ("unknown fault key", ("  drop_rx: 0.0", "  drop_rxx: 0.0"), "faults.drop_rxx: unknown key"),
+]
+
+
+@pytest.mark.parametrize("case, edit, message", EMULATOR_CASES, ids=[c[0] for c in EMULATOR_CASES])
+def test_bad_emulator_config_is_one_line_exit_2(tmp_path, case, edit, message):
+    text = (ROOT / "configs/emulator.yaml").read_text()
+    old, new = edit
+    assert old in text
+    result, took_s, cfg, out = run_bad(tmp_path, "rig-sim", text.replace(old, new, 1), "--port", str(free_port()))
+    said = check_one_line(result, cfg, message)
+    assert not out.exists()
+    record_fault("config", f"rig-sim: {case}", "one line naming file and key, exit 2, nothing started",
+                 f"exit 2 after {took_s:.2f} s: `{said}`", order=10 + EMULATOR_CASES.index((case, edit, message)))
