@@ -34,7 +34,7 @@ from firmware_protocol.realtime import apply
 from .realtime import CycleClock
 from .summary import hil_summary
 from .supervisor import Phase
-from .telemetry import Telemetry
+from .telemetry import EXTENDED_ID_FLAG, Telemetry
 
 TRACE_COLUMNS = (
     "k", "t_s", "phase", "fw_state", "request", "reply", "wheel_count", "road_count", "road_speed_mps",
@@ -168,7 +168,9 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
             if msg is None:
                 continue
             fid = msg.arbitration_id
-            if fid == cmd_id:
+            if msg.is_extended_id:
+                fid |= EXTENDED_ID_FLAG  # never one of the contract's: counted as foreign
+            elif fid == cmd_id:
                 continue  # our own frame, echoed back by the host-local bus
             payload = bytes(msg.data)
             t_rx = now()
@@ -234,10 +236,12 @@ class EmulatorProcess:
             cmd += ["--cpu", str(cfg.emulator.cpu)]
         # Its messages go to a file: a pipe that nobody drains would block it mid-run. Its own
         # session: a Ctrl-C at the terminal reaches the controller, which stops it after
-        # the safe command, as a real rig's firmware would see it.
+        # the safe command, as a real rig's firmware would see it. setsid in preexec_fn,
+        # not start_new_session: that may vfork, and a Ctrl-C between the vfork and the
+        # child's setsid kills the child (its handlers are reset to the default first).
         self.log_path = run_dir / "emulator.log"
         with open(self.log_path, "w") as log:
-            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, start_new_session=True)
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, preexec_fn=os.setsid)
         line = self.proc.stdout.readline()
         if "ready" not in line:
             self.proc.wait(5)

@@ -22,6 +22,7 @@ from firmware_protocol.yamlconfig import build
 
 from .config import HilConfig
 from .cycle import ControlCycle
+from .telemetry import EXTENDED_ID_FLAG
 from .trace import read_csv
 
 
@@ -66,6 +67,6 @@ def _cycles(log_path: Path) -> list[tuple[bytes, list[tuple[int, bytes]]]]:
         data = bytes(msg.data)
         if msg.arbitration_id == BRAKE_COMMAND.frame_id and not msg.is_rx:
             cycles.append((data, []))
-        elif cycles:
-            cycles[-1][1].append((msg.arbitration_id, data))
+        elif cycles:  # as the loop saw it: a 29-bit identifier is flagged, never one of ours
+            cycles[-1][1].append((msg.arbitration_id | (EXTENDED_ID_FLAG if msg.is_extended_id else 0), data))
     return cycles

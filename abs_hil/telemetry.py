@@ -21,6 +21,7 @@ import can
 import numpy as np
 
 FRAME_COLUMNS = ("t_mono", "frame_id", "is_rx", "dlc", *(f"b{i}" for i in range(8)))
+EXTENDED_ID_FLAG = 0x8000_0000  # frame_id | this: a 29-bit identifier (the contract uses 11-bit ones)
 
 
 class Ring:
@@ -174,9 +175,10 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
                     cols[columns[i]] = [names.get(int(v), str(v)) for v in block[:, i]]
                 dash.send(cols)
         for row in drain(frames, "frames"):
-            dlc = int(row[3])
+            dlc, fid = int(row[3]), int(row[1])
             can_log.on_message_received(can.Message(
-                timestamp=row[0] + wall_minus_mono, arbitration_id=int(row[1]), is_extended_id=False,
+                timestamp=row[0] + wall_minus_mono, arbitration_id=fid & ~EXTENDED_ID_FLAG,
+                is_extended_id=bool(fid & EXTENDED_ID_FLAG),
                 is_rx=bool(row[2]), dlc=dlc, data=bytes(int(b) for b in row[4:4 + dlc])))
         now = time.monotonic()
         if status_line and done["trace"] and now - last_status >= (0.2 if tty else 1.0):

@@ -37,6 +37,7 @@ from .firmware import RigFirmware
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PARENT_CHECK_TICKS = 500
+LOCKSTEP_SESSION_GAP_S = 1.0
 STATUS_EVERY = round(RIG_STATUS.cycle_time_s / PERIOD_S)
 THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
 TRUTH_COLUMNS = ("t_s", "cycle", "state", "road", "wheel_omega_radps", "road_omega_radps", "slip",
@@ -123,7 +124,7 @@ class Emulator:
                 if msg.arbitration_id == cmd_id and not msg.is_extended_id:
                     if not self.faults.stalled(now):
                         self._on_command(bytes(msg.data), now, t0)
-                elif msg.arbitration_id not in _OWN_IDS:
+                elif msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
                     self.other_frames += 1
             self._send_due(now)
             if now >= next_tick:
@@ -160,7 +161,7 @@ class Emulator:
                 self._check_parent()
                 continue
             if msg.arbitration_id != cmd_id or msg.is_extended_id:
-                if msg.arbitration_id not in _OWN_IDS:
+                if msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
                     self.other_frames += 1
                 continue
             data = bytes(msg.data)
@@ -209,10 +210,12 @@ class Emulator:
 
         A command must be newer than the last one accepted, so a stale replay (an old
         RESET mid-brake, say) is never acted on. After a silence longer than the watchdog
+        (lockstep: LOCKSTEP_SESSION_GAP_S, longer than any pause of a lockstep controller)
         the next good command starts a new session (a new controller counts from 0).
         """
         wall = time.monotonic()
-        if wall - self._last_accept_wall > WATCHDOG_TIMEOUT_S and not self._new_session:
+        gap_s = WATCHDOG_TIMEOUT_S if self.config.clock == "realtime" else LOCKSTEP_SESSION_GAP_S
+        if wall - self._last_accept_wall > gap_s and not self._new_session:
             self._new_session = True
             self.rx.e2e.reset()
         cmd = self.rx.accept(data)

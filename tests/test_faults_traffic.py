@@ -1,0 +1,190 @@
+"""Random traffic on the bus for a whole run: random IDs, lengths and payloads, and stale
+replays of real frames with valid CRCs and old counters, driven by hypothesis. No crash,
+every injected frame counted by whichever side it reached, and the run's result
+unchanged: in lockstep the controller sends exactly the commands of a clean run."""
+
+import collections
+import itertools
+import json
+import subprocess
+import threading
+import time
+from dataclasses import dataclass
+
+import can
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from conftest import BIN, ROOT, free_port, record_fault
+from firmware_protocol.bus import BusConfig, open_bus
+from firmware_protocol.codec import BRAKE_COMMAND, CODECS, RIG_STATUS, WHEEL_ENCODERS
+from firmware_protocol.frames import FirmwareState
+
+CONTRACT = {c.frame_id: c for c in CODECS.values()}
+RIG_IDS = sorted(set(CONTRACT) - {BRAKE_COMMAND.frame_id})
+# The 1 ms frames carry a 12-bit cycle number: a replay of any age is caught. The others
+# rely on the 4-bit counter (mod 15, up to 2 frames lost): ages 1-8 stay detectable
+# even when the injector's view lags the controller's by 4 frames (README: stale frames).
+MAX_AGE = {BRAKE_COMMAND.frame_id: 2000, WHEEL_ENCODERS.frame_id: 2000}
+STATUS_MAX_AGE = 8
+
+
+@dataclass(frozen=True)
+class Garbage:
+    frame_id: int
+    extended: bool
+    data: bytes
+
+    def valid_looking(self) -> bool:
+        """A frame of the contract with a CRC that holds is a forgery, not garbage."""
+        codec = CONTRACT.get(self.frame_id)
+        return (not self.extended and codec is not None and len(self.data) == codec.length
+                and codec.crc_ok(self.data))
+
+
+@dataclass(frozen=True)
+class Stale:
+    frame_id: int
+    age: int  # replay the genuine frame of this ID seen this many frames ago
+
+
+garbage = st.builds(Garbage, frame_id=st.one_of(st.integers(0, 0x7FF), st.sampled_from(sorted(CONTRACT))),
+                    extended=st.booleans(), data=st.binary(max_size=8)).filter(lambda g: not g.valid_looking())
+stale = st.sampled_from(sorted(CONTRACT)).flatmap(
+    lambda fid: st.builds(Stale, frame_id=st.just(fid), age=st.integers(1, MAX_AGE.get(fid, STATUS_MAX_AGE))))
+traffic = st.lists(st.one_of(garbage, stale), min_size=50, max_size=300)
+
+
+class Injector(threading.Thread):
+    """Joins the run's bus, remembers the genuine frames and sends the planned traffic
+    over and over, one frame every `gap_s`, from the first reply until the firmware
+    reports FULL_BRAKE (so that every frame is read before the controller stops). At
+    most one replay per stream between two genuine frames of it: a burst of replays in
+    sequence is what a restarted sender looks like."""
+
+    def __init__(self, port: int, plan: list, gap_s: float = 0.004):
+        super().__init__(daemon=True)
+        self.bus = open_bus(BusConfig(port=port))
+        self.plan, self.gap_s = plan, gap_s
+        self.history = collections.defaultdict(lambda: collections.deque(maxlen=2100))
+        self.replayed = set()  # streams replayed since their last genuine frame
+        self.sent = collections.Counter()
+        self.stop = threading.Event()
+        self.saw_full_brake = False
+
+    def run(self):
+        pending = itertools.cycle(self.plan)
+        started = next_at = None
+        echoes: collections.deque = collections.deque()  # (sent at, id, data): the bus echoes our own frames
+        try:
+            while not self.stop.is_set():
+                msg = self.bus.recv(0.0005)
+                now = time.monotonic()
+                while echoes and now - echoes[0][0] > 0.05:
+                    echoes.popleft()
+                if msg is not None and echoes and (msg.arbitration_id, bytes(msg.data)) == echoes[0][1:]:
+                    echoes.popleft()
+                elif msg is not None and not msg.is_extended_id and msg.arbitration_id in CONTRACT:
+                    self.history[msg.arbitration_id].append(bytes(msg.data))
+                    self.replayed.discard(msg.arbitration_id)
+                    if started is None and msg.arbitration_id == WHEEL_ENCODERS.frame_id:
+                        started = next_at = now  # the run is under way
+                    if msg.arbitration_id == RIG_STATUS.frame_id and RIG_STATUS.crc_ok(bytes(msg.data)):
+                        if RIG_STATUS.decode(bytes(msg.data)).state in (FirmwareState.FULL_BRAKE,
+                                                                        FirmwareState.STOPPED):
+                            self.saw_full_brake = True
+                            return
+                if started is None or now < next_at:
+                    continue
+                item = next(pending)
+                next_at = now + self.gap_s
+                frame = self._frame(item)
+                if frame is None:
+                    continue
+                self.bus.send(frame)
+                echoes.append((now, frame.arbitration_id, bytes(frame.data)))
+                self.sent[self._kind(frame, item)] += 1
+        finally:
+            self.bus.shutdown()
+
+    def _frame(self, item) -> can.Message | None:
+        if isinstance(item, Garbage):
+            return can.Message(arbitration_id=item.frame_id, is_extended_id=item.extended, data=item.data)
+        seen = self.history[item.frame_id]
+        if len(seen) <= item.age or item.frame_id in self.replayed:
+            return None
+        self.replayed.add(item.frame_id)
+        return can.Message(arbitration_id=item.frame_id, is_extended_id=False, data=seen[-1 - item.age])
+
+    @staticmethod
+    def _kind(frame: can.Message, item) -> str:
+        """Which side counts it: the rig counts BrakeCommand frames, the controller the rig's."""
+        if frame.is_extended_id or frame.arbitration_id not in CONTRACT:
+            return "foreign"
+        side = "to_rig" if frame.arbitration_id == BRAKE_COMMAND.frame_id else "to_controller"
+        return f"{side}_{'stale' if isinstance(item, Stale) else 'garbage'}"
+
+
+def lockstep_run(tmp_path, plan=None):
+    port = free_port()
+    cfg = tmp_path / "hil.yaml"
+    cfg.write_text((ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {port}"))
+    out = tmp_path / "run"
+    injector = Injector(port, plan) if plan is not None else None
+    if injector:
+        injector.start()
+    result = subprocess.run([str(BIN / "abs-hil"), "run", "--config", str(cfg), "--clock", "lockstep", "--quiet",
+                             "--rerun", "off", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+                            timeout=120)
+    if injector:
+        injector.stop.set()
+        injector.join(5)
+    commands = [bytes(m.data) for m in can.CanutilsLogReader(str(out / "can.log"))
+                if m.arbitration_id == BRAKE_COMMAND.frame_id and not m.is_rx]
+    summary = json.loads((out / "summary.json").read_text())
+    emulator = json.loads((out / "emulator.json").read_text())
+    return result, commands, summary, emulator, injector
+
+
+@pytest.fixture(scope="module")
+def clean_run(tmp_path_factory):
+    result, commands, summary, emulator, _ = lockstep_run(tmp_path_factory.mktemp("clean"))
+    assert result.returncode == 0 and summary["frames"]["bad_frames"] == 0, result.stderr
+    return commands, summary
+
+
+examples = []
+
+
+@settings(max_examples=4, deadline=None, derandomize=True, phases=[Phase.generate],  # each example is a run
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                 HealthCheck.function_scoped_fixture])
+@given(plan=traffic)
+def test_random_traffic_for_a_whole_run_changes_nothing_and_is_all_counted(tmp_path_factory, clean_run, plan):
+    clean_commands, clean = clean_run
+    result, commands, s, emulator, injector = lockstep_run(tmp_path_factory.mktemp("traffic"), plan)
+    sent = injector.sent
+    assert result.returncode == 0, result.stderr       # no crash, the run completed
+    assert injector.saw_full_brake and sum(sent.values()) >= 150  # spin-up and braking took place in traffic
+    frames = s["frames"]
+    print(json.dumps({"sent": sent, "controller": frames, "rig": emulator["brake_command_rx"],
+                      "rig_other": emulator["other_frames"]}))
+    # Every injected frame is counted by the side that reads it, as foreign or rejected.
+    assert frames["foreign_frames"] == sent["foreign"]
+    assert frames["bad_frames"] == sent["to_controller_garbage"] + sent["to_controller_stale"]
+    rig_rx = emulator["brake_command_rx"]
+    rig_rejected = sum(v for k, v in rig_rx.items() if k not in ("OK", "OK_SOME_LOST", "NO_NEW_DATA"))
+    assert rig_rejected == sent["to_rig_garbage"] + sent["to_rig_stale"]
+    assert emulator["other_frames"] == sent["foreign"]
+    # ... and none of it changed what the controller did.
+    assert s["result"] == clean["result"] == "STOPPED"
+    assert commands == clean_commands
+    examples.append((sum(sent.values()), dict(sent), frames["bad_frames"], rig_rejected))
+    total = [sum(e[0] for e in examples), sum(e[2] for e in examples), sum(e[3] for e in examples)]
+    stale_sent = sum(e[1].get("to_controller_stale", 0) + e[1].get("to_rig_stale", 0) for e in examples)
+    record_fault("traffic", "random traffic for a whole run (hypothesis, lockstep)",
+                 "no crash, every bad frame counted, the result unchanged",
+                 f"{len(examples)} runs, {total[0]} frames injected ({stale_sent} stale replays with valid CRCs); "
+                 f"{total[1]} rejected by the controller, {total[2]} by the rig, the rest counted as foreign; "
+                 "every command identical to the clean run", frames=total[0])
