@@ -46,8 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "to 70 km/h, brakes with ABS (reference stepped up mid-brake, as in the paper's "
                     "§3.2), applies full brake below 3 m/s, waits for STOPPED, stops the emulator and "
                     "prints a summary. Exit codes: 0 STOPPED, 1 fault (safe command sent), 2 bad "
-                    "config or arguments, 3 interrupted by SIGINT/SIGTERM (safe command sent), "
-                    "4 bus or real-time setup unavailable.")
+                    "config or arguments, 3 interrupted by SIGINT/SIGTERM/SIGHUP in any phase (safe "
+                    "command sent), 4 bus or real-time setup unavailable.")
     run.add_argument("--config", default=None, metavar="YAML",
                      help="HIL config (default: built-in = configs/hil.yaml; configs/vcan0.yaml for "
                           "SocketCAN vcan0, configs/rig.yaml for the real rig on can0)")

@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="rig-sim",
         description="Emulator of the two-wheel laboratory ABS rig (Inteco-style). Without a "
                     "command it joins the CAN bus and behaves like the rig's firmware "
-                    "(firmware_protocol/README.md) until SIGINT/SIGTERM. Exit codes: 0 clean "
+                    "(firmware_protocol/README.md) until SIGINT/SIGTERM/SIGHUP. Exit codes: 0 clean "
                     "stop, 1 runtime failure (e.g. the bus cannot be opened), 2 bad config or "
                     "arguments.")
     parser.add_argument("--config", metavar="YAML", help="emulator config (default: built-in "

@@ -62,7 +62,7 @@ class RigSimProcess:
 
 FAULT_RESULTS = ROOT / "test-output" / "fault_matrix.json"
 FAULT_GROUPS = ("loss", "delay", "stall", "duplicate", "corrupt", "kill", "signal", "bus", "traffic", "input",
-                "config")
+                "rig", "config")
 
 
 def pytest_sessionstart(session):

@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import can
 
@@ -76,13 +77,28 @@ def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tm
                         safe_at = time.monotonic()
         assert safe_at is not None, "the rig never reported SAFE"
         latency = safe_at - killed
+        # The orphaned logger finishes the files, and the orphaned emulator stops by itself.
+        while time.monotonic() - killed < 5.0 and (not (out / "telemetry.json").exists() or alive(rig)):
+            time.sleep(0.05)
+        gone_s = time.monotonic() - killed
+        assert json.loads((out / "telemetry.json").read_text())["orphaned"] is True
+        assert (out / "trace.csv").exists() and len(list(can.CanutilsLogReader(str(out / "can.log")))) > 1000
+        assert not alive(rig), "rig-sim outlived the controller that started it"
         record_fault("kill", "controller killed (SIGKILL) mid-brake", f"rig SAFE within the watchdog "
-                     f"({WATCHDOG_TIMEOUT_S * 1000:.0f} ms) plus one status period",
-                     f"RigStatus SAFE {latency * 1000:.1f} ms after the kill", safe_ms=latency * 1000)
+                     f"({WATCHDOG_TIMEOUT_S * 1000:.0f} ms) plus one status period; files finished",
+                     f"RigStatus SAFE {latency * 1000:.1f} ms after the kill; trace.csv and can.log finished "
+                     f"by the orphaned logger; rig-sim gone {gone_s:.1f} s after the kill", safe_ms=latency * 1000)
         assert latency <= WATCHDOG_TIMEOUT_S + 0.010 + 0.030
     finally:
         proc.kill()
         proc.wait()
-        if rig is not None:
+        if rig is not None and alive(rig):
             os.kill(rig, signal.SIGTERM)
-        time.sleep(0.5)
+
+
+def alive(pid: int) -> bool:
+    """True while the process exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except (FileNotFoundError, IndexError):
+        return False

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from conftest import BIN, ROOT, free_port, run_cli
+from conftest import BIN, ROOT, free_port, record_fault, run_cli
 
 
 def hil_config(tmp_path, **changes):
@@ -137,4 +137,7 @@ def test_real_rig_config_sends_nothing_without_arm(tmp_path):
     assert result.returncode == 2
     assert "drives a real rig; nothing was sent" in result.stderr and "--arm" in result.stderr
     assert not out.exists()
-    assert time.monotonic() - start < 5
+    took_s = time.monotonic() - start
+    assert took_s < 5
+    record_fault("rig", "configs/rig.yaml without --arm", "nothing sent, nothing started, exit 2",
+                 f"exit 2 after {took_s:.2f} s, the bus never opened, no run folder")
