@@ -31,6 +31,18 @@ def free_port() -> int:
     return _next_port[0]
 
 
+def hil_config(tmp_path: Path, port: int | None = None, **changes: str) -> Path:
+    """configs/hil.yaml on a port of the test's own (hop_limit 0), with text replacements."""
+    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {port or free_port()}")
+    for old, new in changes.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    path = tmp_path / "hil.yaml"
+    path.write_text(text)
+    return path
+
+
 class RigSimProcess:
     """A real rig-sim process on its own port, started and stopped by a test."""
 

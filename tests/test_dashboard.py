@@ -5,7 +5,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from abs_hil.trace import read_csv
-from conftest import ROOT, free_port, run_cli
+from conftest import ROOT, hil_config, run_cli
 
 
 def series(rrd, entity):
@@ -22,8 +22,7 @@ def series(rrd, entity):
 @pytest.fixture(scope="module")
 def lockstep_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("dash")
-    cfg = tmp / "hil.yaml"
-    cfg.write_text((ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {free_port()}"))
+    cfg = hil_config(tmp)
     out = tmp / "run"
     result = run_cli("abs-hil", "run", "--config", str(cfg), "--clock", "lockstep", "--quiet", "--out", str(out),
                      timeout=120)

@@ -7,7 +7,7 @@ import json
 import pytest
 import yaml
 
-from conftest import ROOT, free_port, record_fault, run_cli
+from conftest import ROOT, free_port, hil_config, record_fault, run_cli
 from firmware_protocol.codec import RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 
 # The rig's frames, by the name summary.json counts them under.
@@ -21,9 +21,7 @@ def run_with_faults(tmp_path, faults: dict):
     emu_text = (ROOT / "configs/emulator.yaml").read_text().replace("port: 43113", f"port: {port}")
     emu = tmp_path / "emulator.yaml"
     emu.write_text(emu_text[:emu_text.index("faults:")] + yaml.safe_dump({"faults": faults}))
-    cfg = tmp_path / "hil.yaml"
-    cfg.write_text((ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {port}")
-                   .replace("  start: true ", f"  config: {emu}\n  start: true "))
+    cfg = hil_config(tmp_path, port, **{"  start: true ": f"  config: {emu}\n  start: true "})
     out = tmp_path / "run"
     result = run_cli("abs-hil", "run", "--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(out),
                      timeout=120)

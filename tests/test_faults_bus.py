@@ -7,17 +7,7 @@ import time
 
 import pytest
 
-from conftest import ROOT, free_port, record_fault, run_cli
-
-
-def hil_config(tmp_path, **changes):
-    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {free_port()}")
-    for old, new in changes.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    path = tmp_path / "hil.yaml"
-    path.write_text(text)
-    return path
+from conftest import ROOT, hil_config, record_fault, run_cli
 
 
 def timed_run(*args):

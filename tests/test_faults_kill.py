@@ -9,7 +9,7 @@ from pathlib import Path
 
 import can
 
-from conftest import BIN, ROOT, free_port, record_fault
+from conftest import BIN, ROOT, free_port, hil_config, record_fault
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import RIG_STATUS
 from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, WATCHDOG_TIMEOUT_S
@@ -17,8 +17,7 @@ from firmware_protocol.frames import FirmwareState
 
 
 def start_run(tmp_path, port):
-    cfg = tmp_path / "hil.yaml"
-    cfg.write_text((ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {port}"))
+    cfg = hil_config(tmp_path, port)
     out = tmp_path / "run"
     proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(cfg), "--quiet", "--out", str(out)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -13,7 +13,7 @@ import time
 import can
 import pytest
 
-from conftest import BIN, ROOT, free_port, record_fault
+from conftest import BIN, ROOT, free_port, hil_config, record_fault
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.frames import Request
 
@@ -24,12 +24,8 @@ PHASES = {"start-up": (None, 0.0), "RESTART": ("abs-hil: ", 0.3), "SPIN_UP": ("p
 
 def start(tmp_path, phase):
     port = free_port()
-    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {port}")
-    if phase == "RESTART":  # nobody answers: the controller waits up to 1 s in RESTART
-        text = text.replace("  start: true ", "  start: false ")
-    tmp_path.mkdir()
-    cfg = tmp_path / "hil.yaml"
-    cfg.write_text(text)
+    # RESTART: nobody answers, so the controller waits up to 1 s in it
+    cfg = hil_config(tmp_path, port, **({"  start: true ": "  start: false "} if phase == "RESTART" else {}))
     out = tmp_path / "run"
     proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(cfg), "--rerun", "off", "--out", str(out)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

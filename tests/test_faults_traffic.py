@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from conftest import BIN, ROOT, free_port, record_fault
+from conftest import BIN, ROOT, free_port, hil_config, record_fault
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, CODECS, RIG_STATUS, WHEEL_ENCODERS
 from firmware_protocol.frames import FirmwareState
@@ -128,8 +128,7 @@ class Injector(threading.Thread):
 
 def lockstep_run(tmp_path, plan=None):
     port = free_port()
-    cfg = tmp_path / "hil.yaml"
-    cfg.write_text((ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {port}"))
+    cfg = hil_config(tmp_path, port)
     out = tmp_path / "run"
     injector = Injector(port, plan) if plan is not None else None
     if injector:

@@ -1,25 +1,13 @@
 """The 1 ms HIL loop against a real rig-sim process over a real python-can bus."""
 
 import json
-import signal
 import subprocess
 import sys
 import time
 
 import pytest
 
-from conftest import BIN, ROOT, free_port, record_fault, run_cli
-
-
-def hil_config(tmp_path, **changes):
-    """configs/hil.yaml on a port of this test's own, with text replacements."""
-    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {free_port()}")
-    for old, new in changes.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    path = tmp_path / "hil.yaml"
-    path.write_text(text)
-    return path
+from conftest import ROOT, hil_config, record_fault, run_cli
 
 
 def can_log_commands(run_dir):
