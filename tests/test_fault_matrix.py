@@ -4,11 +4,13 @@ figures for the README's fault table (tests/fault_table.py)."""
 
 import json
 
+import can
 import pytest
 import yaml
 
 from conftest import ROOT, free_port, hil_config, record_fault, run_cli
-from firmware_protocol.codec import RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
+from firmware_protocol.frames import Request
 
 # The rig's frames, by the name summary.json counts them under.
 STREAMS = {"wheel_encoders": WHEEL_ENCODERS, "rig_status": RIG_STATUS, "rig_timing": RIG_TIMING,
@@ -46,8 +48,12 @@ def skip_if_a_vm_stall_ended_it(result, s, what: str):
 
 def received_frames(run_dir):
     """Every frame the controller read, from its can.log: (id, payload)."""
-    import can
     return [(m.arbitration_id, bytes(m.data)) for m in can.CanutilsLogReader(str(run_dir / "can.log")) if m.is_rx]
+
+
+def sent_frames(run_dir):
+    """Every frame the controller sent, from its can.log: (id, payload)."""
+    return [(m.arbitration_id, bytes(m.data)) for m in can.CanutilsLogReader(str(run_dir / "can.log")) if not m.is_rx]
 
 
 def longest_gap(trace_csv) -> tuple[int, str]:
@@ -74,7 +80,7 @@ def test_braking_goes_on_through_frame_loss(tmp_path, direction, rate):
     record_fault("loss", f"{direction} {rate:.0%} ({where})", "braking goes on; STOPPED",
                  f"{s['result'].split(';')[0]}; {missed} of {s['cycles']} replies missing; "
                  f"slip RMS {worst_slip_rms(s):.4f}; {s['missed_cycles']} loop overruns",
-                 order=rate, injected=injected[direction], missed=missed)
+                 order=(direction == "drop_tx") + rate, injected=injected[direction], missed=missed)
     if rate < 0.2:
         skip_if_a_vm_stall_ended_it(result, s, f"{rate:.0%} loss")
     assert result.returncode == 0, s["result"]
@@ -87,8 +93,27 @@ def test_the_controller_gives_up_on_a_link_that_loses_nearly_everything(tmp_path
     assert result.returncode == 1
     assert s["result"].startswith("FAULT: no usable WheelEncoders reply")
     record_fault("loss", "drop_tx 90%", "the controller gives up: FAULT, safe command, exit 1",
-                 f"FAULT after {s['cycles']} cycles ({s['cycles']} ms), safe command sent", order=0.9)
+                 f"FAULT after {s['cycles']} cycles ({s['cycles']} ms), safe command sent", order=1.9)
     assert s["cycles"] < 5000  # it gives up long before the spin-up could finish
+
+
+@pytest.mark.parametrize("direction, rate", [("drop_tx", 0.35), ("drop_tx", 0.5), ("drop_rx", 0.5),
+                                             ("drop_rx", 0.8)])
+def test_heavy_loss_either_brakes_through_or_gives_up_safely(tmp_path, direction, rate):
+    """Where the controller gives up: 40 replies in a row, or 100 ms of RigStatus, missing."""
+    result, s, _, out = run_with_faults(tmp_path, {"seed": 1, direction: rate})
+    assert result.returncode in (0, 1), result.stderr
+    if result.returncode:
+        assert s["result"].startswith(("FAULT: no usable WheelEncoders reply", "FAULT: no RigStatus")), s["result"]
+        commands = [BRAKE_COMMAND.decode(data) for fid, data in sent_frames(out)]
+        assert all(c.request is Request.RELEASE and c.brake_duty == 0 for c in commands[-5:])
+        measured = f"{s['result'].split(';')[0].split(' (')[0]} after {s['cycles']} cycles; safe command sent"
+    else:
+        assert worst_slip_rms(s) < 0.05
+        measured = f"STOPPED; {s['frames']['wheel_encoders']['NO_NEW_DATA']} of {s['cycles']} replies missing; " \
+                   f"slip RMS {worst_slip_rms(s):.4f}"
+    record_fault("loss", f"{direction} {rate:.0%}", "brakes through, or gives up: FAULT, safe command, exit 1",
+                 measured, order=(direction == "drop_tx") + rate)
 
 
 def test_late_replies_are_never_used_and_braking_goes_on(tmp_path):
