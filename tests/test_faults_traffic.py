@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from conftest import BIN, ROOT, free_port, hil_config, record_fault
+from conftest import BIN, ROOT, free_port, hil_config, record_fault, run_cli
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, CODECS, RIG_STATUS, WHEEL_ENCODERS
 from firmware_protocol.frames import FirmwareState
@@ -143,12 +143,12 @@ def lockstep_run(tmp_path, plan=None):
                 if m.arbitration_id == BRAKE_COMMAND.frame_id and not m.is_rx]
     summary = json.loads((out / "summary.json").read_text())
     emulator = json.loads((out / "emulator.json").read_text())
-    return result, commands, summary, emulator, injector
+    return result, commands, summary, emulator, injector, out
 
 
 @pytest.fixture(scope="module")
 def clean_run(tmp_path_factory):
-    result, commands, summary, emulator, _ = lockstep_run(tmp_path_factory.mktemp("clean"))
+    result, commands, summary, emulator, _, _ = lockstep_run(tmp_path_factory.mktemp("clean"))
     assert result.returncode == 0 and summary["frames"]["bad_frames"] == 0, result.stderr
     return commands, summary
 
@@ -162,7 +162,7 @@ examples = []
 @given(plan=traffic)
 def test_random_traffic_for_a_whole_run_changes_nothing_and_is_all_counted(tmp_path_factory, clean_run, plan):
     clean_commands, clean = clean_run
-    result, commands, s, emulator, injector = lockstep_run(tmp_path_factory.mktemp("traffic"), plan)
+    result, commands, s, emulator, injector, out = lockstep_run(tmp_path_factory.mktemp("traffic"), plan)
     sent = injector.sent
     assert result.returncode == 0, result.stderr       # no crash, the run completed
     assert injector.saw_full_brake and sum(sent.values()) >= 150  # spin-up and braking took place in traffic
@@ -179,6 +179,8 @@ def test_random_traffic_for_a_whole_run_changes_nothing_and_is_all_counted(tmp_p
     # ... and none of it changed what the controller did.
     assert s["result"] == clean["result"] == "STOPPED"
     assert commands == clean_commands
+    replay = run_cli("abs-hil", "replay", str(out))  # the recording, garbage and all, replays bit for bit
+    assert replay.returncode == 0, replay.stdout + replay.stderr
     examples.append((sum(sent.values()), dict(sent), frames["bad_frames"], rig_rejected))
     total = [sum(e[0] for e in examples), sum(e[2] for e in examples), sum(e[3] for e in examples)]
     stale_sent = sum(e[1].get("to_controller_stale", 0) + e[1].get("to_rig_stale", 0) for e in examples)
@@ -186,4 +188,4 @@ def test_random_traffic_for_a_whole_run_changes_nothing_and_is_all_counted(tmp_p
                  "no crash, every bad frame counted, the result unchanged",
                  f"{len(examples)} runs, {total[0]} frames injected ({stale_sent} stale replays with valid CRCs); "
                  f"{total[1]} rejected by the controller, {total[2]} by the rig, the rest counted as foreign; "
-                 "every command identical to the clean run", frames=total[0])
+                 "every command identical to the clean run, and replayed bit for bit", frames=total[0])
