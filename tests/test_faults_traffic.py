@@ -24,10 +24,10 @@ from firmware_protocol.frames import FirmwareState
 CONTRACT = {c.frame_id: c for c in CODECS.values()}
 RIG_IDS = sorted(set(CONTRACT) - {BRAKE_COMMAND.frame_id})
 # The 1 ms frames carry a 12-bit cycle number: a replay of any age is caught. The others
-# rely on the 4-bit counter (mod 15, up to 2 frames lost): ages 1-8 stay detectable
-# even when the injector's view lags the controller's by 4 frames (README: stale frames).
+# rely on the 4-bit counter (mod 15, up to 2 frames lost): ages 1-5 stay detectable
+# even when the injector's view lags the controller's by 7 frames (README: stale frames).
 MAX_AGE = {BRAKE_COMMAND.frame_id: 2000, WHEEL_ENCODERS.frame_id: 2000}
-STATUS_MAX_AGE = 8
+STATUS_MAX_AGE = 5
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,9 @@ class Injector(threading.Thread):
     over and over, one frame every `gap_s`, from the first reply until the firmware
     reports FULL_BRAKE (so that every frame is read before the controller stops). At
     most one replay per stream between two genuine frames of it: a burst of replays in
-    sequence is what a restarted sender looks like."""
+    sequence is what a restarted sender looks like. Before each frame it reads all that
+    is queued, so a replay's age is judged on the newest frames even when the machine
+    is loaded."""
 
     def __init__(self, port: int, plan: list, gap_s: float = 0.004):
         super().__init__(daemon=True)
@@ -71,42 +73,49 @@ class Injector(threading.Thread):
         self.replayed = set()  # streams replayed since their last genuine frame
         self.sent = collections.Counter()
         self.stop = threading.Event()
-        self.saw_full_brake = False
+        self.started = self.saw_full_brake = False
+        self._echoes: collections.deque = collections.deque()  # (sent at, id, data): the bus echoes ours
 
     def run(self):
         pending = itertools.cycle(self.plan)
-        started = next_at = None
-        echoes: collections.deque = collections.deque()  # (sent at, id, data): the bus echoes our own frames
+        next_at = 0.0
         try:
-            while not self.stop.is_set():
-                msg = self.bus.recv(0.0005)
+            while not self.stop.is_set() and not self.saw_full_brake:
+                self._take(self.bus.recv(0.0005))
                 now = time.monotonic()
-                while echoes and now - echoes[0][0] > 0.05:
-                    echoes.popleft()
-                if msg is not None and echoes and (msg.arbitration_id, bytes(msg.data)) == echoes[0][1:]:
-                    echoes.popleft()
-                elif msg is not None and not msg.is_extended_id and msg.arbitration_id in CONTRACT:
-                    self.history[msg.arbitration_id].append(bytes(msg.data))
-                    self.replayed.discard(msg.arbitration_id)
-                    if started is None and msg.arbitration_id == WHEEL_ENCODERS.frame_id:
-                        started = next_at = now  # the run is under way
-                    if msg.arbitration_id == RIG_STATUS.frame_id and RIG_STATUS.crc_ok(bytes(msg.data)):
-                        if RIG_STATUS.decode(bytes(msg.data)).state in (FirmwareState.FULL_BRAKE,
-                                                                        FirmwareState.STOPPED):
-                            self.saw_full_brake = True
-                            return
-                if started is None or now < next_at:
+                if not self.started or now < next_at:
                     continue
-                item = next(pending)
+                while self._take(self.bus.recv(0.0)):
+                    pass  # everything queued first: a replay's age is judged on the newest frames
                 next_at = now + self.gap_s
+                item = next(pending)
                 frame = self._frame(item)
-                if frame is None:
-                    continue
-                self.bus.send(frame)
-                echoes.append((now, frame.arbitration_id, bytes(frame.data)))
-                self.sent[self._kind(frame, item)] += 1
+                if frame is not None:
+                    self.bus.send(frame)
+                    self._echoes.append((time.monotonic(), frame.arbitration_id, bytes(frame.data)))
+                    self.sent[self._kind(frame, item)] += 1
         finally:
             self.bus.shutdown()
+
+    def _take(self, msg: can.Message | None) -> bool:
+        """Note one frame read from the bus; False when there was none."""
+        if msg is None:
+            return False
+        now = time.monotonic()
+        while self._echoes and now - self._echoes[0][0] > 0.5:
+            self._echoes.popleft()
+        key = (msg.arbitration_id, bytes(msg.data))
+        echo = next((e for e in self._echoes if e[1:] == key), None)
+        if echo is not None:
+            self._echoes.remove(echo)
+        elif not msg.is_extended_id and msg.arbitration_id in CONTRACT:
+            self.history[msg.arbitration_id].append(key[1])
+            self.replayed.discard(msg.arbitration_id)
+            self.started = self.started or msg.arbitration_id == WHEEL_ENCODERS.frame_id
+            if msg.arbitration_id == RIG_STATUS.frame_id and RIG_STATUS.crc_ok(key[1]):
+                state = RIG_STATUS.decode(key[1]).state
+                self.saw_full_brake = state in (FirmwareState.FULL_BRAKE, FirmwareState.STOPPED)
+        return True
 
     def _frame(self, item) -> can.Message | None:
         if isinstance(item, Garbage):
@@ -114,8 +123,11 @@ class Injector(threading.Thread):
         seen = self.history[item.frame_id]
         if len(seen) <= item.age or item.frame_id in self.replayed:
             return None
+        old = seen[-1 - item.age]
+        if item.frame_id not in MAX_AGE and ((seen[-1][1] & 0x0F) - (old[1] & 0x0F)) % 15 != item.age:
+            return None  # frames of this stream went missing here: the age by counter is unknown
         self.replayed.add(item.frame_id)
-        return can.Message(arbitration_id=item.frame_id, is_extended_id=False, data=seen[-1 - item.age])
+        return can.Message(arbitration_id=item.frame_id, is_extended_id=False, data=old)
 
     @staticmethod
     def _kind(frame: can.Message, item) -> str:
