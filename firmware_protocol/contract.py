@@ -18,6 +18,12 @@ STOPPED_SPEED_RADPS = 0.01 * 2 * 3.141592653589793 / 60   # road wheel below 0.0
 STOPPED_HOLD_S = 0.5                                        # ... for this long: STOPPED
 
 
+def cycle_is_newer(cycle: int, last_accepted: int) -> bool:
+    """The firmware's stale-command rule: a BrakeCommand's CycleCounter must be ahead of
+    the last accepted one by 1..2047 (README: stale frames)."""
+    return 0 < (cycle - last_accepted) % CYCLE_COUNTER_MODULO < CYCLE_COUNTER_MODULO // 2
+
+
 def frame_bits_worst_case(data_bytes: int) -> int:
     """Bits on the wire of a classic CAN frame with an 11-bit ID, worst-case stuffing.
 

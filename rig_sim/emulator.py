@@ -26,7 +26,7 @@ import numpy as np
 from firmware_protocol.bus import open_bus
 from firmware_protocol.codec import (BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS, E2ESender,
                                      FrameError)
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S, WATCHDOG_TIMEOUT_S
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S, WATCHDOG_TIMEOUT_S, cycle_is_newer
 from firmware_protocol.e2e import E2EStatus
 from firmware_protocol.frames import FirmwareState, RigTiming, WheelEncoders
 from firmware_protocol.receiver import StreamReceiver
@@ -228,8 +228,7 @@ class Emulator:
         return cmd
 
     def _is_newer(self, cmd) -> bool:
-        return (self._new_session or self.last_cycle is None
-                or 0 < (cmd.cycle_counter - self.last_cycle) % CYCLE_COUNTER_MODULO < CYCLE_COUNTER_MODULO // 2)
+        return self._new_session or self.last_cycle is None or cycle_is_newer(cmd.cycle_counter, self.last_cycle)
 
     def _check_parent(self) -> None:
         """A child emulator outlives a controller killed with SIGKILL only this long."""
