@@ -133,6 +133,20 @@ def test_late_replies_are_never_used_and_braking_goes_on(tmp_path):
     assert worst_slip_rms(s) < 0.05
 
 
+def test_every_reply_delayed_within_the_deadline_is_still_used(tmp_path):
+    result, s, injected, _ = run_with_faults(tmp_path, {"seed": 2, "delay_fraction": 1.0, "delay_s": 0.0003})
+    rtt = s["timing_us"]["round_trip"]
+    used = s["frames"]["wheel_encoders"]["OK"] + s["frames"]["wheel_encoders"]["OK_SOME_LOST"]
+    record_fault("delay", "every frame of the rig 0.3 ms late", "used while within the 0.8 ms deadline; STOPPED",
+                 f"{s['result'].split(';')[0]}; {used} of {s['cycles']} replies used, round trip p50 "
+                 f"{rtt['p50']:.0f} us, p99 {rtt['p99']:.0f} us; slip RMS {worst_slip_rms(s):.4f}", used=used)
+    skip_if_a_vm_stall_ended_it(result, s, "delayed replies")
+    assert result.returncode == 0, s["result"]
+    assert rtt["p50"] >= 300  # the delay happened ...
+    assert used >= 0.5 * s["cycles"]  # ... and the replies within the deadline were taken
+    assert worst_slip_rms(s) < 0.05
+
+
 def test_a_30_ms_firmware_stall_mid_brake_is_ridden_out(tmp_path):
     result, s, injected, out = run_with_faults(tmp_path, {"seed": 0, "timeline": [
         {"at_s": 5.3, "kind": "stall", "for_s": 0.030}]})
