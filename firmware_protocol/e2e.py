@@ -83,7 +83,9 @@ class E2EChecker:
             return E2EStatus.OK
         return E2EStatus.OK_SOME_LOST if delta <= self.max_delta else E2EStatus.WRONG_SEQUENCE
 
-    def check(self, counter: int, crc_ok: bool) -> E2EStatus:
+    def check(self, counter: int, crc_ok: bool, fresh: bool = False) -> E2EStatus:
+        """`fresh`: the frame's cycle number already proved it new (receiver.is_current), so a
+        counter jump can only mean lost frames: the stream resynchronises on it at once."""
         if not crc_ok:
             status = E2EStatus.WRONG_CRC
         elif counter >= COUNTER_MODULO:
@@ -95,8 +97,9 @@ class E2EChecker:
             status = self._classify((counter - self._last) % COUNTER_MODULO)
             candidate = self._candidate
             if status is E2EStatus.WRONG_SEQUENCE:
-                if candidate is not None and self._classify((counter - candidate) % COUNTER_MODULO).usable:
-                    status = E2EStatus.OK_SOME_LOST  # two frames in sequence: the sender restarted
+                if fresh or (candidate is not None
+                             and self._classify((counter - candidate) % COUNTER_MODULO).usable):
+                    status = E2EStatus.OK_SOME_LOST  # lost frames, or a restarted sender
                     self._last, self._candidate = counter, None
                 else:
                     self._candidate = counter

@@ -18,7 +18,8 @@ class StreamReceiver:
     `is_current(frame)`, if given, is asked before the sequence check about every frame
     whose CRC holds: for frames that carry a cycle number it rejects stale replays,
     which a 4-bit counter cannot tell from fresh frames after some loss. Those are
-    counted as STALE and leave the sequence alone.
+    counted as STALE and leave the sequence alone; a frame it accepts is new, so a
+    counter jump only means lost frames (OK_SOME_LOST, the sequence follows it).
     """
 
     def __init__(self, codec: FrameCodec, is_current: Callable[[Any], bool] | None = None):
@@ -49,7 +50,7 @@ class StreamReceiver:
                 self.stale += 1
                 self.status = E2EStatus.WRONG_SEQUENCE
                 return None
-        status = self.e2e.check(data[1] & 0x0F, crc_ok)  # counter: bits 8..11
+        status = self.e2e.check(data[1] & 0x0F, crc_ok, fresh=frame is not None and self.is_current is not None)
         self.status = status
         return frame if status is E2EStatus.OK or status is E2EStatus.OK_SOME_LOST else None
 

@@ -113,7 +113,7 @@ def python_statuses(frames, max_delta):
         if crc_ok and cycle >= 0 and last is not None and not cycle_is_newer(cycle, last):
             out.append("STALE")
             continue
-        status = checker.check(counter, bool(crc_ok))
+        status = checker.check(counter, bool(crc_ok), fresh=bool(crc_ok) and cycle >= 0)
         if cycle >= 0 and status.usable:
             last = cycle
         out.append(status.name)

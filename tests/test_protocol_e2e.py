@@ -74,6 +74,10 @@ def test_a_stale_replay_the_counter_cannot_see_is_caught_by_the_cycle_number():
     assert E2EChecker(3)._classify(((frames[16][1] & 0x0F) - (frames[29][1] & 0x0F)) % 15) is E2EStatus.OK_SOME_LOST
     assert rx.accept(frames[16]) is None and rx.summary()["STALE"] == 1
     assert rx.accept(frames[30]) is not None and rx.status is E2EStatus.OK
+    # Six lost: the counter alone says WRONG_SEQUENCE, the cycle number says new.
+    assert rx.accept(frames[37]) is not None and rx.status is E2EStatus.OK_SOME_LOST
+    last[0] = 37
+    assert rx.accept(frames[38]) is not None and rx.status is E2EStatus.OK
 
 
 def test_counter_wraps_from_14_to_0():

@@ -59,7 +59,8 @@ static unsigned counter_delta(uint8_t counter, uint8_t from)
     return ((unsigned)counter + COUNTER_MODULO - from) % COUNTER_MODULO;
 }
 
-abs_rig_e2e_status abs_rig_e2e_check(abs_rig_e2e_checker *checker, uint8_t counter, bool crc_ok)
+abs_rig_e2e_status abs_rig_e2e_check(abs_rig_e2e_checker *checker, uint8_t counter, bool crc_ok,
+                                     bool fresh)
 {
     if (!crc_ok) {
         return ABS_RIG_E2E_WRONG_CRC;
@@ -76,8 +77,8 @@ abs_rig_e2e_status abs_rig_e2e_check(abs_rig_e2e_checker *checker, uint8_t count
     if (status == ABS_RIG_E2E_WRONG_SEQUENCE) {
         abs_rig_e2e_status from_candidate = checker->has_candidate
             ? classify(checker, counter_delta(counter, checker->candidate)) : ABS_RIG_E2E_WRONG_SEQUENCE;
-        if (from_candidate == ABS_RIG_E2E_OK || from_candidate == ABS_RIG_E2E_OK_SOME_LOST) {
-            checker->last = counter;  /* two frames in sequence: the sender restarted */
+        if (fresh || from_candidate == ABS_RIG_E2E_OK || from_candidate == ABS_RIG_E2E_OK_SOME_LOST) {
+            checker->last = counter;  /* lost frames, or a restarted sender */
             checker->has_candidate = false;
             return ABS_RIG_E2E_OK_SOME_LOST;
         }

@@ -35,7 +35,9 @@ typedef enum {
 } abs_rig_e2e_status;
 
 /* Sequence check of one frame stream. One out-of-sequence frame does not move the
- * sequence; the stream resynchronises when the next frame follows it. */
+ * sequence; the stream resynchronises when the next frame follows it, or at once when
+ * `fresh`: the frame's cycle number has already proved it new (abs_rig_cycle_is_newer),
+ * so a counter jump can only mean lost frames. */
 typedef struct {
     uint8_t max_delta;      /* the frame's E2EMaxDeltaCounter */
     bool synced;            /* false until the first frame, and after a reset */
@@ -46,7 +48,8 @@ typedef struct {
 
 void abs_rig_e2e_checker_init(abs_rig_e2e_checker *checker, uint8_t max_delta);
 
-abs_rig_e2e_status abs_rig_e2e_check(abs_rig_e2e_checker *checker, uint8_t counter, bool crc_ok);
+abs_rig_e2e_status abs_rig_e2e_check(abs_rig_e2e_checker *checker, uint8_t counter, bool crc_ok,
+                                     bool fresh);
 
 /* The firmware's stale-command rule: a BrakeCommand is acted on only if its 12-bit
  * CycleCounter is ahead of the last accepted one by 1..2047 (check it, on a frame whose

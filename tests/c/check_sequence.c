@@ -26,7 +26,9 @@ int main(int argc, char **argv)
             printf("STALE\n");
             continue;
         }
-        abs_rig_e2e_status status = abs_rig_e2e_check(&checker, (uint8_t)counter, crc_ok != 0u);
+        /* A frame with a cycle number that passed the stale rule is new. */
+        abs_rig_e2e_status status = abs_rig_e2e_check(&checker, (uint8_t)counter, crc_ok != 0u,
+                                                      crc_ok != 0u && cycle >= 0);
         if (cycle >= 0 && (status == ABS_RIG_E2E_OK || status == ABS_RIG_E2E_OK_SOME_LOST)) {
             have_last = true;
             last_cycle = (uint16_t)cycle;
