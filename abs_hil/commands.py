@@ -64,7 +64,9 @@ def _run(cfg: HilConfig, out: Path, rerun: dict) -> int:
 def format_hil_summary(s: dict) -> str:
     lines = [f"result: {s['result']}",
              f"controller {s['controller']}  clock {s['clock']}  cycles {s['cycles']}  "
-             f"missed {s['missed_cycles']}  late {s['late_cycles']}  bad frames {s['frames']['bad_frames']}"]
+             f"missed {s['missed_cycles']}  late {s['late_cycles']}  rejected frames {s['frames']['bad_frames']}"
+             f" ({s['frames']['wheel_encoders']['STALE']} answers to earlier cycles)  read late "
+             f"{s['frames']['late_frames']}"]
     for seg in s.get("segments", []):
         share = "-" if seg["pd_share"] is None else f"{seg['pd_share']:.3f}"
         lines.append(f"  {seg['road']:17s} slip_ref {seg['slip_ref']:.3f}  rms error {seg['slip_rms_error']:.4f}"
