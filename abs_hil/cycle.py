@@ -14,7 +14,7 @@ from firmware_protocol.receiver import StreamReceiver
 from .config import KMH, HilConfig
 from .controller import SlipController
 from .estimator import SlipEstimator
-from .supervisor import Limits, Phase, Supervisor
+from .supervisor import REPLY_WINDOW_CYCLES, Limits, Phase, Supervisor
 
 
 class ControlCycle:
@@ -29,7 +29,8 @@ class ControlCycle:
             min_speed_mps=ex.min_speed_kmh * KMH,
             overspeed_mps=ex.overspeed_kmh * KMH, max_missed_replies=config.safety.max_missed_replies,
             max_overruns=config.safety.max_overruns,
-            status_timeout_cycles=round(config.safety.status_timeout_s / period)), repeat=ex.repeat)
+            status_timeout_cycles=round(config.safety.status_timeout_s / period),
+            min_replies_per_window=round(config.safety.min_reply_share * REPLY_WINDOW_CYCLES)), repeat=ex.repeat)
         self.replies = StreamReceiver(WHEEL_ENCODERS, is_current=self._answers_this_cycle)
         self.statuses = StreamReceiver(RIG_STATUS)
         self.thresholds = StreamReceiver(RIG_THRESHOLDS)

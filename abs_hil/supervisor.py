@@ -28,7 +28,11 @@ class Limits:
     max_missed_replies: int
     max_overruns: int
     status_timeout_cycles: int
+    min_replies_per_window: int = 0      # usable replies in the last REPLY_WINDOW_CYCLES, at least
     connect_timeout_cycles: int = 1000   # the rig must answer within this
+
+
+REPLY_WINDOW_CYCLES = 100
 
 
 class Supervisor:
@@ -42,6 +46,11 @@ class Supervisor:
         self.runs_completed = 0
         self.fault: str | None = None
         self.missed_streak = 0
+        # A steady heavy loss never misses 40 in a row but leaves the controller blind:
+        # usable replies are also counted over a sliding window.
+        self._window = bytearray(REPLY_WINDOW_CYCLES)
+        self._window_k = 0
+        self._window_ok = 0
         self.overrun_streak = 0
         self.cycles_since_status = 0
         self.brake_start_cycle: int | None = None
@@ -59,6 +68,13 @@ class Supervisor:
         if self.missed_streak > self.limits.max_missed_replies:
             self.fail(f"no usable WheelEncoders reply for {self.missed_streak} cycles in a row "
                       f"(the rig or emulator stopped answering)")
+        i = self._window_k % REPLY_WINDOW_CYCLES
+        self._window_ok += ok - self._window[i]
+        self._window[i] = ok
+        self._window_k += 1
+        if self._window_k >= REPLY_WINDOW_CYCLES and self._window_ok < self.limits.min_replies_per_window:
+            self.fail(f"only {self._window_ok} of the last {REPLY_WINDOW_CYCLES} cycles had a usable WheelEncoders "
+                      f"reply (minimum {self.limits.min_replies_per_window}): the link loses most frames")
 
     def note_overruns(self, missed: int) -> None:
         self.overrun_streak = self.overrun_streak + 1 if missed else 0

@@ -100,11 +100,13 @@ def test_the_controller_gives_up_on_a_link_that_loses_nearly_everything(tmp_path
 @pytest.mark.parametrize("direction, rate", [("drop_tx", 0.35), ("drop_tx", 0.5), ("drop_rx", 0.5),
                                              ("drop_rx", 0.8)])
 def test_heavy_loss_either_brakes_through_or_gives_up_safely(tmp_path, direction, rate):
-    """Where the controller gives up: 40 replies in a row, or 100 ms of RigStatus, missing."""
+    """Where the controller gives up: 40 replies in a row, fewer than 20 in 100 cycles, or
+    100 ms of RigStatus, missing."""
     result, s, _, out = run_with_faults(tmp_path, {"seed": 1, direction: rate})
     assert result.returncode in (0, 1), result.stderr
     if result.returncode:
-        assert s["result"].startswith(("FAULT: no usable WheelEncoders reply", "FAULT: no RigStatus")), s["result"]
+        assert s["result"].startswith(("FAULT: no usable WheelEncoders reply", "FAULT: no RigStatus",
+                                       "FAULT: only")), s["result"]
         commands = [BRAKE_COMMAND.decode(data) for fid, data in sent_frames(out)]
         assert all(c.request is Request.RELEASE and c.brake_duty == 0 for c in commands[-5:])
         measured = f"{s['result'].split(';')[0].split(' (')[0]} after {s['cycles']} cycles; safe command sent"

@@ -1,0 +1,35 @@
+"""The supervisor's link rules, cycle by cycle."""
+
+from abs_hil.supervisor import REPLY_WINDOW_CYCLES, Limits, Phase, Supervisor
+from firmware_protocol.frames import FirmwareState
+
+LIMITS = Limits(min_speed_mps=3.0, overspeed_mps=23.6, max_missed_replies=40, max_overruns=25,
+                status_timeout_cycles=100, min_replies_per_window=20)
+
+
+def run(pattern, cycles=2000):
+    """Feed replies by `pattern(k)` (True: a usable reply) to a connected supervisor."""
+    sup = Supervisor(LIMITS)
+    for k in range(cycles):
+        ok = k < 5 or pattern(k)
+        sup.note_reply(ok)
+        sup.step(k, 10.0, FirmwareState.SPIN_UP if k else FirmwareState.IDLE, k % 10 == 0)
+        if sup.phase is Phase.FAULT:
+            return sup, k
+    return sup, None
+
+
+def test_a_steady_loss_that_never_misses_40_in_a_row_still_ends_the_run():
+    sup, k = run(lambda k: k % 6 == 0)  # one reply in six: 17 in 100, never 40 missed in a row
+    assert k is not None and k < 2 * REPLY_WINDOW_CYCLES
+    assert sup.fault.startswith(("only 16 of the last 100 cycles", "only 17 of the last 100 cycles"))
+
+
+def test_one_reply_in_four_is_enough_to_go_on():
+    sup, k = run(lambda k: k % 4 == 0)
+    assert k is None, sup.fault
+
+
+def test_forty_missed_in_a_row_end_the_run_on_the_41st():
+    sup, k = run(lambda k: not 1000 <= k < 1100)
+    assert sup.fault.startswith("no usable WheelEncoders reply for 41 cycles") and k == 1040
