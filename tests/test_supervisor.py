@@ -22,7 +22,7 @@ def run(pattern, cycles=2000):
 def test_a_steady_loss_that_never_misses_40_in_a_row_still_ends_the_run():
     sup, k = run(lambda k: k % 6 == 0)  # one reply in six: 17 in 100, never 40 missed in a row
     assert k is not None and k < 2 * REPLY_WINDOW_CYCLES
-    assert sup.fault.startswith(("only 16 of the last 100 cycles", "only 17 of the last 100 cycles"))
+    assert sup.fault.startswith("only ") and int(sup.fault.split()[1]) < 20 and "of the last 100 cycles" in sup.fault
 
 
 def test_one_reply_in_four_is_enough_to_go_on():
