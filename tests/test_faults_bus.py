@@ -41,6 +41,7 @@ def test_real_rig_config_refuses_to_run_without_its_interface(tmp_path):
 
 
 def test_a_bad_interface_name_lists_the_allowed_ones(tmp_path):
+    # The host-local bus (hop_limit 0) renamed to a typo: refused before any bus is opened.
     cfg = hil_config(tmp_path, **{"interface: udp_multicast ": "interface: sockcan "})
     result, took_s = timed_run("--config", str(cfg), "--out", str(tmp_path / "run"))
     assert result.returncode == 2
