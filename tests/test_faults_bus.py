@@ -41,12 +41,12 @@ def test_real_rig_config_refuses_to_run_without_its_interface(tmp_path):
 
 
 def test_a_bad_interface_name_lists_the_allowed_ones(tmp_path):
-    # The host-local bus (hop_limit 0) renamed to a typo: refused before any bus is opened.
-    cfg = hil_config(tmp_path, **{"interface: udp_multicast ": "interface: sockcan "})
+    typo = {"interface: udp_multicast ": "interface: sockcan "}  # the hop_limit 0 bus, misspelt: never opened
+    cfg = hil_config(tmp_path, **typo)
     result, took_s = timed_run("--config", str(cfg), "--out", str(tmp_path / "run"))
     assert result.returncode == 2
     assert "interface='sockcan' is not a python-can interface; allowed:" in result.stderr
-    assert "socketcan" in result.stderr and "udp_multicast" in result.stderr
+    assert "socketcan" in result.stderr and "udp_multicast" in result.stderr  # listed; hop_limit stays 0
     record_fault("bus", "bad interface name", "clear error within 1 s naming the allowed ones, exit 2",
                  f"exit 2 after {took_s:.2f} s, the python-can interfaces listed", took_s=took_s)
 

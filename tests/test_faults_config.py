@@ -14,8 +14,7 @@ HIL_CASES = [
      "min_speed_kmh=90 must be below spin_up_speed_kmh=70"),
     ("duty clamp above 1", ("duty_clamp: 1.0", "duty_clamp: 1.5"), "duty_clamp=1.5 is out of range"),
     ("invalid YAML", ("bus:\n", "bus: [\n"), "invalid YAML"),
-    # the host-local bus (hop_limit 0) renamed to a typo: refused before any bus is opened
-    ("bad interface name", ("interface: udp_multicast ", "interface: sockcan "),
+    ("bad interface name", ("interface: udp_multicast ", "interface: sockcan "),  # hop_limit 0 bus misspelt
      "interface='sockcan' is not a python-can interface; allowed: "),
     ("frames allowed off the host", ("  channel: 239.74.163.2", "  channel: 239.74.163.2\n  hop_limit: 1"),
      "hop_limit=1 would let frames leave this host"),
