@@ -14,7 +14,7 @@ from firmware_protocol.yamlconfig import ConfigError
 from . import hil
 from .config import HilConfig, load
 from firmware_protocol.realtime import RealtimeSetupError
-from .runs import default_run_dir
+from .runs import default_run_dir, with_controller_mode
 
 EXIT_USAGE, EXIT_UNAVAILABLE = 2, 4
 
@@ -23,9 +23,7 @@ def _config(args: argparse.Namespace) -> HilConfig:
     cfg = load(args.config) if args.config else HilConfig()
     if getattr(args, "clock", None):
         cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, clock=args.clock))
-    if getattr(args, "controller", None):
-        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, mode=args.controller))
-    return cfg
+    return with_controller_mode(cfg, getattr(args, "controller", None))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,6 +51,9 @@ def _run(cfg: HilConfig, out: Path, rerun: dict) -> int:
     except (BusUnavailable, RealtimeSetupError) as exc:
         print(f"abs-hil run: {exc}", file=sys.stderr)
         return EXIT_UNAVAILABLE
+    except hil.RunFolderError as exc:
+        print(f"abs-hil run: {exc}; check --out", file=sys.stderr)
+        return EXIT_USAGE
     summary = json.loads((out / "summary.json").read_text())
     print(format_hil_summary(summary))
     print(f"run folder: {out}")

@@ -54,6 +54,10 @@ EXIT_STOPPED, EXIT_FAULT, EXIT_INTERRUPTED = 0, 1, 3
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # each ends the run in order: exit 3
 
 
+class RunFolderError(RuntimeError):
+    """The run folder cannot be created or written (nothing was sent)."""
+
+
 def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | None = None) -> int:
     """One HIL run in `run_dir`; returns the process exit code (README: exit codes).
 
@@ -80,11 +84,14 @@ def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop:
     bus = open_bus(cfg.bus)  # first: a missing interface leaves no run folder behind
     created = not run_dir.exists()
     try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+        try:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+        except OSError as exc:
+            raise RunFolderError(f"cannot write the run folder {run_dir}: {exc.strerror}") from None
         if emulator is None and cfg.emulator.start:
             emulator = EmulatorProcess(cfg, run_dir)
-    except BusUnavailable:
+    except BaseException:  # the emulator did not start, or the folder cannot be written
         bus.shutdown()
         _remove_unstarted(run_dir, created)
         raise
@@ -124,6 +131,8 @@ def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop:
 
 def _remove_unstarted(run_dir: Path, created: bool) -> None:
     """A run that never started leaves nothing half-written (the error says why)."""
+    if not run_dir.is_dir():
+        return
     for name in ("config.yaml", "emulator.log", "emulator.json", "truth.csv"):
         (run_dir / name).unlink(missing_ok=True)
     if created and not any(run_dir.iterdir()):

@@ -1,7 +1,8 @@
-"""Run folders and the human-readable run summary."""
+"""Run folders, the command-line overrides every run command shares, and the run summary."""
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 from pathlib import Path
 
@@ -15,6 +16,13 @@ def default_run_dir(kind: str, root: str | Path = "runs") -> Path:
         n += 1
         path = base.with_name(f"{base.name}-{n}")
     return path
+
+
+def with_controller_mode(cfg, mode: str | None):
+    """`cfg` (a HIL or SIL config) with `--controller MODE` applied, if given."""
+    if not mode:
+        return cfg
+    return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, mode=mode))
 
 
 def format_summary(summary: dict) -> str:

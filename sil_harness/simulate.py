@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import os
@@ -17,7 +16,7 @@ from abs_hil.estimator import SlipEstimator
 from abs_hil.figures import write_figures
 from abs_hil.metrics import segment_metrics
 from abs_hil.reference import ReferenceSlipTable
-from abs_hil.runs import default_run_dir, format_summary
+from abs_hil.runs import default_run_dir, format_summary, with_controller_mode
 from abs_hil.trace import Trace
 from rig_sim.actuator import BrakeActuator, BrakeActuatorConfig
 from rig_sim.encoder import encoder_count
@@ -186,8 +185,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"abs-hil simulate: {exc}", file=sys.stderr)
         return 2
-    if args.controller:
-        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, mode=args.controller))
+    cfg = with_controller_mode(cfg, args.controller)
     out = Path(args.out) if args.out else default_run_dir("simulate")
     summary, trace = run(cfg)
     write_run(out, summary, trace, figures=not args.no_figures)
@@ -221,8 +219,7 @@ def _experiment_from_args(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"abs-hil simulate: {exc}", file=sys.stderr)
         return 2
-    if args.controller:
-        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, mode=args.controller))
+    cfg = with_controller_mode(cfg, args.controller)
     out = Path(args.out) if args.out else default_run_dir("experiment")
     code = run_experiment(cfg, emu, out, rerun={"mode": args.rerun, "url": args.rerun_url})
     print(format_hil_summary(json.loads((out / "summary.json").read_text())))

@@ -77,3 +77,14 @@ def test_bad_emulator_config_is_one_line_exit_2(tmp_path, case, edit, message):
     assert not out.exists()
     record_fault("config", f"rig-sim: {case}", "one line naming file and key, exit 2, nothing started",
                  f"exit 2 after {took_s:.2f} s: `{said}`", order=10 + EMULATOR_CASES.index((case, edit, message)))
+
+
+def test_an_out_folder_that_cannot_be_written_is_one_line_exit_2(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")  # a file where the run folder's parent should be
+    result = run_cli("abs-hil", "run", "--rerun", "off", "--out", str(blocker / "run"))
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip() == f"abs-hil run: cannot write the run folder {blocker / 'run'}: Not a directory; " \
+                                    "check --out"
+    record_fault("config", "abs-hil run: --out cannot be written", "one line naming the folder, exit 2, nothing sent",
+                 "exit 2: `cannot write the run folder …: Not a directory; check --out`", order=len(HIL_CASES) + 1)
