@@ -65,7 +65,7 @@ class SafetyConfig:
     max_missed_replies: int = CONTROLLER_MAX_MISSED_REPLIES
     max_overruns: int = 25                # cycles in a row that overran before the run is stopped
     status_timeout_s: float = STATUS_TIMEOUT_S
-    min_reply_share: float = 0.2          # of the last 100 cycles with a usable reply; below: fault
+    min_reply_share: float = 0.2          # of the last 500 cycles with a usable reply; below: fault
 
     def __post_init__(self):
         check_range("max_missed_replies", self.max_missed_replies, 1, 1000)

@@ -32,7 +32,7 @@ class Limits:
     connect_timeout_cycles: int = 1000   # the rig must answer within this
 
 
-REPLY_WINDOW_CYCLES = 100
+REPLY_WINDOW_CYCLES = 500  # half a second: a VM stall or a burst of late replies is no steady loss
 
 
 class Supervisor:

@@ -43,4 +43,4 @@ safety:
   max_missed_replies: 40     # consecutive cycles without a usable reply -> fault (below the 50 ms watchdog)
   max_overruns: 25
   status_timeout_s: 0.1
-  min_reply_share: 0.2       # usable replies in the last 100 cycles at least this share, else fault
+  min_reply_share: 0.2       # usable replies in the last 500 cycles at least this share, else fault

@@ -33,7 +33,8 @@ def run_with_faults(tmp_path, faults: dict):
 
 
 def worst_slip_rms(s) -> float:
-    return max(seg["slip_rms_error"] for seg in s.get("segments", []))
+    """nan when the run ended before braking (no segments): every bound on it then fails."""
+    return max((seg["slip_rms_error"] for seg in s.get("segments", [])), default=float("nan"))
 
 
 def total(s, status: str) -> int:
@@ -57,17 +58,16 @@ def sent_frames(run_dir):
 
 
 def longest_gap(trace_csv) -> tuple[int, str]:
-    """Longest run of cycles without a usable reply, and the phase it started in."""
+    """Longest run of cycles without a usable reply, and the phase it started in. Counted
+    by cycle number: cycles the loop skipped after an overrun are part of the gap."""
     import csv
-    best, run, phase, start_phase = 0, 0, "", ""
+    best, phase, last_k, last_phase = 0, "", None, ""
     for row in csv.DictReader(open(trace_csv)):
-        if row["reply"] == "0":
-            start_phase = row["phase"] if run == 0 else start_phase
-            run += 1
-            if run > best:
-                best, phase = run, start_phase
-        else:
-            run = 0
+        if row["reply"] != "0":
+            k = int(row["k"])
+            if last_k is not None and k - last_k - 1 > best:
+                best, phase = k - last_k - 1, last_phase
+            last_k, last_phase = k, row["phase"]
     return best, phase
 
 
@@ -100,7 +100,7 @@ def test_the_controller_gives_up_on_a_link_that_loses_nearly_everything(tmp_path
 @pytest.mark.parametrize("direction, rate", [("drop_tx", 0.35), ("drop_tx", 0.5), ("drop_rx", 0.5),
                                              ("drop_rx", 0.8)])
 def test_heavy_loss_either_brakes_through_or_gives_up_safely(tmp_path, direction, rate):
-    """Where the controller gives up: 40 replies in a row, fewer than 20 in 100 cycles, or
+    """Where the controller gives up: 40 replies in a row, fewer than 20 % of 500 cycles, or
     100 ms of RigStatus, missing."""
     result, s, _, out = run_with_faults(tmp_path, {"seed": 1, direction: rate})
     assert result.returncode in (0, 1), result.stderr

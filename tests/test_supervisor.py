@@ -4,7 +4,7 @@ from abs_hil.supervisor import REPLY_WINDOW_CYCLES, Limits, Phase, Supervisor
 from firmware_protocol.frames import FirmwareState
 
 LIMITS = Limits(min_speed_mps=3.0, overspeed_mps=23.6, max_missed_replies=40, max_overruns=25,
-                status_timeout_cycles=100, min_replies_per_window=20)
+                status_timeout_cycles=100, min_replies_per_window=round(0.2 * REPLY_WINDOW_CYCLES))
 
 
 def run(pattern, cycles=2000):
@@ -20,9 +20,10 @@ def run(pattern, cycles=2000):
 
 
 def test_a_steady_loss_that_never_misses_40_in_a_row_still_ends_the_run():
-    sup, k = run(lambda k: k % 6 == 0)  # one reply in six: 17 in 100, never 40 missed in a row
+    sup, k = run(lambda k: k % 6 == 0)  # one reply in six: 17 %, never 40 missed in a row
     assert k is not None and k < 2 * REPLY_WINDOW_CYCLES
-    assert sup.fault.startswith("only ") and int(sup.fault.split()[1]) < 20 and "of the last 100 cycles" in sup.fault
+    assert sup.fault.startswith("only ") and int(sup.fault.split()[1]) < 0.2 * REPLY_WINDOW_CYCLES
+    assert f"of the last {REPLY_WINDOW_CYCLES} cycles" in sup.fault
 
 
 def test_one_reply_in_four_is_enough_to_go_on():
