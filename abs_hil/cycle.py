@@ -82,8 +82,8 @@ class ControlCycle:
         return False
 
     def on_late_frame(self) -> None:
-        """A frame read after the cycle's deadline: counted, never used (a reply's sample
-        time would be outside the window the estimator's interval reconstruction assumes)."""
+        """A reply read after the cycle's deadline: counted, never used (its sample time
+        would be outside the window the estimator's interval reconstruction assumes)."""
         self.late_frames += 1
 
     def _answers_this_cycle(self, reply) -> bool:

@@ -23,7 +23,7 @@ import can
 import yaml
 
 from firmware_protocol.bus import BusUnavailable, open_bus
-from firmware_protocol.codec import BRAKE_COMMAND, E2ESender
+from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, REPLY_DEADLINE_S
 from firmware_protocol.frames import FirmwareState, Request
 
@@ -40,7 +40,7 @@ TRACE_COLUMNS = (
     "k", "t_s", "phase", "fw_state", "request", "reply", "wheel_count", "road_count", "road_speed_mps",
     "wheel_speed_mps", "slip_est", "slip_ref", "e", "e_dot", "tau_c", "tau_n", "tau", "brake_duty",
     "drive_duty", "lateness_us", "rtt_us", "compute_us", "late_cycles", "missed_cycles", "bad_frames",
-    "late_frame",   # the cycle's last frame was read after the reply deadline and not used
+    "late_frame",   # the cycle's last frame, a reply, was read after the deadline and not used
     *(f"mf_c{i}" for i in range(1, 7)), *(f"mf_sigma{i}" for i in range(1, 7)),
     *(f"f{i}{j}" for i in range(1, 4) for j in range(1, 4)),
 )
@@ -143,7 +143,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
           lockstep: bool, stop: dict) -> dict:
     clock = CycleClock(cfg.period_s, cfg.realtime.spin_s)
     sender = E2ESender(BRAKE_COMMAND)
-    cmd_id = BRAKE_COMMAND.frame_id
+    cmd_id, reply_id = BRAKE_COMMAND.frame_id, WHEEL_ENCODERS.frame_id
     now = time.monotonic
     recv, send = bus.recv, bus.send
     frame, row = telemetry.frame, telemetry.row
@@ -184,8 +184,8 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
             payload = bytes(msg.data)
             t_rx = now()
             frame(t_rx, fid, payload, True)
-            if t_rx > deadline:
-                cycle.on_late_frame()  # read after the deadline (the loop was held up): not used
+            if t_rx > deadline and fid == reply_id:
+                cycle.on_late_frame()  # a reply read after the deadline (the loop was held up): not used
                 late_frame = True
                 continue
             if cycle.on_frame(fid, payload):
