@@ -231,10 +231,15 @@ class Emulator:
         return self._new_session or self.last_cycle is None or cycle_is_newer(cmd.cycle_counter, self.last_cycle)
 
     def _check_parent(self) -> None:
-        """A child emulator outlives a controller killed with SIGKILL only this long."""
-        if self.parent_pid is not None and os.getppid() != self.parent_pid:
-            print("rig-sim: the process that started it is gone; stopping", file=sys.stderr, flush=True)
-            self._stop = True
+        """A child emulator stops once the process that started it is gone, in realtime only
+        after its watchdog has taken the rig out of an active state (a controller killed
+        mid-brake must still find the rig SAFE, as a real rig would be)."""
+        if self.parent_pid is None or os.getppid() == self.parent_pid:
+            return
+        if self.config.clock == "realtime" and self.fw.active:
+            return  # the watchdog trips within 50 ms; a later check stops it
+        print("rig-sim: the process that started it is gone; stopping", file=sys.stderr, flush=True)
+        self._stop = True
 
     def _tick(self, t: float) -> None:
         """The firmware's 1 ms tick: truth row, and the periodic status frames."""

@@ -139,6 +139,11 @@ class RigFirmware:
         self.applied_drive_duty = 0.0
         self.brake_target_nm = self.actuator.command(0.0)
 
+    @property
+    def active(self) -> bool:
+        """Spinning up or braking: the watchdog is armed."""
+        return self.state in _ACTIVE
+
     # -- what the firmware reports -----------------------------------------------------
     def encoder_counts(self, t_s: float, glitch: int = 0) -> tuple[int, int]:
         """Low bits of both counters at t_s >= time_s (speed-extrapolated within the step)."""
