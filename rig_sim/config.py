@@ -24,11 +24,6 @@ class RigConfig:
     duty_clamp: float = 1.0          # brake driver clamp: 1.0 simulation, 0.7 the real rig
     quantise_duty: bool = True       # 12-bit PWM
     dead_time_ms: int = 0
-    # RK4 sub-step bounds: the slip dynamics stiffen as 1/speed, so fine steps are only
-    # needed near standstill (2 sub-steps per ms at speed differ from 10 by < 1e-6 rad/s).
-    substep_s: float = 5e-4
-    low_speed_substep_s: float = 1e-4
-    low_speed_mps: float = 2.0
 
     def __post_init__(self):
         if self.params not in PARAM_SETS:
@@ -37,9 +32,6 @@ class RigConfig:
             raise ValueError(f"road={self.road!r} unknown, allowed: {', '.join(ROADS)}")
         check_range("duty_clamp", self.duty_clamp, 0.0, 1.0)
         check_range("dead_time_ms", self.dead_time_ms, 0, 1000)
-        check_range("substep_s", self.substep_s, 1e-6, 1e-3)
-        check_range("low_speed_substep_s", self.low_speed_substep_s, 1e-6, self.substep_s)
-        check_range("low_speed_mps", self.low_speed_mps, 0.0)
 
 
 @dataclass(frozen=True)

@@ -51,9 +51,6 @@ class RigFirmware:
         """Integrate the physics to t_s with the outputs in force, checking limits each ms."""
         while self.time_s < t_s - 1e-12:
             dt = min(t_s - self.time_s, 0.001)
-            rig = self.rig_config
-            h = rig.low_speed_substep_s if self.physics.road_speed_mps < rig.low_speed_mps else rig.substep_s
-            self.physics.substeps = max(1, math.ceil(dt / h - 1e-9))
             self.physics.step(dt, self.brake_target_nm, self.applied_drive_duty)
             self.time_s += dt
             self._check_limits()

@@ -26,7 +26,7 @@ class OpenLoopRun:
     brake_torque_nm: float | None = None  # ... or a torque applied directly
     duration_s: float = 2.0
     duty_clamp: float = 1.0
-    substeps: int = 10
+    substeps: int = 1             # RK4 steps per 1 ms period (rig_sim.physics)
 
 
 def simulate(run: OpenLoopRun) -> list[tuple[float, ...]]:

@@ -1,8 +1,13 @@
 """The rig's equations of motion (RIG.md; the paper's (1)-(6) plus brake lag and signs).
 
 States: upper-wheel speed x1, road-wheel speed x2 [rad/s], brake torque M1 [N m], and
-both shaft angles [rad] for the encoders. Fixed-step RK4 with sub-steps: the slip
-dynamics are stiff at low speed, so one 1 ms period is split (default 10 x 0.1 ms).
+both shaft angles [rad] for the encoders. Fixed-step RK4. One step per 1 ms period is
+enough: against 0.1 ms sub-steps the open-loop traces differ by less than 0.002 % of
+their range at every speed, standstill included (tests/test_rig_physics.py), so the
+default is one step; `substeps` stays for convergence checks.
+
+The derivative is the hot path of the emulator (four calls per step, two steps per
+period when a command splits it): the parameters are bound once as plain floats.
 """
 
 from __future__ import annotations
@@ -26,9 +31,42 @@ class RigState:
     road_angle_rad: float = 0.0
 
 
+def rig_derivatives(params: RigParams, drive: DriveMotor, direct_brake: bool):
+    """f(x1, x2, m1, mu, brake_target_nm, drive_duty) -> (dx1, dx2, dm1), RIG.md's equations."""
+    p = params
+    r1, r2 = p.wheel_radius_m, p.road_radius_m
+    inv_fade = 1.0 / p.friction_fade_speed_mps
+    inv_eps = 1.0 / p.sign_smoothing_radps
+    mg, m10, m20, d1, d2 = p.gravity_moment_nm, p.wheel_static_nm, p.road_static_nm, p.wheel_viscous_nms, \
+        p.road_viscous_nms
+    lever, sin_phi, cos_phi = p.lever_length_m, p.sin_phi, p.cos_phi
+    inv_j1, inv_j2 = 1.0 / p.wheel_inertia_kgm2, 1.0 / p.road_inertia_kgm2
+    lag = 0.0 if direct_brake else p.brake_lag_per_s
+    drive_torque, hypot, tanh = drive.torque_nm, math.hypot, math.tanh
+
+    def f(x1: float, x2: float, m1: float, mu, brake_target_nm: float, drive_duty: float):
+        v1, v2 = r1 * x1, r2 * x2
+        if v2 >= v1:   # mu(0) = 0, so the switch of s is continuous
+            s, slip = 1.0, (v2 - v1) / (v2 if v2 > _MIN_SPEED_MPS else _MIN_SPEED_MPS)
+        else:
+            s, slip = -1.0, (v1 - v2) / (v1 if v1 > _MIN_SPEED_MPS else _MIN_SPEED_MPS)
+        norm = hypot(v1, v2) * inv_fade
+        fade = (3.0 - 2.0 * norm) * norm * norm if norm < 1.0 else 1.0
+        smu = s * mu(slip * fade, v2) * fade
+        s1 = tanh(x1 * inv_eps)
+        fn = (mg + s1 * (m1 + m10) + d1 * x1) / (lever * (sin_phi - smu * cos_phi))
+        tyre = fn * smu
+        dx1 = (tyre * r1 - d1 * x1 - s1 * (m10 + m1)) * inv_j1
+        drive_nm = drive_torque(drive_duty, x2) if drive_duty > 0.0 else 0.0
+        dx2 = (drive_nm - tyre * r2 - d2 * x2 - tanh(x2 * inv_eps) * m20) * inv_j2
+        return dx1, dx2, lag * (brake_target_nm - m1)
+
+    return f
+
+
 class RigPhysics:
     def __init__(self, params: RigParams, road: RigCurve | BurckhardtCurve,
-                 drive: DriveMotor = DriveMotor(), substeps: int = 10,
+                 drive: DriveMotor = DriveMotor(), substeps: int = 1,
                  direct_brake: bool = False):
         if substeps < 1:
             raise ValueError(f"substeps={substeps} must be >= 1")
@@ -38,6 +76,7 @@ class RigPhysics:
         self.substeps = substeps
         # Direct: the brake torque is what is commanded (no actuator lag), as the paper simulated.
         self.direct_brake = direct_brake
+        self._f = rig_derivatives(params, drive, direct_brake)
         self.state = RigState()
         self.drive_torque_nm = 0.0
 
@@ -52,46 +91,31 @@ class RigPhysics:
         if self.direct_brake:
             m1 = max(brake_target_nm, 0.0)
         h = period_s / self.substeps
-        f = self._derivatives
+        hh, h6 = 0.5 * h, h / 6.0
+        f, mu, u, d = self._f, self.road.mu, brake_target_nm, drive_duty
         for _ in range(self.substeps):
-            k1 = f(x1, x2, m1, brake_target_nm, drive_duty)
-            k2 = f(x1 + 0.5 * h * k1[0], x2 + 0.5 * h * k1[1], m1 + 0.5 * h * k1[2], brake_target_nm, drive_duty)
-            k3 = f(x1 + 0.5 * h * k2[0], x2 + 0.5 * h * k2[1], m1 + 0.5 * h * k2[2], brake_target_nm, drive_duty)
-            k4 = f(x1 + h * k3[0], x2 + h * k3[1], m1 + h * k3[2], brake_target_nm, drive_duty)
-            h6 = h / 6.0
-            a1 += h6 * (x1 + 2.0 * (x1 + 0.5 * h * k1[0]) + 2.0 * (x1 + 0.5 * h * k2[0]) + x1 + h * k3[0])
-            a2 += h6 * (x2 + 2.0 * (x2 + 0.5 * h * k1[1]) + 2.0 * (x2 + 0.5 * h * k2[1]) + x2 + h * k3[1])
-            x1 += h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-            x2 += h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-            m1 += h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+            k1 = f(x1, x2, m1, mu, u, d)
+            y1, y2 = x1 + hh * k1[0], x2 + hh * k1[1]
+            k2 = f(y1, y2, m1 + hh * k1[2], mu, u, d)
+            z1, z2 = x1 + hh * k2[0], x2 + hh * k2[1]
+            k3 = f(z1, z2, m1 + hh * k2[2], mu, u, d)
+            w1, w2 = x1 + h * k3[0], x2 + h * k3[1]
+            k4 = f(w1, w2, m1 + h * k3[2], mu, u, d)
+            # The angles integrate the speeds at the same stages (their own RK4 rows).
+            a1 += h6 * (x1 + 2.0 * (y1 + z1) + w1)
+            a2 += h6 * (x2 + 2.0 * (y2 + z2) + w2)
+            x1 += h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
+            x2 += h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
+            m1 += h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
             # Brake, bearings and tyre contact only dissipate once the drive is off: a wheel
             # cannot be driven backwards, so the smoothed signs' undershoot is cut at zero.
-            x1 = max(x1, 0.0)
-            x2 = max(x2, 0.0)
+            if x1 < 0.0:
+                x1 = 0.0
+            if x2 < 0.0:
+                x2 = 0.0
         st.wheel_omega_radps, st.road_omega_radps, st.brake_torque_nm = x1, x2, m1
         st.wheel_angle_rad, st.road_angle_rad = a1, a2
         self.drive_torque_nm = self.drive.torque_nm(drive_duty, x2)
-
-    def _derivatives(self, x1: float, x2: float, m1: float, brake_target_nm: float,
-                     drive_duty: float) -> tuple[float, float, float]:
-        p = self.params
-        r1, r2 = p.wheel_radius_m, p.road_radius_m
-        v1, v2 = r1 * x1, r2 * x2
-        slip = abs(v2 - v1) / max(v1, v2, _MIN_SPEED_MPS)
-        s = 1.0 if v2 >= v1 else -1.0   # mu(0) = 0, so the switch is continuous
-        norm = math.hypot(v1, v2) / p.friction_fade_speed_mps
-        fade = (3.0 - 2.0 * norm) * norm * norm if norm < 1.0 else 1.0
-        mu = self.road.mu(slip * fade, v2) * fade
-        eps = p.sign_smoothing_radps
-        s1, s2 = math.tanh(x1 / eps), math.tanh(x2 / eps)
-        fn = (p.gravity_moment_nm + s1 * m1 + s1 * p.wheel_static_nm + p.wheel_viscous_nms * x1) / (
-            p.lever_length_m * (p.sin_phi - s * mu * p.cos_phi))
-        tyre = fn * s * mu
-        dx1 = (tyre * r1 - p.wheel_viscous_nms * x1 - s1 * p.wheel_static_nm - s1 * m1) / p.wheel_inertia_kgm2
-        dx2 = (-tyre * r2 - p.road_viscous_nms * x2 - s2 * p.road_static_nm
-               + self.drive.torque_nm(drive_duty, x2)) / p.road_inertia_kgm2
-        dm1 = 0.0 if self.direct_brake else p.brake_lag_per_s * (brake_target_nm - m1)
-        return dx1, dx2, dm1
 
     @property
     def road_speed_mps(self) -> float:

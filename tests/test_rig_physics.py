@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import pytest
@@ -70,3 +71,16 @@ def test_brake_torque_follows_first_order_lag_c31():
 def test_direct_brake_torque_needs_no_actuator():
     rows = simulate(OpenLoopRun(omega0_radps=100.0, brake_duty=None, brake_torque_nm=2.0, duration_s=0.01))
     assert all(r[3] == 2.0 for r in rows[1:])
+
+
+def test_one_rk4_step_per_period_matches_tenth_millisecond_sub_steps_in_open_loop():
+    # The emulator integrates one RK4 step per 1 ms period; the 0.1 ms sub-steps were the
+    # reference. Full brake (wheel lock, standstill), partial brake, a direct torque.
+    for run in (OpenLoopRun(params="maker", omega0_radps=180.0, brake_duty=1.0, duration_s=4.0),
+                OpenLoopRun(params="manual", omega0_radps=180.0, brake_duty=0.7, duration_s=4.0),
+                OpenLoopRun(params="maker", omega0_radps=60.0, brake_duty=0.6, duration_s=4.0),
+                OpenLoopRun(params="maker", omega0_radps=30.0, brake_duty=None, brake_torque_nm=2.0, duration_s=3.0)):
+        coarse, fine = simulate(run), simulate(dataclasses.replace(run, substeps=10))
+        for col in (1, 2, 3, 6):  # wheel and road speed, brake torque, road distance
+            scale = max(abs(r[col]) for r in fine)
+            assert max(abs(a[col] - b[col]) for a, b in zip(coarse, fine)) <= 0.005 * scale, (run, col)
