@@ -102,9 +102,14 @@ class WheelSpeedTracker:
         return self.omega_radps
 
     def speed_after(self, dt_s: float) -> float:
-        """The speed dt_s after the last sample, extrapolated (for a cycle without one);
-        never below zero: the rig's wheels do not turn backwards."""
-        return max(self.omega_radps + dt_s * self.accel_radps2, 0.0)
+        """The speed dt_s after the last sample, extrapolated (for a cycle without one).
+
+        Only ever downwards: near standstill the acceleration estimate is mostly encoder
+        noise, and extrapolated upwards over a 40-cycle gap it lifted a braked road wheel's
+        estimate from 0.19 to 0.68 m/s. A rise is taken from samples only, and the rig's
+        wheels never turn backwards.
+        """
+        return max(self.omega_radps + dt_s * min(self.accel_radps2, 0.0), 0.0)
 
     def reset(self, omega_radps: float = 0.0) -> None:
         """Forget the counter history; start from a known speed (e.g. both wheels at rest)."""

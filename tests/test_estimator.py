@@ -89,3 +89,23 @@ def test_a_gap_of_missed_samples_at_a_stop_restarts_from_the_mean_speed_without_
     # With the one-period gains across the 11 ms gap the error reaches 1.3 rad/s here.
     assert max(after_gap) < 0.5
     assert tracker.speed_after(10.0) >= 0.0
+
+
+def test_coasting_without_samples_never_raises_a_speed_estimate():
+    # Encoder noise near a stop reads as an acceleration; 40 cycles without a reply (the
+    # controller's give-up) must not turn it into a rising road speed.
+    est = SlipEstimator(EstimatorConfig(), PERIOD)
+    angle = 0.0
+    for _ in range(200):  # a road wheel creeping at 3 rad/s
+        angle += 3.0 * PERIOD
+        count = math.floor(angle / RAD_PER_COUNT) % 16384
+        est.update(count, count)
+    est.road.accel_radps2 = 300.0  # what a few noisy counts make of it
+    last = est.road_speed_mps
+    coasted = [(est.coast(n * PERIOD), est.road_speed_mps)[1] for n in range(1, 41)]
+    assert max(coasted) <= last
+    # A deceleration is still extrapolated, down to standstill and no further.
+    est.road.accel_radps2 = -400.0
+    assert est.coast(0.002) < last
+    assert est.coast(10.0) == 0.0 and est.road_speed_mps == 0.0
+
