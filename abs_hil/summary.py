@@ -9,6 +9,7 @@ import numpy as np
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 
 from .config import HilConfig
+from .cpu import cpu_shares
 from .cycle import ControlCycle
 from .metrics import segment_metrics
 from .trace import read_csv
@@ -46,6 +47,9 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
         "telemetry": telemetry,
         "emulator_exit_code": emulator_rc,
     }
+    summary["cpu_share"] = _cpu(trace, truth, telemetry)
+    if truth is not None and "reply_latency_us" in truth:
+        summary["emulator_reply_latency_us"] = _by_state(truth, "reply_latency_us")
     if len(trace.get("k", [])) == 0:
         return summary
     replied = trace["reply"] == 1
@@ -54,6 +58,8 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
         "round_trip": percentiles_us(trace["rtt_us"][replied]),
         "compute": percentiles_us(trace["compute_us"]),
     }
+    if cfg.emulator.clock == "realtime":
+        summary.update(stall_evidence(trace["lateness_us"]))
     abs_rows = trace["phase"] == "ABS"
     if abs_rows.any():
         t = trace["t_s"]
@@ -70,6 +76,34 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
             summary["estimator_slip_rms_error"] = float(np.sqrt(np.mean(err * err)))
     summary.update(_stop(cfg, trace, truth))
     return summary
+
+
+EXTERNAL_STALL_US = 20_000.0  # a wake-up this late is the machine's (a VM stall), not the loop's
+
+
+def stall_evidence(lateness_us: np.ndarray) -> dict:
+    """The loop's worst wake lateness, and whether it proves an external stall: a run whose
+    link fault follows such a stall was stopped by the machine, and says so."""
+    worst = float(lateness_us.max()) if len(lateness_us) else 0.0
+    return {"max_wake_lateness_ms": round(worst / 1000, 2), "external_stall": worst > EXTERNAL_STALL_US}
+
+
+def _cpu(trace: dict, truth: dict | None, telemetry: dict) -> dict:
+    """User+system CPU seconds per wall second of each process, per phase (abs_hil.cpu).
+    The emulator's phases are its firmware states (BRAKING is the controller's ABS)."""
+    shares = {"loop": cpu_shares(trace["t_s"], trace["phase"], trace["cpu_s"]) if "cpu_s" in trace else {}}
+    if truth is not None and "cpu_s" in truth and not np.isnan(truth["cpu_s"]).all():
+        shares["emulator"] = cpu_shares(truth["t_s"], truth["state"], truth["cpu_s"])
+    if "cpu_share" in telemetry:
+        shares["logger"] = telemetry["cpu_share"]
+    return shares
+
+
+def _by_state(truth: dict, column: str) -> dict:
+    """Percentiles of a truth column per firmware state, over the rows that have a value."""
+    values, states = truth[column], truth["state"]
+    has = ~np.isnan(values)
+    return {str(state): percentiles_us(values[has & (states == state)]) for state in dict.fromkeys(states[has])}
 
 
 def truth_at_cycles(truth: dict, ks: np.ndarray) -> np.ndarray | None:

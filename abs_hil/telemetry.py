@@ -20,6 +20,8 @@ from pathlib import Path
 import can
 import numpy as np
 
+from .cpu import cpu_shares
+
 FRAME_COLUMNS = ("t_mono", "frame_id", "is_rx", "dlc", *(f"b{i}" for i in range(8)))
 EXTENDED_ID_FLAG = 0x8000_0000  # frame_id | this: a 29-bit identifier (the contract uses 11-bit ones)
 
@@ -130,15 +132,26 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
     phase = None
     cr = "\r" if tty else ""
 
-    def drain(ring: Ring, key: str):
+    def drain(ring: Ring, key: str) -> np.ndarray:
+        """The rows written since the last drain, as one copied block (oldest first)."""
         head = int(ring.header[0])
         start = done[key]
         if head - start > ring.rows:
             lost[key] += head - start - ring.rows
             start = head - ring.rows
-        chunk = [ring.data[i % ring.rows].copy() for i in range(start, head)]
         done[key] = head
-        return chunk
+        a, b = start % ring.rows, head % ring.rows
+        if head - start == 0:
+            return ring.data[:0].copy()
+        if a < b:
+            return ring.data[a:b].copy()
+        return np.concatenate((ring.data[a:], ring.data[:b]))
+
+    # One format per row, applied in C: "%.9g" writes a whole number as one (the trace's
+    # counts and flags), and enum columns get their names.
+    row_format = ",".join("%s" if i in enum_index else "%.9g" for i in range(len(columns))) + "\n"
+    cpu_samples: list[tuple[float, float, float]] = []  # (t_s of the last row, phase, CPU s)
+    t_i = columns.index("t_s")
 
     dash = None
     if rerun.get("mode", "off") != "off":
@@ -157,29 +170,35 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
         finishing = trace.header[1] == 1.0
         orphaned = os.getppid() != parent_pid
         rows_now = drain(trace, "trace")
-        for row in rows_now:
-            writer.writerow([enum_index[i].get(int(v), str(v)) if i in enum_index else _fmt(v)
-                             for i, v in enumerate(row)])
+        lines = []
+        for row in rows_now.tolist():
             if status_line and row[phase_i] != phase:  # one line per phase change, for people and scripts
                 phase = row[phase_i]
                 print(f"{cr}phase {enum_index[phase_i].get(int(phase), '?')} at cycle {int(row[k_i])}",
                       file=sys.stderr, flush=True)
+            for i, names in enum_index.items():
+                row[i] = names.get(int(row[i]), str(row[i]))
+            lines.append(row_format % tuple(row))
+        fh.write("".join(lines))
+        if len(rows_now):
+            cpu_samples.append((float(rows_now[-1, t_i]), float(rows_now[-1, phase_i]), time.process_time()))
         if dash is not None:
-            pending.extend(rows_now)
+            if len(rows_now):
+                pending.append(rows_now)
             if pending and (finishing or orphaned or time.monotonic() - last_dash >= DASHBOARD_BATCH_S):
                 last_dash = time.monotonic()
-                block = np.array(pending)
+                block = np.concatenate(pending)
                 pending = []
                 cols = {c: block[:, i] for i, c in enumerate(columns)}
                 for i, names in enum_index.items():
                     cols[columns[i]] = [names.get(int(v), str(v)) for v in block[:, i]]
                 dash.send(cols)
-        for row in drain(frames, "frames"):
-            dlc, fid = int(row[3]), int(row[1])
+        for t_mono, fid, is_rx, dlc, *payload in drain(frames, "frames").tolist():
+            fid, dlc = int(fid), int(dlc)
             can_log.on_message_received(can.Message(
-                timestamp=row[0] + wall_minus_mono, arbitration_id=fid & ~EXTENDED_ID_FLAG,
+                timestamp=t_mono + wall_minus_mono, arbitration_id=fid & ~EXTENDED_ID_FLAG,
                 is_extended_id=bool(fid & EXTENDED_ID_FLAG),
-                is_rx=bool(row[2]), dlc=dlc, data=bytes(int(b) for b in row[4:4 + dlc])))
+                is_rx=bool(is_rx), dlc=dlc, data=bytes(int(b) for b in payload[:dlc])))
         now = time.monotonic()
         if status_line and done["trace"] and now - last_status >= (0.2 if tty else 1.0):
             last_status = now
@@ -197,9 +216,12 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
     if dash is not None:
         _send_truth(dash, out)
         dash.close()
+    samples = np.array(cpu_samples).reshape(-1, 3)
+    phase_names = [enum_index[phase_i].get(int(v), "?") for v in samples[:, 1]]
     (out / "telemetry.json").write_text(json.dumps({
         "trace_rows": done["trace"], "frames": done["frames"], "trace_rows_lost": lost["trace"],
-        "frames_lost": lost["frames"], "orphaned": orphaned}) + "\n")
+        "frames_lost": lost["frames"], "orphaned": orphaned,
+        "cpu_share": cpu_shares(samples[:, 0], phase_names, samples[:, 2])}) + "\n")
     trace.close()
     frames.close()
 
@@ -216,10 +238,6 @@ def _send_truth(dash, out: Path) -> None:
         slip = truth_at_cycles(read_csv(truth_path), trace["k"])
         if slip is not None:
             dash.send({"t_s": trace["t_s"], "slip_true": slip})
-
-
-def _fmt(v: float) -> str:
-    return repr(int(v)) if v.is_integer() and abs(v) < 2**53 else f"{v:.9g}"
 
 
 def _status_text(r: dict, enums: dict[str, dict[int, str]]) -> str:
