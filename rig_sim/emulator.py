@@ -12,6 +12,7 @@ import csv
 import gc
 import heapq
 import json
+import math
 import os
 import resource
 import signal
@@ -38,10 +39,13 @@ from .firmware import RigFirmware
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PARENT_CHECK_TICKS = 500
 LOCKSTEP_SESSION_GAP_S = 1.0
+TICK_SLACK_S = 0.0009
 STATUS_EVERY = round(RIG_STATUS.cycle_time_s / PERIOD_S)
 THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
 TRUTH_COLUMNS = ("t_s", "cycle", "state", "road", "wheel_omega_radps", "road_omega_radps", "slip",
-                 "brake_torque_nm", "brake_duty", "drive_duty", "road_speed_mps", "road_distance_m")
+                 "brake_torque_nm", "brake_duty", "drive_duty", "road_speed_mps", "road_distance_m",
+                 "reply_latency_us",  # command read to reply sent, of the reply since the last row (nan: none)
+                 "cpu_s")             # the emulator's user+system CPU time so far (realtime; else nan)
 
 
 class Emulator:
@@ -62,6 +66,9 @@ class Emulator:
         self.truth = _TruthTrace()
         self.reply_delay_last_us = 0
         self.reply_delay_max_us = 0
+        self._reply_latency_us = math.nan
+        # CPU per wall second is a realtime figure; a lockstep truth stays byte for byte the same.
+        self._cpu_s = time.process_time if config.clock == "realtime" else (lambda: math.nan)
         self.last_cycle: int | None = None
         self._new_session = True          # the next good command starts the sequence afresh
         self._last_accept_wall = 0.0
@@ -116,40 +123,50 @@ class Emulator:
         next_tick = PERIOD_S  # always (ticks + 1) * PERIOD_S: the schedule never drifts
         cmd_id = BRAKE_COMMAND.frame_id
         while not self._stop:
-            wake = next_tick if not self._pending else min(next_tick, self._pending[0][0])
+            # A due tick waits up to TICK_SLACK_S for the next command, so that one wake-up
+            # a period answers the command and then runs the tick: the reply comes first.
+            wake = next_tick + TICK_SLACK_S
+            if self._pending and self._pending[0][0] < wake:
+                wake = self._pending[0][0]
             timeout = wake - (clock() - t0)
             msg = bus.recv(timeout if timeout > 0 else 0.0)
             now = clock() - t0
+            cmd = None
             if msg is not None:
                 if msg.arbitration_id == cmd_id and not msg.is_extended_id:
                     if not self.faults.stalled(now):
-                        self._on_command(bytes(msg.data), now, t0)
+                        cmd = self._answer(bytes(msg.data), now, t0)
                 elif msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
                     self.other_frames += 1
             self._send_due(now)
-            if now >= next_tick:
+            # The ticks before the command's arrival run with the outputs then in force.
+            while now >= next_tick:
                 if now - next_tick > PERIOD_S:
                     self.late_ticks += 1
                 fw.advance_to(next_tick)
                 self._tick(next_tick)
                 next_tick = (self.ticks + 1) * PERIOD_S
                 if self.duration_s is not None and self.ticks * PERIOD_S >= self.duration_s - 1e-9:
-                    break
+                    return
+            if cmd is not None:
+                fw.advance_to(now)
+                fw.on_command(cmd)
+                self.last_cycle = cmd.cycle_counter
 
-    def _on_command(self, data: bytes, now: float, t0: float) -> None:
+    def _answer(self, data: bytes, now: float, t0: float):
+        """Reply to a BrakeCommand before anything else: encoders sampled at its arrival
+        (extrapolated from the last integrated instant, at most about a period back)."""
         if self.faults.drop_incoming(now):
-            return
+            return None
         cmd = self._accept(data)
         if cmd is None:
-            return
+            return None
         wheel, road = self.fw.encoder_counts(now, self.faults.glitch(now))
         sample_us = int(now * 1e6) % 4096
         self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
             WheelEncoders(cmd.cycle_counter, wheel, road, sample_us)), now)
         self._note_reply(min(round((time.monotonic() - t0 - now) * 1e6), 65535))
-        self.fw.advance_to(now)
-        self.fw.on_command(cmd)
-        self.last_cycle = cmd.cycle_counter
+        return cmd
 
     # -- lockstep -----------------------------------------------------------------------
     def _run_lockstep(self) -> None:
@@ -202,6 +219,7 @@ class Emulator:
     # -- shared -------------------------------------------------------------------------
     def _note_reply(self, delay_us: int) -> None:
         self.replies += 1
+        self._reply_latency_us = delay_us
         self.reply_delay_last_us = delay_us
         self.reply_delay_max_us = max(self.reply_delay_max_us, delay_us)
 
@@ -251,7 +269,8 @@ class Emulator:
         self.truth.append((t, -1 if self.last_cycle is None else self.last_cycle, fw.state,
                            st.wheel_omega_radps, st.road_omega_radps, fw.physics.slip, st.brake_torque_nm,
                            fw.actuator.applied_duty, fw.applied_drive_duty, fw.physics.road_speed_mps,
-                           fw.physics.road_distance_m))
+                           fw.physics.road_distance_m, self._reply_latency_us, self._cpu_s()))
+        self._reply_latency_us = math.nan
         if self.faults.stalled(t):
             return
         immediate = self.config.clock == "lockstep"
