@@ -41,6 +41,7 @@ TRACE_COLUMNS = (
     "wheel_speed_mps", "slip_est", "slip_ref", "e", "e_dot", "tau_c", "tau_n", "tau", "brake_duty",
     "drive_duty", "lateness_us", "rtt_us", "compute_us", "late_cycles", "missed_cycles", "bad_frames",
     "late_frame",   # the cycle's last frame, a reply, was read after the deadline and not used
+    "cpu_s",        # the loop process's user+system CPU time so far (abs_hil.cpu)
     *(f"mf_c{i}" for i in range(1, 7)), *(f"mf_sigma{i}" for i in range(1, 7)),
     *(f"f{i}{j}" for i in range(1, 4) for j in range(1, 4)),
 )
@@ -50,6 +51,9 @@ ENUMS = {"phase": {p.value: p.name for p in Phase},
 LATE_US = 100.0            # a wake-up this late counts as a late cycle
 SAFE_COMMAND_CYCLES = 5    # the safe command is repeated so a lost frame cannot hide it
 LOCKSTEP_REPLY_TIMEOUT_S = 0.5
+# The reply wait blocks until this long before its deadline, then polls: a blocking recv
+# overshoots its timeout by 50-200 us here, which would eat the compute budget.
+REPLY_POLL_S = 150e-6
 EXIT_STOPPED, EXIT_FAULT, EXIT_INTERRUPTED = 0, 1, 3
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # each ends the run in order: exit 3
 
@@ -141,15 +145,15 @@ def _remove_unstarted(run_dir: Path, created: bool) -> None:
 
 def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telemetry,
           lockstep: bool, stop: dict) -> dict:
-    clock = CycleClock(cfg.period_s, cfg.realtime.spin_s)
+    clock = CycleClock(cfg.period_s, cfg.realtime.wake_spin_s())
     sender = E2ESender(BRAKE_COMMAND)
     cmd_id, reply_id = BRAKE_COMMAND.frame_id, WHEEL_ENCODERS.frame_id
-    now = time.monotonic
+    now, cpu = time.monotonic, time.process_time
     recv, send = bus.recv, bus.send
     frame, row = telemetry.frame, telemetry.row
     max_k = round(cfg.experiment.max_duration_s / cfg.period_s)
     late = 0
-    spin = cfg.realtime.spin_s
+    poll = REPLY_POLL_S
     safe_left = SAFE_COMMAND_CYCLES
     if stop["signal"] is not None:  # during start-up: not even the first RESET (it would clear a SAFE latch)
         cycle.force_safe(f"interrupted by {signal.Signals(stop['signal']).name}")
@@ -168,12 +172,10 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
         t_reply = None
         late_frame = False
         while True:
-            # Block until spin_s before the deadline, then poll: a blocking recv overshoots
-            # its timeout by 50-200 us here, which would eat the compute budget.
             remaining = deadline - now()
             if remaining <= 0.0:
                 break
-            msg = recv(remaining - spin if remaining > spin else 0.0)
+            msg = recv(remaining - poll if remaining > poll else 0.0)
             if msg is None:
                 continue
             fid = msg.arbitration_id
@@ -197,7 +199,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
         if stop["signal"] is not None and cycle.supervisor.phase is not Phase.FAULT:
             cycle.force_safe(f"interrupted by {signal.Signals(stop['signal']).name}")
         row(_trace_row(cycle, k, lateness, t_reply - t_sent if t_reply else -1e-6, compute_us, late,
-                       clock.missed_total, late_frame))
+                       clock.missed_total, late_frame, cpu()))
         if cycle.supervisor.phase is Phase.STOPPED:
             break
         if cycle.supervisor.phase is Phase.FAULT:
@@ -213,7 +215,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
     return {"cycles": clock.k + 1, "missed_cycles": clock.missed_total, "late_cycles": late}
 
 
-def _trace_row(cycle: ControlCycle, k, lateness_s, rtt_s, compute_us, late, missed, late_frame) -> tuple:
+def _trace_row(cycle: ControlCycle, k, lateness_s, rtt_s, compute_us, late, missed, late_frame, cpu_s) -> tuple:
     ctl, est, cmd, reply = cycle.controller, cycle.estimator, cycle.command, cycle.reply
     abs_on = cycle.supervisor.phase is Phase.ABS
     centres, widths = ctl.net.mf_params()
@@ -223,7 +225,7 @@ def _trace_row(cycle: ControlCycle, k, lateness_s, rtt_s, compute_us, late, miss
             ctl.error if abs_on else 0.0, ctl.error_rate if abs_on else 0.0, ctl.tau_c if abs_on else 0.0,
             ctl.tau_n if abs_on else 0.0, ctl.tau if abs_on else 0.0, cmd.brake_duty, cmd.drive_duty,
             lateness_s * 1e6, rtt_s * 1e6, compute_us, late, missed, cycle.bad_frames + cycle.late_frames,
-            late_frame,
+            late_frame, cpu_s,
             *centres, *widths, *ctl.net.f)
 
 

@@ -14,6 +14,7 @@ realtime:
   mlockall: true
   freeze_gc: true
   timer_slack_ns: 1000
+  cpu_dma_latency_us: 0      # PM QoS while the run lasts, as cyclictest does (null: untouched)
   require: false
 
 experiment:

@@ -14,6 +14,7 @@ realtime:                    # each item opt-in; what cannot be set is reported
   mlockall: false
   freeze_gc: true
   timer_slack_ns: 1000
+  cpu_dma_latency_us: 0      # PM QoS while the run lasts, as cyclictest does (null: untouched)
   require: false             # true: refuse to run without what was asked
 
 experiment:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from .yamlconfig import check_range
 
 _PR_SET_TIMERSLACK = 29
+FIFO_SPIN_S = 150e-6
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
 
@@ -23,7 +24,14 @@ class RealtimeConfig:
     mlockall: bool = False            # lock all pages in RAM (no page faults in the loop)
     freeze_gc: bool = True            # gc.freeze() after start-up, no collection inside the loop
     timer_slack_ns: int | None = 1000 # PR_SET_TIMERSLACK for this thread (default is 50 us)
-    spin_s: float = 150e-6            # sleep until this long before a deadline, then spin
+    # PM QoS: keep every CPU out of idle states slower to leave than this while the process
+    # runs (what cyclictest does by default). 0 here takes the 1 ms wake-up p99 from about
+    # 220 to 110 us and the wake-ups over 1 ms late from 1.5 to 0.4 per 1000. None: untouched.
+    cpu_dma_latency_us: int | None = 0
+    # Sleep until this long before a deadline, then spin. None: 150 us under SCHED_FIFO,
+    # where it takes the wake-up p99 from ~25 us to < 1 us; 0 at normal priority, where
+    # spinning costs 15 % of a core and a busy machine's wake-ups are late all the same.
+    spin_s: float | None = None
     require: bool = False             # fail instead of running without what was asked
 
     def __post_init__(self):
@@ -32,7 +40,16 @@ class RealtimeConfig:
             check_range("cpu", self.cpu, 0, 1023)
         if self.timer_slack_ns is not None:
             check_range("timer_slack_ns", self.timer_slack_ns, 1, 50_000_000)
-        check_range("spin_s", self.spin_s, 0.0, 0.001)
+        if self.cpu_dma_latency_us is not None:
+            check_range("cpu_dma_latency_us", self.cpu_dma_latency_us, 0, 2_000_000_000)
+        if self.spin_s is not None:
+            check_range("spin_s", self.spin_s, 0.0, 0.001)
+
+    def wake_spin_s(self) -> float:
+        """spin_s, or by the policy this process actually runs under (after apply())."""
+        if self.spin_s is not None:
+            return self.spin_s
+        return FIFO_SPIN_S if os.sched_getscheduler(0) == os.SCHED_FIFO else 0.0
 
 
 class RealtimeSetupError(RuntimeError):
@@ -61,6 +78,8 @@ def apply(config: RealtimeConfig) -> list[str]:
         attempt("mlockall", _mlockall)
     if config.timer_slack_ns is not None:
         attempt(f"timer slack {config.timer_slack_ns} ns", lambda: _prctl(_PR_SET_TIMERSLACK, config.timer_slack_ns))
+    if config.cpu_dma_latency_us is not None:
+        attempt(f"cpu_dma_latency {config.cpu_dma_latency_us} us", lambda: _hold_dma_latency(config.cpu_dma_latency_us))
     if config.freeze_gc:
         gc.collect()
         gc.freeze()
@@ -69,6 +88,18 @@ def apply(config: RealtimeConfig) -> list[str]:
         raise RealtimeSetupError(f"real-time setup required but not possible: {', '.join(failed)} "
                                  "(run as root or with CAP_SYS_NICE / CAP_IPC_LOCK, or set realtime.require: false)")
     return report
+
+
+_dma_latency_request = None  # the open request; the kernel drops it when the process ends
+
+
+def _hold_dma_latency(us: int) -> None:
+    global _dma_latency_request
+    request = open("/dev/cpu_dma_latency", "wb", buffering=0)
+    request.write(us.to_bytes(4, "little", signed=True))
+    if _dma_latency_request is not None:
+        _dma_latency_request.close()
+    _dma_latency_request = request
 
 
 def _libc():

@@ -179,7 +179,8 @@ def _run_emulator(args: argparse.Namespace) -> int:
         print(f"rig-sim: {exc}", file=sys.stderr)
         return 2
     try:
-        rt = RealtimeConfig(sched_fifo_priority=args.fifo, cpu=args.cpu, freeze_gc=False, timer_slack_ns=None)
+        rt = RealtimeConfig(sched_fifo_priority=args.fifo, cpu=args.cpu, freeze_gc=False, timer_slack_ns=None,
+                            cpu_dma_latency_us=None)
     except ValueError as exc:
         print(f"rig-sim: {exc}", file=sys.stderr)
         return 2
