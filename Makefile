@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test venv clean browser
+.PHONY: run test venv clean browser cyclictest bench
 
 venv: $(STAMP)
 
@@ -17,8 +17,17 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/abs-hil run
 
-test: $(STAMP) browser
+test: $(STAMP) browser cyclictest
 	$(BIN)/python -m pytest
+
+# The machine's own timing floor for `abs-hil bench` (Debian rt-tests); installed when root.
+cyclictest:
+	@command -v cyclictest >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq rt-tests >/dev/null) || \
+	  echo "cyclictest not installed: abs-hil bench reports no floor"; }
+
+bench: $(STAMP) cyclictest
+	$(BIN)/abs-hil bench --runs 30
 
 # The dashboard's browser test needs Debian's Chromium; installed here when we are root
 # (as in CI). Elsewhere the test skips and says why.

@@ -16,6 +16,16 @@ def _add_rerun(p: argparse.ArgumentParser) -> None:
                    help="viewer to connect to with --rerun connect")
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text} must be at least 1")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="abs-hil",
@@ -75,17 +85,26 @@ def build_parser() -> argparse.ArgumentParser:
                                      "recorded BrakeCommands bit for bit. Exit 0 when they all match.")
     rep.add_argument("run_dir", metavar="DIR")
 
-    bench = sub.add_parser("bench", help="benchmark of the realtime loop against the emulator",
-                           description="A realtime run of repeated experiments against rig-sim; prints "
-                                       "wake lateness, round trip, compute time and missed cycles.")
-    bench.add_argument("--duration", type=float, default=60.0, metavar="S", help="length (default 60 s)")
-    bench.add_argument("--fifo", type=int, default=50, metavar="PRIO",
-                       help="SCHED_FIFO priority for the loop (0: normal scheduling; default 50)")
+    bench = sub.add_parser(
+        "bench", help="reliability and timing of the realtime HIL: the default experiment N times",
+        description="Runs the default experiment (abs-hil run: rig-sim child, logger, realtime loop) --runs "
+                    "times in a row and prints how many reached STOPPED, the loop's missed cycles and wake "
+                    "lateness beside the machine's own floor (cyclictest from Debian rt-tests, 1 ms interval, "
+                    "the same policy, in the same bench), each process's CPU per phase (the worst run) and "
+                    "the emulator's reply latency per firmware state. Writes bench.json and one run folder "
+                    "per run. Exit 0 when every run reached STOPPED, 1 otherwise.")
+    bench.add_argument("--runs", type=_count, default=10, metavar="N", help="experiments in a row (default 10)")
+    bench.add_argument("--hog", action="store_true",
+                       help="keep one core busy with a CPU hog (started and stopped by the bench) throughout")
+    bench.add_argument("--fifo", type=int, default=0, metavar="PRIO",
+                       help="SCHED_FIFO priority for the loop and for cyclictest (default 0: normal scheduling)")
     bench.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     bench.add_argument("--emulator-cpu", type=int, default=None, help="pin the emulator to this CPU")
     bench.add_argument("--emulator-fifo", type=int, default=0, metavar="PRIO",
                        help="SCHED_FIFO priority for the emulator (default 0: normal scheduling)")
-    bench.add_argument("--out", default=None, metavar="DIR", help="run folder (default: new folder under runs/)")
+    bench.add_argument("--floor-cycles", type=int, default=30000, metavar="N",
+                       help="cyclictest cycles for the floor (default 30000 = 30 s; 0: skip)")
+    bench.add_argument("--out", default=None, metavar="DIR", help="bench folder (default: new folder under runs/)")
     _add_rerun(bench)
     return parser
 

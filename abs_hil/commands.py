@@ -48,18 +48,26 @@ def rerun_options(args: argparse.Namespace) -> dict:
 def _run(cfg: HilConfig, out: Path, rerun: dict) -> int:
     try:
         code = hil.run(cfg, out, rerun=rerun)
-    except (BusUnavailable, RealtimeSetupError) as exc:
-        print(f"abs-hil run: {exc}", file=sys.stderr)
-        return EXIT_UNAVAILABLE
-    except hil.RunFolderError as exc:
-        print(f"abs-hil run: {exc}; check --out", file=sys.stderr)
-        return EXIT_USAGE
+    except START_FAILURES as exc:
+        return _start_failed("run", exc)
     summary = json.loads((out / "summary.json").read_text())
     print(format_hil_summary(summary))
     print(f"run folder: {out}")
     if code:
         print(f"abs-hil run: {summary['result']}", file=sys.stderr)
     return code
+
+
+START_FAILURES = (BusUnavailable, RealtimeSetupError, hil.RunFolderError)
+
+
+def _start_failed(command: str, exc: Exception) -> int:
+    """A run that could not start: one line, and the exit code the help text names."""
+    if isinstance(exc, hil.RunFolderError):
+        print(f"abs-hil {command}: {exc}; check --out", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"abs-hil {command}: {exc}", file=sys.stderr)
+    return EXIT_UNAVAILABLE
 
 
 def format_hil_summary(s: dict) -> str:
@@ -95,19 +103,18 @@ def replay(args: argparse.Namespace) -> int:
 
 
 def bench(args: argparse.Namespace) -> int:
-    """A realtime run of repeated experiments for `duration`; its summary is the benchmark."""
-    base = HilConfig()
-    cfg = dataclasses.replace(
-        base, status_line=False,
-        experiment=dataclasses.replace(base.experiment, repeat=True, max_duration_s=args.duration),
-        realtime=dataclasses.replace(base.realtime, sched_fifo_priority=args.fifo, cpu=args.cpu, mlockall=args.fifo > 0),
-        # The emulator stays at normal priority by default: with both processes under
-        # SCHED_FIFO on 2 cores, packet delivery (ksoftirqd) starves and round trips grow.
-        emulator=dataclasses.replace(base.emulator, fifo_priority=args.emulator_fifo, cpu=args.emulator_cpu))
+    """The default experiment --runs times in a row; its report is the benchmark."""
+    from .bench import bench_config, format_report, run_bench
+    cfg = bench_config(HilConfig(), args.fifo, args.cpu, args.emulator_cpu, args.emulator_fifo)
     out = Path(args.out) if args.out else default_run_dir("bench")
-    code = _run(cfg, out, rerun_options(args))
-    # A bench ends at its duration by design: the 'did not reach STOPPED' fault is the expected end.
-    return 0 if code in (0, 1) and (out / "summary.json").exists() else code
+    try:
+        report = run_bench(args.runs, out, cfg, args.hog, args.floor_cycles, rerun_options(args))
+    except START_FAILURES as exc:
+        return _start_failed("bench", exc)
+    (out / "bench.json").write_text(json.dumps(report, indent=2) + "\n")
+    print(format_report(report))
+    print(f"bench folder: {out}")
+    return 0 if report["stopped"] == report["runs"] else 1
 
 
 def show(args: argparse.Namespace) -> int:

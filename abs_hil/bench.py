@@ -1,0 +1,184 @@
+"""`abs-hil bench`: the default experiment N times in a row, against the machine's own floor.
+
+Each run is a whole `abs-hil run` (rig-sim child, logger, realtime loop) in its own folder.
+The bench then reports how many reached STOPPED, the loop's missed cycles and wake
+lateness next to what `cyclictest` (Debian rt-tests) measures on the same machine with
+the same policy in the same bench, each process's CPU per phase (summary.json's
+`cpu_share`, the worst run), and the emulator's reply latency per firmware state.
+Optionally a CPU hog keeps one core busy for the whole bench, cyclictest included.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from . import hil
+from .config import HilConfig
+from .summary import percentiles_us
+from .trace import read_csv
+
+FLOOR_LATE_US = 1000.0   # a wake-up more than one period late: a missed cycle for the loop
+
+
+def bench_config(base: HilConfig, fifo: int, cpu: int | None, emulator_cpu: int | None,
+                 emulator_fifo: int) -> HilConfig:
+    return replace(
+        base, status_line=False,
+        realtime=replace(base.realtime, sched_fifo_priority=fifo, cpu=cpu, mlockall=fifo > 0),
+        emulator=replace(base.emulator, fifo_priority=emulator_fifo, cpu=emulator_cpu))
+
+
+class CpuHog:
+    """A process that keeps one core busy at normal priority, as a browser tab or a build would."""
+
+    def __enter__(self):
+        self.proc = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        return self
+
+    def __exit__(self, *exc):
+        self.proc.kill()
+        self.proc.wait()
+
+
+def cyclictest_floor(cycles: int, fifo: int) -> dict:
+    """cyclictest, one thread at 1 ms: lateness percentiles and wake-ups over one period late.
+    {'error': why} when it cannot run."""
+    exe = shutil.which("cyclictest")
+    if exe is None:
+        return {"error": "cyclictest not installed (Debian rt-tests; make test installs it as root)"}
+    policy = ["--policy=fifo", f"--priority={fifo}"] if fifo else ["--policy=other"]
+    cmd = [exe, "--threads=1", "--interval=1000", f"--loops={cycles}", "--quiet", "--mlockall",
+           "--histogram=30000", *policy]
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=cycles / 1000 * 3 + 30)
+    except subprocess.TimeoutExpired:
+        return {"error": "cyclictest did not finish"}
+    if out.returncode != 0:
+        return {"error": f"cyclictest failed: {(out.stderr or out.stdout).strip()[-200:]}"}
+    return parse_histogram(out.stdout)
+
+
+def parse_histogram(text: str) -> dict:
+    """cyclictest --histogram output: one 'latency_us count' line per bucket, then overflows."""
+    counts = np.zeros(30000, dtype=np.int64)
+    overflows, worst = 0, None
+    for line in text.splitlines():
+        if m := re.match(r"^(\d+)\s+(\d+)\s*$", line):
+            counts[int(m.group(1))] = int(m.group(2))
+        elif m := re.match(r"^# Histogram Overflows:\s+(\d+)", line):
+            overflows = int(m.group(1))
+        elif m := re.match(r"^# Max Latencies:\s+(\d+)", line):
+            worst = int(m.group(1))
+    n = int(counts.sum()) + overflows
+    if n == 0:
+        return {"error": "cyclictest printed no histogram"}
+    cum = np.cumsum(counts)
+
+    def q(f: float) -> float:
+        i = int(np.searchsorted(cum, f * n))
+        return float(i) if i < len(counts) else float("inf")
+
+    late = int(counts[int(FLOOR_LATE_US) + 1:].sum()) + overflows
+    return {"n": n, "p50": q(0.5), "p99": q(0.99), "p99.9": q(0.999),
+            "max": float(worst) if worst is not None else q(1.0), "late_over_1ms": late}
+
+
+def run_bench(runs: int, out: Path, cfg: HilConfig, hog: bool, floor_cycles: int, rerun: dict, log=print) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    fifo = cfg.realtime.sched_fifo_priority
+    results = []
+    with CpuHog() if hog else contextlib.nullcontext():
+        for i in range(runs):
+            run_dir = out / f"run-{i + 1:02d}"
+            code = hil.run(cfg, run_dir, log=lambda *a, **k: None, rerun=rerun)
+            summary = json.loads((run_dir / "summary.json").read_text())
+            results.append((code, summary, run_dir))
+            log(f"run {i + 1}/{runs}: {summary['result'][:70]}  missed {summary['missed_cycles']} of "
+                f"{summary['cycles']}", flush=True)
+            if code == hil.EXIT_INTERRUPTED:  # Ctrl-C ends the bench, not only this run
+                break
+        floor = cyclictest_floor(floor_cycles, fifo) if floor_cycles else {"error": "not measured (--floor-cycles 0)"}
+    return report(results, floor, fifo, hog)
+
+
+def report(results: list, floor: dict, fifo: int, hog: bool) -> dict:
+    summaries = [s for _, s, _ in results]
+    cycles = sum(s["cycles"] for s in summaries)
+    missed = sum(s["missed_cycles"] for s in summaries)
+    lateness = np.concatenate([read_csv(d / "trace.csv")["lateness_us"] for _, _, d in results])
+    cpu: dict = {}
+    for s in summaries:
+        for proc, phases in s.get("cpu_share", {}).items():
+            for phase, share in phases.items():
+                cpu.setdefault(proc, {})[phase] = max(share, cpu.get(proc, {}).get(phase, 0.0))
+    reply: dict = {}
+    for s in summaries:
+        for state, p in s.get("emulator_reply_latency_us", {}).items():
+            if p["n"]:
+                reply[state] = max(p["p99"], reply.get(state, 0.0))
+    return {
+        "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores, Linux {platform.release()}, "
+                   f"Python {platform.python_version()}",
+        "date": time.strftime("%Y-%m-%d %H:%M"), "commit": _commit(),
+        "policy": f"SCHED_FIFO {fifo}" if fifo else "SCHED_OTHER", "cpu_hog": hog,
+        "runs": len(results), "stopped": sum(s["result"] == "STOPPED" for s in summaries),
+        "external_stalls": sum(bool(s.get("external_stall")) for s in summaries),
+        "results": [s["result"] for s in summaries],
+        "cycles": cycles, "missed_cycles": missed,
+        "missed_per_1000": round(1000 * missed / cycles, 2) if cycles else None,
+        "wake_lateness_us": percentiles_us(lateness),
+        "floor": floor,
+        "floor_late_per_1000": round(1000 * floor["late_over_1ms"] / floor["n"], 2) if "n" in floor else None,
+        "cpu_share_worst_run": cpu,
+        "emulator_reply_latency_p99_us_worst_run": reply,
+    }
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def format_report(r: dict) -> str:
+    lat, floor = r["wake_lateness_us"], r["floor"]
+    lines = [f"machine: {r['machine']}; {r['date']}, commit {r['commit']}",
+             f"policy {r['policy']}{', one core kept busy by a CPU hog' if r['cpu_hog'] else ''}",
+             f"STOPPED: {r['stopped']} of {r['runs']} runs"
+             + (f" ({r['external_stalls']} with an external stall over 20 ms)" if r["external_stalls"] else "")]
+    for res in r["results"]:
+        if res != "STOPPED":
+            lines.append(f"  not stopped: {res}")
+    if "n" in floor:
+        ratio = r["missed_per_1000"] / r["floor_late_per_1000"] if r["floor_late_per_1000"] else float("inf")
+        lines += [f"missed cycles: {r['missed_cycles']} of {r['cycles']} = {r['missed_per_1000']:.2f} per 1000; "
+                  f"cyclictest floor {floor['late_over_1ms']} of {floor['n']} wake-ups over 1 ms late = "
+                  f"{r['floor_late_per_1000']:.2f} per 1000; ratio {ratio:.2f}",
+                  "wake lateness [us]   p50      p99    p99.9      max",
+                  f"  loop          {lat['p50']:8.1f} {lat['p99']:8.1f} {lat['p99.9']:8.1f} {lat['max']:8.1f}",
+                  f"  cyclictest    {floor['p50']:8.1f} {floor['p99']:8.1f} {floor['p99.9']:8.1f} {floor['max']:8.1f}"]
+    else:
+        lines += [f"missed cycles: {r['missed_cycles']} of {r['cycles']} = {r['missed_per_1000']:.2f} per 1000; "
+                  f"floor: {floor['error']}",
+                  f"wake lateness [us]: p50 {lat['p50']} p99 {lat['p99']} p99.9 {lat['p99.9']} max {lat['max']}"]
+    lines.append("CPU, share of one core (worst run):")
+    for proc, phases in r["cpu_share_worst_run"].items():
+        lines.append(f"  {proc:9s} " + "  ".join(f"{ph} {v:.3f}" for ph, v in phases.items()))
+    reply = r["emulator_reply_latency_p99_us_worst_run"]
+    lines.append("emulator reply latency p99 [us] by firmware state (worst run): "
+                 + "  ".join(f"{st} {v:.0f}" for st, v in reply.items()))
+    return "\n".join(lines)

@@ -1,0 +1,49 @@
+"""`abs-hil bench` as a command, and the pieces its figures come from."""
+
+import json
+
+import numpy as np
+
+from abs_hil.bench import parse_histogram
+from abs_hil.cpu import cpu_shares
+from conftest import run_cli
+
+
+def test_cpu_shares_are_cpu_seconds_per_wall_second_per_phase_and_before_stopped():
+    t = np.arange(0.0, 4.001, 0.1)
+    phase = np.where(t <= 2.0, "SPIN_UP", np.where(t <= 3.5, "ABS", "STOPPED"))
+    rate = np.where(t <= 2.0, 0.1, 0.3)  # CPU per wall second: 10 %, then 30 %
+    cpu = np.concatenate([[0.0], np.cumsum(np.diff(t) * rate[1:])])
+    shares = cpu_shares(t, phase, cpu)
+    assert shares["SPIN_UP"] == 0.1 and shares["ABS"] == 0.3 and shares["STOPPED"] == 0.3
+    assert shares["last_1s_before_STOPPED"] == 0.3
+    assert shares["run"] == round((cpu[-1]) / 4.0, 4)
+
+
+def test_cyclictest_histogram_counts_wake_ups_over_one_period_late():
+    text = "# Histogram\n000050 000900\n000100 000090\n001001 000008\n# Total: 000001000\n" \
+           "# Max Latencies: 04000\n# Histogram Overflows: 00002\n"
+    floor = parse_histogram(text)
+    assert floor["n"] == 1000 and floor["late_over_1ms"] == 10
+    assert floor["p50"] == 50 and floor["p99"] == 100 and floor["p99.9"] == float("inf")
+    assert floor["max"] == 4000
+
+
+def test_bench_runs_the_default_experiment_and_reports_against_the_floor(tmp_path):
+    out = tmp_path / "bench"
+    result = run_cli("abs-hil", "bench", "--runs", "1", "--floor-cycles", "2000", "--rerun", "off",
+                     "--out", str(out), timeout=180)
+    report = json.loads((out / "bench.json").read_text())
+    assert report["runs"] == 1 and (out / "run-01" / "summary.json").exists()
+    assert result.returncode == (0 if report["stopped"] == 1 else 1), result.stdout + result.stderr
+    assert f"STOPPED: {report['stopped']} of 1 runs" in result.stdout
+    assert {"loop", "emulator", "logger"} == set(report["cpu_share_worst_run"])
+    # every cycle the loop ran has a wake-up; the skipped ones are the missed cycles
+    assert report["wake_lateness_us"]["n"] == report["cycles"] - report["missed_cycles"]
+    floor = report["floor"]
+    assert ("n" in floor and floor["n"] == 2000) or "cyclictest" in floor["error"]
+
+
+def test_bench_rejects_a_bad_run_count_in_one_line():
+    result = run_cli("abs-hil", "bench", "--runs", "0")
+    assert result.returncode == 2 and "--runs: 0 must be at least 1" in result.stderr
