@@ -90,3 +90,48 @@ def record_fault(group: str, case: str, expected: str, measured: str, **figures)
     data[f"{group}: {case}"] = {"group": group, "case": case, "expected": expected, "measured": measured,
                                 "figures": figures}
     FAULT_RESULTS.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+# A run ended by the machine, not the product: a link fault after the loop itself woke more
+# than 20 ms late (summary.json 'external_stall'). Each is counted; more than one such run
+# in a suite fails the suite (pytest_sessionfinish), so an overloaded product cannot hide.
+LINK_FAULTS = ("no usable WheelEncoders reply", "overran", "no RigStatus", "only ")
+EXTERNAL_STALLS: list[str] = []
+MAX_EXTERNAL_STALLS = 1
+
+
+def ended_by_external_stall(summary: dict) -> bool:
+    result = summary.get("result", "")
+    return (result.startswith("FAULT") and bool(summary.get("external_stall"))
+            and any(f in result for f in LINK_FAULTS))
+
+
+def counted_external_stall(what: str, summary: dict) -> bool:
+    """True, and counted, when `summary` is of a run that a proven external stall ended."""
+    if not ended_by_external_stall(summary):
+        return False
+    EXTERNAL_STALLS.append(f"{what}: {summary['result'][:90]} (the loop woke {summary['max_wake_lateness_ms']} ms late)")
+    return True
+
+
+def realtime_run(what: str, start):
+    """start() -> (completed process, summary dict, ...). Run again once, and count it, only
+    when the first run was ended by a proven external stall; any other outcome is the test's."""
+    outcome = start()
+    if counted_external_stall(what, outcome[1]):
+        outcome = start()
+    return outcome
+
+
+def pytest_terminal_summary(terminalreporter):
+    if EXTERNAL_STALLS:
+        terminalreporter.write_line(f"runs ended by an external stall (counted, at most {MAX_EXTERNAL_STALLS}):")
+        for line in EXTERNAL_STALLS:
+            terminalreporter.write_line(f"  {line}")
+        if len(EXTERNAL_STALLS) > MAX_EXTERNAL_STALLS:
+            terminalreporter.write_line("more than that: the suite fails")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if len(EXTERNAL_STALLS) > MAX_EXTERNAL_STALLS:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED

@@ -8,7 +8,7 @@ import can
 import pytest
 import yaml
 
-from conftest import ROOT, free_port, hil_config, record_fault, run_cli
+from conftest import ROOT, free_port, hil_config, realtime_run, record_fault, run_cli
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
 
@@ -18,18 +18,26 @@ STREAMS = {"wheel_encoders": WHEEL_ENCODERS, "rig_status": RIG_STATUS, "rig_timi
 BY_ID = {codec.frame_id: codec for codec in STREAMS.values()}
 
 
-def run_with_faults(tmp_path, faults: dict):
-    port = free_port()
-    emu_text = (ROOT / "configs/emulator.yaml").read_text().replace("port: 43113", f"port: {port}")
-    emu = tmp_path / "emulator.yaml"
-    emu.write_text(emu_text[:emu_text.index("faults:")] + yaml.safe_dump({"faults": faults}))
-    cfg = hil_config(tmp_path, port, **{"  start: true ": f"  config: {emu}\n  start: true "})
-    out = tmp_path / "run"
-    result = run_cli("abs-hil", "run", "--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(out),
-                     timeout=120)
-    summary = json.loads((out / "summary.json").read_text())
-    injected = json.loads((out / "emulator.json").read_text())["faults_injected"]
-    return result, summary, injected, out
+def run_with_faults(tmp_path, faults: dict, expect_fault: bool = False):
+    """One realtime run with the emulator injecting `faults`. Unless the run is meant to end
+    in a fault, one ended by a proven external stall is counted and run again (conftest)."""
+    attempt = iter(range(2))
+
+    def start():
+        run_dir = tmp_path / f"attempt{next(attempt)}"
+        port = free_port()
+        emu_text = (ROOT / "configs/emulator.yaml").read_text().replace("port: 43113", f"port: {port}")
+        emu = run_dir / "emulator.yaml"
+        cfg = hil_config(run_dir, port, **{"  start: true ": f"  config: {emu}\n  start: true "})
+        emu.write_text(emu_text[:emu_text.index("faults:")] + yaml.safe_dump({"faults": faults}))
+        out = run_dir / "run"
+        result = run_cli("abs-hil", "run", "--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(out),
+                         timeout=120)
+        summary = json.loads((out / "summary.json").read_text())
+        injected = json.loads((out / "emulator.json").read_text())["faults_injected"]
+        return result, summary, injected, out
+
+    return start() if expect_fault else realtime_run(f"faults {faults}", start)
 
 
 def worst_slip_rms(s) -> float:
@@ -39,12 +47,6 @@ def worst_slip_rms(s) -> float:
 
 def total(s, status: str) -> int:
     return sum(s["frames"][stream][status] for stream in STREAMS)
-
-
-def skip_if_a_vm_stall_ended_it(result, s, what: str):
-    """These VMs stall whole processes now and then; a run such a stall ended is not this fault's."""
-    if result.returncode != 0 and ("no usable WheelEncoders reply" in s["result"] or "overran" in s["result"]):
-        pytest.skip(f"a VM stall ended the run with {what} ({s['result']})")
 
 
 def received_frames(run_dir):
@@ -81,15 +83,13 @@ def test_braking_goes_on_through_frame_loss(tmp_path, direction, rate):
                  f"{s['result'].split(';')[0]}; {missed} of {s['cycles']} replies missing; "
                  f"slip RMS {worst_slip_rms(s):.4f}; {s['missed_cycles']} loop overruns",
                  order=(direction == "drop_tx") + rate, injected=injected[direction], missed=missed)
-    if rate < 0.2:
-        skip_if_a_vm_stall_ended_it(result, s, f"{rate:.0%} loss")
     assert result.returncode == 0, s["result"]
     assert missed >= 0.5 * rate * s["cycles"]   # the loss happened and was counted
     assert worst_slip_rms(s) < 0.05
 
 
 def test_the_controller_gives_up_on_a_link_that_loses_nearly_everything(tmp_path):
-    result, s, _, _ = run_with_faults(tmp_path, {"seed": 1, "drop_tx": 0.9})
+    result, s, _, _ = run_with_faults(tmp_path, {"seed": 1, "drop_tx": 0.9}, expect_fault=True)
     assert result.returncode == 1
     assert s["result"].startswith("FAULT: no usable WheelEncoders reply")
     record_fault("loss", "drop_tx 90%", "the controller gives up: FAULT, safe command, exit 1",
@@ -102,7 +102,7 @@ def test_the_controller_gives_up_on_a_link_that_loses_nearly_everything(tmp_path
 def test_heavy_loss_either_brakes_through_or_gives_up_safely(tmp_path, direction, rate):
     """Where the controller gives up: 40 replies in a row, fewer than 20 % of 500 cycles, or
     100 ms of RigStatus, missing."""
-    result, s, _, out = run_with_faults(tmp_path, {"seed": 1, direction: rate})
+    result, s, _, out = run_with_faults(tmp_path, {"seed": 1, direction: rate}, expect_fault=True)
     assert result.returncode in (0, 1), result.stderr
     if result.returncode:
         assert s["result"].startswith(("FAULT: no usable WheelEncoders reply", "FAULT: no RigStatus",
@@ -126,7 +126,6 @@ def test_late_replies_are_never_used_and_braking_goes_on(tmp_path):
                  f"{s['result'].split(';')[0]}; {injected['delay']} delayed, {stale} stale or late replies "
                  f"discarded, {missed} cycles without a reply; slip RMS {worst_slip_rms(s):.4f}",
                  injected=injected["delay"], stale=stale)
-    skip_if_a_vm_stall_ended_it(result, s, "late replies")
     assert result.returncode == 0, s["result"]
     assert injected["delay"] > 100
     # Each delayed reply (status frames are delayed too) is missing in its cycle and discarded later.
@@ -142,7 +141,6 @@ def test_every_reply_delayed_within_the_deadline_is_still_used(tmp_path):
     record_fault("delay", "every frame of the rig 0.3 ms late", "used while within the 0.8 ms deadline; STOPPED",
                  f"{s['result'].split(';')[0]}; {used} of {s['cycles']} replies used, round trip p50 "
                  f"{rtt['p50']:.0f} us, p99 {rtt['p99']:.0f} us; slip RMS {worst_slip_rms(s):.4f}", used=used)
-    skip_if_a_vm_stall_ended_it(result, s, "delayed replies")
     assert result.returncode == 0, s["result"]
     assert rtt["p50"] >= 300  # the delay happened ...
     assert used >= 0.5 * s["cycles"]  # ... and the replies within the deadline were taken
@@ -177,7 +175,6 @@ def test_duplicated_frames_are_rejected_and_counted(tmp_path):
                  f"the controller; rejected: {total(s, 'REPEATED')} REPEATED, {fw['wheel_encoders']['STALE']} stale "
                  f"replies, {fw['late_frames']} read late; no frame accepted twice", injected=injected["duplicate"],
                  duplicates=duplicates)
-    skip_if_a_vm_stall_ended_it(result, s, "duplicates")
     assert result.returncode == 0, s["result"]
     assert injected["duplicate"] > 400
     assert injected["duplicate"] - 3 <= duplicates <= injected["duplicate"]  # the last few may be in flight
@@ -194,7 +191,6 @@ def test_corrupted_frames_are_rejected_and_counted(tmp_path):
                  "STOPPED", f"{s['result'].split(';')[0]}; {injected['corrupt']} corrupted, {bad_crc} reached the "
                  f"controller, {wrong_crc} rejected as WRONG_CRC, the rest read after a deadline (never used); "
                  f"slip RMS {worst_slip_rms(s):.4f}", injected=injected["corrupt"], wrong_crc=wrong_crc)
-    skip_if_a_vm_stall_ended_it(result, s, "corruption")
     assert result.returncode == 0, s["result"]
     assert injected["corrupt"] > 400
     assert injected["corrupt"] - 3 <= bad_crc <= injected["corrupt"]

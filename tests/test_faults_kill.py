@@ -10,7 +10,7 @@ from pathlib import Path
 import can
 import pytest
 
-from conftest import BIN, ROOT, free_port, hil_config, record_fault
+from conftest import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import RIG_STATUS
 from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, WATCHDOG_TIMEOUT_S
@@ -25,6 +25,16 @@ def start_run(tmp_path, port):
     return proc, out
 
 
+def ended_before_the_kill(proc, out, what: str) -> bool:
+    """A run must still be braking when it is killed; only a proven external stall (counted)
+    excuses one that ended before."""
+    if proc.poll() is None:
+        return False
+    summary = json.loads((out / "summary.json").read_text())
+    assert counted_external_stall(what, summary), f"the run ended before the kill: {summary['result']}"
+    return True
+
+
 def emulator_pid(port):
     found = subprocess.run(["pgrep", "-f", f"rig-sim .*--port {port}"], capture_output=True, text=True).stdout.split()
     assert found, "no rig-sim child found"
@@ -35,8 +45,8 @@ def test_emulator_killed_mid_brake_is_detected_and_the_run_folder_is_complete(tm
     port = free_port()
     proc, out = start_run(tmp_path, port)
     time.sleep(5.5)  # spin-up takes about 4.5 s: braking now
-    if proc.poll() is not None:
-        pytest.skip(f"the run ended before the kill (a VM stall?): {proc.stderr.read()[-300:]}")
+    if ended_before_the_kill(proc, out, "emulator kill"):
+        return
     os.kill(emulator_pid(port), signal.SIGKILL)
     killed = time.monotonic()
     _, err = proc.communicate(timeout=30)
@@ -67,8 +77,8 @@ def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tm
     rig = None
     try:
         time.sleep(5.5)
-        if proc.poll() is not None:
-            pytest.skip(f"the run ended before the kill (a VM stall?): {proc.stderr.read()[-300:]}")
+        if ended_before_the_kill(proc, out, "controller kill"):
+            return
         rig = emulator_pid(port)
         with open_bus(BusConfig(port=port)) as bus:
             proc.kill()

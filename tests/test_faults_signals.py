@@ -13,7 +13,7 @@ import time
 import can
 import pytest
 
-from conftest import BIN, ROOT, free_port, hil_config, record_fault
+from conftest import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.frames import Request
 
@@ -68,15 +68,15 @@ def test_a_signal_in_any_phase_ends_the_run_in_order(tmp_path, phase, sig):
         proc, out, port, lines = start(tmp_path / f"a{attempt}", phase)
         try:
             wait_for(phase, proc, out, lines)
-            if proc.poll() is None:
-                break
         except AssertionError:
-            if attempt:
+            if proc.poll() is None:  # still running, yet it never got there
+                proc.kill()
                 raise
-        finally:
-            if proc.poll() is not None:
-                proc.wait()
-        print(f"attempt {attempt + 1} ended before the signal (a VM stall?)")
+        if proc.poll() is None:
+            break
+        # Ended before the signal: only a proven external stall (counted) earns a second run.
+        summary = json.loads((out / "summary.json").read_text())
+        assert not attempt and counted_external_stall(f"{sig.name} in {phase}", summary), summary["result"]
     sent, sent_wall = time.monotonic(), time.time()
     if sig is signal.SIGINT:
         os.killpg(proc.pid, sig)  # Ctrl-C: the controller and the children in its group

@@ -7,30 +7,31 @@ import time
 
 import pytest
 
-from conftest import ROOT, hil_config, record_fault, run_cli
+from conftest import ROOT, hil_config, realtime_run, record_fault, run_cli
 
 
 def can_log_commands(run_dir):
     return [line.split()[2] for line in (run_dir / "can.log").read_text().splitlines() if " 100#" in line]
 
 
-LINK_FAULTS = ("no usable WheelEncoders reply", "overran")
-
-
 @pytest.fixture(scope="module")
 def default_run(tmp_path_factory):
-    """`abs-hil run` exactly as `make run` runs it: no config, no flags but --out.
-
-    These VMs stall whole processes for 20-30 ms now and then; a run that a stall ended
-    with a link fault (correctly detected) is run once more, and the first is reported.
-    """
-    for attempt in range(2):
+    """`abs-hil run` exactly as `make run` runs it: no config, no flags but --out. Run a second
+    time only if a proven external stall ended the first (counted, conftest)."""
+    def start():
         out = tmp_path_factory.mktemp("run") / "run"
         result = run_cli("abs-hil", "run", "--out", str(out), timeout=120)
-        if result.returncode == 0 or not any(f in result.stderr for f in LINK_FAULTS):
-            break
-        print(f"attempt {attempt + 1} ended by a link fault: {result.stderr.strip().splitlines()[-1]}")
+        return result, json.loads((out / "summary.json").read_text()), out
+
+    result, _, out = realtime_run("the default run", start)
     return result, out
+
+
+def stopped(run_dir) -> dict:
+    """The summary of a run that reached STOPPED: the tests below need a whole experiment."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["result"] == "STOPPED", summary["result"]
+    return summary
 
 
 def test_default_run_reaches_stopped_with_the_nffc_taking_over(default_run):
@@ -50,6 +51,7 @@ def test_default_run_reaches_stopped_with_the_nffc_taking_over(default_run):
 
 def test_run_folder_has_summary_traces_and_a_candump_log(default_run):
     _, out = default_run
+    stopped(out)
     for name in ("summary.json", "trace.csv", "truth.csv", "can.log", "config.yaml", "emulator.json"):
         assert (out / name).exists(), name
     summary = json.loads((out / "summary.json").read_text())
@@ -57,6 +59,13 @@ def test_run_folder_has_summary_traces_and_a_candump_log(default_run):
     for key in ("wake_lateness", "round_trip", "compute"):
         assert set(timing[key]) >= {"p50", "p99", "p99.9", "max"}
     assert summary["telemetry"]["trace_rows_lost"] == 0
+    # Every process's CPU per phase is measured (abs_hil.cpu), the final second included.
+    assert set(summary["cpu_share"]) == {"loop", "emulator", "logger"}
+    for proc, phases in summary["cpu_share"].items():
+        assert 0.0 < phases["run"] < 2.0 and "last_1s_before_STOPPED" in phases, (proc, phases)
+    assert {"SPIN_UP", "ABS", "FULL_BRAKE"} <= set(summary["cpu_share"]["loop"])
+    assert {"SPIN_UP", "BRAKING", "FULL_BRAKE"} <= set(summary["emulator_reply_latency_us"])
+    assert summary["external_stall"] is (summary["max_wake_lateness_ms"] > 20)
     rows = (out / "trace.csv").read_text().splitlines()
     assert len(rows) - 1 == summary["telemetry"]["trace_rows"]
     # cantools, a third-party tool, reads the log with the contract's DBC.
@@ -67,6 +76,7 @@ def test_run_folder_has_summary_traces_and_a_candump_log(default_run):
 
 def test_replay_of_a_realtime_run_reproduces_every_command(default_run):
     _, out = default_run
+    stopped(out)
     result = run_cli("abs-hil", "replay", str(out))
     assert result.returncode == 0, result.stdout + result.stderr
     assert "every BrakeCommand identical" in result.stdout
@@ -74,6 +84,7 @@ def test_replay_of_a_realtime_run_reproduces_every_command(default_run):
 
 def test_replay_detects_a_changed_command(default_run, tmp_path):
     _, out = default_run
+    stopped(out)
     copy = tmp_path / "run"
     copy.mkdir()
     for name in ("config.yaml", "can.log", "trace.csv"):
