@@ -100,8 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="SCHED_FIFO priority for the loop and for cyclictest (default 0: normal scheduling)")
     bench.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     bench.add_argument("--emulator-cpu", type=int, default=None, help="pin the emulator to this CPU")
-    bench.add_argument("--emulator-fifo", type=int, default=0, metavar="PRIO",
-                       help="SCHED_FIFO priority for the emulator (default 0: normal scheduling)")
+    bench.add_argument("--emulator-fifo", type=int, default=1, metavar="PRIO",
+                       help="SCHED_FIFO priority for the emulator, best effort (default 1, as abs-hil run; "
+                            "0: normal scheduling)")
     bench.add_argument("--floor-cycles", type=int, default=30000, metavar="N",
                        help="cyclictest cycles for the floor (default 30000 = 30 s; 0: skip)")
     bench.add_argument("--out", default=None, metavar="DIR", help="bench folder (default: new folder under runs/)")

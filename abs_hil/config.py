@@ -52,7 +52,10 @@ class EmulatorLaunch:
     start: bool = True                    # start rig-sim as a child process (not for the real rig)
     config: str | None = None             # its config file (default: rig-sim's built-in defaults)
     clock: Literal["realtime", "lockstep"] = "realtime"
-    fifo_priority: int = 0                # SCHED_FIFO for the emulator (best effort); 0: normal
+    # SCHED_FIFO for the emulator, best effort (0: normal). At 1, the lowest real-time
+    # priority, the loop's wake-up cannot preempt the emulator inside its reply's sendto:
+    # reply latency p99 140 us instead of 390, and both processes use less CPU (README).
+    fifo_priority: int = 1
     cpu: int | None = None                # pin the emulator to this CPU
 
     def __post_init__(self):

@@ -11,13 +11,15 @@ from __future__ import annotations
 import numpy as np
 
 FINAL_WINDOW_S = 1.0   # the share over the last second before STOPPED is reported too
+MIN_PHASE_S = 0.25     # a phase shorter than this in all (RESTART: 2 ms) is too short to tell a share
 
 
 def cpu_shares(t_s, phase, cpu_s, stopped: str = "STOPPED") -> dict:
     """{phase: share, ..., 'last_1s_before_STOPPED': share, 'run': share}.
 
-    Sample i closes the interval (t[i-1], t[i]], which belongs to phase[i]. The final-second
-    figure is the worst over every entry into `stopped` (a bench repeats the experiment).
+    Sample i closes the interval (t[i-1], t[i]], which belongs to phase[i]; phases that lasted
+    under MIN_PHASE_S in all are left out. The final-second figure is the worst over every
+    entry into `stopped` (a bench repeats the experiment).
     """
     t = np.asarray(t_s, dtype=float)
     cpu = np.asarray(cpu_s, dtype=float)
@@ -29,7 +31,7 @@ def cpu_shares(t_s, phase, cpu_s, stopped: str = "STOPPED") -> dict:
     for name in dict.fromkeys(closing.tolist()):
         sel = closing == name
         wall = float(dt[sel].sum())
-        if wall > 0:
+        if wall >= MIN_PHASE_S:
             shares[str(name)] = round(float(dcpu[sel].sum()) / wall, 4)
     entries = np.flatnonzero((names[1:] == stopped) & (names[:-1] != stopped)) + 1
     finals = [(cpu[i] - np.interp(t[i] - FINAL_WINDOW_S, t, cpu)) / FINAL_WINDOW_S
