@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import errno
 import gc
 import os
+import platform
+import struct
 from dataclasses import dataclass
 
 from .yamlconfig import check_range
@@ -28,6 +31,10 @@ class RealtimeConfig:
     # runs (what cyclictest does by default). 0 here takes the 1 ms wake-up p99 from about
     # 220 to 110 us and the wake-ups over 1 ms late from 1.5 to 0.4 per 1000. None: untouched.
     cpu_dma_latency_us: int | None = 0
+    # EEVDF slice request (Linux >= 6.12, any user): with a short slice a waking task
+    # preempts the one running instead of waiting out its slice (1.5 ms on 2 CPUs), which
+    # is what delayed the loop's wake-ups behind a busy process. None: untouched.
+    slice_us: int | None = 100
     # Sleep until this long before a deadline, then spin. None: 150 us under SCHED_FIFO,
     # where it takes the wake-up p99 from ~25 us to < 1 us; 0 at normal priority, where
     # spinning costs 15 % of a core and a busy machine's wake-ups are late all the same.
@@ -42,6 +49,8 @@ class RealtimeConfig:
             check_range("timer_slack_ns", self.timer_slack_ns, 1, 50_000_000)
         if self.cpu_dma_latency_us is not None:
             check_range("cpu_dma_latency_us", self.cpu_dma_latency_us, 0, 2_000_000_000)
+        if self.slice_us is not None:
+            check_range("slice_us", self.slice_us, 100, 100_000)
         if self.spin_s is not None:
             check_range("spin_s", self.spin_s, 0.0, 0.001)
 
@@ -78,6 +87,8 @@ def apply(config: RealtimeConfig) -> list[str]:
         attempt("mlockall", _mlockall)
     if config.timer_slack_ns is not None:
         attempt(f"timer slack {config.timer_slack_ns} ns", lambda: _prctl(_PR_SET_TIMERSLACK, config.timer_slack_ns))
+    if config.slice_us is not None and os.sched_getscheduler(0) == os.SCHED_OTHER:
+        attempt(f"scheduler slice {config.slice_us} us", lambda: _set_slice(config.slice_us))
     if config.cpu_dma_latency_us is not None:
         attempt(f"cpu_dma_latency {config.cpu_dma_latency_us} us", lambda: _hold_dma_latency(config.cpu_dma_latency_us))
     if config.freeze_gc:
@@ -100,6 +111,26 @@ def _hold_dma_latency(us: int) -> None:
     if _dma_latency_request is not None:
         _dma_latency_request.close()
     _dma_latency_request = request
+
+
+_SYS_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}
+_SCHED_ATTR = struct.Struct("IIQiIQQQII")  # struct sched_attr, version 1 (56 bytes)
+
+
+def _set_slice(us: int) -> None:
+    """SCHED_OTHER with a requested slice: sched_attr.sched_runtime, in ns."""
+    number = _SYS_SCHED_SETATTR.get(platform.machine())
+    if number is None:
+        raise OSError(errno.ENOSYS, f"sched_setattr is not known on {platform.machine()}")
+    attr = ctypes.create_string_buffer(_SCHED_ATTR.pack(_SCHED_ATTR.size, os.SCHED_OTHER, 0, 0, 0,
+                                                        us * 1000, 0, 0, 0, 0))
+    libc = _libc()
+    if libc.syscall(number, 0, attr, 0) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))
+    back = ctypes.create_string_buffer(_SCHED_ATTR.size)
+    if libc.syscall(number + 1, 0, back, _SCHED_ATTR.size, 0) != 0 or _SCHED_ATTR.unpack(back.raw)[5] != us * 1000:
+        raise OSError(errno.ENOTSUP, "this kernel has no slice requests (Linux 6.12 or later)")
 
 
 def _libc():

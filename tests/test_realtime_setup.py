@@ -1,0 +1,53 @@
+"""The real-time setup items: each one tried, each outcome reported in a line, none fatal
+unless `require` says so."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from firmware_protocol.realtime import RealtimeConfig
+
+
+def apply_in_child(config_args: str) -> list[str]:
+    """apply() changes the process it runs in: run it in a child of its own."""
+    code = ("from firmware_protocol.realtime import RealtimeConfig, apply\n"
+            f"print('\\n'.join(apply(RealtimeConfig({config_args}))))")
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.splitlines()
+
+
+def test_the_default_setup_reports_slice_and_pm_qos_and_the_gc():
+    lines = apply_in_child("")
+    assert [line.split(":")[0] for line in lines] == ["timer slack 1000 ns", "scheduler slice 100 us",
+                                                       "cpu_dma_latency 0 us", "gc"]
+    assert all(line.endswith(": set") or ": NOT set (" in line or line.startswith("gc:") for line in lines)
+
+
+KERNEL = tuple(int(part) for part in os.uname().release.split("-")[0].split(".")[:2])
+
+
+@pytest.mark.skipif(KERNEL < (6, 12) or os.uname().machine != "x86_64",
+                    reason="slice requests need Linux 6.12 or later; the read-back uses x86_64's syscall number")
+def test_a_slice_request_is_what_the_kernel_then_reports():
+    code = ("import ctypes, struct\n"
+            "from firmware_protocol.realtime import RealtimeConfig, apply\n"
+            "apply(RealtimeConfig(slice_us=250, freeze_gc=False, cpu_dma_latency_us=None, timer_slack_ns=None))\n"
+            "buf = ctypes.create_string_buffer(56)\n"
+            "ctypes.CDLL(None).syscall(315, 0, buf, 56, 0)\n"
+            "print(struct.unpack('IIQiIQQQII', buf.raw)[5])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert int(out) == 250_000
+
+
+def test_under_sched_fifo_no_slice_is_asked_and_the_wake_up_spins():
+    assert RealtimeConfig(spin_s=None).wake_spin_s() == 0.0  # this test process runs SCHED_OTHER
+    lines = apply_in_child("sched_fifo_priority=1, require=False")
+    fifo_set = lines[0] == "SCHED_FIFO priority 1: set"
+    assert any(line.startswith("scheduler slice") for line in lines) is not fifo_set
+
+
+@pytest.mark.parametrize("field, value", [("slice_us", 50), ("cpu_dma_latency_us", -1), ("spin_s", 0.01)])
+def test_an_out_of_range_item_is_refused(field, value):
+    with pytest.raises(ValueError, match=field):
+        RealtimeConfig(**{field: value})
