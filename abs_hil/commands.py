@@ -82,6 +82,10 @@ def format_hil_summary(s: dict) -> str:
                      f" ({s.get('slip_measured_against', '')})  PD share {share}")
     if s.get("stop_distance_m") is not None:
         lines.append(f"stop: {s['stop_distance_m']:.2f} m in {s['stop_time_s']:.2f} s ({s.get('stop_measured_by')})")
+    cpu = {proc: phases["run"] for proc, phases in s.get("cpu_share", {}).items() if "run" in phases}
+    if cpu:
+        lines.append("cpu, share of one core over the run: " + "  ".join(f"{p} {v:.3f}" for p, v in cpu.items())
+                     + "  (summary.json cpu_share: per phase)")
     timing = s.get("timing_us")
     if timing:
         for name, p in timing.items():

@@ -15,6 +15,7 @@ realtime:
   freeze_gc: true
   timer_slack_ns: 1000
   cpu_dma_latency_us: 0      # PM QoS while the run lasts, as cyclictest does (null: untouched)
+  slice_us: 100              # EEVDF slice request at normal priority (Linux >= 6.12; null: untouched)
   require: false
 
 experiment:

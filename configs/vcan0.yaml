@@ -16,6 +16,7 @@ realtime:                    # each item opt-in; what cannot be set is reported
   freeze_gc: true
   timer_slack_ns: 1000
   cpu_dma_latency_us: 0      # PM QoS while the run lasts, as cyclictest does (null: untouched)
+  slice_us: 100              # EEVDF slice request at normal priority (Linux >= 6.12; null: untouched)
   require: false             # true: refuse to run without what was asked
 
 experiment:

@@ -136,6 +136,7 @@ def test_late_replies_are_never_used_and_braking_goes_on(tmp_path):
 
 def test_every_reply_delayed_within_the_deadline_is_still_used(tmp_path):
     result, s, injected, _ = run_with_faults(tmp_path, {"seed": 2, "delay_fraction": 1.0, "delay_s": 0.0003})
+    assert "timing_us" in s, s["result"]  # the run got as far as its loop
     rtt = s["timing_us"]["round_trip"]
     used = s["frames"]["wheel_encoders"]["OK"] + s["frames"]["wheel_encoders"]["OK_SOME_LOST"]
     record_fault("delay", "every frame of the rig 0.3 ms late", "used while within the 0.8 ms deadline; STOPPED",
