@@ -98,7 +98,7 @@ def parse_histogram(text: str) -> dict:
 def run_bench(runs: int, out: Path, cfg: HilConfig, hog: bool, floor_cycles: int, rerun: dict, log=print) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     fifo = cfg.realtime.sched_fifo_priority
-    results = []
+    results, interrupted = [], False
     with CpuHog() if hog else contextlib.nullcontext():
         for i in range(runs):
             run_dir = out / f"run-{i + 1:02d}"
@@ -108,16 +108,20 @@ def run_bench(runs: int, out: Path, cfg: HilConfig, hog: bool, floor_cycles: int
             log(f"run {i + 1}/{runs}: {summary['result'][:70]}  missed {summary['missed_cycles']} of "
                 f"{summary['cycles']}", flush=True)
             if code == hil.EXIT_INTERRUPTED:  # Ctrl-C ends the bench, not only this run
+                interrupted = True
                 break
-        floor = cyclictest_floor(floor_cycles, fifo) if floor_cycles else {"error": "not measured (--floor-cycles 0)"}
-    return report(results, floor, fifo, hog)
+        if interrupted or not floor_cycles:
+            floor = {"error": "not measured (" + ("interrupted" if interrupted else "--floor-cycles 0") + ")"}
+        else:
+            floor = cyclictest_floor(floor_cycles, fifo)
+    return {**report(results, floor, fifo, hog), "interrupted": interrupted}
 
 
 def report(results: list, floor: dict, fifo: int, hog: bool) -> dict:
     summaries = [s for _, s, _ in results]
     cycles = sum(s["cycles"] for s in summaries)
     missed = sum(s["missed_cycles"] for s in summaries)
-    lateness = np.concatenate([read_csv(d / "trace.csv")["lateness_us"] for _, _, d in results])
+    lateness = np.concatenate([read_csv(d / "trace.csv").get("lateness_us", np.empty(0)) for _, _, d in results])
     cpu: dict = {}
     for s in summaries:
         for proc, phases in s.get("cpu_share", {}).items():

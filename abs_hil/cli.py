@@ -92,7 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "lateness beside the machine's own floor (cyclictest from Debian rt-tests, 1 ms interval, "
                     "the same policy, in the same bench), each process's CPU per phase (the worst run) and "
                     "the emulator's reply latency per firmware state. Writes bench.json and one run folder "
-                    "per run. Exit 0 when every run reached STOPPED, 1 otherwise.")
+                    "per run. Exit 0 when every run reached STOPPED, 1 otherwise, 3 when interrupted "
+                    "(the run under way ends in order and the bench stops).")
     bench.add_argument("--runs", type=_count, default=10, metavar="N", help="experiments in a row (default 10)")
     bench.add_argument("--hog", action="store_true",
                        help="keep one core busy with a CPU hog (started and stopped by the bench) throughout")

@@ -118,6 +118,8 @@ def bench(args: argparse.Namespace) -> int:
     (out / "bench.json").write_text(json.dumps(report, indent=2) + "\n")
     print(format_report(report))
     print(f"bench folder: {out}")
+    if report["interrupted"]:
+        return hil.EXIT_INTERRUPTED
     return 0 if report["stopped"] == report["runs"] else 1
 
 
