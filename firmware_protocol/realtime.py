@@ -58,7 +58,8 @@ class RealtimeConfig:
         """spin_s, or by the policy this process actually runs under (after apply())."""
         if self.spin_s is not None:
             return self.spin_s
-        return FIFO_SPIN_S if os.sched_getscheduler(0) == os.SCHED_FIFO else 0.0
+        policy = _policy()
+        return FIFO_SPIN_S if policy is not None and policy == os.SCHED_FIFO else 0.0
 
 
 class RealtimeSetupError(RuntimeError):
@@ -87,7 +88,7 @@ def apply(config: RealtimeConfig) -> list[str]:
         attempt("mlockall", _mlockall)
     if config.timer_slack_ns is not None:
         attempt(f"timer slack {config.timer_slack_ns} ns", lambda: _prctl(_PR_SET_TIMERSLACK, config.timer_slack_ns))
-    if config.slice_us is not None and os.sched_getscheduler(0) == os.SCHED_OTHER:
+    if config.slice_us is not None and _policy() != getattr(os, "SCHED_FIFO", -1):  # FIFO has no slice
         attempt(f"scheduler slice {config.slice_us} us", lambda: _set_slice(config.slice_us))
     if config.cpu_dma_latency_us is not None:
         attempt(f"cpu_dma_latency {config.cpu_dma_latency_us} us", lambda: _hold_dma_latency(config.cpu_dma_latency_us))
@@ -99,6 +100,12 @@ def apply(config: RealtimeConfig) -> list[str]:
         raise RealtimeSetupError(f"real-time setup required but not possible: {', '.join(failed)} "
                                  "(run as root or with CAP_SYS_NICE / CAP_IPC_LOCK, or set realtime.require: false)")
     return report
+
+
+def _policy() -> int | None:
+    """This process's scheduling policy; None where the OS does not say (not Linux)."""
+    getter = getattr(os, "sched_getscheduler", None)
+    return getter(0) if getter else None
 
 
 _dma_latency_request = None  # the open request; the kernel drops it when the process ends
