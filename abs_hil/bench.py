@@ -95,6 +95,15 @@ def parse_histogram(text: str) -> dict:
             "max": float(worst) if worst is not None else q(1.0), "late_over_1ms": late}
 
 
+def host_steal_s() -> float:
+    """CPU time the hypervisor took from this VM, all CPUs (/proc/stat 'steal'; 0 on bare metal)."""
+    try:
+        fields = open("/proc/stat").readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def run_bench(runs: int, out: Path, cfg: HilConfig, hog: bool, floor_cycles: int, rerun: dict, log=print) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     fifo = cfg.realtime.sched_fifo_priority
@@ -102,8 +111,10 @@ def run_bench(runs: int, out: Path, cfg: HilConfig, hog: bool, floor_cycles: int
     with CpuHog() if hog else contextlib.nullcontext():
         for i in range(runs):
             run_dir = out / f"run-{i + 1:02d}"
+            steal0 = host_steal_s()
             code = hil.run(cfg, run_dir, log=lambda *a, **k: None, rerun=rerun)
             summary = json.loads((run_dir / "summary.json").read_text())
+            summary["host_steal_ms"] = round(1000 * (host_steal_s() - steal0), 1)
             results.append((code, summary, run_dir))
             log(f"run {i + 1}/{runs}: {summary['result'][:70]}  missed {summary['missed_cycles']} of "
                 f"{summary['cycles']}", flush=True)
@@ -140,6 +151,7 @@ def report(results: list, floor: dict, fifo: int, hog: bool) -> dict:
         "runs": len(results), "stopped": sum(s["result"] == "STOPPED" for s in summaries),
         "external_stalls": sum(bool(s.get("external_stall")) for s in summaries),
         "results": [s["result"] for s in summaries],
+        "host_steal_ms": [s.get("host_steal_ms", 0.0) for s in summaries],
         "cycles": cycles, "missed_cycles": missed,
         "missed_per_1000": round(1000 * missed / cycles, 2) if cycles else None,
         "wake_lateness_us": percentiles_us(lateness),
@@ -164,9 +176,13 @@ def format_report(r: dict) -> str:
              f"policy {r['policy']}{', one core kept busy by a CPU hog' if r['cpu_hog'] else ''}",
              f"STOPPED: {r['stopped']} of {r['runs']} runs"
              + (f" ({r['external_stalls']} with an external stall over 20 ms)" if r["external_stalls"] else "")]
-    for res in r["results"]:
+    for n, res in enumerate(r["results"], 1):
         if res != "STOPPED":
-            lines.append(f"  not stopped: {res}")
+            lines.append(f"  not stopped: run {n}: {res} (host steal during it {r['host_steal_ms'][n - 1]:g} ms)")
+    steal = sorted(r["host_steal_ms"])
+    if steal:
+        lines.append(f"host steal per run (CPU time the hypervisor took, both cores): median {steal[len(steal) // 2]:g} ms, "
+                     f"max {steal[-1]:g} ms")
     if "n" in floor:
         ratio = r["missed_per_1000"] / r["floor_late_per_1000"] if r["floor_late_per_1000"] else float("inf")
         lines += [f"missed cycles: {r['missed_cycles']} of {r['cycles']} = {r['missed_per_1000']:.2f} per 1000; "

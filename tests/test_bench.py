@@ -38,6 +38,8 @@ def test_bench_runs_the_default_experiment_and_reports_against_the_floor(tmp_pat
     assert result.returncode == (0 if report["stopped"] == 1 else 1), result.stdout + result.stderr
     assert f"STOPPED: {report['stopped']} of 1 runs" in result.stdout
     assert {"loop", "emulator", "logger"} == set(report["cpu_share_worst_run"])
+    assert len(report["host_steal_ms"]) == 1 and report["host_steal_ms"][0] >= 0
+    assert "host steal per run" in result.stdout
     # every cycle the loop ran has a wake-up; the skipped ones are the missed cycles
     assert report["wake_lateness_us"]["n"] == report["cycles"] - report["missed_cycles"]
     floor = report["floor"]
