@@ -65,7 +65,7 @@ class Injector(threading.Thread):
     is queued, so a replay's age is judged on the newest frames even when the machine
     is loaded."""
 
-    def __init__(self, port: int, plan: list, gap_s: float = 0.004):
+    def __init__(self, port: int, plan: list, gap_s: float = 0.002):
         super().__init__(daemon=True)
         self.bus = open_bus(BusConfig(port=port))
         self.plan, self.gap_s = plan, gap_s
