@@ -136,8 +136,9 @@ def report(results: list, floor: dict, fifo: int, hog: bool) -> dict:
     cpu: dict = {}
     for s in summaries:
         for proc, phases in s.get("cpu_share", {}).items():
+            worst = cpu.setdefault(proc, {})
             for phase, share in phases.items():
-                cpu.setdefault(proc, {})[phase] = max(share, cpu.get(proc, {}).get(phase, 0.0))
+                worst[phase] = max(share, worst.get(phase, 0.0))
     reply: dict = {}
     for s in summaries:
         for state, p in s.get("emulator_reply_latency_us", {}).items():

@@ -58,8 +58,7 @@ class RealtimeConfig:
         """spin_s, or by the policy this process actually runs under (after apply())."""
         if self.spin_s is not None:
             return self.spin_s
-        policy = _policy()
-        return FIFO_SPIN_S if policy is not None and policy == os.SCHED_FIFO else 0.0
+        return FIFO_SPIN_S if _under_fifo() else 0.0
 
 
 class RealtimeSetupError(RuntimeError):
@@ -88,7 +87,7 @@ def apply(config: RealtimeConfig) -> list[str]:
         attempt("mlockall", _mlockall)
     if config.timer_slack_ns is not None:
         attempt(f"timer slack {config.timer_slack_ns} ns", lambda: _prctl(_PR_SET_TIMERSLACK, config.timer_slack_ns))
-    if config.slice_us is not None and _policy() != getattr(os, "SCHED_FIFO", -1):  # FIFO has no slice
+    if config.slice_us is not None and not _under_fifo():  # SCHED_FIFO has no slice
         attempt(f"scheduler slice {config.slice_us} us", lambda: _set_slice(config.slice_us))
     if config.cpu_dma_latency_us is not None:
         attempt(f"cpu_dma_latency {config.cpu_dma_latency_us} us", lambda: _hold_dma_latency(config.cpu_dma_latency_us))
@@ -102,10 +101,10 @@ def apply(config: RealtimeConfig) -> list[str]:
     return report
 
 
-def _policy() -> int | None:
-    """This process's scheduling policy; None where the OS does not say (not Linux)."""
+def _under_fifo() -> bool:
+    """This process runs SCHED_FIFO (False where the OS has no such policy: not Linux)."""
     getter = getattr(os, "sched_getscheduler", None)
-    return getter(0) if getter else None
+    return getter is not None and getter(0) == os.SCHED_FIFO
 
 
 _dma_latency_request = None  # the open request; the kernel drops it when the process ends

@@ -27,7 +27,6 @@ class RigFirmware:
         rig = config.rig
         self.params = param_set(rig.params)
         self.physics = RigPhysics(self.params, road_curve(rig.road), substeps=1)
-        self.rig_config = rig
         self.actuator = BrakeActuator(self.params, BrakeActuatorConfig(
             duty_clamp=rig.duty_clamp, quantise=rig.quantise_duty, dead_time_ms=rig.dead_time_ms))
         self.duty_clamp = rig.duty_clamp

@@ -78,7 +78,6 @@ class RigPhysics:
         self.direct_brake = direct_brake
         self._f = rig_derivatives(params, drive, direct_brake)
         self.state = RigState()
-        self.drive_torque_nm = 0.0
 
     def reset(self, wheel_omega_radps: float, road_omega_radps: float) -> None:
         self.state = RigState(wheel_omega_radps, road_omega_radps)
@@ -115,7 +114,6 @@ class RigPhysics:
                 x2 = 0.0
         st.wheel_omega_radps, st.road_omega_radps, st.brake_torque_nm = x1, x2, m1
         st.wheel_angle_rad, st.road_angle_rad = a1, a2
-        self.drive_torque_nm = self.drive.torque_nm(drive_duty, x2)
 
     @property
     def road_speed_mps(self) -> float:
