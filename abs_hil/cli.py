@@ -16,14 +16,17 @@ def _add_rerun(p: argparse.ArgumentParser) -> None:
                    help="viewer to connect to with --rerun connect")
 
 
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text} must be at least 1")
-    return value
+def _whole(least: int):
+    """An argparse type: a whole number of at least `least`."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < least:
+            raise argparse.ArgumentTypeError(f"{text} must be at least {least}")
+        return value
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -94,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "the emulator's reply latency per firmware state. Writes bench.json and one run folder "
                     "per run. Exit 0 when every run reached STOPPED, 1 otherwise, 3 when interrupted "
                     "(the run under way ends in order and the bench stops).")
-    bench.add_argument("--runs", type=_count, default=10, metavar="N", help="experiments in a row (default 10)")
+    bench.add_argument("--runs", type=_whole(1), default=10, metavar="N", help="experiments in a row (default 10)")
     bench.add_argument("--hog", action="store_true",
                        help="keep one core busy with a CPU hog (started and stopped by the bench) throughout")
     bench.add_argument("--fifo", type=int, default=0, metavar="PRIO",
@@ -104,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--emulator-fifo", type=int, default=1, metavar="PRIO",
                        help="SCHED_FIFO priority for the emulator, best effort (default 1, as abs-hil run; "
                             "0: normal scheduling)")
-    bench.add_argument("--floor-cycles", type=int, default=30000, metavar="N",
+    bench.add_argument("--floor-cycles", type=_whole(0), default=30000, metavar="N",
                        help="cyclictest cycles for the floor (default 30000 = 30 s; 0: skip)")
     bench.add_argument("--out", default=None, metavar="DIR", help="bench folder (default: new folder under runs/)")
     _add_rerun(bench)

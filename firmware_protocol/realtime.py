@@ -32,8 +32,8 @@ class RealtimeConfig:
     # 220 to 110 us and the wake-ups over 1 ms late from 1.5 to 0.4 per 1000. None: untouched.
     cpu_dma_latency_us: int | None = 0
     # EEVDF slice request (Linux >= 6.12, any user): with a short slice a waking task
-    # preempts the one running instead of waiting out its slice (1.5 ms on 2 CPUs), which
-    # is what delayed the loop's wake-ups behind a busy process. None: untouched.
+    # preempts the one running instead of waiting out its slice (the kernel's default,
+    # 0.75 ms x (1 + log2 CPUs)). It halved the loop's missed cycles here. None: untouched.
     slice_us: int | None = 100
     # Sleep until this long before a deadline, then spin. None: 150 us under SCHED_FIFO,
     # where it takes the wake-up p99 from ~25 us to < 1 us; 0 at normal priority, where

@@ -49,3 +49,5 @@ def test_bench_runs_the_default_experiment_and_reports_against_the_floor(tmp_pat
 def test_bench_rejects_a_bad_run_count_in_one_line():
     result = run_cli("abs-hil", "bench", "--runs", "0")
     assert result.returncode == 2 and "--runs: 0 must be at least 1" in result.stderr
+    result = run_cli("abs-hil", "bench", "--floor-cycles", "-5")
+    assert result.returncode == 2 and "--floor-cycles: -5 must be at least 0" in result.stderr
