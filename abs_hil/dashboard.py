@@ -15,16 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
-# entity -> (trace column, scale). The HIL trace and the SIL trace share these names.
+from .rows import CONTROL_FIELDS, NFFC_FIELDS
+
+# entity -> (trace field, scale): fields of the HIL and SIL row types (abs_hil.rows).
 SERIES = {
     "slip/estimated": ("slip_est", 1.0),
     "slip/true": ("slip_true", 1.0),
     "slip/reference": ("slip_ref", 1.0),
     "speed/road_kmh": ("road_speed_mps", 3.6),
+    "speed/road_true_kmh": ("road_speed_true_mps", 3.6),
     "speed/wheel_kmh": ("wheel_speed_mps", 3.6),
-    "control/tau_c": ("tau_c", 1.0),
-    "control/tau_n": ("tau_n", 1.0),
-    "control/tau": ("tau", 1.0),
+    **{f"control/{name}": (name, 1.0) for name in CONTROL_FIELDS if name.startswith("tau")},
     "control/brake_duty": ("brake_duty", 1.0),
     "control/brake_torque_nm": ("brake_torque_nm", 1.0),
     "phase_plane/e": ("e", 1.0),
@@ -34,9 +35,9 @@ SERIES = {
     "health/compute_us": ("compute_us", 1.0),
     "health/missed_cycles": ("missed_cycles", 1.0),
     "health/rejected_frames": ("bad_frames", 1.0),
-    **{f"nffc/centre/{i}": (f"mf_c{i}", 1.0) for i in range(1, 7)},
-    **{f"nffc/width/{i}": (f"mf_sigma{i}", 1.0) for i in range(1, 7)},
-    **{f"nffc/weight/f{i}{j}": (f"f{i}{j}", 1.0) for i in range(1, 4) for j in range(1, 4)},
+    **{f"nffc/centre/{name[4:]}": (name, 1.0) for name in NFFC_FIELDS if name.startswith("mf_c")},
+    **{f"nffc/width/{name[8:]}": (name, 1.0) for name in NFFC_FIELDS if name.startswith("mf_sigma")},
+    **{f"nffc/weight/{name}": (name, 1.0) for name in NFFC_FIELDS if name.startswith("f")},
 }
 MODES = ("save", "spawn", "connect", "serve", "off")
 

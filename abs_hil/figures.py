@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .supervisor import Phase
+
 
 def write_figures(columns: dict[str, np.ndarray], out_dir: Path, summary: dict) -> list[Path]:
     import matplotlib
@@ -15,7 +17,7 @@ def write_figures(columns: dict[str, np.ndarray], out_dir: Path, summary: dict) 
     t = columns["t_s"]
     # The scenario's ABS part, as the paper shows it; the stop that follows is not plotted.
     win = t <= summary["scenario_duration_s"]
-    abs_part = win & (columns["phase"] == "abs")
+    abs_part = win & (columns["phase"] == Phase.ABS.name)
     title = f"{summary['controller']}, {summary['fidelity']} fidelity"
     paths = []
 

@@ -25,29 +25,16 @@ import yaml
 from firmware_protocol.bus import BusUnavailable, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, REPLY_DEADLINE_S
-from firmware_protocol.frames import FirmwareState, Request
+from firmware_protocol.realtime import apply
 
 from .config import HilConfig
 from .cycle import ControlCycle
-from firmware_protocol.realtime import apply
-
 from .realtime import CycleClock
+from .rows import HilRow, controller_fields
 from .summary import hil_summary
 from .supervisor import Phase
 from .telemetry import EXTENDED_ID_FLAG, Telemetry
 
-TRACE_COLUMNS = (
-    "k", "t_s", "phase", "fw_state", "request", "reply", "wheel_count", "road_count", "road_speed_mps",
-    "wheel_speed_mps", "slip_est", "slip_ref", "e", "e_dot", "tau_c", "tau_n", "tau", "brake_duty",
-    "drive_duty", "lateness_us", "rtt_us", "compute_us", "late_cycles", "missed_cycles", "bad_frames",
-    "late_frame",   # the cycle's last frame, a reply, was read after the deadline and not used
-    "cpu_s",        # the loop process's user+system CPU time so far (abs_hil.cpu)
-    *(f"mf_c{i}" for i in range(1, 7)), *(f"mf_sigma{i}" for i in range(1, 7)),
-    *(f"f{i}{j}" for i in range(1, 4) for j in range(1, 4)),
-)
-ENUMS = {"phase": {p.value: p.name for p in Phase},
-         "fw_state": {-1: "NONE", **{s.value: s.name for s in FirmwareState}},
-         "request": {r.value: r.name for r in Request}}
 LATE_US = 100.0            # a wake-up this late counts as a late cycle
 SAFE_COMMAND_CYCLES = 5    # the safe command is repeated so a lost frame cannot hide it
 LOCKSTEP_REPLY_TIMEOUT_S = 0.5
@@ -104,8 +91,8 @@ def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop:
     rerun = dict(rerun or {"mode": "save"},
                  thresholds_kmh={"spin_up_threshold_kmh": ex.spin_up_speed_kmh, "min_threshold_kmh": ex.min_speed_kmh},
                  sliding_slope_per_s=cfg.controller.sliding_slope_per_s)
-    telemetry = Telemetry(run_dir, TRACE_COLUMNS, ENUMS, cfg.status_line,
-                          cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0", rerun=rerun)
+    telemetry = Telemetry(run_dir, cfg.status_line, cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0",
+                          rerun=rerun)
     cycle = ControlCycle(cfg)
     try:
         for line in apply(cfg.realtime):
@@ -215,18 +202,14 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
     return {"cycles": clock.k + 1, "missed_cycles": clock.missed_total, "late_cycles": late}
 
 
-def _trace_row(cycle: ControlCycle, k, lateness_s, rtt_s, compute_us, late, missed, late_frame, cpu_s) -> tuple:
-    ctl, est, cmd, reply = cycle.controller, cycle.estimator, cycle.command, cycle.reply
-    abs_on = cycle.supervisor.phase is Phase.ABS
-    centres, widths = ctl.net.mf_params()
-    return (k, k * cycle.period_s, cycle.supervisor.phase, -1 if cycle.fw_state is None else cycle.fw_state,
-            cmd.request, reply is not None, reply.wheel_count if reply else -1, reply.road_count if reply else -1,
-            est.road_speed_mps, est.wheel_speed_mps, cycle.slip, cycle.slip_ref,
-            ctl.error if abs_on else 0.0, ctl.error_rate if abs_on else 0.0, ctl.tau_c if abs_on else 0.0,
-            ctl.tau_n if abs_on else 0.0, ctl.tau if abs_on else 0.0, cmd.brake_duty, cmd.drive_duty,
-            lateness_s * 1e6, rtt_s * 1e6, compute_us, late, missed, cycle.bad_frames + cycle.late_frames,
-            late_frame, cpu_s,
-            *centres, *widths, *ctl.net.f)
+def _trace_row(cycle: ControlCycle, k, lateness_s, rtt_s, compute_us, late, missed, late_frame, cpu_s) -> HilRow:
+    est, cmd, reply = cycle.estimator, cycle.command, cycle.reply
+    return HilRow(k, k * cycle.period_s, cycle.supervisor.phase, -1 if cycle.fw_state is None else cycle.fw_state,
+                  cmd.request, reply is not None, reply.wheel_count if reply else -1,
+                  reply.road_count if reply else -1, est.road_speed_mps, est.wheel_speed_mps, cycle.slip,
+                  cycle.slip_ref, cmd.brake_duty, cmd.drive_duty, lateness_s * 1e6, rtt_s * 1e6, compute_us, late,
+                  missed, cycle.bad_frames + cycle.late_frames, late_frame, cpu_s,
+                  *controller_fields(cycle.controller, cycle.supervisor.phase is Phase.ABS))
 
 
 class EmulatorProcess:

@@ -21,6 +21,7 @@ import can
 import numpy as np
 
 from .cpu import cpu_shares
+from .rows import ENUMS, HilRow, status_text
 
 FRAME_COLUMNS = ("t_mono", "frame_id", "is_rx", "dlc", *(f"b{i}" for i in range(8)))
 EXTENDED_ID_FLAG = 0x8000_0000  # frame_id | this: a 29-bit identifier (the contract uses 11-bit ones)
@@ -57,17 +58,15 @@ class Ring:
 class Telemetry:
     """The producer side, used by the loop."""
 
-    def __init__(self, run_dir: Path, trace_columns: tuple[str, ...], enum_columns: dict[str, dict[int, str]],
-                 status_line: bool, can_channel: str, rows: int = 16384, rerun: dict | None = None):
+    def __init__(self, run_dir: Path, status_line: bool, can_channel: str, rows: int = 16384,
+                 rerun: dict | None = None):
         self.run_dir = run_dir
-        self.trace = Ring(rows, len(trace_columns))
+        self.trace = Ring(rows, len(HilRow._fields))
         self.frames = Ring(4 * rows, len(FRAME_COLUMNS))
         # A process of its own (not multiprocessing): it must not depend on how the
         # parent was started, and it outlives a parent killed mid-run to flush the files.
         spec = {"run_dir": str(run_dir), "trace_name": self.trace.shm.name, "frames_name": self.frames.shm.name,
-                "rows": rows, "columns": list(trace_columns),
-                "enum_columns": {c: {str(k): v for k, v in names.items()} for c, names in enum_columns.items()},
-                "status_line": status_line, "can_channel": can_channel,
+                "rows": rows, "status_line": status_line, "can_channel": can_channel,
                 "wall_minus_mono": time.time() - time.monotonic(), "parent_pid": os.getpid(),
                 "rerun": rerun or {"mode": "off"}}
         self.process = subprocess.Popen([sys.executable, "-m", "abs_hil.telemetry", json.dumps(spec)])
@@ -103,19 +102,17 @@ _PAD = (0,) * 8
 DASHBOARD_BATCH_S = 0.2  # one send_columns per series this often: the viewer lags by at most this
 
 
-def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, columns: list[str],
-                enum_columns: dict[str, dict[str, str]], status_line: bool, can_channel: str,
+def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line: bool, can_channel: str,
                 wall_minus_mono: float, parent_pid: int, rerun: dict) -> None:
     """The logger process: drains both rings every 50 ms until told to stop or orphaned."""
     out = Path(run_dir)
-    columns = tuple(columns)
+    columns = HilRow._fields
     # The loop's process decides when the files are complete (it says so, or it is gone):
     # a Ctrl-C at the terminal, which reaches the whole process group, must not cut them short.
     for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(s, signal.SIG_IGN)
     # Files and dashboard yield to the loop and to the emulator, which share these cores.
     os.nice(10)
-    enum_columns = {c: {int(k): v for k, v in names.items()} for c, names in enum_columns.items()}
     trace = Ring(rows, len(columns), trace_name)
     frames = Ring(4 * rows, len(FRAME_COLUMNS), frames_name)
     trace_tmp = out / "trace.csv.part"
@@ -123,7 +120,7 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
     writer = csv.writer(fh)
     writer.writerow(columns)
     can_log = can.CanutilsLogWriter(str(out / "can.log"), channel=can_channel)
-    enum_index = {columns.index(c): names for c, names in enum_columns.items()}
+    enum_index = {columns.index(c): names for c, names in ENUMS.items()}
     done = {"trace": 0, "frames": 0}
     lost = {"trace": 0, "frames": 0}
     last_status = 0.0
@@ -203,7 +200,7 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, colu
         if status_line and done["trace"] and now - last_status >= (0.2 if tty else 1.0):
             last_status = now
             latest = trace.data[(done["trace"] - 1) % trace.rows]
-            line = _status_text(dict(zip(columns, latest)), enum_columns)
+            line = status_text(HilRow._make(latest))
             print(("\r" + line + "   ") if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
         if finishing or orphaned:
             break
@@ -238,14 +235,6 @@ def _send_truth(dash, out: Path) -> None:
         slip = truth_at_cycles(read_csv(truth_path), trace["k"])
         if slip is not None:
             dash.send({"t_s": trace["t_s"], "slip_true": slip})
-
-
-def _status_text(r: dict, enums: dict[str, dict[int, str]]) -> str:
-    phase = enums["phase"].get(int(r["phase"]), "?")
-    fw = enums["fw_state"].get(int(r["fw_state"]), "?")
-    return (f"{phase:10s} fw {fw:10s} road {r['road_speed_mps'] * 3.6:6.1f} km/h  slip {r['slip_est']:+.3f}"
-            f"  ref {r['slip_ref']:.3f}  cycle {int(r['k']):7d}  late {int(r['late_cycles'])}"
-            f"  missed {int(r['missed_cycles'])}")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ lockstep: the physics advances exactly one period per cycle of BrakeCommand rece
 
 from __future__ import annotations
 
-import csv
 import gc
 import heapq
 import json
@@ -22,19 +21,19 @@ import time
 from pathlib import Path
 
 import can
-import numpy as np
 
 from firmware_protocol.bus import open_bus
 from firmware_protocol.codec import (BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS, E2ESender,
                                      FrameError)
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S, WATCHDOG_TIMEOUT_S, cycle_is_newer
 from firmware_protocol.e2e import E2EStatus
-from firmware_protocol.frames import FirmwareState, RigTiming, WheelEncoders
+from firmware_protocol.frames import RigTiming, WheelEncoders
 from firmware_protocol.receiver import StreamReceiver
 
 from .config import EmulatorConfig
 from .faults import FaultInjector
 from .firmware import RigFirmware
+from .truth import ROAD_INDEX, TruthRow, TruthTrace
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PARENT_CHECK_TICKS = 500
@@ -42,10 +41,6 @@ LOCKSTEP_SESSION_GAP_S = 1.0
 TICK_SLACK_S = 0.0009
 STATUS_EVERY = round(RIG_STATUS.cycle_time_s / PERIOD_S)
 THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
-TRUTH_COLUMNS = ("t_s", "cycle", "state", "road", "wheel_omega_radps", "road_omega_radps", "slip",
-                 "brake_torque_nm", "brake_duty", "drive_duty", "road_speed_mps", "road_distance_m",
-                 "reply_latency_us",  # command read to reply sent, of the reply since the last row (nan: none)
-                 "cpu_s")             # the emulator's user+system CPU time so far (realtime; else nan)
 
 
 class Emulator:
@@ -63,7 +58,8 @@ class Emulator:
         self.status_tx = E2ESender(RIG_STATUS)
         self.thresholds_tx = E2ESender(RIG_THRESHOLDS)
         self.timing_tx = E2ESender(RIG_TIMING)
-        self.truth = _TruthTrace()
+        self.truth = TruthTrace()
+        self._road = ROAD_INDEX[config.rig.road]
         self.reply_delay_last_us = 0
         self.reply_delay_max_us = 0
         self._reply_latency_us = math.nan
@@ -266,10 +262,11 @@ class Emulator:
             self._check_parent()
         fw = self.fw
         st = fw.physics.state
-        self.truth.append((t, -1 if self.last_cycle is None else self.last_cycle, fw.state,
-                           st.wheel_omega_radps, st.road_omega_radps, fw.physics.slip, st.brake_torque_nm,
-                           fw.actuator.applied_duty, fw.applied_drive_duty, fw.physics.road_speed_mps,
-                           fw.physics.road_distance_m, self._reply_latency_us, self._cpu_s()))
+        self.truth.append(TruthRow(
+            t, -1 if self.last_cycle is None else self.last_cycle, fw.state, self._road, st.wheel_omega_radps,
+            st.road_omega_radps, fw.physics.slip, st.brake_torque_nm, fw.actuator.applied_duty,
+            fw.applied_drive_duty, fw.physics.road_speed_mps, fw.physics.road_distance_m, self._reply_latency_us,
+            self._cpu_s()))
         self._reply_latency_us = math.nan
         if self.faults.stalled(t):
             return
@@ -311,7 +308,7 @@ class Emulator:
         if self.out_dir is None:
             return
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.truth.write_csv(self.out_dir / "truth.csv", self.config.rig.road)
+        self.truth.write_csv(self.out_dir / "truth.csv")
         summary = {
             "clock": self.config.clock, "params": self.config.rig.params, "ticks": self.ticks,
             "late_ticks": self.late_ticks, "replies": self.replies, "final_state": self.fw.state.name,
@@ -326,34 +323,3 @@ class Emulator:
 
 
 _OWN_IDS = frozenset((WHEEL_ENCODERS.frame_id, RIG_STATUS.frame_id, RIG_TIMING.frame_id, RIG_THRESHOLDS.frame_id))
-
-
-class _TruthTrace:
-    """Per-tick truth rows in numpy blocks: no per-row objects for the collector to scan."""
-
-    BLOCK = 60_000
-
-    def __init__(self):
-        self._blocks = [np.empty((self.BLOCK, len(TRUTH_COLUMNS) - 1))]
-        self._n = 0
-
-    def append(self, row: tuple) -> None:
-        i = self._n % self.BLOCK
-        if i == 0 and self._n:
-            self._blocks.append(np.empty((self.BLOCK, len(TRUTH_COLUMNS) - 1)))
-        self._blocks[-1][i] = row
-        self._n += 1
-
-    def __len__(self) -> int:
-        return self._n
-
-    def write_csv(self, path: Path, road: str) -> None:
-        tmp = path.with_name(path.name + ".part")
-        with open(tmp, "w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(TRUTH_COLUMNS)
-            for n in range(self._n):
-                r = self._blocks[n // self.BLOCK][n % self.BLOCK]
-                writer.writerow([f"{r[0]:.6f}", int(r[1]), FirmwareState(int(r[2])).name, road,
-                                 *(f"{v:.9g}" for v in r[3:])])
-        os.replace(tmp, path)

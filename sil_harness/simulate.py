@@ -16,7 +16,9 @@ from abs_hil.estimator import SlipEstimator
 from abs_hil.figures import write_figures
 from abs_hil.metrics import segment_metrics
 from abs_hil.reference import ReferenceSlipTable
+from abs_hil.rows import SilRow, controller_fields
 from abs_hil.runs import default_run_dir, format_summary, with_controller_mode
+from abs_hil.supervisor import Phase
 from abs_hil.trace import Trace
 from rig_sim.actuator import BrakeActuator, BrakeActuatorConfig
 from rig_sim.encoder import encoder_count
@@ -30,15 +32,6 @@ from .config import SilConfig, load
 
 STOPPED_OMEGA_RADPS = 0.01 * 2 * 3.141592653589793 / 60  # 0.01 rpm, the rig's criterion
 STOPPED_HOLD_S = 0.5
-
-COLUMNS = (
-    "t_s", "phase", "road", "wheel_omega_radps", "road_omega_radps", "road_speed_mps",
-    "road_speed_est_mps", "slip_true", "slip_est", "slip_ref", "e", "e_dot",
-    "tau_c", "tau_n", "tau", "brake_duty", "brake_torque_nm", "road_distance_m",
-    *(f"mf_c{i}" for i in range(1, 7)), *(f"mf_sigma{i}" for i in range(1, 7)),
-    *(f"f{i}{j}" for i in range(1, 4) for j in range(1, 4)),
-)
-
 
 def run(cfg: SilConfig) -> tuple[dict, Trace]:
     """Simulate the scenario; return the summary and the per-cycle trace."""
@@ -60,7 +53,7 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
     full_duty = cfg.controller.brake.duty_clamp
     full_torque = cfg.controller.brake.max_torque_nm
 
-    trace = Trace(COLUMNS)
+    trace = Trace(SilRow._fields)
     pending_duty = 0.0
     stopped_since = None
     stop_time = None
@@ -85,8 +78,11 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
             max_slip_abs = max(max_slip_abs, rig.slip)
         else:
             duty, torque_cmd = full_duty, full_torque
-        trace.append(_row(t, "abs" if abs_on else "full_brake", schedule.road, rig, road_speed,
-                          slip, slip_ref, controller, abs_on, duty))
+        st = rig.state
+        trace.append(SilRow(t, (Phase.ABS if abs_on else Phase.FULL_BRAKE).name, schedule.road,
+                            st.wheel_omega_radps, st.road_omega_radps, road_speed, rig.road_speed_mps, rig.slip,
+                            slip, slip_ref, duty, st.brake_torque_nm, rig.road_distance_m,
+                            *controller_fields(controller, abs_on)))
         if rig.state.road_omega_radps < STOPPED_OMEGA_RADPS:
             stopped_since = t if stopped_since is None else stopped_since
             if t - stopped_since >= STOPPED_HOLD_S:
@@ -104,17 +100,6 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
             pending_duty = duty
     cpu = time.process_time() - cpu0
     return _summary(cfg, trace, stop_time, max_slip_abs, cpu), trace
-
-
-def _row(t, phase, road, rig, road_speed_est, slip_est, slip_ref, ctl, abs_on, duty):
-    st = rig.state
-    centres, widths = ctl.net.mf_params()
-    active = abs_on
-    return (t, phase, road, st.wheel_omega_radps, st.road_omega_radps, rig.road_speed_mps,
-            road_speed_est, rig.slip, slip_est, slip_ref,
-            ctl.error if active else 0.0, ctl.error_rate if active else 0.0,
-            ctl.tau_c if active else 0.0, ctl.tau_n if active else 0.0, ctl.tau if active else 0.0,
-            duty, st.brake_torque_nm, rig.road_distance_m, *centres, *widths, *ctl.net.f)
 
 
 def _summary(cfg: SilConfig, trace: Trace, stop_time, max_slip_abs, cpu_s) -> dict:
@@ -156,9 +141,9 @@ def _mf_params(trace: Trace, t_s: float) -> dict:
 
 def _estimator_errors(trace: Trace) -> dict:
     """The speed and slip estimates against the physics' truth, over the ABS phase."""
-    abs_on = trace.column("phase") == "abs"
+    abs_on = trace.column("phase") == Phase.ABS.name
     slip_err = (trace.column("slip_est") - trace.column("slip_true"))[abs_on]
-    speed_err = (trace.column("road_speed_est_mps") - trace.column("road_speed_mps"))[abs_on]
+    speed_err = (trace.column("road_speed_mps") - trace.column("road_speed_true_mps"))[abs_on]
     return {
         "slip_rms_error": float(np.sqrt(np.mean(slip_err ** 2))),
         "slip_max_error": float(np.max(np.abs(slip_err))),
@@ -200,8 +185,6 @@ def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -
     """The SIL run's recording: the same dashboard as a HIL run, written once at the end."""
     from abs_hil.dashboard import Dashboard
     cols = trace.as_columns()
-    cols["road_speed_mps"] = cols.pop("road_speed_est_mps")   # what the controller saw ...
-    cols["road_speed_true_mps"] = trace.column("road_speed_mps")
     dash = Dashboard(args.rerun, out, args.rerun_url, sliding_slope_per_s=cfg.controller.sliding_slope_per_s)
     dash.send(cols)
     dash.close()
