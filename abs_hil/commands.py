@@ -15,6 +15,7 @@ from . import hil
 from .config import HilConfig, load
 from firmware_protocol.realtime import RealtimeSetupError
 from .runs import default_run_dir, with_controller_mode
+from .telemetry import TelemetryUnavailable
 
 EXIT_USAGE, EXIT_UNAVAILABLE = 2, 4
 
@@ -58,7 +59,7 @@ def _run(cfg: HilConfig, out: Path, rerun: dict) -> int:
     return code
 
 
-START_FAILURES = (BusUnavailable, RealtimeSetupError, hil.RunFolderError)
+START_FAILURES = (BusUnavailable, RealtimeSetupError, TelemetryUnavailable, hil.RunFolderError)
 
 
 def _start_failed(command: str, exc: Exception) -> int:

@@ -7,6 +7,7 @@ record to the telemetry rings. The loop does no other I/O.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import json
 import os
@@ -72,40 +73,43 @@ def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | N
 
 
 def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop: dict) -> int:
-    bus = open_bus(cfg.bus)  # first: a missing interface leaves no run folder behind
-    created = not run_dir.exists()
-    try:
+    existed = frozenset(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else None
+    started = False
+    # Whatever fails, everything opened so far is closed in reverse order: the emulator
+    # stops (writing its truth), then the logger drains, then the bus closes.
+    with contextlib.ExitStack() as stack:
+        bus = stack.enter_context(_opened(open_bus(cfg.bus)))  # first: a missing interface leaves no folder
+        stack.callback(lambda: started or _remove_unstarted(run_dir, existed))
         try:
             run_dir.mkdir(parents=True, exist_ok=True)
             (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
         except OSError as exc:
             raise RunFolderError(f"cannot write the run folder {run_dir}: {exc.strerror}") from None
+        ex = cfg.experiment
+        rerun = dict(rerun or {"mode": "save"},
+                     thresholds_kmh={"spin_up_threshold_kmh": ex.spin_up_speed_kmh,
+                                     "min_threshold_kmh": ex.min_speed_kmh},
+                     sliding_slope_per_s=cfg.controller.sliding_slope_per_s)
+        telemetry = stack.enter_context(Telemetry(
+            run_dir, cfg.status_line, cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0", rerun=rerun))
         if emulator is None and cfg.emulator.start:
             emulator = EmulatorProcess(cfg, run_dir)
-    except BaseException:  # the emulator did not start, or the folder cannot be written
-        bus.shutdown()
-        _remove_unstarted(run_dir, created)
-        raise
-    lockstep = cfg.emulator.clock == "lockstep"
-    ex = cfg.experiment
-    rerun = dict(rerun or {"mode": "save"},
-                 thresholds_kmh={"spin_up_threshold_kmh": ex.spin_up_speed_kmh, "min_threshold_kmh": ex.min_speed_kmh},
-                 sliding_slope_per_s=cfg.controller.sliding_slope_per_s)
-    telemetry = Telemetry(run_dir, cfg.status_line, cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0",
-                          rerun=rerun)
-    cycle = ControlCycle(cfg)
-    try:
+        if emulator is not None:
+            stack.callback(emulator.stop)
+        cycle = ControlCycle(cfg)
         for line in apply(cfg.realtime):
             log(f"realtime: {line}")
         log(f"abs-hil: {cfg.bus.describe()}, clock {cfg.emulator.clock}, controller {cfg.controller.mode}, "
             f"run folder {run_dir}", flush=True)
+        started = True
         gc.disable()
-        loop_stats = _loop(cfg, bus, cycle, telemetry, lockstep, stop)
-    finally:
-        gc.enable()
-        bus.shutdown()
-        emulator_rc = emulator.stop() if emulator is not None else None
-        telemetry_stats = telemetry.close()
+        try:
+            loop_stats = _loop(cfg, bus, cycle, telemetry, cfg.emulator.clock == "lockstep", stop)
+        finally:
+            gc.enable()
+    # Closed above; both return what they returned then.
+    emulator_rc = emulator.stop() if emulator is not None else None
+    telemetry_stats = telemetry.close()
     sup = cycle.supervisor
     if stop["signal"] is not None:
         result, code = f"{sup.fault}; safe command sent", EXIT_INTERRUPTED
@@ -120,13 +124,23 @@ def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop:
     return code
 
 
-def _remove_unstarted(run_dir: Path, created: bool) -> None:
-    """A run that never started leaves nothing half-written (the error says why)."""
+@contextlib.contextmanager
+def _opened(bus: can.BusABC):
+    try:
+        yield bus
+    finally:
+        bus.shutdown()
+
+
+def _remove_unstarted(run_dir: Path, existed: frozenset[str] | None) -> None:
+    """A run that never started leaves nothing half-written (the error says why): the files
+    it made are removed, and the folder too if it made that."""
     if not run_dir.is_dir():
         return
-    for name in ("config.yaml", "emulator.log", "emulator.json", "truth.csv"):
-        (run_dir / name).unlink(missing_ok=True)
-    if created and not any(run_dir.iterdir()):
+    for path in run_dir.iterdir():
+        if path.name not in (existed or ()) and path.is_file():
+            path.unlink()
+    if existed is None and not any(run_dir.iterdir()):
         run_dir.rmdir()
 
 
@@ -238,14 +252,17 @@ class EmulatorProcess:
             self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, preexec_fn=os.setsid)
         line = self.proc.stdout.readline()
         if "ready" not in line:
-            self.proc.wait(5)
+            self.stop()
             raise BusUnavailable(f"the emulator did not start: {(line + self.log_path.read_text()).strip()}")
 
     def stop(self) -> int:
+        """Stop it (again: a no-op) and return its exit code."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
         try:
-            return self.proc.wait(10)
+            self.proc.wait(10)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            return self.proc.wait()
+            self.proc.wait()
+        self.proc.stdout.close()
+        return self.proc.returncode

@@ -24,7 +24,12 @@ from .cpu import cpu_shares
 from .rows import ENUMS, HilRow, status_text
 
 FRAME_COLUMNS = ("t_mono", "frame_id", "is_rx", "dlc", *(f"b{i}" for i in range(8)))
+START_TIMEOUT_S = 15.0
 EXTENDED_ID_FLAG = 0x8000_0000  # frame_id | this: a 29-bit identifier (the contract uses 11-bit ones)
+
+
+class TelemetryUnavailable(RuntimeError):
+    """The logger process did not start; the message says where it writes."""
 
 
 class Ring:
@@ -69,13 +74,29 @@ class Telemetry:
                 "rows": rows, "status_line": status_line, "can_channel": can_channel,
                 "wall_minus_mono": time.time() - time.monotonic(), "parent_pid": os.getpid(),
                 "rerun": rerun or {"mode": "off"}}
-        self.process = subprocess.Popen([sys.executable, "-m", "abs_hil.telemetry", json.dumps(spec)])
+        self._stats: dict | None = None
+        try:
+            self.process = subprocess.Popen([sys.executable, "-m", "abs_hil.telemetry", json.dumps(spec)],
+                                            stdout=subprocess.PIPE, text=True)
+        except OSError:
+            self._release_rings()
+            raise
         # Its start-up (imports) takes a core for a moment: let it finish before the loop runs.
-        deadline = time.monotonic() + 15.0
+        deadline = time.monotonic() + START_TIMEOUT_S
         while self.trace.header[2] != 1.0:
             if self.process.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("the telemetry logger did not start")
+                self.close(timeout_s=1.0)
+                reason = self.process.stdout.read().strip() or f"exit code {self.process.returncode}"
+                self.process.stdout.close()
+                raise TelemetryUnavailable(f"the telemetry logger did not start: {reason}")
             time.sleep(0.01)
+        self.process.stdout.close()
+
+    def __enter__(self) -> Telemetry:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def row(self, values) -> None:
         self.trace.push(values)
@@ -84,18 +105,29 @@ class Telemetry:
         self.frames.push((t_mono, frame_id, is_rx, len(data), *data, *_PAD[len(data):]))
 
     def close(self, timeout_s: float = 10.0) -> dict:
-        """Tell the logger to drain and finish; return its counts (rows written, rows lost)."""
+        """Tell the logger to drain and finish; return its counts (rows written, rows lost).
+        Closing again returns the same counts."""
+        if self._stats is not None:
+            return self._stats
         self.trace.header[1] = 1.0
         try:
             self.process.wait(timeout_s)
         except subprocess.TimeoutExpired:
             self.process.terminate()
-            self.process.wait(2.0)
+            try:
+                self.process.wait(2.0)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self._release_rings()
+        stats = self.run_dir / "telemetry.json"
+        self._stats = json.loads(stats.read_text()) if stats.exists() else {"error": "the logger wrote no statistics"}
+        return self._stats
+
+    def _release_rings(self) -> None:
         for ring in (self.trace, self.frames):
             ring.close()
             ring.shm.unlink()
-        stats = self.run_dir / "telemetry.json"
-        return json.loads(stats.read_text()) if stats.exists() else {"error": "the logger wrote no statistics"}
 
 
 _PAD = (0,) * 8
@@ -116,10 +148,14 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, stat
     trace = Ring(rows, len(columns), trace_name)
     frames = Ring(4 * rows, len(FRAME_COLUMNS), frames_name)
     trace_tmp = out / "trace.csv.part"
-    fh = open(trace_tmp, "w", newline="")
-    writer = csv.writer(fh)
-    writer.writerow(columns)
-    can_log = can.CanutilsLogWriter(str(out / "can.log"), channel=can_channel)
+    try:
+        fh = open(trace_tmp, "w", newline="")
+        csv.writer(fh).writerow(columns)
+        can_log = can.CanutilsLogWriter(str(out / "can.log"), channel=can_channel)
+    except OSError as exc:
+        # On stdout, which the parent reads only when the start fails: its one-line error.
+        print(f"cannot write {exc.filename}: {exc.strerror}", flush=True)
+        sys.exit(1)
     enum_index = {columns.index(c): names for c, names in ENUMS.items()}
     done = {"trace": 0, "frames": 0}
     lost = {"trace": 0, "frames": 0}
@@ -162,6 +198,7 @@ def logger_main(run_dir: str, trace_name: str, frames_name: str, rows: int, stat
     pending: list = []
     last_dash = 0.0
     orphaned = False
+    os.dup2(2, 1)  # started: anything printed from now on goes where the status line goes
     trace.header[2] = 1.0  # ready
     while True:
         finishing = trace.header[1] == 1.0
