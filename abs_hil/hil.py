@@ -25,12 +25,12 @@ import yaml
 
 from firmware_protocol.bus import BusUnavailable, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO, REPLY_DEADLINE_S
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 from firmware_protocol.realtime import apply
 
 from .config import HilConfig
 from .cycle import ControlCycle
-from .realtime import CycleClock
+from .realtime import CycleClock, LockstepClock
 from .rows import HilRow, controller_fields
 from .summary import hil_summary
 from .supervisor import Phase
@@ -38,7 +38,6 @@ from .telemetry import EXTENDED_ID_FLAG, Telemetry
 
 LATE_US = 100.0            # a wake-up this late counts as a late cycle
 SAFE_COMMAND_CYCLES = 5    # the safe command is repeated so a lost frame cannot hide it
-LOCKSTEP_REPLY_TIMEOUT_S = 0.5
 # The reply wait blocks until this long before its deadline, then polls: a blocking recv
 # overshoots its timeout by 50-200 us here, which would eat the compute budget.
 REPLY_POLL_S = 150e-6
@@ -104,7 +103,9 @@ def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop:
         started = True
         gc.disable()
         try:
-            loop_stats = _loop(cfg, bus, cycle, telemetry, cfg.emulator.clock == "lockstep", stop)
+            clock = (LockstepClock(cfg.period_s) if cfg.emulator.clock == "lockstep"
+                     else CycleClock(cfg.period_s, cfg.realtime.wake_spin_s()))
+            loop_stats = _loop(cfg, bus, clock, cycle, telemetry, stop)
         finally:
             gc.enable()
     # Closed above; both return what they returned then.
@@ -144,9 +145,8 @@ def _remove_unstarted(run_dir: Path, existed: frozenset[str] | None) -> None:
         run_dir.rmdir()
 
 
-def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telemetry,
-          lockstep: bool, stop: dict) -> dict:
-    clock = CycleClock(cfg.period_s, cfg.realtime.wake_spin_s())
+def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cycle: ControlCycle,
+          telemetry: Telemetry, stop: dict) -> dict:
     sender = E2ESender(BRAKE_COMMAND)
     cmd_id, reply_id = BRAKE_COMMAND.frame_id, WHEEL_ENCODERS.frame_id
     now, cpu = time.monotonic, time.process_time
@@ -160,7 +160,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
         cycle.force_safe(f"interrupted by {signal.Signals(stop['signal']).name}")
     while True:
         k = clock.k
-        lateness = 0.0 if lockstep else clock.wait()
+        lateness = clock.wait()
         if lateness * 1e6 > LATE_US:
             late += 1
         command = cycle.command
@@ -169,7 +169,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
         send(can.Message(arbitration_id=cmd_id, data=data, is_extended_id=False))
         frame(t_sent, cmd_id, data, False)
         cycle.begin(k)
-        deadline = t_sent + LOCKSTEP_REPLY_TIMEOUT_S if lockstep else clock.deadline(k) + REPLY_DEADLINE_S
+        deadline = clock.reply_deadline(t_sent)
         t_reply = None
         late_frame = False
         while True:
@@ -209,10 +209,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, cycle: ControlCycle, telemetry: Telem
                 break
         elif k >= max_k:
             cycle.supervisor.fail(f"the run did not reach STOPPED within {cfg.experiment.max_duration_s:g} s")
-        if lockstep:
-            clock.k += 1
-        else:
-            cycle.supervisor.note_overruns(clock.advance())
+        cycle.supervisor.note_overruns(clock.advance())
     return {"cycles": clock.k + 1, "missed_cycles": clock.missed_total, "late_cycles": late}
 
 

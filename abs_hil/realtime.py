@@ -1,8 +1,17 @@
-"""The loop's clock (cf. openpilot's Ratekeeper): absolute deadlines, sleep then spin."""
+"""The loop's clocks (cf. openpilot's Ratekeeper), one interface for both:
+
+- `CycleClock`: realtime, absolute 1 ms deadlines, sleep then spin;
+- `LockstepClock`: the next cycle as soon as this one is done, never waiting; the rig
+  side (lockstep emulator) advances by the cycle counter, so a run repeats exactly.
+"""
 
 from __future__ import annotations
 
 import time
+
+from firmware_protocol.contract import REPLY_DEADLINE_S
+
+LOCKSTEP_REPLY_TIMEOUT_S = 0.5  # no wall-clock deadline in lockstep; only a peer that is gone
 
 
 class CycleClock:
@@ -19,8 +28,9 @@ class CycleClock:
         self.k = 0
         self.missed_total = 0
 
-    def deadline(self, k: int) -> float:
-        return self.t0 + k * self.period_s
+    def reply_deadline(self, t_sent: float) -> float:
+        """When this cycle stops waiting for its reply (monotonic clock)."""
+        return self.t0 + self.k * self.period_s + REPLY_DEADLINE_S
 
     def wait(self) -> float:
         """Block until cycle k's deadline; return the wake lateness [s]."""
@@ -41,3 +51,22 @@ class CycleClock:
         self.k = next_k + skipped
         self.missed_total += skipped
         return skipped
+
+
+class LockstepClock:
+    """CycleClock's interface without the wall clock: no wait, no deadline missed."""
+
+    def __init__(self, period_s: float):
+        self.period_s = period_s
+        self.k = 0
+        self.missed_total = 0
+
+    def wait(self) -> float:
+        return 0.0
+
+    def reply_deadline(self, t_sent: float) -> float:
+        return t_sent + LOCKSTEP_REPLY_TIMEOUT_S
+
+    def advance(self) -> int:
+        self.k += 1
+        return 0

@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
-from .codec import CODECS
+import math
+
+from .codec import BRAKE_COMMAND, CODECS, RIG_STATUS, RIG_TIMING, WHEEL_ENCODERS
 
 PERIOD_S = 0.001                 # the controller sends BrakeCommand(k) at t0 + k * PERIOD_S
-CYCLE_COUNTER_MODULO = 4096      # BrakeCommand.CycleCounter / WheelEncoders.CycleEcho
+# The wraps of the counters on the wire, from their widths in the DBC.
+CYCLE_COUNTER_MODULO = 1 << BRAKE_COMMAND.signal_bits["cycle_counter"]        # also CycleEcho
+SAMPLE_TIME_MODULO_US = 1 << WHEEL_ENCODERS.signal_bits["sample_time_us"]     # WheelEncoders.SampleTime
+FIRMWARE_TIME_MODULO_MS = 1 << RIG_STATUS.signal_bits["firmware_time_ms"]     # RigStatus.FirmwareTime
+REPLIES_MODULO = 1 << RIG_TIMING.signal_bits["replies"]                       # RigTiming.Replies
 REPLY_DEADLINE_S = 0.0008        # WheelEncoders(k) must reach the controller by t_k + this
 FIRMWARE_REPLY_BUDGET_S = 0.0002 # the firmware queues the reply within this of receiving
 # The two timeouts below leave room for the whole-machine stalls of 20-30 ms measured on
@@ -14,8 +20,8 @@ WATCHDOG_TIMEOUT_S = 0.050       # no usable BrakeCommand for this long -> firmw
 CONTROLLER_MAX_MISSED_REPLIES = 40   # consecutive cycles without a usable reply -> controller fault
 # (40 rides out a 30 ms firmware or machine stall and still gives up before the watchdog)
 STATUS_TIMEOUT_S = 0.100         # no usable RigStatus for this long -> controller link fault
-STOPPED_SPEED_RADPS = 0.01 * 2 * 3.141592653589793 / 60   # road wheel below 0.01 rpm ...
-STOPPED_HOLD_S = 0.5                                        # ... for this long: STOPPED
+STOPPED_SPEED_RADPS = 0.01 * 2 * math.pi / 60   # road wheel below 0.01 rpm ...
+STOPPED_HOLD_S = 0.5                             # ... for this long: STOPPED
 
 
 def cycle_is_newer(cycle: int, last_accepted: int) -> bool:

@@ -25,7 +25,8 @@ import can
 from firmware_protocol.bus import open_bus
 from firmware_protocol.codec import (BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS, E2ESender,
                                      FrameError)
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S, WATCHDOG_TIMEOUT_S, cycle_is_newer
+from firmware_protocol.contract import (CYCLE_COUNTER_MODULO, PERIOD_S, REPLIES_MODULO, SAMPLE_TIME_MODULO_US,
+                                        WATCHDOG_TIMEOUT_S, cycle_is_newer)
 from firmware_protocol.e2e import E2EStatus
 from firmware_protocol.frames import RigTiming, WheelEncoders
 from firmware_protocol.receiver import StreamReceiver
@@ -63,8 +64,16 @@ class Emulator:
         self.reply_delay_last_us = 0
         self.reply_delay_max_us = 0
         self._reply_latency_us = math.nan
-        # CPU per wall second is a realtime figure; a lockstep truth stays byte for byte the same.
-        self._cpu_s = time.process_time if config.clock == "realtime" else (lambda: math.nan)
+        # What the two clocks do differently, decided once. Realtime: the reply comes before
+        # the due ticks (encoders extrapolated), fault delays are queued on the wall clock,
+        # a silence longer than the watchdog starts a new session. Lockstep: the physics
+        # reaches the command's instant before the reply, nothing waits or reads the wall
+        # clock, so a run repeats byte for byte (CPU time, a realtime figure, is nan).
+        self._realtime = realtime = config.clock == "realtime"
+        self._catch_up = self._no_catch_up if realtime else self._ticks_to
+        self._cpu_s = time.process_time if realtime else (lambda: math.nan)
+        self._session_gap_s = WATCHDOG_TIMEOUT_S if realtime else LOCKSTEP_SESSION_GAP_S
+        self._t0 = 0.0
         self.last_cycle: int | None = None
         self._new_session = True          # the next good command starts the sequence afresh
         self._last_accept_wall = 0.0
@@ -96,7 +105,7 @@ class Emulator:
                 gc.disable()  # no collector pauses while answering commands
             self.log(f"rig-sim ready: {self.config.bus.describe()}, clock {self.config.clock}, "
                      f"params {self.config.rig.params}", flush=True)
-            if self.config.clock == "realtime":
+            if self._realtime:
                 self._run_realtime()
             else:
                 self._run_lockstep()
@@ -115,7 +124,7 @@ class Emulator:
     def _run_realtime(self) -> None:
         bus, fw = self.bus, self.fw
         clock = time.monotonic
-        t0 = clock()
+        t0 = self._t0 = clock()
         next_tick = PERIOD_S  # always (ticks + 1) * PERIOD_S: the schedule never drifts
         cmd_id = BRAKE_COMMAND.frame_id
         while not self._stop:
@@ -130,8 +139,7 @@ class Emulator:
             cmd = None
             if msg is not None:
                 if msg.arbitration_id == cmd_id and not msg.is_extended_id:
-                    if not self.faults.stalled(now):
-                        cmd = self._answer(bytes(msg.data), now, t0)
+                    cmd = self._on_command(bytes(msg.data), now)
                 elif msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
                     self.other_frames += 1
             self._send_due(now)
@@ -145,24 +153,7 @@ class Emulator:
                 if self.duration_s is not None and self.ticks * PERIOD_S >= self.duration_s - 1e-9:
                     return
             if cmd is not None:
-                fw.advance_to(now)
-                fw.on_command(cmd)
-                self.last_cycle = cmd.cycle_counter
-
-    def _answer(self, data: bytes, now: float, t0: float):
-        """Reply to a BrakeCommand before anything else: encoders sampled at its arrival
-        (extrapolated from the last integrated instant, at most about a period back)."""
-        if self.faults.drop_incoming(now):
-            return None
-        cmd = self._accept(data)
-        if cmd is None:
-            return None
-        wheel, road = self.fw.encoder_counts(now, self.faults.glitch(now))
-        sample_us = int(now * 1e6) % 4096
-        self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
-            WheelEncoders(cmd.cycle_counter, wheel, road, sample_us)), now)
-        self._note_reply(min(round((time.monotonic() - t0 - now) * 1e6), 65535))
-        return cmd
+                self._apply(cmd, now)
 
     # -- lockstep -----------------------------------------------------------------------
     def _run_lockstep(self) -> None:
@@ -177,30 +168,51 @@ class Emulator:
                 if msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
                     self.other_frames += 1
                 continue
+            # A command's time is set by its CycleCounter (stall and drop windows use it).
             data = bytes(msg.data)
-            # A command's time is set by its CycleCounter; stall and drop windows use it.
-            periods = self._periods_to(data)
-            t_cmd = (self.ticks + periods) * PERIOD_S
-            if self.faults.stalled(t_cmd) or self.faults.drop_incoming(t_cmd):
-                continue
-            cmd = self._accept(data)
-            if cmd is None:
-                continue
-            for _ in range(periods):
-                t_next = (self.ticks + 1) * PERIOD_S
-                fw.advance_to(t_next)
-                self._tick(t_next)
-            wheel, road = fw.encoder_counts(fw.time_s, self.faults.glitch(fw.time_s))
-            # No wall clock in lockstep: sample times are the periods', reply delays 0, so
-            # replies repeat byte for byte.
-            sample_us = round(self.ticks * PERIOD_S * 1e6) % 4096
-            self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
-                WheelEncoders(cmd.cycle_counter, wheel, road, sample_us)), fw.time_s, immediate=True)
-            self._note_reply(0)
-            fw.on_command(cmd)
-            self.last_cycle = cmd.cycle_counter
+            t_cmd = (self.ticks + self._periods_to(data)) * PERIOD_S
+            cmd = self._on_command(data, t_cmd)
+            if cmd is not None:
+                self._apply(cmd, t_cmd)
             if self.duration_s is not None and fw.time_s >= self.duration_s:
                 break
+
+    # -- shared -------------------------------------------------------------------------
+    def _on_command(self, data: bytes, t: float):
+        """A BrakeCommand read at firmware time t: answered before anything else, with the
+        encoders sampled at t (extrapolated from the last integrated instant, at most about
+        a period back). Returns it when usable, to be applied once the due ticks have run."""
+        faults = self.faults
+        if faults.stalled(t) or faults.drop_incoming(t):
+            return None
+        cmd = self._accept(data)
+        if cmd is None:
+            return None
+        self._catch_up(t)
+        wheel, road = self.fw.encoder_counts(t, faults.glitch(t))
+        self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
+            WheelEncoders(cmd.cycle_counter, wheel, road, round(t * 1e6) % SAMPLE_TIME_MODULO_US)), t)
+        self._note_reply(self._reply_latency_us_since(t))
+        return cmd
+
+    def _apply(self, cmd, t: float) -> None:
+        self.fw.advance_to(t)
+        self.fw.on_command(cmd)
+        self.last_cycle = cmd.cycle_counter
+
+    def _ticks_to(self, t: float) -> None:
+        while self.ticks * PERIOD_S < t - 1e-9:
+            t_next = (self.ticks + 1) * PERIOD_S
+            self.fw.advance_to(t_next)
+            self._tick(t_next)
+
+    @staticmethod
+    def _no_catch_up(t: float) -> None:
+        """Realtime: the due ticks run after the reply."""
+
+    def _reply_latency_us_since(self, t: float) -> int:
+        """Command read to reply sent, on the firmware's clock (0 in lockstep: no clock)."""
+        return min(round((time.monotonic() - self._t0 - t) * 1e6), 65535) if self._realtime else 0
 
     def _periods_to(self, data: bytes) -> int:
         """Periods from the last accepted command to this one (0 if it cannot be read)."""
@@ -228,8 +240,7 @@ class Emulator:
         the next good command starts a new session (a new controller counts from 0).
         """
         wall = time.monotonic()
-        gap_s = WATCHDOG_TIMEOUT_S if self.config.clock == "realtime" else LOCKSTEP_SESSION_GAP_S
-        if wall - self._last_accept_wall > gap_s and not self._new_session:
+        if wall - self._last_accept_wall > self._session_gap_s and not self._new_session:
             self._new_session = True
             self.rx.e2e.reset()
         cmd = self.rx.accept(data)
@@ -250,7 +261,7 @@ class Emulator:
         mid-brake must still find the rig SAFE, as a real rig would be)."""
         if self.parent_pid is None or os.getppid() == self.parent_pid:
             return
-        if self.config.clock == "realtime" and self.fw.active:
+        if self._realtime and self.fw.active:
             return  # the watchdog trips within 50 ms; a later check stops it
         print("rig-sim: the process that started it is gone; stopping", file=sys.stderr, flush=True)
         self._stop = True
@@ -270,18 +281,17 @@ class Emulator:
         self._reply_latency_us = math.nan
         if self.faults.stalled(t):
             return
-        immediate = self.config.clock == "lockstep"
         if self.ticks % STATUS_EVERY == 0:
-            self._send(RIG_STATUS.frame_id, self.status_tx.encode(fw.status()), t, immediate)
+            self._send(RIG_STATUS.frame_id, self.status_tx.encode(fw.status()), t)
             self._send(RIG_TIMING.frame_id, self.timing_tx.encode(RigTiming(
-                self.reply_delay_last_us, self.reply_delay_max_us, self.replies % 65536)), t, immediate)
+                self.reply_delay_last_us, self.reply_delay_max_us, self.replies % REPLIES_MODULO)), t)
             self.reply_delay_max_us = 0
         if self.ticks % THRESHOLDS_EVERY == 0:
-            self._send(RIG_THRESHOLDS.frame_id, self.thresholds_tx.encode(fw.thresholds()), t, immediate)
+            self._send(RIG_THRESHOLDS.frame_id, self.thresholds_tx.encode(fw.thresholds()), t)
 
-    def _send(self, frame_id: int, data: bytes, t: float, immediate: bool = False) -> None:
+    def _send(self, frame_id: int, data: bytes, t: float) -> None:
         for delay, payload in self.faults.outgoing(t, data):
-            if delay and not immediate:
+            if delay and self._realtime:
                 self._seq += 1
                 heapq.heappush(self._pending, (t + delay, self._seq, frame_id, payload))
             else:
