@@ -2,29 +2,27 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Literal
 
 from firmware_protocol.bus import BusConfig
-from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, PERIOD_S, STATUS_TIMEOUT_S
+from firmware_protocol.contract import (CONTROLLER_MAX_MISSED_REPLIES, KMH, MIN_SPEED_KMH, OVERSPEED_TRIP_RPM, PERIOD_S,
+                                        RPM, SPIN_UP_SPEED_KMH, STATUS_TIMEOUT_S, check_speed_thresholds)
+from firmware_protocol.realtime import RealtimeConfig
 from firmware_protocol.yamlconfig import build, check_range, load_yaml
 
 from .brake_map import BrakeMap
 from .controller import ControllerConfig, NFFCConfig
 from .estimator import EstimatorConfig
 from .learning import LearningRates
-from firmware_protocol.realtime import RealtimeConfig
-
-KMH = 1 / 3.6
 
 
 @dataclass(frozen=True)
 class ExperimentConfig:
     """The paper's rig experiment (§3.2): spin up, ABS with a reference step, full brake, stop."""
-    spin_up_speed_kmh: float = 70.0
-    min_speed_kmh: float = 10.8           # 3 m/s; below it the ABS law is not applied
-    overspeed_kmh: float = 85.0           # the controller's own trip (the rig's: 2344 rpm = 87 km/h)
+    spin_up_speed_kmh: float = SPIN_UP_SPEED_KMH  # must be the firmware's (RigThresholds, checked)
+    min_speed_kmh: float = MIN_SPEED_KMH
+    overspeed_kmh: float = 85.0           # the controller's own trip, below the rig's (OVERSPEED_TRIP_RPM)
     drive_duty: float = 1.0
     slip_ref: float = 0.10                # reference at brake start ("wet asphalt") ...
     slip_ref_stepped: float = 0.1875      # ... stepped up to the rig curve's peak ("dry")
@@ -33,10 +31,7 @@ class ExperimentConfig:
     repeat: bool = False                  # start over after STOPPED (benchmarks)
 
     def __post_init__(self):
-        check_range("min_speed_kmh", self.min_speed_kmh, 0.0, low_open=True)
-        if self.min_speed_kmh >= self.spin_up_speed_kmh:
-            raise ValueError(f"min_speed_kmh={self.min_speed_kmh:g} must be below "
-                             f"spin_up_speed_kmh={self.spin_up_speed_kmh:g}")
+        check_speed_thresholds(self.spin_up_speed_kmh, self.min_speed_kmh)
         if self.overspeed_kmh <= self.spin_up_speed_kmh:
             raise ValueError(f"overspeed_kmh={self.overspeed_kmh:g} must be above "
                              f"spin_up_speed_kmh={self.spin_up_speed_kmh:g}")
@@ -98,9 +93,10 @@ class HilConfig:
     def __post_init__(self):
         r2 = self.estimator.road_radius_m
         # The controller enforces the rig's limits too: its overspeed below the hardware trip.
-        if self.experiment.overspeed_kmh * KMH / r2 > 2344 * 2 * math.pi / 60 + 1e-9:
-            raise ValueError(f"experiment.overspeed_kmh={self.experiment.overspeed_kmh:g} is above "
-                             f"the rig's 2344 rpm trip ({2344 * 2 * math.pi / 60 * r2 / KMH:.1f} km/h)")
+        trip_radps = OVERSPEED_TRIP_RPM * RPM
+        if self.experiment.overspeed_kmh * KMH / r2 > trip_radps + 1e-9:
+            raise ValueError(f"experiment.overspeed_kmh={self.experiment.overspeed_kmh:g} is above the rig's "
+                             f"{OVERSPEED_TRIP_RPM:g} rpm trip ({trip_radps * r2 / KMH:.1f} km/h)")
 
     @property
     def period_s(self) -> float:

@@ -7,11 +7,11 @@ Deterministic and free of I/O and wall-clock time: the HIL loop drives it over t
 from __future__ import annotations
 
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO, KMH, SAMPLE_TIME_MODULO_US
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 from firmware_protocol.receiver import StreamReceiver
 
-from .config import KMH, HilConfig
+from .config import HilConfig
 from .controller import SlipController
 from .estimator import SlipEstimator
 from .supervisor import REPLY_WINDOW_CYCLES, Limits, Phase, Supervisor
@@ -136,12 +136,13 @@ class ControlCycle:
     def _sample_interval_s(self, sample_time_us: int) -> float:
         """Time since the last sample: whole periods by cycle count, the rest from SampleTime.
 
-        SampleTime wraps every 4096 us; taking the interval nearest to n periods resolves
-        the wrap for any transport jitter below +-2 ms.
+        SampleTime wraps every SAMPLE_TIME_MODULO_US (4096 us); taking the interval nearest
+        to n periods resolves the wrap for any transport jitter below half of that.
         """
         nominal_us = (self.k - self._k_sample) * self.period_s * 1e6
-        delta = (sample_time_us - self._sample_time_us - nominal_us) % 4096
-        return (nominal_us + (delta - 4096 if delta >= 2048 else delta)) * 1e-6
+        wrap = SAMPLE_TIME_MODULO_US
+        delta = (sample_time_us - self._sample_time_us - nominal_us) % wrap
+        return (nominal_us + (delta - wrap if delta >= wrap // 2 else delta)) * 1e-6
 
     def force_safe(self, reason: str) -> None:
         """Latch FAULT and replace the next command by the safe one (drive off, brake released)."""

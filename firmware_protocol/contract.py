@@ -20,8 +20,23 @@ WATCHDOG_TIMEOUT_S = 0.050       # no usable BrakeCommand for this long -> firmw
 CONTROLLER_MAX_MISSED_REPLIES = 40   # consecutive cycles without a usable reply -> controller fault
 # (40 rides out a 30 ms firmware or machine stall and still gives up before the watchdog)
 STATUS_TIMEOUT_S = 0.100         # no usable RigStatus for this long -> controller link fault
-STOPPED_SPEED_RADPS = 0.01 * 2 * math.pi / 60   # road wheel below 0.01 rpm ...
+KMH = 1 / 3.6                    # m/s per km/h
+RPM = 2 * math.pi / 60           # rad/s per rpm
+# The experiment's road-speed thresholds (the paper's §3.2): the firmware applies and
+# reports them (RigThresholds), the controller checks that they are the ones it expects.
+SPIN_UP_SPEED_KMH = 70.0         # drive off, braking starts
+MIN_SPEED_KMH = 10.8             # 3 m/s: below it full brake, no ABS
+OVERSPEED_TRIP_RPM = 2344.0      # the real rig's hardware trip (road wheel, 87 km/h)
+STOPPED_SPEED_RADPS = 0.01 * RPM # road wheel below 0.01 rpm ...
 STOPPED_HOLD_S = 0.5                             # ... for this long: STOPPED
+
+
+def check_speed_thresholds(spin_up_speed_kmh: float, min_speed_kmh: float) -> None:
+    """Both sides' rule for the thresholds: 0 < minimum < spin-up (ValueError naming them)."""
+    if not min_speed_kmh > 0.0:
+        raise ValueError(f"min_speed_kmh={min_speed_kmh:g} is out of range, allowed (0, spin_up_speed_kmh)")
+    if min_speed_kmh >= spin_up_speed_kmh:
+        raise ValueError(f"min_speed_kmh={min_speed_kmh:g} must be below spin_up_speed_kmh={spin_up_speed_kmh:g}")
 
 
 def cycle_is_newer(cycle: int, last_accepted: int) -> bool:

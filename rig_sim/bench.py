@@ -23,9 +23,11 @@ import can
 
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_TIMING, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO, FIRMWARE_TIME_MODULO_MS, PERIOD_S, REPLY_DEADLINE_S
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
+from firmware_protocol.realtime import FIFO_SPIN_S
 
-SPIN = 0.00015  # sleep until this long before a deadline, then spin
+SPIN_S = FIFO_SPIN_S  # sleep until this long before a deadline, then spin (as the loop under FIFO)
 
 
 def percentile(sorted_values: list[float], q: float) -> float:
@@ -48,23 +50,24 @@ def run(duration_s: float, port: int) -> dict:
     k = 0
     try:
         while True:
-            deadline = t0 + k * 0.001
+            deadline = t0 + k * PERIOD_S
             if deadline - t0 > duration_s:
                 break
             while (remaining := deadline - clock()) > 0:
-                if remaining > SPIN:
-                    time.sleep(remaining - SPIN)
+                if remaining > SPIN_S:
+                    time.sleep(remaining - SPIN_S)
             request = {FirmwareState.IDLE: Request.SPIN_UP, FirmwareState.SPIN_UP: Request.SPIN_UP,
                        FirmwareState.STOPPED: Request.RESET, FirmwareState.SAFE: Request.RESET}.get(state, Request.BRAKE)
-            data = sender.encode(BrakeCommand(request, k % 4096, 0.6 if request is Request.BRAKE else 0.0,
-                                              1.0 if request is Request.SPIN_UP else 0.0))
+            brake = 0.6 if request is Request.BRAKE else 0.0
+            drive = 1.0 if request is Request.SPIN_UP else 0.0
+            data = sender.encode(BrakeCommand(request, k % CYCLE_COUNTER_MODULO, brake, drive))
             sent = clock()
             bus.send(can.Message(arbitration_id=BRAKE_COMMAND.frame_id, data=data, is_extended_id=False))
-            reply_by = deadline + 0.0009
+            reply_by = deadline + REPLY_DEADLINE_S
             while (msg := bus.recv(max(reply_by - clock(), 0.0))) is not None:
                 if msg.arbitration_id == WHEEL_ENCODERS.frame_id:
                     reply = WHEEL_ENCODERS.decode(bytes(msg.data))
-                    if reply.cycle_echo == k % 4096:
+                    if reply.cycle_echo == k % CYCLE_COUNTER_MODULO:
                         round_trips.append(clock() - sent)
                         break
                 elif msg.arbitration_id == RIG_TIMING.frame_id:
@@ -104,7 +107,7 @@ def _drift_ms(samples: list[tuple[float, int]]) -> float:
         return float("nan")
     offsets, total, prev = [], 0, samples[0][1]
     for host, fw in samples:
-        total += (fw - prev) % 4096
+        total += (fw - prev) % FIRMWARE_TIME_MODULO_MS
         prev = fw
         offsets.append((host, total - 1000.0 * (host - samples[0][0])))
     first = sorted(o for h, o in offsets if h - offsets[0][0] <= 1.0)

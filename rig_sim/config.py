@@ -2,19 +2,17 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Literal
 
 from firmware_protocol.bus import BusConfig
+from firmware_protocol.contract import (KMH, MIN_SPEED_KMH, OVERSPEED_TRIP_RPM, RPM, SPIN_UP_SPEED_KMH,
+                                        check_speed_thresholds)
 from firmware_protocol.yamlconfig import build, check_range, load_yaml
 
 from .faults import FaultConfig
 from .friction import ROADS
 from .params import PARAM_SETS, param_set
-
-KMH = 1 / 3.6
-RPM = 2 * math.pi / 60
 
 
 @dataclass(frozen=True)
@@ -37,15 +35,12 @@ class RigConfig:
 @dataclass(frozen=True)
 class ThresholdConfig:
     """Road-speed thresholds of the firmware (RIG.md; the paper's experiment §3.2)."""
-    spin_up_speed_kmh: float = 70.0   # drive off, braking starts
-    min_speed_kmh: float = 10.8       # 3 m/s: below it full brake, no ABS
-    overspeed_rpm: float = 2344.0     # the real rig's hardware trip (road wheel)
+    spin_up_speed_kmh: float = SPIN_UP_SPEED_KMH
+    min_speed_kmh: float = MIN_SPEED_KMH
+    overspeed_rpm: float = OVERSPEED_TRIP_RPM
 
     def __post_init__(self):
-        check_range("min_speed_kmh", self.min_speed_kmh, 0.0, low_open=True)
-        if self.min_speed_kmh >= self.spin_up_speed_kmh:
-            raise ValueError(f"min_speed_kmh={self.min_speed_kmh:g} must be below "
-                             f"spin_up_speed_kmh={self.spin_up_speed_kmh:g}")
+        check_speed_thresholds(self.spin_up_speed_kmh, self.min_speed_kmh)
         check_range("overspeed_rpm", self.overspeed_rpm, 0.0, 3900.0, low_open=True)
 
     def road_omegas_radps(self, road_radius_m: float) -> tuple[float, float, float]:

@@ -8,7 +8,8 @@ from __future__ import annotations
 import math
 
 from firmware_protocol.codec import WHEEL_ENCODERS
-from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS, WATCHDOG_TIMEOUT_S
+from firmware_protocol.contract import (FIRMWARE_TIME_MODULO_MS, STOPPED_HOLD_S, STOPPED_SPEED_RADPS,
+                                        WATCHDOG_TIMEOUT_S)
 from firmware_protocol.encoder import COUNTER_BITS, RAD_PER_COUNT
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds
 
@@ -155,7 +156,7 @@ class RigFirmware:
         self.bad_frames_since_status = False
         return RigStatus(self.state, int(self.fault_watchdog), int(self.fault_overspeed), int(bad), 0,
                          self.bad_frames, self.actuator.applied_duty, self.applied_drive_duty,
-                         int(self.time_s * 1000) % 4096)
+                         int(self.time_s * 1000) % FIRMWARE_TIME_MODULO_MS)
 
     def thresholds(self) -> RigThresholds:
         return RigThresholds(self.spin_up_radps, self.min_speed_radps, self.overspeed_radps, self.duty_clamp)

@@ -26,12 +26,11 @@ from rig_sim.params import param_set
 from rig_sim.physics import RigPhysics
 from rig_sim.road import RoadSchedule
 
+from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS
 from firmware_protocol.yamlconfig import ConfigError
 
 from .config import SilConfig, load
 
-STOPPED_OMEGA_RADPS = 0.01 * 2 * 3.141592653589793 / 60  # 0.01 rpm, the rig's criterion
-STOPPED_HOLD_S = 0.5
 
 def run(cfg: SilConfig) -> tuple[dict, Trace]:
     """Simulate the scenario; return the summary and the per-cycle trace."""
@@ -83,7 +82,7 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
                             st.wheel_omega_radps, st.road_omega_radps, road_speed, rig.road_speed_mps, rig.slip,
                             slip, slip_ref, duty, st.brake_torque_nm, rig.road_distance_m,
                             *controller_fields(controller, abs_on)))
-        if rig.state.road_omega_radps < STOPPED_OMEGA_RADPS:
+        if rig.state.road_omega_radps < STOPPED_SPEED_RADPS:  # the rig's STOPPED criterion
             stopped_since = t if stopped_since is None else stopped_since
             if t - stopped_since >= STOPPED_HOLD_S:
                 stop_time = stopped_since
