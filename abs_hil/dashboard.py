@@ -1,6 +1,6 @@
 """The live Rerun dashboard: a blueprint and batched time series, fed by the logger process.
 
-The loop never calls Rerun: the telemetry logger (abs_hil/telemetry.py) hands each 50 ms
+The loop never calls Rerun: the telemetry logger (abs_hil/logger.py) hands each 50 ms
 batch of trace rows to `Dashboard.send`, which sends one `send_columns` per series
 (fresh arrays, since Rerun keeps references to what it is given).
 """

@@ -34,7 +34,8 @@ from .realtime import CycleClock, LockstepClock
 from .rows import HilRow, controller_fields
 from .summary import hil_summary
 from .supervisor import Phase
-from .telemetry import EXTENDED_ID_FLAG, Telemetry
+from .rings import EXTENDED_ID_FLAG
+from .telemetry import Telemetry
 
 LATE_US = 100.0            # a wake-up this late counts as a late cycle
 SAFE_COMMAND_CYCLES = 5    # the safe command is repeated so a lost frame cannot hide it

@@ -22,7 +22,7 @@ from firmware_protocol.yamlconfig import build
 
 from .config import HilConfig
 from .cycle import ControlCycle
-from .telemetry import EXTENDED_ID_FLAG
+from .rings import EXTENDED_ID_FLAG
 from .trace import read_csv
 
 

@@ -1,0 +1,241 @@
+"""The telemetry logger process: drains the loop's rings into sinks, off the hot path.
+
+`Telemetry` (abs_hil/telemetry.py) starts it as `python -m abs_hil.logger SPEC`. Every
+DRAIN_EVERY_S it copies the rows written since the last drain, one block per ring, and
+hands each block to that ring's sinks: `write(block)`, and `close()` once at the end.
+Data flows one way, from the loop to the files and the dashboard.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+
+from .cpu import cpu_shares
+from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS, Ring, RingReader
+from .rows import ENUMS, HilRow, status_text
+
+DRAIN_EVERY_S = 0.05
+DASHBOARD_BATCH_S = 0.2  # one send_columns per series this often: the viewer lags by at most this
+_FIELDS = HilRow._fields
+_ENUM_INDEX = {_FIELDS.index(name): names for name, names in ENUMS.items()}
+_PHASE, _K, _T = _FIELDS.index("phase"), _FIELDS.index("k"), _FIELDS.index("t_s")
+
+
+def _named(value: float, names: dict[int, str]) -> str:
+    return names.get(int(value), str(value))
+
+
+class TraceCsv:
+    """trace.csv, written as trace.csv.part and renamed when complete."""
+
+    def __init__(self, out: Path):
+        self.tmp, self.path = out / "trace.csv.part", out / "trace.csv"
+        self.fh = open(self.tmp, "w", newline="")
+        csv.writer(self.fh).writerow(_FIELDS)
+        # One format per row, applied in C: "%.9g" writes a whole number as one (the
+        # trace's counts and flags), and enum fields get their names.
+        self.row_format = ",".join("%s" if i in _ENUM_INDEX else "%.9g" for i in range(len(_FIELDS))) + "\n"
+
+    def write(self, block: np.ndarray) -> None:
+        lines = []
+        for row in block.tolist():
+            for i, names in _ENUM_INDEX.items():
+                row[i] = _named(row[i], names)
+            lines.append(self.row_format % tuple(row))
+        self.fh.write("".join(lines))
+
+    def close(self) -> None:
+        self.fh.close()
+        os.replace(self.tmp, self.path)
+
+
+class PhaseLines:
+    """One stderr line per phase change (`phase ABS at cycle 4540`), for people and scripts."""
+
+    def __init__(self, tty: bool):
+        self.cr = "\r" if tty else ""
+        self.phase = None
+
+    def write(self, block: np.ndarray) -> None:
+        for phase, k in block[:, (_PHASE, _K)].tolist():
+            if phase != self.phase:
+                self.phase = phase
+                print(f"{self.cr}phase {_named(phase, ENUMS['phase'])} at cycle {int(k)}", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        pass
+
+
+class StatusLine:
+    """The live status line: redrawn in place on a terminal, one line a second otherwise."""
+
+    def __init__(self, tty: bool):
+        self.tty = tty
+        self.every_s = 0.2 if tty else 1.0
+        self.last = 0.0
+
+    def write(self, block: np.ndarray) -> None:
+        now = time.monotonic()
+        if len(block) and now - self.last >= self.every_s:
+            self.last = now
+            line = status_text(HilRow._make(block[-1]))
+            print(("\r" + line + "   ") if self.tty else line, end="" if self.tty else "\n", file=sys.stderr,
+                  flush=True)
+
+    def close(self) -> None:
+        if self.tty and self.last:
+            print(file=sys.stderr)
+
+
+class CpuSamples:
+    """The logger's own CPU time at each drain, against the loop's time and phase."""
+
+    def __init__(self):
+        self.samples: list[tuple[float, float, float]] = []
+
+    def write(self, block: np.ndarray) -> None:
+        if len(block):
+            self.samples.append((float(block[-1, _T]), float(block[-1, _PHASE]), time.process_time()))
+
+    def close(self) -> None:
+        pass
+
+    def shares(self) -> dict:
+        samples = np.array(self.samples).reshape(-1, 3)
+        return cpu_shares(samples[:, 0], [_named(v, ENUMS["phase"]) for v in samples[:, 1]], samples[:, 2])
+
+
+class DashboardSink:
+    """Batches of trace columns to the Rerun dashboard; at the end, the emulator's truth."""
+
+    def __init__(self, dash, out: Path):
+        self.dash, self.out = dash, out
+        self.pending: list[np.ndarray] = []
+        self.last = 0.0
+
+    def write(self, block: np.ndarray) -> None:
+        if len(block):
+            self.pending.append(block)
+        if self.pending and time.monotonic() - self.last >= DASHBOARD_BATCH_S:
+            self._send()
+
+    def _send(self) -> None:
+        self.last = time.monotonic()
+        block = np.concatenate(self.pending)
+        self.pending = []
+        cols = {name: block[:, i] for i, name in enumerate(_FIELDS)}
+        for i, names in _ENUM_INDEX.items():
+            cols[_FIELDS[i]] = [_named(v, names) for v in block[:, i]]
+        self.dash.send(cols)
+
+    def close(self) -> None:
+        """After TraceCsv's close: the truth is aligned by the trace's cycles."""
+        if self.pending:
+            self._send()
+        _send_truth(self.dash, self.out)
+        self.dash.close()
+
+
+class CanLog:
+    """can.log in candump format (python-can's CanutilsLogWriter), from the frames ring."""
+
+    def __init__(self, out: Path, channel: str, wall_minus_mono: float):
+        self.writer = can.CanutilsLogWriter(str(out / "can.log"), channel=channel)
+        self.wall_minus_mono = wall_minus_mono
+
+    def write(self, block: np.ndarray) -> None:
+        for t_mono, fid, is_rx, dlc, *payload in block.tolist():
+            fid, dlc = int(fid), int(dlc)
+            self.writer.on_message_received(can.Message(
+                timestamp=t_mono + self.wall_minus_mono, arbitration_id=fid & ~EXTENDED_ID_FLAG,
+                is_extended_id=bool(fid & EXTENDED_ID_FLAG), is_rx=bool(is_rx), dlc=dlc,
+                data=bytes(int(b) for b in payload[:dlc])))
+
+    def close(self) -> None:
+        self.writer.stop()
+
+
+def _send_truth(dash, out: Path) -> None:
+    """The emulator's true slip, known once it has written truth.csv, aligned by cycle."""
+    from .summary import truth_at_cycles
+    from .trace import read_csv
+    truth_path = out / "truth.csv"
+    if not truth_path.exists():
+        return
+    trace = read_csv(out / "trace.csv")
+    if len(trace.get("k", [])):
+        slip = truth_at_cycles(read_csv(truth_path), trace["k"])
+        if slip is not None:
+            dash.send({"t_s": trace["t_s"], "slip_true": slip})
+
+
+def _dashboard(rerun: dict, out: Path):
+    if rerun.get("mode", "off") == "off":
+        return None
+    from .dashboard import Dashboard
+    try:
+        return Dashboard(rerun["mode"], out, rerun.get("url"), rerun.get("thresholds_kmh"),
+                         rerun.get("sliding_slope_per_s"), log=lambda text: print(text, file=sys.stderr, flush=True))
+    except Exception as exc:  # the dashboard is never worth losing the run's files
+        print(f"dashboard: off ({exc})", file=sys.stderr, flush=True)
+        return None
+
+
+def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line: bool, can_channel: str,
+         wall_minus_mono: float, parent_pid: int, rerun: dict) -> None:
+    """Drain both rings until the loop says it is done, or its process is gone."""
+    out = Path(run_dir)
+    # The loop's process decides when the files are complete (it says so, or it is gone):
+    # a Ctrl-C at the terminal, which reaches the whole process group, must not cut them short.
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, signal.SIG_IGN)
+    # Files and dashboard yield to the loop and to the emulator, which share these cores.
+    os.nice(10)
+    trace = RingReader(Ring(rows, len(_FIELDS), trace_name))
+    frames = RingReader(Ring(4 * rows, len(FRAME_COLUMNS), frames_name))
+    try:
+        trace_csv, can_log = TraceCsv(out), CanLog(out, can_channel, wall_minus_mono)
+    except OSError as exc:
+        # On stdout, which the parent reads only when the start fails: its one-line error.
+        print(f"cannot write {exc.filename}: {exc.strerror}", flush=True)
+        sys.exit(1)
+    tty = sys.stderr.isatty()
+    cpu = CpuSamples()
+    trace_sinks = [trace_csv, cpu]
+    if status_line:
+        trace_sinks += [PhaseLines(tty), StatusLine(tty)]
+    dash = _dashboard(rerun, out)
+    if dash is not None:
+        trace_sinks.append(DashboardSink(dash, out))  # last: it reads trace.csv when it closes
+    os.dup2(2, 1)  # started: anything printed from now on goes where the status line goes
+    trace.ring.header[2] = 1.0  # ready
+    while True:
+        finishing = trace.ring.header[1] == 1.0
+        orphaned = os.getppid() != parent_pid
+        block = trace.drain()
+        for sink in trace_sinks:
+            sink.write(block)
+        can_log.write(frames.drain())
+        if finishing or orphaned:
+            break
+        time.sleep(DRAIN_EVERY_S)
+    for sink in (can_log, *trace_sinks):
+        sink.close()
+    stats = {"trace_rows": trace.done, "frames": frames.done, "trace_rows_lost": trace.lost,
+             "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": cpu.shares()}
+    (out / "telemetry.json").write_text(json.dumps(stats) + "\n")
+    trace.ring.close()
+    frames.ring.close()
+
+
+if __name__ == "__main__":
+    main(**json.loads(sys.argv[1]))
