@@ -14,7 +14,7 @@ from firmware_protocol.receiver import StreamReceiver
 from .config import HilConfig
 from .controller import SlipController
 from .estimator import SlipEstimator
-from .supervisor import REPLY_WINDOW_CYCLES, Limits, Phase, Supervisor
+from .supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
 
 
 class ControlCycle:
@@ -103,7 +103,7 @@ class ControlCycle:
         sup = self.supervisor
         sup.note_reply(reply is not None)
         if self._threshold_mismatch:
-            sup.fail(self._threshold_mismatch)
+            sup.fail(FaultKind.THRESHOLDS, self._threshold_mismatch)
         request = sup.step(self.k, est.road_speed_mps, self.fw_state, self._status_fresh)
         ex = self.config.experiment
         braking_s = sup.seconds_braking(self.k, self.period_s)
@@ -119,7 +119,8 @@ class ControlCycle:
             brake = self.brake_clamp
         self.command = BrakeCommand(request, 0, brake, drive)
         if not 0.0 <= brake <= self.brake_clamp:  # NaN included: never sent to the brake
-            self.force_safe(f"controller produced brake duty {brake!r}, outside [0, {self.brake_clamp:g}]")
+            self.force_safe(FaultKind.BAD_DUTY,
+                            f"controller produced brake duty {brake!r}, outside [0, {self.brake_clamp:g}]")
         return self.command
 
     def _check_thresholds(self, reported) -> str:
@@ -144,9 +145,9 @@ class ControlCycle:
         delta = (sample_time_us - self._sample_time_us - nominal_us) % wrap
         return (nominal_us + (delta - wrap if delta >= wrap // 2 else delta)) * 1e-6
 
-    def force_safe(self, reason: str) -> None:
+    def force_safe(self, kind: FaultKind, detail: str) -> None:
         """Latch FAULT and replace the next command by the safe one (drive off, brake released)."""
-        self.supervisor.fail(reason)
+        self.supervisor.fail(kind, detail)
         self.command = BrakeCommand(Request.RELEASE, 0, 0.0, 0.0)
 
     @property

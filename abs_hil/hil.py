@@ -33,7 +33,7 @@ from .cycle import ControlCycle
 from .realtime import CycleClock, LockstepClock
 from .rows import HilRow, controller_fields
 from .summary import hil_summary
-from .supervisor import Phase
+from .supervisor import FaultKind, Phase
 from .rings import EXTENDED_ID_FLAG
 from .telemetry import Telemetry
 
@@ -158,7 +158,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cy
     poll = REPLY_POLL_S
     safe_left = SAFE_COMMAND_CYCLES
     if stop["signal"] is not None:  # during start-up: not even the first RESET (it would clear a SAFE latch)
-        cycle.force_safe(f"interrupted by {signal.Signals(stop['signal']).name}")
+        cycle.force_safe(FaultKind.INTERRUPTED, f"interrupted by {signal.Signals(stop['signal']).name}")
     while True:
         k = clock.k
         lateness = clock.wait()
@@ -199,7 +199,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cy
         cycle.compute()
         compute_us = (now() - t_compute) * 1e6
         if stop["signal"] is not None and cycle.supervisor.phase is not Phase.FAULT:
-            cycle.force_safe(f"interrupted by {signal.Signals(stop['signal']).name}")
+            cycle.force_safe(FaultKind.INTERRUPTED, f"interrupted by {signal.Signals(stop['signal']).name}")
         row(_trace_row(cycle, k, lateness, t_reply - t_sent if t_reply else -1e-6, compute_us, late,
                        clock.missed_total, late_frame, cpu()))
         if cycle.supervisor.phase is Phase.STOPPED:
@@ -209,7 +209,8 @@ def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cy
             if safe_left < 0:
                 break
         elif k >= max_k:
-            cycle.supervisor.fail(f"the run did not reach STOPPED within {cfg.experiment.max_duration_s:g} s")
+            cycle.supervisor.fail(FaultKind.TIMEOUT,
+                                  f"the run did not reach STOPPED within {cfg.experiment.max_duration_s:g} s")
         cycle.supervisor.note_overruns(clock.advance())
     return {"cycles": clock.k + 1, "missed_cycles": clock.missed_total, "late_cycles": late}
 

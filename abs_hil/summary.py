@@ -30,6 +30,8 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
     truth = read_csv(truth_path) if truth_path.exists() else None
     summary = {
         "result": result,
+        "fault": None if cycle.supervisor.fault is None else {"kind": cycle.supervisor.fault.kind.value,
+                                                              "detail": cycle.supervisor.fault.detail},
         "controller": cfg.controller.mode,
         "learning_law": cfg.controller.nffc.learning.law,
         "clock": cfg.emulator.clock,

@@ -7,7 +7,7 @@ runs in the ABS phase. Any fault latches FAULT, whose command is the safe one.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import IntEnum
+from enum import Enum, IntEnum
 
 from firmware_protocol.frames import FirmwareState, Request
 
@@ -19,6 +19,34 @@ class Phase(IntEnum):
     FULL_BRAKE = 3
     STOPPED = 4
     FAULT = 5
+
+
+class FaultKind(Enum):
+    """Why a run ended in FAULT; summary.json says it as `fault.kind`."""
+    REPLIES_LOST = "replies_lost"      # too many cycles in a row without a usable reply
+    REPLY_SHARE = "reply_share"        # too few usable replies over the sliding window
+    OVERRUN = "overrun"                # the loop overran too many cycles in a row
+    STATUS_LOST = "status_lost"        # no RigStatus for too long
+    NO_ANSWER = "no_answer"            # nobody answered the first commands
+    FIRMWARE_SAFE = "firmware_safe"    # the rig went to SAFE (watchdog or overspeed trip)
+    OVERSPEED = "overspeed"            # the controller's own overspeed limit
+    THRESHOLDS = "thresholds"          # the firmware's thresholds are not the experiment's
+    BAD_DUTY = "bad_duty"              # the controller computed a duty outside [0, clamp]
+    TIMEOUT = "timeout"                # no STOPPED within the experiment's max duration
+    INTERRUPTED = "interrupted"        # a signal (Ctrl-C, SIGTERM, SIGHUP)
+
+
+# The link's faults: what a stalled machine (rather than the product) can cause.
+LINK_FAULTS = frozenset((FaultKind.REPLIES_LOST, FaultKind.REPLY_SHARE, FaultKind.OVERRUN, FaultKind.STATUS_LOST))
+
+
+@dataclass(frozen=True)
+class Fault:
+    kind: FaultKind
+    detail: str                        # for people: what happened, and what to check
+
+    def __str__(self) -> str:
+        return self.detail
 
 
 @dataclass(frozen=True)
@@ -44,7 +72,7 @@ class Supervisor:
         self.connected = False
         self.last_reply_ok = False
         self.runs_completed = 0
-        self.fault: str | None = None
+        self.fault: Fault | None = None
         self.missed_streak = 0
         # A steady heavy loss never misses 40 in a row but leaves the controller blind:
         # usable replies are also counted over a sliding window.
@@ -55,9 +83,10 @@ class Supervisor:
         self.cycles_since_status = 0
         self.brake_start_cycle: int | None = None
 
-    def fail(self, reason: str) -> None:
+    def fail(self, kind: FaultKind, detail: str) -> None:
+        """Latch FAULT; the first fault is the one reported."""
         if self.fault is None:
-            self.fault = reason
+            self.fault = Fault(kind, detail)
         self.phase = Phase.FAULT
 
     def note_reply(self, ok: bool) -> None:
@@ -66,20 +95,21 @@ class Supervisor:
             return  # before the first answer, silence is start-up, not a fault
         self.missed_streak = 0 if ok else self.missed_streak + 1
         if self.missed_streak > self.limits.max_missed_replies:
-            self.fail(f"no usable WheelEncoders reply for {self.missed_streak} cycles in a row "
+            self.fail(FaultKind.REPLIES_LOST, f"no usable WheelEncoders reply for {self.missed_streak} cycles in a row "
                       f"(the rig or emulator stopped answering)")
         i = self._window_k % REPLY_WINDOW_CYCLES
         self._window_ok += ok - self._window[i]
         self._window[i] = ok
         self._window_k += 1
         if self._window_k >= REPLY_WINDOW_CYCLES and self._window_ok < self.limits.min_replies_per_window:
-            self.fail(f"only {self._window_ok} of the last {REPLY_WINDOW_CYCLES} cycles had a usable WheelEncoders "
+            self.fail(FaultKind.REPLY_SHARE,
+                      f"only {self._window_ok} of the last {REPLY_WINDOW_CYCLES} cycles had a usable WheelEncoders "
                       f"reply (minimum {self.limits.min_replies_per_window}): the link loses most frames")
 
     def note_overruns(self, missed: int) -> None:
         self.overrun_streak = self.overrun_streak + 1 if missed else 0
         if self.overrun_streak > self.limits.max_overruns:
-            self.fail(f"the 1 ms loop overran {self.overrun_streak} cycles in a row")
+            self.fail(FaultKind.OVERRUN, f"the 1 ms loop overran {self.overrun_streak} cycles in a row")
 
     def step(self, k: int, road_speed_mps: float, fw_state: FirmwareState | None, status_fresh: bool) -> Request:
         """Advance the phase for cycle k; return the request to send."""
@@ -89,16 +119,18 @@ class Supervisor:
             if fw_state is not None and self.last_reply_ok:
                 self.connected = True
             elif k > lim.connect_timeout_cycles:
-                self.fail(f"nobody answered within {lim.connect_timeout_cycles} ms of the first command: check "
+                self.fail(FaultKind.NO_ANSWER,
+                          f"nobody answered within {lim.connect_timeout_cycles} ms of the first command: check "
                           "that the rig is powered and on this bus, or that rig-sim runs with the same channel "
                           "and port")
         if self.phase is not Phase.FAULT and self.connected:
             if self.cycles_since_status > lim.status_timeout_cycles:
-                self.fail(f"no RigStatus for {self.cycles_since_status} ms")
+                self.fail(FaultKind.STATUS_LOST, f"no RigStatus for {self.cycles_since_status} ms")
             elif fw_state is FirmwareState.SAFE:
-                self.fail("the rig firmware went to SAFE (watchdog or overspeed trip)")
+                self.fail(FaultKind.FIRMWARE_SAFE, "the rig firmware went to SAFE (watchdog or overspeed trip)")
             elif road_speed_mps > lim.overspeed_mps:
-                self.fail(f"road speed {road_speed_mps:.1f} m/s above the overspeed limit {lim.overspeed_mps:.1f} m/s")
+                self.fail(FaultKind.OVERSPEED,
+                          f"road speed {road_speed_mps:.1f} m/s above the overspeed limit {lim.overspeed_mps:.1f} m/s")
         phase = self.phase
         # The firmware decides when the threshold is reached (it switches the drive off).
         if phase is Phase.SPIN_UP and fw_state is FirmwareState.BRAKING:

@@ -35,6 +35,8 @@ class Telemetry:
         self.frames = Ring(4 * rows, len(FRAME_COLUMNS))
         # A process of its own (not multiprocessing): it must not depend on how the
         # parent was started, and it outlives a parent killed mid-run to flush the files.
+        # Its own session too (as rig-sim's): a Ctrl-C at the terminal while it is still
+        # importing must not kill it; the loop's process says when the files are complete.
         spec = {"run_dir": str(run_dir), "trace_name": self.trace.shm.name, "frames_name": self.frames.shm.name,
                 "rows": rows, "status_line": status_line, "can_channel": can_channel,
                 "wall_minus_mono": time.time() - time.monotonic(), "parent_pid": os.getpid(),
@@ -42,7 +44,7 @@ class Telemetry:
         self._stats: dict | None = None
         try:
             self.process = subprocess.Popen([sys.executable, "-m", "abs_hil.logger", json.dumps(spec)],
-                                            stdout=subprocess.PIPE, text=True)
+                                            stdout=subprocess.PIPE, text=True, preexec_fn=os.setsid)
         except OSError:
             self._release_rings()
             raise

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from abs_hil.supervisor import LINK_FAULTS
+
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 
@@ -95,15 +97,13 @@ def record_fault(group: str, case: str, expected: str, measured: str, **figures)
 # A run ended by the machine, not the product: a link fault after the loop itself woke more
 # than 20 ms late (summary.json 'external_stall'). Each is counted; more than one such run
 # in a suite fails the suite (pytest_sessionfinish), so an overloaded product cannot hide.
-LINK_FAULTS = ("no usable WheelEncoders reply", "overran", "no RigStatus", "only ")
 EXTERNAL_STALLS: list[str] = []
 MAX_EXTERNAL_STALLS = 1
 
 
 def ended_by_external_stall(summary: dict) -> bool:
-    result = summary.get("result", "")
-    return (result.startswith("FAULT") and bool(summary.get("external_stall"))
-            and any(f in result for f in LINK_FAULTS))
+    fault = summary.get("fault") or {}
+    return bool(summary.get("external_stall")) and fault.get("kind") in {k.value for k in LINK_FAULTS}
 
 
 def counted_external_stall(what: str, summary: dict) -> bool:

@@ -8,6 +8,7 @@ import can
 import pytest
 import yaml
 
+from abs_hil.supervisor import LINK_FAULTS
 from conftest import ROOT, free_port, hil_config, realtime_run, record_fault, run_cli
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
@@ -91,7 +92,7 @@ def test_braking_goes_on_through_frame_loss(tmp_path, direction, rate):
 def test_the_controller_gives_up_on_a_link_that_loses_nearly_everything(tmp_path):
     result, s, _, _ = run_with_faults(tmp_path, {"seed": 1, "drop_tx": 0.9}, expect_fault=True)
     assert result.returncode == 1
-    assert s["result"].startswith("FAULT: no usable WheelEncoders reply")
+    assert s["fault"]["kind"] in {k.value for k in LINK_FAULTS}, s["result"]  # replies or status, whichever first
     record_fault("loss", "drop_tx 90%", "the controller gives up: FAULT, safe command, exit 1",
                  f"FAULT after {s['cycles']} cycles ({s['cycles']} ms), safe command sent", order=1.9)
     assert s["cycles"] < 5000  # it gives up long before the spin-up could finish
@@ -105,8 +106,7 @@ def test_heavy_loss_either_brakes_through_or_gives_up_safely(tmp_path, direction
     result, s, _, out = run_with_faults(tmp_path, {"seed": 1, direction: rate}, expect_fault=True)
     assert result.returncode in (0, 1), result.stderr
     if result.returncode:
-        assert s["result"].startswith(("FAULT: no usable WheelEncoders reply", "FAULT: no RigStatus",
-                                       "FAULT: only")), s["result"]
+        assert s["fault"]["kind"] in {k.value for k in LINK_FAULTS}, s["result"]
         commands = [BRAKE_COMMAND.decode(data) for fid, data in sent_frames(out)]
         assert all(c.request is Request.RELEASE and c.brake_duty == 0 for c in commands[-5:])
         measured = f"{s['result'].split(';')[0].split(' (')[0]} after {s['cycles']} cycles; safe command sent"

@@ -5,7 +5,7 @@ import math
 
 from abs_hil.config import HilConfig, load
 from abs_hil.cycle import ControlCycle
-from abs_hil.supervisor import Phase
+from abs_hil.supervisor import FaultKind, Phase
 from firmware_protocol.codec import RIG_STATUS, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.frames import FirmwareState, Request, RigStatus, WheelEncoders
 
@@ -61,7 +61,7 @@ def test_an_encoder_jump_faults_the_run_and_only_the_safe_command_follows():
     for _ in range(5):
         brake_step(rig, jump=5000)
     assert rig.cycle.supervisor.phase is Phase.FAULT
-    assert "overspeed" in rig.cycle.supervisor.fault
+    assert rig.cycle.supervisor.fault.kind is FaultKind.OVERSPEED
     assert all(cmd.request is Request.RELEASE and cmd.brake_duty == 0.0 for cmd in rig.commands[-5:])
     clamp = rig.cycle.brake_clamp
     assert all(math.isfinite(cmd.brake_duty) and 0.0 <= cmd.brake_duty <= clamp for cmd in rig.commands)
@@ -92,7 +92,7 @@ def test_nan_in_the_controller_never_reaches_the_brake():
     assert rig.cycle.supervisor.phase is Phase.FAULT
     assert all(math.isfinite(cmd.brake_duty) for cmd in rig.commands)
     record_fault("input", "NaN weights in the network mid-brake", "never sent to the brake: fault, safe command",
-                 f"FAULT ({rig.cycle.supervisor.fault.split(',')[0]}); every duty sent finite")
+                 f"FAULT ({rig.cycle.supervisor.fault.detail.split(',')[0]}); every duty sent finite")
 
 
 def first_safe(rig) -> int:
@@ -124,7 +124,7 @@ def test_the_controller_trips_on_overspeed_before_the_rig_does():
         road += rate
         rig.step(int(road), int(road), FirmwareState.SPIN_UP)
     speed_mps = rig.cycle.estimator.road_speed_mps
-    assert "overspeed" in rig.cycle.supervisor.fault
+    assert rig.cycle.supervisor.fault.kind is FaultKind.OVERSPEED
     assert limit_mps <= speed_mps < 87.0 / 3.6  # the rig's own trip: 2344 rpm = 87 km/h
     for _ in range(5):
         rig.step(int(road), int(road), FirmwareState.SPIN_UP)

@@ -8,9 +8,9 @@ import time
 from pathlib import Path
 
 import can
-import pytest
 
 from conftest import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault
+from abs_hil.supervisor import FaultKind
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import RIG_STATUS
 from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, WATCHDOG_TIMEOUT_S
@@ -53,7 +53,7 @@ def test_emulator_killed_mid_brake_is_detected_and_the_run_folder_is_complete(tm
     assert proc.returncode == 1, err
     assert "no usable WheelEncoders reply" in err
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["result"].startswith("FAULT: no usable WheelEncoders reply")
+    assert summary["fault"]["kind"] == FaultKind.REPLIES_LOST.value
     messages = list(can.CanutilsLogReader(str(out / "can.log")))
     assert len(messages) > 1000
     safe = [m for m in messages[-10:] if m.arbitration_id == 0x100]

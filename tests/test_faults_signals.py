@@ -41,7 +41,7 @@ def wait_for(phase, proc, out, lines, timeout=30.0):
     seen = []
     while time.monotonic() < end and proc.poll() is None:
         if marker is None:
-            if (out / "config.yaml").exists():  # written just before the emulator is started
+            if (out / "config.yaml").exists():  # written just before the logger and the emulator start
                 return seen
             time.sleep(0.005)
             continue

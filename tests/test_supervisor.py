@@ -1,6 +1,6 @@
 """The supervisor's link rules, cycle by cycle."""
 
-from abs_hil.supervisor import REPLY_WINDOW_CYCLES, Limits, Phase, Supervisor
+from abs_hil.supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
 from firmware_protocol.frames import FirmwareState
 
 LIMITS = Limits(min_speed_mps=3.0, overspeed_mps=23.6, max_missed_replies=40, max_overruns=25,
@@ -22,8 +22,8 @@ def run(pattern, cycles=2000):
 def test_a_steady_loss_that_never_misses_40_in_a_row_still_ends_the_run():
     sup, k = run(lambda k: k % 6 == 0)  # one reply in six: 17 %, never 40 missed in a row
     assert k is not None and k < 2 * REPLY_WINDOW_CYCLES
-    assert sup.fault.startswith("only ") and int(sup.fault.split()[1]) < 0.2 * REPLY_WINDOW_CYCLES
-    assert f"of the last {REPLY_WINDOW_CYCLES} cycles" in sup.fault
+    assert sup.fault.kind is FaultKind.REPLY_SHARE
+    assert f"of the last {REPLY_WINDOW_CYCLES} cycles" in sup.fault.detail
 
 
 def test_one_reply_in_four_is_enough_to_go_on():
@@ -33,4 +33,5 @@ def test_one_reply_in_four_is_enough_to_go_on():
 
 def test_forty_missed_in_a_row_end_the_run_on_the_41st():
     sup, k = run(lambda k: not 1000 <= k < 1100)
-    assert sup.fault.startswith("no usable WheelEncoders reply for 41 cycles") and k == 1040
+    assert sup.fault.kind is FaultKind.REPLIES_LOST and k == 1040
+    assert "41 cycles in a row" in sup.fault.detail
