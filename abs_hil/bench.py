@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from . import hil
+from .exitcodes import EXIT_INTERRUPTED
 from .config import HilConfig
 from .summary import percentiles_us
 from .trace import read_csv
@@ -118,7 +119,7 @@ def run_bench(runs: int, out: Path, cfg: HilConfig, hog: bool, floor_cycles: int
             results.append((code, summary, run_dir))
             log(f"run {i + 1}/{runs}: {summary['result'][:70]}  missed {summary['missed_cycles']} of "
                 f"{summary['cycles']}", flush=True)
-            if code == hil.EXIT_INTERRUPTED:  # Ctrl-C ends the bench, not only this run
+            if code == EXIT_INTERRUPTED:  # Ctrl-C ends the bench, not only this run
                 interrupted = True
                 break
         if interrupted or not floor_cycles:

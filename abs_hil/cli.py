@@ -6,6 +6,8 @@ import argparse
 import sys
 from importlib.metadata import entry_points
 
+from .exitcodes import EXIT_USAGE
+
 
 def _add_rerun(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rerun", choices=("save", "spawn", "connect", "serve", "off"), default="save",
@@ -130,7 +132,7 @@ def _simulator():
     if not found:
         print("abs-hil simulate: the SIL harness is not installed (entry point "
               "abs_hil.simulators:sil); reinstall the project with 'make venv'", file=sys.stderr)
-        raise SystemExit(2)
+        raise SystemExit(EXIT_USAGE)
     return next(iter(found)).load()
 
 

@@ -9,15 +9,15 @@ import sys
 from pathlib import Path
 
 from firmware_protocol.bus import BusUnavailable
+from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError
 
 from . import hil
 from .config import HilConfig, load
+from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
 from firmware_protocol.realtime import RealtimeSetupError
 from .runs import default_run_dir, with_controller_mode
 from .telemetry import TelemetryUnavailable
-
-EXIT_USAGE, EXIT_UNAVAILABLE = 2, 4
 
 
 def _config(args: argparse.Namespace) -> HilConfig:
@@ -59,13 +59,17 @@ def _run(cfg: HilConfig, out: Path, rerun: dict) -> int:
     return code
 
 
-START_FAILURES = (BusUnavailable, RealtimeSetupError, TelemetryUnavailable, hil.RunFolderError)
+START_FAILURES = (BusUnavailable, RealtimeSetupError, TelemetryUnavailable, hil.RunFolderError,
+                  hil.EmulatorConfigError)
 
 
 def _start_failed(command: str, exc: Exception) -> int:
     """A run that could not start: one line, and the exit code the help text names."""
     if isinstance(exc, hil.RunFolderError):
         print(f"abs-hil {command}: {exc}; check --out", file=sys.stderr)
+        return EXIT_USAGE
+    if isinstance(exc, hil.EmulatorConfigError):
+        print(f"abs-hil {command}: {exc}", file=sys.stderr)
         return EXIT_USAGE
     print(f"abs-hil {command}: {exc}", file=sys.stderr)
     return EXIT_UNAVAILABLE
@@ -104,7 +108,7 @@ def replay(args: argparse.Namespace) -> int:
         print(f"abs-hil replay: {exc}", file=sys.stderr)
         return EXIT_USAGE
     print(report.text)
-    return 0 if report.ok else 1
+    return EXIT_OK if report.ok else EXIT_FAULT
 
 
 def bench(args: argparse.Namespace) -> int:
@@ -116,21 +120,21 @@ def bench(args: argparse.Namespace) -> int:
         report = run_bench(args.runs, out, cfg, args.hog, args.floor_cycles, rerun_options(args))
     except START_FAILURES as exc:
         return _start_failed("bench", exc)
-    (out / "bench.json").write_text(json.dumps(report, indent=2) + "\n")
+    write_text_atomic(out / "bench.json", json.dumps(report, indent=2) + "\n")
     print(format_report(report))
     print(f"bench folder: {out}")
     if report["interrupted"]:
-        return hil.EXIT_INTERRUPTED
-    return 0 if report["stopped"] == report["runs"] else 1
+        return EXIT_INTERRUPTED
+    return EXIT_OK if report["stopped"] == report["runs"] else EXIT_FAULT
 
 
 def show(args: argparse.Namespace) -> int:
-    from .dashboard import _rerun_cli
+    from .dashboard import rerun_cli
     rrd = Path(args.run_dir) / "run.rrd"
     if not rrd.exists():
         print(f"abs-hil show: {rrd} not found (runs record it unless --rerun off)", file=sys.stderr)
         return EXIT_USAGE
-    cmd = [_rerun_cli(), str(rrd)]
+    cmd = [rerun_cli(), str(rrd)]
     if args.web:
         cmd += ["--serve-web", "--bind", "127.0.0.1", "--port", str(args.grpc_port),
                 "--web-viewer-port", str(args.web_port)]

@@ -146,7 +146,7 @@ class Dashboard:
             self.serving.wait(5)
 
 
-def _rerun_cli() -> str | None:
+def rerun_cli() -> str | None:
     """The viewer binary itself: the `rerun` script in bin/ is a wrapper that starts it as
     a child, so stopping the wrapper would leave the viewer running."""
     try:
@@ -161,7 +161,7 @@ def _rerun_cli() -> str | None:
 
 def _serve_web(log, grpc_port: int = 9876, web_port: int = 9090):
     """The viewer's own gRPC and web servers, bound to 127.0.0.1 only."""
-    cli = _rerun_cli()
+    cli = rerun_cli()
     proc = subprocess.Popen([cli, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
                              "--web-viewer-port", str(web_port), "--expect-data-soon"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -177,5 +177,5 @@ def _spawn_viewer(log):
         log("dashboard: no display for the desktop viewer; recording to run.rrd only "
             "(open it later with 'abs-hil show DIR')")
         return None
-    return subprocess.Popen([_rerun_cli(), "--port", "9876", "--expect-data-soon"],
+    return subprocess.Popen([rerun_cli(), "--port", "9876", "--expect-data-soon"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -26,10 +26,13 @@ import yaml
 from firmware_protocol.bus import BusUnavailable, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
+from firmware_protocol.files import write_text_atomic
+from firmware_protocol.process import NotReady, start_ready
 from firmware_protocol.realtime import apply
 
 from .config import HilConfig
 from .cycle import ControlCycle
+from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from .realtime import CycleClock, LockstepClock
 from .rows import HilRow, controller_fields
 from .summary import hil_summary
@@ -42,12 +45,18 @@ SAFE_COMMAND_CYCLES = 5    # the safe command is repeated so a lost frame cannot
 # The reply wait blocks until this long before its deadline, then polls: a blocking recv
 # overshoots its timeout by 50-200 us here, which would eat the compute budget.
 REPLY_POLL_S = 150e-6
-EXIT_STOPPED, EXIT_FAULT, EXIT_INTERRUPTED = 0, 1, 3
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # each ends the run in order: exit 3
 
 
 class RunFolderError(RuntimeError):
     """The run folder cannot be created or written (nothing was sent)."""
+
+
+class EmulatorConfigError(RuntimeError):
+    """rig-sim refused the config it was given (emulator.config), with its one-line reason."""
+
+
+RIG_SIM_EXIT_USAGE = 2  # rig-sim's exit code for a bad config or arguments (rig-sim --help)
 
 
 def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | None = None) -> int:
@@ -118,11 +127,9 @@ def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop:
     elif sup.fault is not None:
         result, code = f"FAULT: {sup.fault}; safe command sent", EXIT_FAULT
     else:
-        result, code = "STOPPED", EXIT_STOPPED
+        result, code = "STOPPED", EXIT_OK
     summary = hil_summary(cfg, run_dir, cycle, loop_stats, telemetry_stats, result, emulator_rc)
-    tmp = run_dir / "summary.json.part"
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    os.replace(tmp, run_dir / "summary.json")
+    write_text_atomic(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return code
 
 
@@ -243,16 +250,16 @@ class EmulatorProcess:
             cmd += ["--cpu", str(cfg.emulator.cpu)]
         # Its messages go to a file: a pipe that nobody drains would block it mid-run. Its own
         # session: a Ctrl-C at the terminal reaches the controller, which stops it after
-        # the safe command, as a real rig's firmware would see it. setsid in preexec_fn,
-        # not start_new_session: that may vfork, and a Ctrl-C between the vfork and the
-        # child's setsid kills the child (its handlers are reset to the default first).
+        # the safe command, as a real rig's firmware would see it.
         self.log_path = run_dir / "emulator.log"
-        with open(self.log_path, "w") as log:
-            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, preexec_fn=os.setsid)
-        line = self.proc.stdout.readline()
-        if "ready" not in line:
-            self.stop()
-            raise BusUnavailable(f"the emulator did not start: {(line + self.log_path.read_text()).strip()}")
+        try:
+            with open(self.log_path, "w") as log:
+                self.proc = start_ready(cmd, stderr=log, new_session=True)
+        except NotReady as exc:
+            said = " ".join(f"{exc.output}\n{self.log_path.read_text()}".split())
+            if exc.returncode == RIG_SIM_EXIT_USAGE:
+                raise EmulatorConfigError(f"the emulator refused its config: {said}") from None
+            raise BusUnavailable(f"the emulator did not start: {said}") from None
 
     def stop(self) -> int:
         """Stop it (again: a no-op) and return its exit code."""

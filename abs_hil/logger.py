@@ -19,6 +19,8 @@ from pathlib import Path
 import can
 import numpy as np
 
+from firmware_protocol.files import AtomicFile, write_text_atomic
+
 from .cpu import cpu_shares
 from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS, Ring, RingReader
 from .rows import ENUMS, HilRow, status_text
@@ -38,8 +40,7 @@ class TraceCsv:
     """trace.csv, written as trace.csv.part and renamed when complete."""
 
     def __init__(self, out: Path):
-        self.tmp, self.path = out / "trace.csv.part", out / "trace.csv"
-        self.fh = open(self.tmp, "w", newline="")
+        self.fh = AtomicFile(out / "trace.csv", newline="")
         csv.writer(self.fh).writerow(_FIELDS)
         # One format per row, applied in C: "%.9g" writes a whole number as one (the
         # trace's counts and flags), and enum fields get their names.
@@ -55,7 +56,6 @@ class TraceCsv:
 
     def close(self) -> None:
         self.fh.close()
-        os.replace(self.tmp, self.path)
 
 
 class PhaseLines:
@@ -232,7 +232,7 @@ def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line
         sink.close()
     stats = {"trace_rows": trace.done, "frames": frames.done, "trace_rows_lost": trace.lost,
              "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": cpu.shares()}
-    (out / "telemetry.json").write_text(json.dumps(stats) + "\n")
+    write_text_atomic(out / "telemetry.json", json.dumps(stats) + "\n")
     trace.ring.close()
     frames.ring.close()
 

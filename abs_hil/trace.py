@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 
 import numpy as np
+
+from firmware_protocol.files import AtomicFile
 
 
 class Trace:
@@ -26,14 +27,11 @@ class Trace:
 
     def write_csv(self, path: str | Path) -> None:
         """Through a temporary file, so a crash never leaves a half-written trace."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".part")
-        with open(tmp, "w", newline="") as fh:
+        with AtomicFile(path, newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(self.columns)
             for row in self.rows:
                 writer.writerow([v if isinstance(v, str) else f"{v:.9g}" for v in row])
-        os.replace(tmp, path)
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:

@@ -65,9 +65,9 @@ class BusUnavailable(RuntimeError):
 
 def open_bus(config: BusConfig) -> can.BusABC:
     try:
-        if config.interface == "udp_multicast":  # opened with hop_limit 0 below, never more
-            bus = can.Bus(interface="udp_multicast", hop_limit=0, channel=config.channel, port=config.port,
-                          fd=False, receive_own_messages=False)
+        if config.interface == "udp_multicast":  # hop_limit is 0: BusConfig refuses anything else
+            bus = can.Bus(interface="udp_multicast", hop_limit=config.hop_limit, channel=config.channel,
+                          port=config.port, fd=False, receive_own_messages=False)
             _receive_own_group_only(bus)
             return bus
         if config.interface in ("socketcan", "virtual"):

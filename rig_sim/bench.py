@@ -13,7 +13,6 @@ import json
 import os
 import platform
 import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -25,6 +24,7 @@ from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_TIMING, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, FIRMWARE_TIME_MODULO_MS, PERIOD_S, REPLY_DEADLINE_S
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
+from firmware_protocol.process import start_ready
 from firmware_protocol.realtime import FIFO_SPIN_S
 
 SPIN_S = FIFO_SPIN_S  # sleep until this long before a deadline, then spin (as the loop under FIFO)
@@ -36,10 +36,7 @@ def percentile(sorted_values: list[float], q: float) -> float:
 
 def run(duration_s: float, port: int) -> dict:
     out = Path(tempfile.mkdtemp(prefix="rig-sim-bench-"))
-    child = subprocess.Popen([sys.executable, "-m", "rig_sim.cli", "--port", str(port), "--out", str(out)],
-                             stdout=subprocess.PIPE, text=True)
-    if "ready" not in child.stdout.readline():
-        raise RuntimeError("rig-sim did not start")
+    child = start_ready([sys.executable, "-m", "rig_sim.cli", "--port", str(port), "--out", str(out)], stderr=None)
     bus = open_bus(BusConfig(port=port))
     sender = E2ESender(BRAKE_COMMAND)
     reply_delays, round_trips, fw_clock = [], [], []

@@ -39,6 +39,8 @@ def _checked(test, problem: str):
     return parse
 
 
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2  # clean stop; runtime failure (the bus, a file); bad config or arguments
+
 _positive = _checked(lambda v: v > 0, "must be > 0")
 _non_negative = _checked(lambda v: v >= 0, "must be >= 0")
 _duty = _checked(lambda v: 0.0 <= v <= 1.0, "is not a duty, allowed [0, 1]")
@@ -50,9 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="rig-sim",
         description="Emulator of the two-wheel laboratory ABS rig (Inteco-style). Without a "
                     "command it joins the CAN bus and behaves like the rig's firmware "
-                    "(firmware_protocol/README.md) until SIGINT/SIGTERM/SIGHUP. Exit codes: 0 clean "
-                    "stop, 1 runtime failure (e.g. the bus cannot be opened), 2 bad config or "
-                    "arguments.")
+                    "(firmware_protocol/README.md) until SIGINT/SIGTERM/SIGHUP. The options before "
+                    "a command are the emulator's. Exit codes: 0 clean stop, 1 runtime failure (e.g. "
+                    "the bus cannot be opened), 2 bad config or arguments.")
     parser.add_argument("--config", metavar="YAML", help="emulator config (default: built-in "
                         "defaults, the same as configs/emulator.yaml)")
     parser.add_argument("--interface", help="python-can interface, overrides the config's bus")
@@ -62,8 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="realtime: physics on the host clock; lockstep: one period per command")
     parser.add_argument("--out", metavar="DIR", help="write the truth trace (truth.csv) and "
                         "emulator.json here on exit")
-    parser.add_argument("--duration", type=_positive, metavar="S",
-                        help="stop by itself after S seconds of firmware time")
+    _add_duration(parser, "duration", None, "stop by itself after S seconds of firmware time")
     parser.add_argument("--fifo", type=int, default=0, metavar="PRIO",
                         help="run under SCHED_FIFO at this priority (best effort; reported)")
     parser.add_argument("--cpu", type=int, default=None, help="pin the emulator to this CPU (best effort)")
@@ -103,20 +104,30 @@ def build_parser() -> argparse.ArgumentParser:
                        help="apply this brake torque [N m] directly, no actuator model")
     ol.add_argument("--duty-clamp", type=_duty, default=1.0, metavar="U",
                     help="driver duty clamp: 1.0 simulation (default), 0.7 the real rig")
-    ol.add_argument("--duration", type=_positive, default=2.0, metavar="S",
-                    help="simulated time [s] (default 2.0)")
-    ol.add_argument("--out", required=True, metavar="CSV", help="trace file to write")
+    _add_duration(ol, "open_loop_duration", 2.0, "simulated time [s] (default 2.0)")
+    ol.add_argument("--out", dest="csv", required=True, metavar="CSV", help="trace file to write")
 
     bench = sub.add_parser("bench", help="benchmark: reply latency, drift and CPU of the realtime emulator",
                            description="Starts rig-sim in realtime on a bus of its own and drives it "
                                        "with 1 ms commands; prints reply latency p50/p99, clock drift "
                                        "and CPU use.")
-    bench.add_argument("--duration", type=_positive, default=60.0, metavar="S", help="run length (default 60 s)")
+    _add_duration(bench, "bench_duration", 60.0, "run length (default 60 s)")
 
     roads = sub.add_parser("roads", help="list friction curves with their peak (reference) slip")
     roads.add_argument("--speeds", type=_non_negative, nargs="+", default=[0, 5, 10, 15, 20, 25],
                        metavar="MPS", help="speeds of the reference table [m/s]")
     return parser
+
+
+def _add_duration(parser: argparse.ArgumentParser, dest: str, default: float | None, help_text: str) -> None:
+    """--duration, in a dest of its own per command (the emulator's is not open-loop's)."""
+    parser.add_argument("--duration", dest=dest, type=_positive, default=default, metavar="S", help=help_text)
+
+
+def _emulator_options_given(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:
+    """The emulator's options (those before a command) that differ from their defaults."""
+    return [a.option_strings[0] for a in parser._actions
+            if a.option_strings and a.dest not in ("help", "command") and getattr(args, a.dest, None) != a.default]
 
 
 def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
@@ -144,30 +155,41 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     if args.command is None:
         return _run_emulator(args)
+    given = _emulator_options_given(parser, args)
+    if given:
+        parser.error(f"{', '.join(given)}: options of the emulator (rig-sim without a command), "
+                     f"not of '{args.command}'")
     if args.command == "bench":
         from .bench import main as bench_main
-        return bench_main(args.duration)
+        return bench_main(args.bench_duration)
     if args.command == "open-loop":
         duty = 1.0 if args.brake_duty is None and args.brake_torque is None else args.brake_duty
         run = OpenLoopRun(params=args.params, road=args.road, omega0_radps=args.omega0,
                           brake_duty=duty, brake_torque_nm=args.brake_torque,
-                          duration_s=args.duration, duty_clamp=args.duty_clamp)
+                          duration_s=args.open_loop_duration, duty_clamp=args.duty_clamp)
         rows = simulate(run)
         try:
-            write_csv(args.out, rows)
+            write_csv(args.csv, rows)
         except OSError as exc:
-            print(f"rig-sim: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
-            return 1
-        print(f"wrote {len(rows)} rows to {args.out}")
-        return 0
+            print(f"rig-sim: cannot write {args.csv}: {exc.strerror}", file=sys.stderr)
+            return EXIT_FAILURE
+        print(f"wrote {len(rows)} rows to {args.csv}")
+        return EXIT_OK
+    if args.command == "roads":
+        return _print_roads(args.speeds)
+    raise AssertionError(args.command)  # argparse allows only the commands above
+
+
+def _print_roads(speeds: list[float]) -> int:
     for name, curve in ROADS.items():
         slip, mu = peak(curve, 0.0)
-        table = ", ".join(f"{v:g}: {s:.4f}" for v, s in reference_table(curve, tuple(args.speeds)))
+        table = ", ".join(f"{v:g}: {s:.4f}" for v, s in reference_table(curve, tuple(speeds)))
         print(f"{name:24s} peak mu {mu:.4f} at slip {slip:.4f}  reference by speed [m/s]: {table}")
-    return 0
+    return EXIT_OK
 
 
 def _run_emulator(args: argparse.Namespace) -> int:
@@ -177,13 +199,13 @@ def _run_emulator(args: argparse.Namespace) -> int:
         cfg = emulator_config(args)
     except ConfigError as exc:
         print(f"rig-sim: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     try:
         rt = RealtimeConfig(sched_fifo_priority=args.fifo, cpu=args.cpu, freeze_gc=False, timer_slack_ns=None,
                             cpu_dma_latency_us=None)
     except ValueError as exc:
         print(f"rig-sim: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     for line in apply(rt):
         print(f"rig-sim realtime: {line}", file=sys.stderr)
     try:
@@ -191,7 +213,7 @@ def _run_emulator(args: argparse.Namespace) -> int:
                         parent_pid=os.getppid() if args.stop_with_parent else None).run()
     except BusUnavailable as exc:
         print(f"rig-sim: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_FAILURE
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ from firmware_protocol.codec import (BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, 
 from firmware_protocol.contract import (CYCLE_COUNTER_MODULO, PERIOD_S, REPLIES_MODULO, SAMPLE_TIME_MODULO_US,
                                         WATCHDOG_TIMEOUT_S, cycle_is_newer)
 from firmware_protocol.e2e import E2EStatus
+from firmware_protocol.files import write_text_atomic
 from firmware_protocol.frames import RigTiming, WheelEncoders
 from firmware_protocol.receiver import StreamReceiver
 
@@ -327,9 +328,7 @@ class Emulator:
             "faults_injected": self.faults.injected,
             "cpu_s": round(self.cpu_s, 3), "wall_s": round(self.wall_s, 3),
         }
-        tmp = self.out_dir / "emulator.json.part"
-        tmp.write_text(json.dumps(summary, indent=2) + "\n")
-        os.replace(tmp, self.out_dir / "emulator.json")
+        write_text_atomic(self.out_dir / "emulator.json", json.dumps(summary, indent=2) + "\n")
 
 
 _OWN_IDS = frozenset((WHEEL_ENCODERS.frame_id, RIG_STATUS.frame_id, RIG_TIMING.frame_id, RIG_THRESHOLDS.frame_id))

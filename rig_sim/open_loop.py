@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import csv
-import os
 from dataclasses import dataclass
 from pathlib import Path
+
+from firmware_protocol.files import AtomicFile
 
 from .actuator import BrakeActuator, BrakeActuatorConfig
 from .friction import road_curve
@@ -53,10 +54,7 @@ def _row(t_s: float, rig: RigPhysics, duty: float) -> tuple[float, ...]:
 
 def write_csv(path: str | Path, rows: list[tuple[float, ...]]) -> None:
     """Written to a temporary file first, so a failed run leaves no half-written CSV."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", newline="") as fh:
+    with AtomicFile(path, newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(COLUMNS)
         writer.writerows([f"{v:.9g}" for v in row] for row in rows)
-    os.replace(tmp, path)

@@ -8,12 +8,12 @@ numbers and written by name.
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
+from firmware_protocol.files import AtomicFile
 from firmware_protocol.frames import FirmwareState
 
 from .friction import ROADS
@@ -58,12 +58,10 @@ class TruthTrace:
 
     def write_csv(self, path: Path) -> None:
         """Through a temporary file, so a crash never leaves a half-written trace."""
-        tmp = path.with_name(path.name + ".part")
-        with open(tmp, "w", newline="") as fh:
+        with AtomicFile(path, newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(TruthRow._fields)
             for n in range(self._n):
                 r = self._blocks[n // self.BLOCK][n % self.BLOCK]
                 writer.writerow([f"{r[0]:.6f}", int(r[1]), FirmwareState(int(r[2])).name, _ROAD_NAMES[int(r[3])],
                                  *(f"{v:.9g}" for v in r[4:])])
-        os.replace(tmp, path)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import os
 import time
 from pathlib import Path
 
@@ -13,6 +12,7 @@ import numpy as np
 
 from abs_hil.controller import SlipController
 from abs_hil.estimator import SlipEstimator
+from abs_hil.exitcodes import EXIT_OK, EXIT_USAGE
 from abs_hil.figures import write_figures
 from abs_hil.metrics import segment_metrics
 from abs_hil.reference import ReferenceSlipTable
@@ -27,6 +27,7 @@ from rig_sim.physics import RigPhysics
 from rig_sim.road import RoadSchedule
 
 from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS
+from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError
 
 from .config import SilConfig, load
@@ -155,9 +156,7 @@ def write_run(out_dir: Path, summary: dict, trace: Trace, figures: bool = True) 
     trace.write_csv(out_dir / "trace.csv")
     if figures:
         write_figures(trace.as_columns(), out_dir, summary)
-    tmp = out_dir / "summary.json.part"
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    os.replace(tmp, out_dir / "summary.json")
+    write_text_atomic(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -168,7 +167,7 @@ def run_from_args(args: argparse.Namespace) -> int:
         cfg = load(args.config or "configs/paper_sim.yaml")
     except ConfigError as exc:
         print(f"abs-hil simulate: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     cfg = with_controller_mode(cfg, args.controller)
     out = Path(args.out) if args.out else default_run_dir("simulate")
     summary, trace = run(cfg)
@@ -177,7 +176,7 @@ def run_from_args(args: argparse.Namespace) -> int:
         _record(trace, out, args, cfg)
     print(format_summary(summary))
     print(f"run folder: {out}")
-    return 0
+    return EXIT_OK
 
 
 def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -> None:
@@ -200,7 +199,7 @@ def _experiment_from_args(args: argparse.Namespace) -> int:
         emu = load_emulator(cfg.emulator.config) if cfg.emulator.config else EmulatorConfig()
     except ConfigError as exc:
         print(f"abs-hil simulate: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     cfg = with_controller_mode(cfg, args.controller)
     out = Path(args.out) if args.out else default_run_dir("experiment")
     code = run_experiment(cfg, emu, out, rerun={"mode": args.rerun, "url": args.rerun_url})

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from abs_hil.supervisor import LINK_FAULTS
+from firmware_protocol.process import start_ready
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -54,11 +55,7 @@ class RigSimProcess:
         cmd = [str(BIN / "rig-sim"), "--port", str(self.port), *args]
         if out is not None:
             cmd += ["--out", str(out)]
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        line = self.proc.stdout.readline()
-        if "ready" not in line:
-            self.proc.kill()
-            raise RuntimeError(f"rig-sim did not start: {line}{self.proc.stderr.read()}")
+        self.proc = start_ready(cmd, cwd=ROOT)
 
     def stop(self, sig=signal.SIGTERM, timeout: float = 10.0) -> int:
         if self.proc.poll() is None:

@@ -88,3 +88,17 @@ def test_an_out_folder_that_cannot_be_written_is_one_line_exit_2(tmp_path):
                                     "check --out"
     record_fault("config", "abs-hil run: --out cannot be written", "one line naming the folder, exit 2, nothing sent",
                  "exit 2: `cannot write the run folder …: Not a directory; check --out`", order=len(HIL_CASES) + 1)
+
+
+def test_a_bad_emulator_config_named_by_the_hil_config_is_one_line_exit_2(tmp_path):
+    emulator_cfg = tmp_path / "emulator.yaml"
+    emulator_cfg.write_text((ROOT / "configs/emulator.yaml").read_text().replace("duty_clamp: 1.0", "duty_clamp: 1.5"))
+    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {free_port()}", 1)
+    text = text.replace("  start: true ", f"  config: {emulator_cfg}\n  start: true ", 1)
+    result, took_s, cfg, out = run_bad(tmp_path, "abs-hil", text, "run")
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(emulator_cfg) in lines[0] and "duty_clamp=1.5 is out of range" in lines[0], lines
+    assert not out.exists()
+    record_fault("config", "abs-hil run: a bad emulator.config", "one line naming its file and key, exit 2",
+                 f"exit 2 after {took_s:.2f} s", order=len(HIL_CASES) + 2)
