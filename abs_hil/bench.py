@@ -26,6 +26,7 @@ import numpy as np
 
 from . import hil
 from .exitcodes import EXIT_INTERRUPTED
+from .logs import quiet
 from .config import HilConfig
 from .summary import percentiles_us
 from .trace import read_csv
@@ -105,7 +106,7 @@ def host_steal_s() -> float:
         return 0.0
 
 
-def run_bench(runs: int, out: Path, cfg: HilConfig, hog: bool, floor_cycles: int, rerun: dict, log=print) -> dict:
+def run_bench(runs: int, out: Path, cfg: HilConfig, hog: bool, floor_cycles: int, rerun: dict) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     fifo = cfg.realtime.sched_fifo_priority
     results, interrupted = [], False
@@ -113,11 +114,12 @@ def run_bench(runs: int, out: Path, cfg: HilConfig, hog: bool, floor_cycles: int
         for i in range(runs):
             run_dir = out / f"run-{i + 1:02d}"
             steal0 = host_steal_s()
-            code = hil.run(cfg, run_dir, log=lambda *a, **k: None, rerun=rerun)
+            with quiet(hil.LOG):  # the bench prints one line per run instead
+                code = hil.run(cfg, run_dir, rerun=rerun)
             summary = json.loads((run_dir / "summary.json").read_text())
             summary["host_steal_ms"] = round(1000 * (host_steal_s() - steal0), 1)
             results.append((code, summary, run_dir))
-            log(f"run {i + 1}/{runs}: {summary['result'][:70]}  missed {summary['missed_cycles']} of "
+            print(f"run {i + 1}/{runs}: {summary['result'][:70]}  missed {summary['missed_cycles']} of "
                 f"{summary['cycles']}", flush=True)
             if code == EXIT_INTERRUPTED:  # Ctrl-C ends the bench, not only this run
                 interrupted = True

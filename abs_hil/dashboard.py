@@ -7,6 +7,7 @@ batch of trace rows to `Dashboard.send`, which sends one `send_columns` per seri
 
 from __future__ import annotations
 
+import logging
 import shutil
 import subprocess
 import sys
@@ -16,6 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from .rows import CONTROL_FIELDS, NFFC_FIELDS
+
+LOG = logging.getLogger(__name__)
 
 # entity -> (trace field, scale): fields of the HIL and SIL row types (abs_hil.rows).
 SERIES = {
@@ -72,7 +75,7 @@ class Dashboard:
     """One recording: sinks per mode, the blueprint, then batches of trace columns."""
 
     def __init__(self, mode: str, run_dir: Path, url: str | None = None, thresholds_kmh: dict | None = None,
-                 sliding_slope_per_s: float | None = None, log=print):
+                 sliding_slope_per_s: float | None = None):
         import rerun as rr
 
         self.rr = rr
@@ -86,10 +89,10 @@ class Dashboard:
         if mode == "connect":
             sinks.append(rr.GrpcSink(url))
         elif mode == "serve":
-            self.serving, url = _serve_web(log)
+            self.serving, url = _serve_web()
             sinks.append(rr.GrpcSink(url))
         elif mode == "spawn":
-            self.viewer = _spawn_viewer(log)
+            self.viewer = _spawn_viewer()
             if self.viewer is not None:
                 sinks.append(rr.GrpcSink("rerun+http://127.0.0.1:9876/proxy"))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint())
@@ -159,22 +162,22 @@ def rerun_cli() -> str | None:
     return shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 
 
-def _serve_web(log, grpc_port: int = 9876, web_port: int = 9090):
+def _serve_web(grpc_port: int = 9876, web_port: int = 9090):
     """The viewer's own gRPC and web servers, bound to 127.0.0.1 only."""
     cli = rerun_cli()
     proc = subprocess.Popen([cli, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
                              "--web-viewer-port", str(web_port), "--expect-data-soon"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-    log(f"dashboard: http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}%2Fproxy")
+    LOG.info("dashboard: http://127.0.0.1:%d/?url=rerun%%2Bhttp%%3A%%2F%%2F127.0.0.1%%3A%d%%2Fproxy", web_port, grpc_port)
     time.sleep(1.0)  # let it bind before the SDK connects (it waits otherwise)
     return proc, url
 
 
-def _spawn_viewer(log):
+def _spawn_viewer():
     import os
     if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        log("dashboard: no display for the desktop viewer; recording to run.rrd only "
+        LOG.info("dashboard: no display for the desktop viewer; recording to run.rrd only "
             "(open it later with 'abs-hil show DIR')")
         return None
     return subprocess.Popen([rerun_cli(), "--port", "9876", "--expect-data-soon"],

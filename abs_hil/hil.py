@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import json
+import logging
 import os
 import shutil
 import signal
@@ -56,10 +57,11 @@ class EmulatorConfigError(RuntimeError):
     """rig-sim refused the config it was given (emulator.config), with its one-line reason."""
 
 
+LOG = logging.getLogger(__name__)
 RIG_SIM_EXIT_USAGE = 2  # rig-sim's exit code for a bad config or arguments (rig-sim --help)
 
 
-def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | None = None) -> int:
+def run(cfg: HilConfig, run_dir: Path, emulator=None, rerun: dict | None = None) -> int:
     """One HIL run in `run_dir`; returns the process exit code (README: exit codes).
 
     `emulator`: something with stop() -> exit code that runs the rig side (the SIL harness
@@ -75,13 +77,13 @@ def run(cfg: HilConfig, run_dir: Path, log=print, emulator=None, rerun: dict | N
     in_main = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, on_signal) for s in STOP_SIGNALS} if in_main else {}
     try:
-        return _run(cfg, run_dir, log, emulator, rerun, stop)
+        return _run(cfg, run_dir, emulator, rerun, stop)
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
 
 
-def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop: dict) -> int:
+def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict) -> int:
     existed = frozenset(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else None
     started = False
     # Whatever fails, everything opened so far is closed in reverse order: the emulator
@@ -107,9 +109,9 @@ def _run(cfg: HilConfig, run_dir: Path, log, emulator, rerun: dict | None, stop:
             stack.callback(emulator.stop)
         cycle = ControlCycle(cfg)
         for line in apply(cfg.realtime):
-            log(f"realtime: {line}")
-        log(f"abs-hil: {cfg.bus.describe()}, clock {cfg.emulator.clock}, controller {cfg.controller.mode}, "
-            f"run folder {run_dir}", flush=True)
+            LOG.info("realtime: %s", line)
+        LOG.info("abs-hil: %s, clock %s, controller %s, run folder %s", cfg.bus.describe(), cfg.emulator.clock,
+                 cfg.controller.mode, run_dir)
         started = True
         gc.disable()
         try:

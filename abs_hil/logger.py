@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import os
 import signal
 import sys
@@ -25,6 +26,7 @@ from .cpu import cpu_shares
 from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS, Ring, RingReader
 from .rows import ENUMS, HilRow, status_text
 
+LOG = logging.getLogger(__name__)
 DRAIN_EVERY_S = 0.05
 DASHBOARD_BATCH_S = 0.2  # one send_columns per series this often: the viewer lags by at most this
 _FIELDS = HilRow._fields
@@ -184,9 +186,9 @@ def _dashboard(rerun: dict, out: Path):
     from .dashboard import Dashboard
     try:
         return Dashboard(rerun["mode"], out, rerun.get("url"), rerun.get("thresholds_kmh"),
-                         rerun.get("sliding_slope_per_s"), log=lambda text: print(text, file=sys.stderr, flush=True))
+                         rerun.get("sliding_slope_per_s"))
     except Exception as exc:  # the dashboard is never worth losing the run's files
-        print(f"dashboard: off ({exc})", file=sys.stderr, flush=True)
+        LOG.warning("dashboard: off (%s)", exc)
         return None
 
 
@@ -238,4 +240,5 @@ def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line
 
 
 if __name__ == "__main__":
+    logging.basicConfig(format="%(message)s", level=logging.INFO)  # diagnostics on stderr
     main(**json.loads(sys.argv[1]))

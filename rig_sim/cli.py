@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import os
 import sys
 from pathlib import Path
@@ -39,6 +40,7 @@ def _checked(test, problem: str):
     return parse
 
 
+LOG = logging.getLogger(__name__)
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2  # clean stop; runtime failure (the bus, a file); bad config or arguments
 
 _positive = _checked(lambda v: v > 0, "must be > 0")
@@ -155,6 +157,7 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(format="%(message)s", level=logging.INFO)  # diagnostics on stderr
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -207,7 +210,7 @@ def _run_emulator(args: argparse.Namespace) -> int:
         print(f"rig-sim: {exc}", file=sys.stderr)
         return EXIT_USAGE
     for line in apply(rt):
-        print(f"rig-sim realtime: {line}", file=sys.stderr)
+        LOG.info("rig-sim realtime: %s", line)
     try:
         return Emulator(cfg, Path(args.out) if args.out else None, args.duration,
                         parent_pid=os.getppid() if args.stop_with_parent else None).run()

@@ -11,11 +11,11 @@ from __future__ import annotations
 import gc
 import heapq
 import json
+import logging
 import math
 import os
 import resource
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -30,6 +30,7 @@ from firmware_protocol.contract import (CYCLE_COUNTER_MODULO, PERIOD_S, REPLIES_
 from firmware_protocol.e2e import E2EStatus
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.frames import RigTiming, WheelEncoders
+from firmware_protocol.process import READY
 from firmware_protocol.receiver import StreamReceiver
 
 from .config import EmulatorConfig
@@ -37,6 +38,7 @@ from .faults import FaultInjector
 from .firmware import RigFirmware
 from .truth import ROAD_INDEX, TruthRow, TruthTrace
 
+LOG = logging.getLogger(__name__)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PARENT_CHECK_TICKS = 500
 LOCKSTEP_SESSION_GAP_S = 1.0
@@ -47,12 +49,13 @@ THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
 
 class Emulator:
     def __init__(self, config: EmulatorConfig, out_dir: Path | None = None,
-                 duration_s: float | None = None, log=print, parent_pid: int | None = None):
+                 duration_s: float | None = None, on_ready=None, parent_pid: int | None = None):
         self.config = config
         self.parent_pid = parent_pid
         self.out_dir = out_dir
         self.duration_s = duration_s
-        self.log = log
+        # The start handshake (firmware_protocol/process.py): its first stdout line.
+        self.on_ready = on_ready or (lambda line: print(line, flush=True))
         self.fw = RigFirmware(config)
         self.faults = FaultInjector(config.faults)
         self.rx = StreamReceiver(BRAKE_COMMAND, is_current=self._is_newer)
@@ -104,8 +107,8 @@ class Emulator:
                 gc.collect()
                 gc.freeze()
                 gc.disable()  # no collector pauses while answering commands
-            self.log(f"rig-sim ready: {self.config.bus.describe()}, clock {self.config.clock}, "
-                     f"params {self.config.rig.params}", flush=True)
+            self.on_ready(f"rig-sim {READY}: {self.config.bus.describe()}, clock {self.config.clock}, "
+                          f"params {self.config.rig.params}")
             if self._realtime:
                 self._run_realtime()
             else:
@@ -264,7 +267,7 @@ class Emulator:
             return
         if self._realtime and self.fw.active:
             return  # the watchdog trips within 50 ms; a later check stops it
-        print("rig-sim: the process that started it is gone; stopping", file=sys.stderr, flush=True)
+        LOG.warning("rig-sim: the process that started it is gone; stopping")
         self._stop = True
 
     def _tick(self, t: float) -> None:
@@ -313,7 +316,7 @@ class Emulator:
             now = time.monotonic()
             if now - self._last_send_report >= 1.0:
                 self._last_send_report = now
-                print(f"rig-sim: send failed ({self.send_failures} so far): {exc}", file=sys.stderr, flush=True)
+                LOG.warning("rig-sim: send failed (%d so far): %s", self.send_failures, exc)
 
     def _write_outputs(self) -> None:
         if self.out_dir is None:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from abs_hil import hil
 from abs_hil.config import HilConfig
+from abs_hil.logs import quiet
 from firmware_protocol.bus import BusConfig
 from rig_sim.config import EmulatorConfig
 from rig_sim.emulator import Emulator
@@ -23,7 +24,7 @@ from rig_sim.emulator import Emulator
 class EmulatorThread:
     def __init__(self, config: EmulatorConfig, run_dir: Path):
         self.ready = threading.Event()
-        self.emulator = Emulator(config, run_dir, log=lambda *a, **k: self.ready.set())
+        self.emulator = Emulator(config, run_dir, on_ready=lambda _line: self.ready.set())
         self.rc: int | None = None
         self.thread = threading.Thread(target=self._run, name="rig-sim", daemon=True)
         self.thread.start()
@@ -44,4 +45,5 @@ def run_experiment(cfg: HilConfig, emulator_config: EmulatorConfig, run_dir: Pat
     cfg = dataclasses.replace(cfg, bus=bus, status_line=False,
                               emulator=dataclasses.replace(cfg.emulator, start=False, clock="lockstep"))
     emulator = EmulatorThread(dataclasses.replace(emulator_config, bus=bus, clock="lockstep"), run_dir)
-    return hil.run(cfg, run_dir, log=lambda *a, **k: None, emulator=emulator, rerun=rerun)
+    with quiet(hil.LOG):
+        return hil.run(cfg, run_dir, emulator=emulator, rerun=rerun)

@@ -1,0 +1,17 @@
+"""Diagnostics go through `logging` (each CLI sets it up: messages on stderr)."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+
+
+@contextlib.contextmanager
+def quiet(logger: logging.Logger, level: int = logging.WARNING):
+    """Only warnings and errors from `logger` while the block runs (a bench's inner runs)."""
+    before = logger.level
+    logger.setLevel(level)
+    try:
+        yield
+    finally:
+        logger.setLevel(before)
