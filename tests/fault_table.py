@@ -5,10 +5,8 @@
 
 import json
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conftest import FAULT_GROUPS, FAULT_RESULTS  # noqa: E402
+from helpers import FAULT_GROUPS, FAULT_RESULTS  # this script's folder is on sys.path
 
 if not FAULT_RESULTS.exists():
     sys.exit(f"fault_table: {FAULT_RESULTS} is missing; run make test first")

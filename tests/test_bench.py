@@ -3,10 +3,11 @@
 import json
 
 import numpy as np
+import pytest
 
 from abs_hil.bench import parse_histogram
 from abs_hil.cpu import cpu_shares
-from conftest import run_cli
+from helpers import run_cli
 
 
 def test_cpu_shares_are_cpu_seconds_per_wall_second_per_phase_and_before_stopped():
@@ -29,6 +30,8 @@ def test_cyclictest_histogram_counts_wake_ups_over_one_period_late():
     assert floor["max"] == 4000
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_bench_runs_the_default_experiment_and_reports_against_the_floor(tmp_path):
     out = tmp_path / "bench"
     result = run_cli("abs-hil", "bench", "--runs", "1", "--floor-cycles", "2000", "--rerun", "off",

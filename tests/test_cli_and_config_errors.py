@@ -4,7 +4,9 @@ import csv
 
 import pytest
 
-from conftest import run_cli
+from firmware_protocol.yamlconfig import ConfigError
+from helpers import run_cli
+from sil_harness.config import load as load_sil
 
 
 @pytest.fixture
@@ -23,17 +25,25 @@ def base_config(root):
     (("  rough_ice: [[0, 0.1]", "  glacier: [[0, 0.1]"), "reference_slip has no table for road 'rough_ice'"),
     (("fidelity: paper", "fidelity: [paper"), "invalid YAML"),
 ])
-def test_config_error_is_one_line_with_file_and_key_and_exit_2(tmp_path, base_config, edit, message):
+def test_a_bad_sil_config_is_one_line_naming_the_file_and_the_key(tmp_path, base_config, edit, message):
     old, new = edit
     assert old in base_config
     cfg = tmp_path / "bad.yaml"
     cfg.write_text(base_config.replace(old, new, 1))
+    with pytest.raises(ConfigError) as raised:
+        load_sil(str(cfg))
+    text = str(raised.value)
+    assert "\n" not in text and str(cfg) in text and message in text, text
+
+
+def test_simulate_with_a_bad_config_exits_2_with_one_line_and_writes_nothing(tmp_path, base_config):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(base_config.replace("  kp_nm: 60.0", "  kp_nm: fast", 1))
     out = tmp_path / "run"
     result = run_cli("abs-hil", "simulate", "--config", str(cfg), "--out", str(out))
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert str(cfg) in lines[0] and message in lines[0], lines[0]
+    assert len(lines) == 1 and str(cfg) in lines[0] and "controller.kp_nm: expected a number" in lines[0], lines
     assert not out.exists()
 
 

@@ -2,6 +2,8 @@
 
 import time
 
+import pytest
+
 from abs_hil.realtime import LOCKSTEP_REPLY_TIMEOUT_S, CycleClock, LockstepClock
 from firmware_protocol.contract import REPLY_DEADLINE_S
 
@@ -20,6 +22,7 @@ def test_cycle_clock_reply_deadline_is_the_contracts_after_the_cycle_start():
     assert clock.reply_deadline(0.0) == clock.t0 + 0.007 + REPLY_DEADLINE_S
 
 
+@pytest.mark.realtime
 def test_cycle_clock_skips_and_counts_the_deadlines_an_overrun_missed():
     clock = CycleClock(0.001, spin_s=0.0)
     clock.wait()

@@ -5,7 +5,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from abs_hil.trace import read_csv
-from conftest import ROOT, hil_config, run_cli
+from helpers import ROOT, hil_config, run_cli
 
 
 def series(rrd, entity):
@@ -72,6 +72,7 @@ def coloured_pixels_in_lower_half(image) -> int:
     return int(np.count_nonzero((lower[..., 1] > 100) & (lower[..., 2] > 80)))
 
 
+@pytest.mark.slow
 def test_web_viewer_on_loopback_shows_the_dashboard_plots_in_headless_chromium(lockstep_run, tmp_path):
     import subprocess
     import time
@@ -79,7 +80,7 @@ def test_web_viewer_on_loopback_shows_the_dashboard_plots_in_headless_chromium(l
     from PIL import Image
 
     import cdp
-    from conftest import BIN
+    from helpers import BIN
 
     if cdp.CHROMIUM is None:
         pytest.skip("Debian's chromium is not installed (make test installs it when run as root)")

@@ -6,60 +6,17 @@ import subprocess
 import sys
 import time
 
-import can
 import pytest
 
-from conftest import ROOT, RigSimProcess, free_port, run_cli
-from firmware_protocol.bus import BusConfig, open_bus
-from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.bus import BusConfig
+from firmware_protocol.codec import RIG_STATUS, WHEEL_ENCODERS
 from firmware_protocol.contract import WATCHDOG_TIMEOUT_S
-from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
+from firmware_protocol.frames import FirmwareState, Request
 from firmware_protocol.receiver import StreamReceiver
-
-REPLY_IDS = {WHEEL_ENCODERS.frame_id, RIG_STATUS.frame_id, RIG_THRESHOLDS.frame_id}
-
-
-class Client:
-    """A minimal controller for tests: sends commands, collects the rig's frames."""
-
-    def __init__(self, port, channel=BusConfig.channel):
-        self.bus = open_bus(BusConfig(channel=channel, port=port))
-        self.sender = E2ESender(BRAKE_COMMAND)
-        self.cycle = 0
-        self.frames = []   # (host time, id, bytes) of everything the rig sent
-
-    def send(self, request, brake=0.0, drive=0.0):
-        data = self.sender.encode(BrakeCommand(request, self.cycle % 4096, brake, drive))
-        self.bus.send(can.Message(arbitration_id=BRAKE_COMMAND.frame_id, data=data, is_extended_id=False))
-        self.cycle += 1
-        return time.monotonic()
-
-    def drain(self, until):
-        while True:
-            msg = self.bus.recv(max(until - time.monotonic(), 0.0))
-            if msg is None:
-                return
-            if msg.arbitration_id in REPLY_IDS:
-                self.frames.append((time.monotonic(), msg.arbitration_id, bytes(msg.data)))
-
-    def wait_reply(self, timeout=1.0):
-        """Lockstep: wait for the reply to the last command; False if none came (a lost frame)."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            msg = self.bus.recv(end - time.monotonic())
-            if msg is not None and msg.arbitration_id in REPLY_IDS:
-                self.frames.append((time.monotonic(), msg.arbitration_id, bytes(msg.data)))
-                if msg.arbitration_id == WHEEL_ENCODERS.frame_id:
-                    return True
-        return False
-
-    def states(self):
-        return [(t, RIG_STATUS.decode(d).state) for t, i, d in self.frames if i == RIG_STATUS.frame_id]
-
-    def close(self):
-        self.bus.shutdown()
+from helpers import ROOT, Client, RigSimProcess, free_port, run_cli
 
 
+@pytest.mark.realtime
 def test_a_client_with_only_python_can_and_cantools_drives_a_whole_braking_run(tmp_path):
     with RigSimProcess(out=tmp_path) as rig:
         result = subprocess.run([sys.executable, str(ROOT / "examples/drive_rig_with_cantools.py"),
@@ -74,6 +31,7 @@ def test_a_client_with_only_python_can_and_cantools_drives_a_whole_braking_run(t
     assert summary["final_state"] == "STOPPED" and summary["bad_frames"] == 0
 
 
+@pytest.mark.realtime
 def test_watchdog_puts_the_rig_in_safe_within_the_contract_timeout():
     with RigSimProcess() as rig:
         client = Client(rig.port)
@@ -133,6 +91,7 @@ def test_seeded_faults_are_reproducible_and_corruption_is_detected():
 
 
 @pytest.mark.parametrize("separation", ["channel", "port"])
+@pytest.mark.realtime
 def test_two_emulators_on_different_channels_do_not_mix_traffic(tmp_path, separation):
     port = free_port()
     if separation == "channel":
@@ -163,6 +122,7 @@ def test_two_emulators_on_different_channels_do_not_mix_traffic(tmp_path, separa
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.realtime
 def test_clean_shutdown_on_signal_flushes_the_trace_and_exits_0(tmp_path, sig):
     with RigSimProcess(out=tmp_path) as rig:
         time.sleep(0.3)
@@ -170,15 +130,6 @@ def test_clean_shutdown_on_signal_flushes_the_trace_and_exits_0(tmp_path, sig):
     rows = (tmp_path / "truth.csv").read_text().splitlines()
     assert len(rows) > 200
     assert json.loads((tmp_path / "emulator.json").read_text())["ticks"] == len(rows) - 1
-
-
-def test_bad_emulator_config_is_one_line_exit_2(tmp_path):
-    cfg = tmp_path / "bad.yaml"
-    cfg.write_text((ROOT / "configs/emulator.yaml").read_text().replace("min_speed_kmh: 10.8", "min_speed_kmh: 80"))
-    result = run_cli("rig-sim", "--config", str(cfg))
-    assert result.returncode == 2
-    assert result.stderr.strip().count("\n") == 0
-    assert "min_speed_kmh=80 must be below spin_up_speed_kmh=70" in result.stderr
 
 
 def test_missing_bus_is_a_clear_error_within_a_second():
@@ -211,6 +162,7 @@ def test_encoder_glitches_offset_the_wheel_count_of_single_samples():
     assert [c.road_count for c in clean] == [g.road_count for g in glitched]
 
 
+@pytest.mark.realtime
 def test_delayed_replies_arrive_late_in_realtime():
     with RigSimProcess("--delay-fraction", "1.0", "--delay-ms", "3") as rig:
         client = Client(rig.port)

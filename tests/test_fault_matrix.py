@@ -9,9 +9,11 @@ import pytest
 import yaml
 
 from abs_hil.supervisor import LINK_FAULTS
-from conftest import ROOT, free_port, hil_config, realtime_run, record_fault, run_cli
+from helpers import ROOT, free_port, hil_config, realtime_run, record_fault, run_cli
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
+
+pytestmark = pytest.mark.realtime
 
 # The rig's frames, by the name summary.json counts them under.
 STREAMS = {"wheel_encoders": WHEEL_ENCODERS, "rig_status": RIG_STATUS, "rig_timing": RIG_TIMING,

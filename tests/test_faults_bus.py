@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from conftest import ROOT, hil_config, record_fault, run_cli
+from helpers import ROOT, hil_config, record_fault, run_cli
 
 
 def timed_run(*args):
@@ -51,6 +51,7 @@ def test_a_bad_interface_name_lists_the_allowed_ones(tmp_path):
                  f"exit 2 after {took_s:.2f} s, the python-can interfaces listed", took_s=took_s)
 
 
+@pytest.mark.realtime
 def test_nobody_answering_is_a_clear_error_within_a_second_of_the_first_command(tmp_path):
     cfg = hil_config(tmp_path, **{"  start: true ": "  start: false "})
     result, took_s = timed_run("--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(tmp_path / "run"))

@@ -5,7 +5,10 @@ import time
 
 import pytest
 
-from conftest import ROOT, free_port, record_fault, run_cli
+from abs_hil.config import load as load_hil
+from firmware_protocol.yamlconfig import ConfigError
+from helpers import ROOT, free_port, record_fault, run_cli
+from rig_sim.config import load as load_emulator
 
 HIL_CASES = [
     ("unknown key", ("  port: ", "  prot: "), "bus.prot: unknown key, allowed:"),
@@ -34,20 +37,41 @@ def check_one_line(result, cfg, message):
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and str(cfg) in lines[0] and message in lines[0], result.stderr
-    said = lines[0].split(f"{cfg}: ", 1)[1]  # for the table: what the user reads after the file name
+
+
+def _refused(loader, tmp_path, text: str, message: str) -> str:
+    """What the loader says of the file, checked to be one line naming the file and the message."""
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(text)
+    with pytest.raises(ConfigError) as raised:
+        loader(str(cfg))
+    said = str(raised.value)
+    assert "\n" not in said and said.startswith(f"{cfg}: ") and message in said, said
+    said = said.split(f"{cfg}: ", 1)[1]  # for the table: what the user reads after the file name
     return said if len(said) <= 110 else said[:110] + "…"
 
 
+def _hil_text() -> str:
+    return (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {free_port()}", 1)
+
+
 @pytest.mark.parametrize("case, edit, message", HIL_CASES, ids=[c[0] for c in HIL_CASES])
-def test_bad_hil_config_is_one_line_exit_2_and_nothing_started(tmp_path, case, edit, message):
-    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {free_port()}", 1)
+def test_a_bad_hil_config_is_refused_in_one_line_naming_the_file_and_key(tmp_path, case, edit, message):
+    text = _hil_text()
     old, new = edit
     assert old in text
-    result, took_s, cfg, out = run_bad(tmp_path, "abs-hil", text.replace(old, new, 1), "run")
-    said = check_one_line(result, cfg, message)
-    assert not out.exists()
+    said = _refused(load_hil, tmp_path, text.replace(old, new, 1), message)
     record_fault("config", f"abs-hil run: {case}", "one line naming file and key, exit 2, nothing started",
-                 f"exit 2 after {took_s:.2f} s: `{said}`", order=HIL_CASES.index((case, edit, message)))
+                 f"`{said}`", order=HIL_CASES.index((case, edit, message)))
+
+
+def test_run_with_a_bad_config_exits_2_in_one_line_and_starts_nothing(tmp_path):
+    text = _hil_text().replace("  port: ", "  prot: ", 1)
+    result, took_s, cfg, out = run_bad(tmp_path, "abs-hil", text, "run")
+    check_one_line(result, cfg, "bus.prot: unknown key, allowed:")
+    assert not out.exists()
+    record_fault("config", "abs-hil run: any of the above, from the command line",
+                 "exit 2, one line, nothing started", f"exit 2 after {took_s:.2f} s", order=len(HIL_CASES) - 0.5)
 
 
 def test_missing_config_file_is_named(tmp_path):
@@ -62,21 +86,28 @@ def test_missing_config_file_is_named(tmp_path):
 EMULATOR_CASES = [
     ("duty clamp above 1", ("duty_clamp: 1.0", "duty_clamp: 1.5"), "duty_clamp=1.5 is out of range"),
     ("minimum speed above the spin-up threshold", ("min_speed_kmh: 10.8", "min_speed_kmh: 80"),
-     "min_speed_kmh"),
+     "min_speed_kmh=80 must be below spin_up_speed_kmh=70"),
     ("unknown fault key", ("  drop_rx: 0.0", "  drop_rxx: 0.0"), "faults.drop_rxx: unknown key"),
 ]
 
 
 @pytest.mark.parametrize("case, edit, message", EMULATOR_CASES, ids=[c[0] for c in EMULATOR_CASES])
-def test_bad_emulator_config_is_one_line_exit_2(tmp_path, case, edit, message):
+def test_a_bad_emulator_config_is_refused_in_one_line_naming_the_file_and_key(tmp_path, case, edit, message):
     text = (ROOT / "configs/emulator.yaml").read_text()
     old, new = edit
     assert old in text
-    result, took_s, cfg, out = run_bad(tmp_path, "rig-sim", text.replace(old, new, 1), "--port", str(free_port()))
-    said = check_one_line(result, cfg, message)
-    assert not out.exists()
+    said = _refused(load_emulator, tmp_path, text.replace(old, new, 1), message)
     record_fault("config", f"rig-sim: {case}", "one line naming file and key, exit 2, nothing started",
-                 f"exit 2 after {took_s:.2f} s: `{said}`", order=10 + EMULATOR_CASES.index((case, edit, message)))
+                 f"`{said}`", order=10 + EMULATOR_CASES.index((case, edit, message)))
+
+
+def test_rig_sim_with_a_bad_config_exits_2_in_one_line(tmp_path):
+    text = (ROOT / "configs/emulator.yaml").read_text().replace("duty_clamp: 1.0", "duty_clamp: 1.5")
+    result, took_s, cfg, out = run_bad(tmp_path, "rig-sim", text, "--port", str(free_port()))
+    check_one_line(result, cfg, "duty_clamp=1.5 is out of range")
+    assert not out.exists()
+    record_fault("config", "rig-sim: any of the above, from the command line", "exit 2, one line, nothing started",
+                 f"exit 2 after {took_s:.2f} s", order=10 + len(EMULATOR_CASES))
 
 
 def test_an_out_folder_that_cannot_be_written_is_one_line_exit_2(tmp_path):

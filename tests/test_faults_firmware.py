@@ -6,12 +6,12 @@ import json
 
 import can
 
-from conftest import RigSimProcess, record_fault
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 from rig_sim.config import EmulatorConfig, RigConfig
 from rig_sim.firmware import RigFirmware
-from test_emulator import Client
+
+from helpers import Client, RigSimProcess, record_fault
 
 
 def braking_firmware(duty_clamp: float) -> RigFirmware:

@@ -9,7 +9,7 @@ from abs_hil.supervisor import FaultKind, Phase
 from firmware_protocol.codec import RIG_STATUS, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.frames import FirmwareState, Request, RigStatus, WheelEncoders
 
-from conftest import ROOT, record_fault
+from helpers import ROOT, record_fault
 
 
 class ScriptedRig:

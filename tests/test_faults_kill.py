@@ -8,13 +8,16 @@ import time
 from pathlib import Path
 
 import can
+import pytest
 
-from conftest import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault
+from helpers import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault
 from abs_hil.supervisor import FaultKind
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import RIG_STATUS
 from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import FirmwareState
+
+pytestmark = pytest.mark.realtime
 
 
 def start_run(tmp_path, port):

@@ -13,9 +13,11 @@ import time
 import can
 import pytest
 
-from conftest import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault
+from helpers import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.frames import Request
+
+pytestmark = pytest.mark.realtime
 
 # phase: (what the run prints when it is there, seconds to wait after that)
 PHASES = {"start-up": (None, 0.0), "RESTART": ("abs-hil: ", 0.3), "SPIN_UP": ("phase SPIN_UP", 1.0),

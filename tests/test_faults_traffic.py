@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from conftest import BIN, ROOT, free_port, hil_config, record_fault, run_cli
+from helpers import BIN, ROOT, free_port, hil_config, record_fault, run_cli
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, CODECS, RIG_STATUS, WHEEL_ENCODERS
 from firmware_protocol.frames import FirmwareState
@@ -172,6 +172,7 @@ examples = []
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                  HealthCheck.function_scoped_fixture])
 @given(plan=traffic)
+@pytest.mark.slow
 def test_random_traffic_for_a_whole_run_changes_nothing_and_is_all_counted(tmp_path_factory, clean_run, plan):
     clean_commands, clean = clean_run
     result, commands, s, emulator, injector, out = lockstep_run(tmp_path_factory.mktemp("traffic"), plan)

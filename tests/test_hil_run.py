@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from conftest import ROOT, hil_config, realtime_run, record_fault, run_cli
+from helpers import ROOT, hil_config, realtime_run, record_fault, run_cli
 
 
 def can_log_commands(run_dir):
@@ -34,6 +34,7 @@ def stopped(run_dir) -> dict:
     return summary
 
 
+@pytest.mark.realtime
 def test_default_run_reaches_stopped_with_the_nffc_taking_over(default_run):
     result, out = default_run
     assert result.returncode == 0, result.stderr[-2000:]
@@ -49,6 +50,7 @@ def test_default_run_reaches_stopped_with_the_nffc_taking_over(default_run):
     assert "STOPPED" in result.stdout and "run folder" in result.stdout
 
 
+@pytest.mark.realtime
 def test_run_folder_has_summary_traces_and_a_candump_log(default_run):
     _, out = default_run
     stopped(out)
@@ -74,6 +76,7 @@ def test_run_folder_has_summary_traces_and_a_candump_log(default_run):
     assert "BrakeCommand(" in decoded and "WheelEncoders(" in decoded and "RigStatus(" in decoded
 
 
+@pytest.mark.realtime
 def test_replay_of_a_realtime_run_reproduces_every_command(default_run):
     _, out = default_run
     stopped(out)
@@ -82,6 +85,7 @@ def test_replay_of_a_realtime_run_reproduces_every_command(default_run):
     assert "every BrakeCommand identical" in result.stdout
 
 
+@pytest.mark.realtime
 def test_replay_detects_a_changed_command(default_run, tmp_path):
     _, out = default_run
     stopped(out)

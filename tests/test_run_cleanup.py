@@ -4,7 +4,7 @@ half-written run folder, and one line saying why."""
 import os
 from pathlib import Path
 
-from conftest import hil_config, run_cli
+from helpers import hil_config, run_cli
 
 
 def _shared_memory() -> set[str]:

@@ -1,0 +1,163 @@
+"""What the tests share: the project's CLIs as a user runs them, a rig-sim process and a
+minimal client on a port of each test's own (the host-local bus, hop_limit 0), the fault
+table's records, and the count of runs a machine stall ended."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+
+from abs_hil.supervisor import LINK_FAULTS
+from firmware_protocol.bus import BusConfig, open_bus
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO
+from firmware_protocol.frames import BrakeCommand
+from firmware_protocol.process import start_ready
+
+ROOT = Path(__file__).resolve().parent.parent
+BIN = Path(sys.executable).parent
+
+
+def run_cli(name: str, *args: str, cwd: Path = ROOT, timeout: float = 120) -> subprocess.CompletedProcess:
+    """Run one of the project's console scripts as a user would."""
+    return subprocess.run([str(BIN / name), *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+_next_port = [44000 + (os.getpid() % 400) * 20]
+
+
+def free_port() -> int:
+    """A port of this test's own on the host-local bus (hop_limit 0): buses differ by port."""
+    _next_port[0] += 1
+    return _next_port[0]
+
+
+def hil_config(tmp_path: Path, port: int | None = None, **changes: str) -> Path:
+    """configs/hil.yaml on a port of the test's own (hop_limit 0), with text replacements."""
+    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {port or free_port()}")
+    for old, new in changes.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    path = tmp_path / "hil.yaml"
+    path.write_text(text)
+    return path
+
+
+class RigSimProcess:
+    """A real rig-sim process on its own port, started and stopped by a test."""
+
+    def __init__(self, *args: str, port: int | None = None, out: Path | None = None):
+        self.port = port or free_port()
+        self.out = out
+        cmd = [str(BIN / "rig-sim"), "--port", str(self.port), *args]
+        if out is not None:
+            cmd += ["--out", str(out)]
+        self.proc = start_ready(cmd, cwd=ROOT)
+
+    def stop(self, sig=signal.SIGTERM, timeout: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        return self.proc.wait(timeout)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+FAULT_RESULTS = ROOT / "test-output" / "fault_matrix.json"
+FAULT_GROUPS = ("loss", "delay", "stall", "duplicate", "corrupt", "kill", "signal", "bus", "traffic", "input",
+                "rig", "config")
+
+
+def record_fault(group: str, case: str, expected: str, measured: str, **figures) -> None:
+    """One row of the README's fault table (tests/fault_table.py prints it), from this run."""
+    assert group in FAULT_GROUPS, group
+    FAULT_RESULTS.parent.mkdir(exist_ok=True)
+    data = json.loads(FAULT_RESULTS.read_text()) if FAULT_RESULTS.exists() else {}
+    data[f"{group}: {case}"] = {"group": group, "case": case, "expected": expected, "measured": measured,
+                                "figures": figures}
+    FAULT_RESULTS.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+# A run ended by the machine, not the product: a link fault after the loop itself woke more
+# than 20 ms late (summary.json 'external_stall'). Each is counted; more than one such run
+# in a suite fails the suite (pytest_sessionfinish), so an overloaded product cannot hide.
+EXTERNAL_STALLS: list[str] = []
+MAX_EXTERNAL_STALLS = 1
+
+
+def ended_by_external_stall(summary: dict) -> bool:
+    fault = summary.get("fault") or {}
+    return bool(summary.get("external_stall")) and fault.get("kind") in {k.value for k in LINK_FAULTS}
+
+
+def counted_external_stall(what: str, summary: dict) -> bool:
+    """True, and counted, when `summary` is of a run that a proven external stall ended."""
+    if not ended_by_external_stall(summary):
+        return False
+    EXTERNAL_STALLS.append(f"{what}: {summary['result'][:90]} (the loop woke {summary['max_wake_lateness_ms']} ms late)")
+    return True
+
+
+def realtime_run(what: str, start):
+    """start() -> (completed process, summary dict, ...). Run again once, and count it, only
+    when the first run was ended by a proven external stall; any other outcome is the test's."""
+    outcome = start()
+    if counted_external_stall(what, outcome[1]):
+        outcome = start()
+    return outcome
+
+
+REPLY_IDS = {WHEEL_ENCODERS.frame_id, RIG_STATUS.frame_id, RIG_THRESHOLDS.frame_id}
+
+
+class Client:
+    """A minimal controller for tests: sends commands, collects the rig's frames."""
+
+    def __init__(self, port, channel=BusConfig.channel):
+        self.bus = open_bus(BusConfig(channel=channel, port=port))
+        self.sender = E2ESender(BRAKE_COMMAND)
+        self.cycle = 0
+        self.frames = []   # (host time, id, bytes) of everything the rig sent
+
+    def send(self, request, brake=0.0, drive=0.0):
+        data = self.sender.encode(BrakeCommand(request, self.cycle % CYCLE_COUNTER_MODULO, brake, drive))
+        self.bus.send(can.Message(arbitration_id=BRAKE_COMMAND.frame_id, data=data, is_extended_id=False))
+        self.cycle += 1
+        return time.monotonic()
+
+    def drain(self, until):
+        while True:
+            msg = self.bus.recv(max(until - time.monotonic(), 0.0))
+            if msg is None:
+                return
+            if msg.arbitration_id in REPLY_IDS:
+                self.frames.append((time.monotonic(), msg.arbitration_id, bytes(msg.data)))
+
+    def wait_reply(self, timeout=1.0):
+        """Lockstep: wait for the reply to the last command; False if none came (a lost frame)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            msg = self.bus.recv(end - time.monotonic())
+            if msg is not None and msg.arbitration_id in REPLY_IDS:
+                self.frames.append((time.monotonic(), msg.arbitration_id, bytes(msg.data)))
+                if msg.arbitration_id == WHEEL_ENCODERS.frame_id:
+                    return True
+        return False
+
+    def states(self):
+        return [(t, RIG_STATUS.decode(d).state) for t, i, d in self.frames if i == RIG_STATUS.frame_id]
+
+    def close(self):
+        self.bus.shutdown()
