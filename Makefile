@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test venv clean browser cyclictest bench
+.PHONY: run test venv clean browser cyclictest bench fault-table
 
 venv: $(STAMP)
 
@@ -28,6 +28,10 @@ cyclictest:
 
 bench: $(STAMP) cyclictest
 	$(BIN)/abs-hil bench --runs 30
+
+# docs/fault-matrix.md from the figures of the last `make test` (test-output/fault_matrix.json).
+fault-table: $(STAMP)
+	$(BIN)/python tests/fault_table.py
 
 # The dashboard's browser test needs Debian's Chromium; installed here when we are root
 # (as in CI). Elsewhere the test skips and says why.

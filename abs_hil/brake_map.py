@@ -9,7 +9,7 @@ from firmware_protocol.yamlconfig import check_range
 
 @dataclass(frozen=True)
 class BrakeMap:
-    """b(u) = gain u - offset for u >= dead_zone_duty, else 0 (RIG.md, manual values)."""
+    """b(u) = gain u - offset for u >= dead_zone_duty, else 0 (docs/model.md, manual values)."""
 
     gain_nm: float = 15.24
     offset_nm: float = 6.21

@@ -16,7 +16,7 @@ import numpy as np
 from firmware_protocol.encoder import COUNTER_BITS, COUNTS_PER_REV, RAD_PER_COUNT, count_delta
 from firmware_protocol.yamlconfig import check_range
 
-# The maker's calibrated rolling perimeters (RIG.md); at equal angular speed they read
+# The maker's calibrated rolling perimeters (docs/model.md); at equal angular speed they read
 # as about 3 % slip compared with 2 pi r.
 CALIBRATED_WHEEL_PERIMETER_M = 0.6004
 CALIBRATED_ROAD_PERIMETER_M = 0.619

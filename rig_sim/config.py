@@ -34,7 +34,7 @@ class RigConfig:
 
 @dataclass(frozen=True)
 class ThresholdConfig:
-    """Road-speed thresholds of the firmware (RIG.md; the paper's experiment §3.2)."""
+    """Road-speed thresholds of the firmware (docs/model.md; the paper's experiment §3.2)."""
     spin_up_speed_kmh: float = SPIN_UP_SPEED_KMH
     min_speed_kmh: float = MIN_SPEED_KMH
     overspeed_rpm: float = OVERSPEED_TRIP_RPM

@@ -39,7 +39,7 @@ class BurckhardtCurve:
 
 
 # The paper's simulated roads, as Burckhardt-form curves scaled into the rig's range
-# (peak mu <= 0.45, RIG.md): full-scale asphalt needs tens of N m, far beyond the brake.
+# (peak mu <= 0.45, docs/model.md): full-scale asphalt needs tens of N m, far beyond the brake.
 # Coefficients were chosen so the peaks sit near the paper's Fig. 5 references (0.1, 0.2,
 # 0.3) with peak mu 0.15 / 0.28 / 0.42; the speed term makes the peak slip drift slightly
 # with speed, which is what the speed-indexed reference table follows.
@@ -48,7 +48,7 @@ ROADS = {
     "rough_ice": BurckhardtCurve(c1=0.16, c2=45.0, c3=0.08, c4=0.005),
     "compact_snow": BurckhardtCurve(c1=0.30, c2=22.0, c3=0.081, c4=0.005),
     "dry_asphalt": BurckhardtCurve(c1=0.48, c2=12.0, c3=0.1575, c4=0.005),
-    # RIG.md's full-scale Burckhardt surfaces, for reference; most exceed the rig's brake.
+    # docs/model.md's full-scale Burckhardt surfaces, for reference; most exceed the rig's brake.
     "burckhardt_dry_asphalt": BurckhardtCurve(1.2801, 23.99, 0.52),
     "burckhardt_wet_asphalt": BurckhardtCurve(0.857, 33.822, 0.347),
     "burckhardt_dry_concrete": BurckhardtCurve(1.1973, 25.168, 0.5373),

@@ -1,4 +1,4 @@
-"""The rig's two published parameter sets (RIG.md), selectable by name."""
+"""The rig's two published parameter sets (docs/model.md), selectable by name."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The rig's equations of motion (RIG.md; the paper's (1)-(6) plus brake lag and signs).
+"""The rig's equations of motion (docs/model.md; the paper's (1)-(6) plus brake lag and signs).
 
 States: upper-wheel speed x1, road-wheel speed x2 [rad/s], brake torque M1 [N m], and
 both shaft angles [rad] for the encoders. Fixed-step RK4. One step per 1 ms period is
@@ -32,7 +32,7 @@ class RigState:
 
 
 def rig_derivatives(params: RigParams, drive: DriveMotor, direct_brake: bool):
-    """f(x1, x2, m1, mu, brake_target_nm, drive_duty) -> (dx1, dx2, dm1), RIG.md's equations."""
+    """f(x1, x2, m1, mu, brake_target_nm, drive_duty) -> (dx1, dx2, dm1), docs/model.md's equations."""
     p = params
     r1, r2 = p.wheel_radius_m, p.road_radius_m
     inv_fade = 1.0 / p.friction_fade_speed_mps

@@ -1,8 +1,10 @@
 """pytest hooks: the fault table is of one run, and more than one external stall fails the suite."""
 
+import json
+
 import pytest
 
-from helpers import EXTERNAL_STALLS, FAULT_RESULTS, MAX_EXTERNAL_STALLS, ROOT
+from helpers import EXTERNAL_STALLS, FAULT_RESULTS, MAX_EXTERNAL_STALLS, ROOT, run_facts
 
 
 @pytest.fixture(scope="session")
@@ -11,8 +13,9 @@ def root():
 
 
 def pytest_sessionstart(session):
-    # The README's fault table is printed from one test run's figures, never a mix of runs.
-    FAULT_RESULTS.unlink(missing_ok=True)
+    # The fault table is written from one test run's figures, never a mix of runs.
+    FAULT_RESULTS.parent.mkdir(exist_ok=True)
+    FAULT_RESULTS.write_text(json.dumps({"_run": run_facts()}, indent=2) + "\n")
 
 
 def pytest_terminal_summary(terminalreporter):

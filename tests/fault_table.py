@@ -1,17 +1,18 @@
-"""Print the README's fault table from the figures the last test run wrote:
+"""Write docs/fault-matrix.md from the figures the last test run recorded:
 
-    python tests/fault_table.py  (after make test; reads test-output/fault_matrix.json)
+    make fault-table   (after make test; reads test-output/fault_matrix.json)
 """
 
 import json
 import sys
 
-from helpers import FAULT_GROUPS, FAULT_RESULTS  # this script's folder is on sys.path
+from helpers import FAULT_RESULTS, FAULT_TABLE, render_fault_table, table_rows  # this script's folder is on sys.path
 
 if not FAULT_RESULTS.exists():
     sys.exit(f"fault_table: {FAULT_RESULTS} is missing; run make test first")
-rows = json.loads(FAULT_RESULTS.read_text()).values()
-print("| fault | expected | measured in this run |")
-print("|---|---|---|")
-for row in sorted(rows, key=lambda r: (FAULT_GROUPS.index(r["group"]), r["figures"].get("order", 0), r["case"])):
-    print(f"| {row['case']} | {row['expected']} | {row['measured']} |")
+results = json.loads(FAULT_RESULTS.read_text())
+rows = table_rows(results)
+if not rows:
+    sys.exit(f"fault_table: {FAULT_RESULTS} has no rows; run make test first")
+FAULT_TABLE.write_text(render_fault_table(results["_run"], rows))
+print(f"wrote {len(rows)} rows to {FAULT_TABLE}")

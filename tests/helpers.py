@@ -2,8 +2,11 @@
 minimal client on a port of each test's own (the host-local bus, hop_limit 0), the fault
 table's records, and the count of runs a machine stall ended."""
 
+import datetime
 import json
 import os
+import platform
+import re
 import signal
 import subprocess
 import sys
@@ -78,10 +81,54 @@ class RigSimProcess:
 FAULT_RESULTS = ROOT / "test-output" / "fault_matrix.json"
 FAULT_GROUPS = ("loss", "delay", "stall", "duplicate", "corrupt", "kill", "signal", "bus", "traffic", "input",
                 "rig", "config")
+FAULT_TABLE = ROOT / "docs" / "fault-matrix.md"
+_TABLE_HEAD = ("| group | fault | expected | measured in this run |", "|---|---|---|---|")
+_TABLE_INTRO = ("# The fault matrix, measured\n\n"
+                "Written by `make fault-table` from the figures of one `make test` run: {machine}, {date}, "
+                "commit {commit}.\nEach row is a test; [safety.md](safety.md) says how to read them.\n")
+
+
+def run_facts() -> dict:
+    """The machine, date and commit of this test run, for the fault table."""
+    try:
+        commit = subprocess.run(["git", "describe", "--always", "--dirty", "--abbrev=7"], cwd=ROOT, text=True,
+                                capture_output=True, timeout=10).stdout.strip() or "unknown"
+    except OSError:
+        commit = "unknown"
+    machine = (f"{os.cpu_count()}-core {platform.machine()} {platform.system()} {platform.release()}, "
+               f"Python {platform.python_version()}")
+    return {"machine": machine, "date": datetime.date.today().isoformat(), "commit": commit}
+
+
+def render_fault_table(facts: dict, rows: list[dict]) -> str:
+    """docs/fault-matrix.md from the run's facts and its rows, in table order."""
+    lines = [_TABLE_INTRO.format(**facts), *_TABLE_HEAD]
+    lines += [f"| {r['group']} | {r['case']} | {r['expected']} | {r['measured']} |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def table_rows(results: dict) -> list[dict]:
+    """The recorded rows (test-output/fault_matrix.json) in table order: by group, then order, then case."""
+    rows = [r for key, r in results.items() if not key.startswith("_")]
+    return sorted(rows, key=lambda r: (FAULT_GROUPS.index(r["group"]), r["figures"].get("order", 0), r["case"]))
+
+
+def parse_fault_table(text: str) -> tuple[dict, list[dict]]:
+    """The facts and rows of a fault-matrix.md, read back as render_fault_table wrote them."""
+    facts = re.search(r"one `make test` run: (?P<machine>.+), (?P<date>\d{4}-\d\d-\d\d), commit (?P<commit>\S+)\.$",
+                      text, re.M)
+    assert facts, "no line naming the machine, date and commit"
+    body = text.split(_TABLE_HEAD[1] + "\n", 1)[1]
+    rows = []
+    for line in body.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split(" | ")]
+        assert line.startswith("| ") and line.endswith(" |") and len(cells) == 4, line
+        rows.append(dict(zip(("group", "case", "expected", "measured"), cells)))
+    return facts.groupdict(), rows
 
 
 def record_fault(group: str, case: str, expected: str, measured: str, **figures) -> None:
-    """One row of the README's fault table (tests/fault_table.py prints it), from this run."""
+    """One row of docs/fault-matrix.md (`make fault-table` writes it), from this run."""
     assert group in FAULT_GROUPS, group
     FAULT_RESULTS.parent.mkdir(exist_ok=True)
     data = json.loads(FAULT_RESULTS.read_text()) if FAULT_RESULTS.exists() else {}

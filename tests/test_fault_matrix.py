@@ -1,6 +1,6 @@
 """Link faults injected by the real emulator against the real realtime loop: frame loss,
 late replies, a firmware stall, duplicated and corrupted frames. Each test records its
-figures for the README's fault table (tests/fault_table.py)."""
+figures for docs/fault-matrix.md (make fault-table)."""
 
 import json
 
