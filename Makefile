@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test venv clean browser cyclictest bench fault-table
+.PHONY: run test venv clean browser cyclictest bench fault-table socketcan-tools test-socketcan
 
 venv: $(STAMP)
 
@@ -17,8 +17,25 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/abs-hil run
 
-test: $(STAMP) browser cyclictest
+test: $(STAMP) browser cyclictest socketcan-tools
 	$(BIN)/python -m pytest
+
+# Only the SocketCAN tests (vcan0, vcan1, can0 in a user-mode Linux guest where the kernel has none).
+test-socketcan: $(STAMP) socketcan-tools
+	$(BIN)/python -m pytest -m socketcan
+
+# A real kernel with SocketCAN as a process (user-mode Linux, fetched into .venv/uml: see
+# tests/socketcan/fetch-uml.sh for why not Debian 12's), kmod, iproute2 and can-utils as a
+# third-party peer; the packages installed when we are root, as in CI. Elsewhere the tests
+# use the host's own vcan0, vcan1 and can0 if it has them, and otherwise skip saying why.
+socketcan-tools: $(STAMP)
+	@{ command -v modprobe && command -v ip && command -v candump; } >/dev/null 2>&1 || \
+	  { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq kmod iproute2 can-utils \
+	   >/dev/null) || echo "kmod, iproute2 or can-utils not installed: the SocketCAN tests will skip"; }
+	@[ -x $(VENV)/uml/linux.uml ] || { command -v apt-get >/dev/null 2>&1 && \
+	  PATCHELF=$(BIN)/patchelf tests/socketcan/fetch-uml.sh $(VENV)/uml >/dev/null; } || \
+	  echo "no user-mode Linux kernel fetched: the SocketCAN tests will skip"
 
 # The machine's own timing floor for `abs-hil bench` (Debian rt-tests); installed when root.
 cyclictest:

@@ -169,7 +169,8 @@ def _serve_web(grpc_port: int = 9876, web_port: int = 9090):
                              "--web-viewer-port", str(web_port), "--expect-data-soon"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-    LOG.info("dashboard: http://127.0.0.1:%d/?url=rerun%%2Bhttp%%3A%%2F%%2F127.0.0.1%%3A%d%%2Fproxy", web_port, grpc_port)
+    LOG.info("dashboard: http://127.0.0.1:%d/?url=rerun%%2Bhttp%%3A%%2F%%2F127.0.0.1%%3A%d%%2Fproxy",
+             web_port, grpc_port)
     time.sleep(1.0)  # let it bind before the SDK connects (it waits otherwise)
     return proc, url
 

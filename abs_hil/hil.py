@@ -196,7 +196,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cy
                 continue  # our own frame, echoed back by the host-local bus
             payload = bytes(msg.data)
             t_rx = now()
-            frame(t_rx, fid, payload, True)
+            frame(t_rx, fid, payload, True, msg.timestamp)
             if t_rx > deadline and fid == reply_id:
                 cycle.on_late_frame()  # a reply read after the deadline (the loop was held up): not used
                 late_frame = True

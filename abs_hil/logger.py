@@ -148,17 +148,22 @@ class DashboardSink:
 
 
 class CanLog:
-    """can.log in candump format (python-can's CanutilsLogWriter), from the frames ring."""
+    """can.log in candump format (python-can's CanutilsLogWriter), from the frames ring.
+
+    A received frame is stamped with the interface's own receive time where it gives one
+    (the kernel's, as candump would), a sent one with the loop's clock when it sent it.
+    """
 
     def __init__(self, out: Path, channel: str, wall_minus_mono: float):
         self.writer = can.CanutilsLogWriter(str(out / "can.log"), channel=channel)
         self.wall_minus_mono = wall_minus_mono
 
     def write(self, block: np.ndarray) -> None:
-        for t_mono, fid, is_rx, dlc, *payload in block.tolist():
+        for t_mono, t_kernel, fid, is_rx, dlc, *payload in block.tolist():
             fid, dlc = int(fid), int(dlc)
             self.writer.on_message_received(can.Message(
-                timestamp=t_mono + self.wall_minus_mono, arbitration_id=fid & ~EXTENDED_ID_FLAG,
+                timestamp=t_kernel if t_kernel > 0.0 else t_mono + self.wall_minus_mono,
+                arbitration_id=fid & ~EXTENDED_ID_FLAG,
                 is_extended_id=bool(fid & EXTENDED_ID_FLAG), is_rx=bool(is_rx), dlc=dlc,
                 data=bytes(int(b) for b in payload[:dlc])))
 

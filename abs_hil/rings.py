@@ -11,13 +11,15 @@ from multiprocessing import resource_tracker, shared_memory
 
 import numpy as np
 
-FRAME_COLUMNS = ("t_mono", "frame_id", "is_rx", "dlc", *(f"b{i}" for i in range(8)))
+# t_kernel: the interface's own receive timestamp (python-can's msg.timestamp: the kernel's
+# software timestamp on SocketCAN and udp_multicast), wall clock; 0 where it gives none.
+FRAME_COLUMNS = ("t_mono", "t_kernel", "frame_id", "is_rx", "dlc", *(f"b{i}" for i in range(8)))
 EXTENDED_ID_FLAG = 0x8000_0000  # frame_id | this: a 29-bit identifier (the contract uses 11-bit ones)
 _PAD = (0,) * 8
 
 
-def frame_row(t_mono: float, frame_id: int, data: bytes, is_rx: bool) -> tuple:
-    return (t_mono, frame_id, is_rx, len(data), *data, *_PAD[len(data):])
+def frame_row(t_mono: float, frame_id: int, data: bytes, is_rx: bool, t_kernel: float = 0.0) -> tuple:
+    return (t_mono, t_kernel, frame_id, is_rx, len(data), *data, *_PAD[len(data):])
 
 
 class Ring:

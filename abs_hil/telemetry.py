@@ -68,8 +68,8 @@ class Telemetry:
     def row(self, values) -> None:
         self.trace.push(values)
 
-    def frame(self, t_mono: float, frame_id: int, data: bytes, is_rx: bool) -> None:
-        self.frames.push(frame_row(t_mono, frame_id, data, is_rx))
+    def frame(self, t_mono: float, frame_id: int, data: bytes, is_rx: bool, t_kernel: float = 0.0) -> None:
+        self.frames.push(frame_row(t_mono, frame_id, data, is_rx, t_kernel))
 
     def close(self, timeout_s: float = 10.0) -> dict:
         """Tell the logger to drain and finish; return its counts (rows written, rows lost).

@@ -7,12 +7,15 @@
   delivers each multicast group on that port to every such socket; open_bus turns that
   off (IP_MULTICAST_ALL = 0) so buses on one host are separated by group address
   (channel) as well as by port.
-- `socketcan` on `vcan0` or `can0` where the kernel has SocketCAN.
+- `socketcan` on `vcan0` or `can0` where the kernel has SocketCAN: a node does not
+  receive its own frames (`receive_own_messages=False`), and a node that names the
+  frames it needs gets only those, filtered in the kernel (`can_filters`).
 - any other python-can interface (a USB adapter) by name, with its channel.
 """
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 
 import socket
@@ -63,15 +66,22 @@ class BusUnavailable(RuntimeError):
     """The configured bus cannot be opened; the message says what to check."""
 
 
-def open_bus(config: BusConfig) -> can.BusABC:
+def open_bus(config: BusConfig, receive_ids: Collection[int] | None = None) -> can.BusABC:
+    """The bus of `config`. receive_ids: the 11-bit IDs this node reads (None: all); where
+    the interface filters in the kernel (SocketCAN) it delivers only those."""
     try:
         if config.interface == "udp_multicast":  # hop_limit is 0: BusConfig refuses anything else
             bus = can.Bus(interface="udp_multicast", hop_limit=config.hop_limit, channel=config.channel,
                           port=config.port, fd=False, receive_own_messages=False)
             _receive_own_group_only(bus)
             return bus
-        if config.interface in ("socketcan", "virtual"):
-            return can.Bus(interface=config.interface, channel=config.channel)
+        if config.interface == "socketcan":
+            filters = None if receive_ids is None else [
+                {"can_id": frame_id, "can_mask": 0x7FF, "extended": False} for frame_id in sorted(receive_ids)]
+            return can.Bus(interface="socketcan", channel=config.channel, receive_own_messages=False,
+                           can_filters=filters)
+        if config.interface == "virtual":
+            return can.Bus(interface="virtual", channel=config.channel)
         return can.Bus(interface=config.interface, channel=config.channel, bitrate=config.bitrate)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         hint = ""

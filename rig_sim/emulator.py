@@ -85,6 +85,7 @@ class Emulator:
         self.late_ticks = 0
         self.replies = 0
         self.other_frames = 0
+        self.frames_read = 0   # everything the bus delivered (SocketCAN: only BrakeCommand, kernel-filtered)
         self._pending: list[tuple[float, int, int, bytes]] = []  # (due, seq, id, data)
         self._seq = 0
         self._stop = False
@@ -98,7 +99,7 @@ class Emulator:
     def run(self) -> int:
         in_main = threading.current_thread() is threading.main_thread()
         previous = {s: signal.signal(s, self.request_stop) for s in STOP_SIGNALS} if in_main else {}
-        bus = open_bus(self.config.bus)
+        bus = open_bus(self.config.bus, receive_ids={BRAKE_COMMAND.frame_id})  # SocketCAN: kernel-filtered
         self.bus = bus
         cpu0 = resource.getrusage(resource.RUSAGE_SELF)
         wall0 = time.monotonic()
@@ -142,6 +143,7 @@ class Emulator:
             now = clock() - t0
             cmd = None
             if msg is not None:
+                self.frames_read += 1
                 if msg.arbitration_id == cmd_id and not msg.is_extended_id:
                     cmd = self._on_command(bytes(msg.data), now)
                 elif msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
@@ -168,6 +170,7 @@ class Emulator:
             if msg is None:
                 self._check_parent()
                 continue
+            self.frames_read += 1
             if msg.arbitration_id != cmd_id or msg.is_extended_id:
                 if msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
                     self.other_frames += 1
@@ -327,7 +330,7 @@ class Emulator:
             "clock": self.config.clock, "params": self.config.rig.params, "ticks": self.ticks,
             "late_ticks": self.late_ticks, "replies": self.replies, "final_state": self.fw.state.name,
             "bad_frames": self.fw.bad_frames, "brake_command_rx": self.rx.summary(),
-            "other_frames": self.other_frames, "send_failures": self.send_failures,
+            "other_frames": self.other_frames, "frames_read": self.frames_read, "send_failures": self.send_failures,
             "faults_injected": self.faults.injected,
             "cpu_s": round(self.cpu_s, 3), "wall_s": round(self.wall_s, 3),
         }

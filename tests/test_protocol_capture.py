@@ -83,19 +83,9 @@ def _has_socketcan() -> bool:
         return False
 
 
-@pytest.mark.skipif(not _has_socketcan(), reason="this kernel has no SocketCAN or no vcan0 "
-                    "(modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0)")
-def test_frames_cross_vcan0():
-    config = BusConfig(interface="socketcan", channel="vcan0")
-    with open_bus(config) as a, open_bus(config) as b:
-        data = CODECS["BrakeCommand"].encode(BrakeCommand(Request.IDLE, 1, 0.0, 0.0))
-        a.send(can.Message(arbitration_id=0x100, data=data, is_extended_id=False))
-        msg = b.recv(1.0)
-        assert msg is not None and bytes(msg.data) == data
-
-
 def test_a_missing_socketcan_interface_says_what_to_check():
     if _has_socketcan():
-        pytest.skip("this machine has SocketCAN; the missing-interface path is not reachable with vcan0")
+        pytest.skip("this machine has vcan0, so the missing-interface path is not reachable with it "
+                    "(tests/test_socketcan.py covers vcan0)")
     with pytest.raises(BusUnavailable, match="cannot open CAN bus socketcan vcan0.*ip link"):
         open_bus(BusConfig(interface="socketcan", channel="vcan0"))
