@@ -157,10 +157,17 @@ def test_a_short_realtime_run_starts_talks_and_stops_cleanly(scenarios):
     d = scenarios / "realtime"
     summary = _summary(d / "run")
     assert _rc(d / "rc") in (0, 1), (d / "stderr.txt").read_text()
-    assert summary["cycles"] > 100 and summary["frames"]["wheel_encoders"]["OK"] > 0
+    frames = summary["frames"]
+    replies_read = frames["wheel_encoders"]["OK"] + frames["wheel_encoders"]["STALE"] + frames["late_frames"]
+    emulator = json.loads((d / "run" / "emulator.json").read_text())
+    # It talked: commands answered by the emulator, and the rig's frames read back (in time
+    # or not: timing is not this test's point).
+    assert summary["cycles"] > 100 and emulator["replies"] > 0 and replies_read > 0
+    assert frames["rig_status"]["OK"] > 0
     assert (d / "left_running").read_text().strip() == ""
     print(f"realtime in the guest: {summary['result'][:80]}; {summary['cycles']} cycles, "
-          f"{summary['missed_cycles']} missed, round trip p50 {summary['timing_us']['round_trip']['p50']} us")
+          f"{summary['missed_cycles']} missed, {frames['wheel_encoders']['OK']} replies in time, "
+          f"round trip p50 {summary['timing_us']['round_trip']['p50']} us")
 
 
 def _guests() -> set[int]:

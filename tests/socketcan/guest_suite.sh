@@ -14,11 +14,14 @@ stamp() { date +%s.%N; }
 quietly_stop() { kill -INT "$@" 2>/dev/null; wait "$@" 2>/dev/null; }
 
 # 1. The lockstep experiment on vcan0, recorded by candump; meanwhile a realtime emulator on
-#    vcan1 (to show the two buses apart) and candump there.
+#    vcan1 (to show the two buses apart) and candump there. candump gets an 8 MB socket
+#    buffer: the lockstep loop sends as fast as the guest's one CPU allows, and with the
+#    default buffer a candump held off that CPU for a moment lost 40 frames of 19 000
+#    (so it also runs at a higher priority than the run it records).
 d=$OUT/vcan0; mkdir -p "$d"
 t0=$(stamp)
-candump -L vcan0 > "$d/candump.log" & dump0=$!
-candump -L vcan1 > "$d/vcan1.candump.log" & dump1=$!
+nice -n -10 candump -L -r 8388608 vcan0 > "$d/candump.log" & dump0=$!
+nice -n -10 candump -L -r 8388608 vcan1 > "$d/vcan1.candump.log" & dump1=$!
 "$BIN/rig-sim" --interface socketcan --channel vcan1 --out "$d/vcan1-emulator" > "$d/vcan1-emulator.log" 2>&1 & emu1=$!
 sleep 1
 "$BIN/abs-hil" run --config configs/vcan0.yaml --clock lockstep --quiet --rerun off --out "$d/run" \
@@ -34,13 +37,13 @@ d=$OUT/rig; mkdir -p "$d"
 t0=$(stamp)
 sed -e 's/^  params: maker /  params: manual /' -e 's/^  duty_clamp: 1.0 /  duty_clamp: 0.7 /' \
   configs/emulator.yaml > "$d/emulator.yaml"
-candump -L can0 > "$d/noarm.candump.log" & dump=$!
+nice -n -10 candump -L -r 8388608 can0 > "$d/noarm.candump.log" & dump=$!
 sleep 0.3
 "$BIN/abs-hil" run --config configs/rig.yaml --out "$d/noarm" > "$d/noarm.stdout.txt" 2> "$d/noarm.stderr.txt"
 echo $? > "$d/noarm.rc"
 sleep 0.3
 quietly_stop "$dump"
-candump -L can0 > "$d/candump.log" & dump=$!
+nice -n -10 candump -L -r 8388608 can0 > "$d/candump.log" & dump=$!
 "$BIN/rig-sim" --config "$d/emulator.yaml" --interface socketcan --channel can0 --clock lockstep --out "$d/emulator" \
   > "$d/emulator.log" 2>&1 & emu=$!
 sleep 1
