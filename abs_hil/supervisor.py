@@ -36,8 +36,10 @@ class FaultKind(Enum):
     INTERRUPTED = "interrupted"        # a signal (Ctrl-C, SIGTERM, SIGHUP)
 
 
-# The link's faults: what a stalled machine (rather than the product) can cause.
-LINK_FAULTS = frozenset((FaultKind.REPLIES_LOST, FaultKind.REPLY_SHARE, FaultKind.OVERRUN, FaultKind.STATUS_LOST))
+# What a stalled machine (rather than the product) can cause: the link's faults, and the
+# firmware's watchdog tripping while the loop itself was held off its CPU for over 50 ms.
+STALL_FAULTS = frozenset((FaultKind.REPLIES_LOST, FaultKind.REPLY_SHARE, FaultKind.OVERRUN, FaultKind.STATUS_LOST,
+                          FaultKind.FIRMWARE_SAFE))
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,7 @@ class Emulator:
         # reaches the command's instant before the reply, nothing waits or reads the wall
         # clock, so a run repeats byte for byte (CPU time, a realtime figure, is nan).
         self._realtime = realtime = config.clock == "realtime"
-        self._catch_up = self._no_catch_up if realtime else self._ticks_to
+        self._catch_up = self._no_catch_up if realtime else self._run_ticks_to
         self._cpu_s = time.process_time if realtime else (lambda: math.nan)
         self._session_gap_s = WATCHDOG_TIMEOUT_S if realtime else LOCKSTEP_SESSION_GAP_S
         self._t0 = 0.0
@@ -127,39 +127,58 @@ class Emulator:
 
     # -- realtime -----------------------------------------------------------------------
     def _run_realtime(self) -> None:
-        bus, fw = self.bus, self.fw
+        bus = self.bus
         clock = time.monotonic
         t0 = self._t0 = clock()
-        next_tick = PERIOD_S  # always (ticks + 1) * PERIOD_S: the schedule never drifts
+        wall_minus_mono = time.time() - clock()  # to read the kernel's receive stamps on this clock
         cmd_id = BRAKE_COMMAND.frame_id
+        catching_up = False  # a command read well after its arrival: others may be queued behind it
         while not self._stop:
             # A due tick waits up to TICK_SLACK_S for the next command, so that one wake-up
             # a period answers the command and then runs the tick: the reply comes first.
-            wake = next_tick + TICK_SLACK_S
+            wake = (self.ticks + 1) * PERIOD_S + TICK_SLACK_S
             if self._pending and self._pending[0][0] < wake:
                 wake = self._pending[0][0]
-            timeout = wake - (clock() - t0)
+            timeout = 0.0 if catching_up else wake - (clock() - t0)
             msg = bus.recv(timeout if timeout > 0 else 0.0)
             now = clock() - t0
-            cmd = None
-            if msg is not None:
+            if msg is None:
+                catching_up = False  # the queue is drained
+            else:
                 self.frames_read += 1
+                # A frame counts from when it reached the rig (the kernel's receive stamp),
+                # not from when this process got the CPU to read it: after a stall of the
+                # emulator, the frames queued meanwhile are read with their own times before
+                # the clock moves on, as a firmware that takes them by interrupt would, so
+                # its watchdog does not trip on commands that did arrive.
+                arrival = now
+                if msg.timestamp:
+                    arrival = min(max(msg.timestamp - wall_minus_mono - t0, self.fw.time_s), now)
+                catching_up = now - arrival > PERIOD_S
                 if msg.arbitration_id == cmd_id and not msg.is_extended_id:
-                    cmd = self._on_command(bytes(msg.data), now)
+                    cmd = self._on_command(bytes(msg.data), arrival, now)
+                    if cmd is not None:
+                        # The ticks before its arrival run with the outputs then in force.
+                        if self._run_ticks_to(arrival, now):
+                            return
+                        self._apply(cmd, arrival)
                 elif msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
                     self.other_frames += 1
             self._send_due(now)
-            # The ticks before the command's arrival run with the outputs then in force.
-            while now >= next_tick:
-                if now - next_tick > PERIOD_S:
-                    self.late_ticks += 1
-                fw.advance_to(next_tick)
-                self._tick(next_tick)
-                next_tick = (self.ticks + 1) * PERIOD_S
-                if self.duration_s is not None and self.ticks * PERIOD_S >= self.duration_s - 1e-9:
-                    return
-            if cmd is not None:
-                self._apply(cmd, now)
+            if not catching_up and self._run_ticks_to(now, now):
+                return
+
+    def _run_ticks_to(self, t: float, now: float | None = None) -> bool:
+        """The firmware ticks due by t (now: the wall-clock time, to count late ticks);
+        True once the run's duration is reached."""
+        while t >= (tick := (self.ticks + 1) * PERIOD_S) - 1e-9:
+            if now is not None and now - tick > PERIOD_S:
+                self.late_ticks += 1
+            self.fw.advance_to(tick)
+            self._tick(tick)
+            if self.duration_s is not None and self.ticks * PERIOD_S >= self.duration_s - 1e-9:
+                return True
+        return False
 
     # -- lockstep -----------------------------------------------------------------------
     def _run_lockstep(self) -> None:
@@ -178,17 +197,18 @@ class Emulator:
             # A command's time is set by its CycleCounter (stall and drop windows use it).
             data = bytes(msg.data)
             t_cmd = (self.ticks + self._periods_to(data)) * PERIOD_S
-            cmd = self._on_command(data, t_cmd)
+            cmd = self._on_command(data, t_cmd, t_cmd)
             if cmd is not None:
                 self._apply(cmd, t_cmd)
             if self.duration_s is not None and fw.time_s >= self.duration_s:
                 break
 
     # -- shared -------------------------------------------------------------------------
-    def _on_command(self, data: bytes, t: float):
-        """A BrakeCommand read at firmware time t: answered before anything else, with the
-        encoders sampled at t (extrapolated from the last integrated instant, at most about
-        a period back). Returns it when usable, to be applied once the due ticks have run."""
+    def _on_command(self, data: bytes, t: float, read_s: float):
+        """A BrakeCommand that arrived at firmware time t and was read at read_s: answered
+        before anything else, with the encoders sampled at t (extrapolated from the last
+        integrated instant, normally at most about a period back). Returns it when usable,
+        to be applied once the ticks due before it have run."""
         faults = self.faults
         if faults.stalled(t) or faults.drop_incoming(t):
             return None
@@ -199,7 +219,7 @@ class Emulator:
         wheel, road = self.fw.encoder_counts(t, faults.glitch(t))
         self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
             WheelEncoders(cmd.cycle_counter, wheel, road, round(t * 1e6) % SAMPLE_TIME_MODULO_US)), t)
-        self._note_reply(self._reply_latency_us_since(t))
+        self._note_reply(self._reply_latency_us_since(read_s))
         return cmd
 
     def _apply(self, cmd, t: float) -> None:
@@ -207,19 +227,13 @@ class Emulator:
         self.fw.on_command(cmd)
         self.last_cycle = cmd.cycle_counter
 
-    def _ticks_to(self, t: float) -> None:
-        while self.ticks * PERIOD_S < t - 1e-9:
-            t_next = (self.ticks + 1) * PERIOD_S
-            self.fw.advance_to(t_next)
-            self._tick(t_next)
-
     @staticmethod
     def _no_catch_up(t: float) -> None:
         """Realtime: the due ticks run after the reply."""
 
-    def _reply_latency_us_since(self, t: float) -> int:
+    def _reply_latency_us_since(self, read_s: float) -> int:
         """Command read to reply sent, on the firmware's clock (0 in lockstep: no clock)."""
-        return min(round((time.monotonic() - self._t0 - t) * 1e6), 65535) if self._realtime else 0
+        return min(round((time.monotonic() - self._t0 - read_s) * 1e6), 65535) if self._realtime else 0
 
     def _periods_to(self, data: bytes) -> int:
         """Periods from the last accepted command to this one (0 if it cannot be read)."""

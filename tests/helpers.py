@@ -15,7 +15,7 @@ from pathlib import Path
 
 import can
 
-from abs_hil.supervisor import LINK_FAULTS
+from abs_hil.supervisor import STALL_FAULTS
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
@@ -146,7 +146,7 @@ MAX_EXTERNAL_STALLS = 1
 
 def ended_by_external_stall(summary: dict) -> bool:
     fault = summary.get("fault") or {}
-    return bool(summary.get("external_stall")) and fault.get("kind") in {k.value for k in LINK_FAULTS}
+    return bool(summary.get("external_stall")) and fault.get("kind") in {k.value for k in STALL_FAULTS}
 
 
 def counted_external_stall(what: str, summary: dict) -> bool:

@@ -53,6 +53,30 @@ def test_watchdog_puts_the_rig_in_safe_within_the_contract_timeout():
     assert status.fault_watchdog == 1 and status.applied_drive_duty == 0 and status.applied_brake_duty == 0
 
 
+@pytest.mark.realtime
+def test_an_emulator_held_off_its_cpu_keeps_the_commands_that_arrived_meanwhile():
+    """Commands count from their arrival (the kernel's stamp), so a stalled emulator process,
+    unlike a silent controller, does not trip its own watchdog when it catches up."""
+    with RigSimProcess() as rig:
+        client = Client(rig.port)
+        try:
+            start = time.monotonic()
+            stopped = False
+            while time.monotonic() < start + 0.6:
+                client.drain(client.send(Request.SPIN_UP, drive=1.0) + 0.001)
+                if not stopped and time.monotonic() > start + 0.2:
+                    rig.proc.send_signal(signal.SIGSTOP)  # 80 ms, longer than the 50 ms watchdog
+                    stopped, resume = True, time.monotonic() + 0.08
+                if stopped and resume and time.monotonic() >= resume:
+                    rig.proc.send_signal(signal.SIGCONT)
+                    resume = None
+        finally:
+            rig.proc.send_signal(signal.SIGCONT)
+            client.close()
+    states = [s for _, s in client.states()]
+    assert FirmwareState.SPIN_UP in states and FirmwareState.SAFE not in states, states
+
+
 def lockstep_run(args=(), reply_timeout=1.0):
     """A fixed command sequence against a lockstep rig; every frame the rig sent, in order."""
     with RigSimProcess("--clock", "lockstep", *args) as rig:
@@ -170,12 +194,12 @@ def test_delayed_replies_arrive_late_in_realtime():
             sent = {}
             for _ in range(100):
                 k = client.cycle % 4096
-                sent[k] = client.send(Request.IDLE)
-                client.drain(sent[k] + 0.001)
+                sent[k] = time.monotonic()  # before the send: the delay counts from the command's arrival
+                client.drain(client.send(Request.IDLE) + 0.001)
             client.drain(time.monotonic() + 0.02)
         finally:
             client.close()
     delays = [t - sent[WHEEL_ENCODERS.decode(d).cycle_echo] for t, i, d in client.frames
               if i == WHEEL_ENCODERS.frame_id]
     assert len(delays) >= 90, (len(delays), sorted(delays)[:5])
-    assert min(delays) >= 0.0025  # 3 ms held back, less the scheduling jitter of both clocks
+    assert min(delays) >= 0.0029  # 3 ms after the command reached the emulator, whenever it read it

@@ -8,12 +8,14 @@ import can
 import pytest
 import yaml
 
-from abs_hil.supervisor import LINK_FAULTS
+from abs_hil.supervisor import FaultKind
 from helpers import ROOT, free_port, hil_config, realtime_run, record_fault, run_cli
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
 
 pytestmark = pytest.mark.realtime
+# How the controller gives up on a link that loses too much.
+GIVE_UP = {k.value for k in (FaultKind.REPLIES_LOST, FaultKind.REPLY_SHARE, FaultKind.STATUS_LOST)}
 
 # The rig's frames, by the name summary.json counts them under.
 STREAMS = {"wheel_encoders": WHEEL_ENCODERS, "rig_status": RIG_STATUS, "rig_timing": RIG_TIMING,
@@ -94,7 +96,7 @@ def test_braking_goes_on_through_frame_loss(tmp_path, direction, rate):
 def test_the_controller_gives_up_on_a_link_that_loses_nearly_everything(tmp_path):
     result, s, _, _ = run_with_faults(tmp_path, {"seed": 1, "drop_tx": 0.9}, expect_fault=True)
     assert result.returncode == 1
-    assert s["fault"]["kind"] in {k.value for k in LINK_FAULTS}, s["result"]  # replies or status, whichever first
+    assert s["fault"]["kind"] in GIVE_UP, s["result"]  # replies or status, whichever first
     record_fault("loss", "drop_tx 90%", "the controller gives up: FAULT, safe command, exit 1",
                  f"FAULT after {s['cycles']} cycles ({s['cycles']} ms), safe command sent", order=1.9)
     assert s["cycles"] < 5000  # it gives up long before the spin-up could finish
@@ -108,7 +110,7 @@ def test_heavy_loss_either_brakes_through_or_gives_up_safely(tmp_path, direction
     result, s, _, out = run_with_faults(tmp_path, {"seed": 1, direction: rate}, expect_fault=True)
     assert result.returncode in (0, 1), result.stderr
     if result.returncode:
-        assert s["fault"]["kind"] in {k.value for k in LINK_FAULTS}, s["result"]
+        assert s["fault"]["kind"] in GIVE_UP, s["result"]
         commands = [BRAKE_COMMAND.decode(data) for fid, data in sent_frames(out)]
         assert all(c.request is Request.RELEASE and c.brake_duty == 0 for c in commands[-5:])
         measured = f"{s['result'].split(';')[0].split(' (')[0]} after {s['cycles']} cycles; safe command sent"

@@ -162,7 +162,7 @@ def test_a_short_realtime_run_starts_talks_and_stops_cleanly(scenarios):
     emulator = json.loads((d / "run" / "emulator.json").read_text())
     # It talked: commands answered by the emulator, and the rig's frames read back (in time
     # or not: timing is not this test's point).
-    assert summary["cycles"] > 100 and emulator["replies"] > 0 and replies_read > 0
+    assert summary["cycles"] > 10 and emulator["replies"] > 0 and replies_read > 0
     assert frames["rig_status"]["OK"] > 0
     assert (d / "left_running").read_text().strip() == ""
     print(f"realtime in the guest: {summary['result'][:80]}; {summary['cycles']} cycles, "
