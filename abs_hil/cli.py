@@ -77,6 +77,23 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no live status line")
     _add_rerun(run)
 
+    camp = sub.add_parser(
+        "campaign", help="many SIL or lockstep-experiment runs on Dask distributed: a table and a report",
+        description="Runs every run of CAMPAIGN.yaml (a grid and/or a list of overrides of one base config; "
+                    "configs/campaigns/ has examples) on a local Dask cluster with one worker per core, or with "
+                    "--cluster on a running scheduler. Writes each run's summary as it finishes to DIR/runs/, "
+                    "then DIR/results.csv, results.parquet and report.png; run it again on the same DIR to "
+                    "finish an interrupted campaign. Exit 0 when every run succeeded, 1 if any failed, 2 for a "
+                    "bad campaign file, 3 when interrupted, 4 when the cluster cannot be reached.")
+    camp.add_argument("campaign", nargs="?", metavar="CAMPAIGN.yaml")
+    camp.add_argument("--out", default=None, metavar="DIR", help="campaign folder (default: new folder under runs/)")
+    camp.add_argument("--cluster", default=None, metavar="ADDRESS",
+                      help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
+    camp.add_argument("--workers", type=_whole(1), default=None, metavar="N",
+                      help="workers of the local cluster (default: one per core)")
+    camp.add_argument("--report", default=None, metavar="DIR", help="only redraw DIR/report.png from its table")
+    camp.add_argument("--quiet", action="store_true", help="no progress bar")
+
     show = sub.add_parser("show", help="open a finished run's recording (run.rrd) in the Rerun viewer",
                           description="Opens DIR/run.rrd in the desktop viewer, or with --web serves the web "
                                       "viewer on 127.0.0.1 and prints its URL.")
@@ -120,20 +137,20 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(format="%(message)s", level=logging.INFO)  # diagnostics on stderr
     args = build_parser().parse_args(argv)
-    if args.command == "simulate":
-        return _simulator()(args)
+    if args.command in ("simulate", "campaign"):
+        return _plugin("sil" if args.command == "simulate" else "campaign")(args)
     from . import commands  # the HIL stack only for the commands that use it
     return {"run": commands.run, "replay": commands.replay, "bench": commands.bench,
             "show": commands.show}[args.command](args)
 
 
-def _simulator():
+def _plugin(name: str):
     # The SIL harness composes controller and rig physics; abs_hil must not import the
     # emulator, so the harness plugs in through an entry point.
-    found = entry_points(group="abs_hil.simulators", name="sil")
+    found = entry_points(group="abs_hil.simulators", name=name)
     if not found:
-        print("abs-hil simulate: the SIL harness is not installed (entry point "
-              "abs_hil.simulators:sil); reinstall the project with 'make venv'", file=sys.stderr)
+        print(f"abs-hil: the SIL harness is not installed (entry point abs_hil.simulators:{name}); "
+              "reinstall the project with 'make venv'", file=sys.stderr)
         raise SystemExit(EXIT_USAGE)
     return next(iter(found)).load()
 

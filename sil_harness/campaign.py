@@ -1,0 +1,135 @@
+"""`abs-hil campaign`: many runs on Dask distributed, their table, and a report.
+
+The embedded default starts a local cluster (one single-threaded worker process per
+core); `--cluster ADDRESS` sends the same runs to a running scheduler. Each finished run
+is written at once to DIR/runs/<id>.json, so an interrupted campaign, run again, skips
+what is done and runs the rest; a worker that dies is survived (the scheduler gives its
+run to another), and the table says how many runs that happened to.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from abs_hil.exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
+from abs_hil.runs import default_run_dir
+from firmware_protocol.files import write_text_atomic
+from firmware_protocol.yamlconfig import ConfigError
+
+from .campaign_report import write_report, write_table
+from .campaign_run import run_one
+from .campaign_spec import Campaign, load_campaign
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    if args.report:
+        try:
+            rows = write_report(Path(args.report))
+        except (OSError, ValueError) as exc:
+            print(f"abs-hil campaign: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        print(f"report of {rows} runs: {Path(args.report) / 'report.png'}")
+        return EXIT_OK
+    if not args.campaign:
+        print("abs-hil campaign: give a campaign file, or --report DIR", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        campaign = load_campaign(args.campaign)
+    except ConfigError as exc:
+        print(f"abs-hil campaign: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    out = Path(args.out) if args.out else default_run_dir(f"campaign-{campaign.name}")
+    try:
+        result = run_campaign(campaign, out, cluster=args.cluster, workers=args.workers, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"abs-hil campaign: interrupted; the runs already done are in {out / 'runs'}, run it again to "
+              "finish the rest", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except OSError as exc:
+        print(f"abs-hil campaign: cannot reach the cluster {args.cluster}: {exc}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
+    print(f"{result['done']} of {result['runs']} runs done ({result['skipped']} from before), "
+          f"{len(result['failed'])} failed, {result['retried']} retried after a worker was lost; "
+          f"{result['wall_s']:.1f} s on {result['workers']} workers")
+    for run_id, why in result["failed"]:
+        print(f"  failed {run_id}: {why}")
+    print(f"campaign folder: {out}")
+    return EXIT_OK if not result["failed"] else EXIT_FAULT
+
+
+def run_campaign(campaign: Campaign, out: Path, cluster: str | None = None, workers: int | None = None,
+                 progress: bool = True) -> dict:
+    from dask.distributed import Client, LocalCluster, as_completed
+    logging.getLogger("distributed").setLevel(logging.WARNING)  # its start and stop chatter
+
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(campaign.source, out / "campaign.yaml")
+    todo = [r for r in campaign.runs if not (runs_dir / f"{r.id}.json").exists()]
+    local = None
+    if cluster is None:
+        local = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                             host="127.0.0.1", dashboard_address=None)
+    client = Client(local if local is not None else cluster, timeout="10s")
+    start = time.monotonic()
+    failed: list[tuple[str, str]] = []
+    retried: list[str] = []
+    try:
+        n_workers = len(client.scheduler_info()["workers"])
+        futures = {client.submit(run_one, r.kind, r.data, key=f"run-{r.id}", pure=False): r for r in todo}
+        bar = _progress(len(campaign.runs), len(campaign.runs) - len(todo)) if progress else None
+        for future in as_completed(futures):
+            run = futures[future]
+            try:
+                summary = future.result()
+            except Exception as exc:  # a run that fails is reported with its reason, the rest go on
+                failed.append((run.id, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"))
+            else:
+                record = {"id": run.id, "label": run.label, "kind": run.kind, "overrides": run.overrides,
+                          "summary": summary}
+                write_text_atomic(runs_dir / f"{run.id}.json", json.dumps(record, indent=1, default=str) + "\n")
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(failed=len(failed), running=sum(not f.done() for f in futures))
+        retried = _retried(client, {f.key: run.id for f, run in futures.items()})
+        if bar is not None:
+            bar.close()
+    finally:
+        client.close()
+        if local is not None:
+            local.close()
+    _note_retried(out, retried)
+    write_table(out)
+    write_report(out)
+    return {"runs": len(campaign.runs), "done": len(list(runs_dir.glob("*.json"))),
+            "skipped": len(campaign.runs) - len(todo), "failed": failed, "retried": len(retried),
+            "wall_s": time.monotonic() - start, "workers": n_workers}
+
+
+def _retried(client, ids_by_key: dict[str, str]) -> list[str]:
+    """The runs the scheduler gave to another worker because theirs died ('suspicious' tasks)."""
+    def suspicious(dask_scheduler) -> list[str]:
+        return [key for key, ts in dask_scheduler.tasks.items() if ts.suspicious]
+
+    return sorted(ids_by_key[key] for key in client.run_on_scheduler(suspicious) if key in ids_by_key)
+
+
+def _note_retried(out: Path, retried: list[str]) -> None:
+    """retried.json accumulates over runs of the same campaign folder."""
+    path = out / "retried.json"
+    before = json.loads(path.read_text())["runs"] if path.exists() else []
+    runs = sorted(set(before) | set(retried))
+    write_text_atomic(path, json.dumps({"retried": len(runs), "runs": runs}) + "\n")
+
+
+def _progress(total: int, done: int):
+    from tqdm import tqdm
+    return tqdm(total=total, initial=done, unit="run", file=sys.stderr, smoothing=0.1,
+                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} runs [{elapsed}<{remaining}{postfix}]")

@@ -1,0 +1,124 @@
+"""A campaign file: which runs, as overrides of one base config, each keyed by a hash.
+
+    name: gain-sweep
+    kind: sil                      # sil (abs-hil simulate) or experiment (simulate --experiment)
+    base: configs/paper_sim.yaml   # the config every run starts from (experiment: a HIL config)
+    emulator: null                 # experiment only: the emulator's config (default: built-in)
+    grid:                          # every combination of these values ...
+      controller.kp_nm: [30, 60, 120]
+    runs:                          # ... for each of these runs (default: one, no overrides)
+      - {label: PD alone, controller.mode: pd}
+
+Keys are dotted paths into the run's config; an experiment's start with `hil.` or
+`emulator.`. Every run is built and validated before anything starts, so a bad key or
+value is one line naming it.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import itertools
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from abs_hil.config import HilConfig
+from firmware_protocol.yamlconfig import ConfigError, build, load_yaml
+from rig_sim.config import EmulatorConfig
+
+from .config import SilConfig
+
+KINDS = ("sil", "experiment")
+_TOP_KEYS = ("name", "kind", "base", "emulator", "grid", "runs")
+
+
+@dataclass(frozen=True)
+class CampaignRun:
+    id: str                  # hash of the effective config: the same run has the same id anywhere
+    label: str
+    overrides: dict[str, Any]
+    kind: str
+    data: dict[str, Any]     # the effective config as plain data (experiment: {"hil": ..., "emulator": ...})
+
+
+@dataclass(frozen=True)
+class Campaign:
+    name: str
+    kind: str
+    source: str
+    runs: tuple[CampaignRun, ...]
+
+
+def load_campaign(path: str) -> Campaign:
+    raw = load_yaml(path)
+    source = str(path)
+    unknown = sorted(set(raw) - set(_TOP_KEYS))
+    if unknown:
+        raise ConfigError(f"{source}: {unknown[0]}: unknown key, allowed: {', '.join(_TOP_KEYS)}")
+    kind = raw.get("kind", "sil")
+    if kind not in KINDS:
+        raise ConfigError(f"{source}: kind: {kind!r} is not allowed, allowed: {', '.join(map(repr, KINDS))}")
+    grid = raw.get("grid") or {}
+    listed = raw.get("runs") or [{}]
+    if not isinstance(grid, dict) or not all(isinstance(v, list) and v for v in grid.values()):
+        raise ConfigError(f"{source}: grid: expected a mapping of keys to non-empty lists of values")
+    if not isinstance(listed, list) or not all(isinstance(r, dict) for r in listed):
+        raise ConfigError(f"{source}: runs: expected a list of mappings of keys to values")
+    base = _base(raw, kind, source)
+    runs, seen = [], set()
+    for n, (entry, combo) in enumerate(itertools.product(listed, itertools.product(*grid.values()))):
+        overrides = {k: v for k, v in entry.items() if k != "label"} | dict(zip(grid, combo))
+        where = f"{source}: run {n + 1} ({', '.join(f'{k}={v}' for k, v in overrides.items()) or 'base'})"
+        data = copy.deepcopy(base)
+        for key, value in overrides.items():
+            _set(data, key, value, where, kind)
+        effective = _effective(kind, data, where)
+        run_id = hashlib.sha256(json.dumps(effective, sort_keys=True, default=str).encode()).hexdigest()[:12]
+        if run_id not in seen:
+            seen.add(run_id)
+            runs.append(CampaignRun(run_id, str(entry.get("label", "")), overrides, kind, data))
+    return Campaign(str(raw.get("name") or Path(path).stem), kind, source, tuple(runs))
+
+
+def build_run_configs(kind: str, data: dict, where: str = "campaign run"):
+    """The run's config objects: a SilConfig, or (HilConfig, EmulatorConfig)."""
+    if kind == "sil":
+        return build(SilConfig, data, where)
+    return build(HilConfig, data["hil"], where + ": hil"), build(EmulatorConfig, data["emulator"], where + ": emulator")
+
+
+def _base(raw: dict, kind: str, source: str) -> dict:
+    folder = Path(source).parent
+    def read(key: str, required: bool) -> dict:
+        value = raw.get(key)
+        if value is None:
+            if required:
+                raise ConfigError(f"{source}: {key}: required key is missing")
+            return {}
+        for candidate in (Path(value), folder / value):
+            if candidate.exists():
+                return load_yaml(candidate)
+        raise ConfigError(f"{source}: {key}: {value}: file not found")
+    if kind == "sil":
+        return read("base", required=True)
+    return {"hil": read("base", required=False), "emulator": read("emulator", required=False)}
+
+
+def _set(data: dict, key: str, value: Any, where: str, kind: str) -> None:
+    parts = key.split(".")
+    if kind == "experiment" and parts[0] not in ("hil", "emulator"):
+        raise ConfigError(f"{where}: {key}: an experiment's keys start with 'hil.' or 'emulator.'")
+    node = data
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"{where}: {key}: {part} is not a section")
+    node[parts[-1]] = value
+
+
+def _effective(kind: str, data: dict, where: str) -> Any:
+    built = build_run_configs(kind, data, where)
+    return [dataclasses.asdict(c) for c in built] if isinstance(built, tuple) else dataclasses.asdict(built)
