@@ -89,7 +89,7 @@ def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict
     # Whatever fails, everything opened so far is closed in reverse order: the emulator
     # stops (writing its truth), then the logger drains, then the bus closes.
     with contextlib.ExitStack() as stack:
-        bus = stack.enter_context(_opened(open_bus(cfg.bus)))  # first: a missing interface leaves no folder
+        bus = stack.enter_context(open_bus(cfg.bus))  # first: a missing interface leaves no folder
         stack.callback(lambda: started or _remove_unstarted(run_dir, existed))
         try:
             run_dir.mkdir(parents=True, exist_ok=True)
@@ -133,14 +133,6 @@ def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict
     summary = hil_summary(cfg, run_dir, cycle, loop_stats, telemetry_stats, result, emulator_rc)
     write_text_atomic(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return code
-
-
-@contextlib.contextmanager
-def _opened(bus: can.BusABC):
-    try:
-        yield bus
-    finally:
-        bus.shutdown()
 
 
 def _remove_unstarted(run_dir: Path, existed: frozenset[str] | None) -> None:

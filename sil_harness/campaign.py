@@ -97,7 +97,8 @@ def run_campaign(campaign: Campaign, out: Path, cluster: str | None = None, work
                 write_text_atomic(runs_dir / f"{run.id}.json", json.dumps(record, indent=1, default=str) + "\n")
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix(failed=len(failed), running=sum(not f.done() for f in futures))
+                left = bar.total - bar.n
+                bar.set_postfix(failed=len(failed), running=min(left, n_workers))
         retried = _retried(client, {f.key: run.id for f, run in futures.items()})
         if bar is not None:
             bar.close()
