@@ -148,9 +148,7 @@ def report(results: list, floor: dict, fifo: int, hog: bool) -> dict:
             if p["n"]:
                 reply[state] = max(p["p99"], reply.get(state, 0.0))
     return {
-        "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores, Linux {platform.release()}, "
-                   f"Python {platform.python_version()}",
-        "date": time.strftime("%Y-%m-%d %H:%M"), "commit": _commit(),
+        **stamp(),
         "policy": f"SCHED_FIFO {fifo}" if fifo else "SCHED_OTHER", "cpu_hog": hog,
         "runs": len(results), "stopped": sum(s["result"] == "STOPPED" for s in summaries),
         "external_stalls": sum(bool(s.get("external_stall")) for s in summaries),
@@ -164,6 +162,13 @@ def report(results: list, floor: dict, fifo: int, hog: bool) -> dict:
         "cpu_share_worst_run": cpu,
         "emulator_reply_latency_p99_us_worst_run": reply,
     }
+
+
+def stamp() -> dict:
+    """Where and when a benchmark's figures come from: machine, date, commit."""
+    return {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores, Linux {platform.release()}, "
+                       f"Python {platform.python_version()}",
+            "date": time.strftime("%Y-%m-%d %H:%M"), "commit": _commit()}
 
 
 def _commit() -> str:

@@ -48,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "for rig fidelity; with --experiment a HIL config, default the built-in one)")
     sim.add_argument("--experiment", action="store_true",
                      help="run the rig experiment of 'abs-hil run' in one process instead: the same "
-                          "loop and emulator firmware on python-can's virtual bus, in lockstep")
+                          "loop and emulator firmware in one thread, each command handed straight "
+                          "to the emulator (lockstep)")
     sim.add_argument("--controller", choices=("nffc+pd", "pd"), default=None,
                      help="override the config's controller: NFFC with PD, or PD alone")
     sim.add_argument("--out", default=None, metavar="DIR",

@@ -7,7 +7,9 @@ period_s: 0.001
 
 plant:
   params: manual          # paper Table 2 with Mg = 19.62 N m
-  substeps: 10            # RK4 sub-steps per 1 ms period
+  # RK4 sub-steps per 1 ms period. One is enough: against 10, every figure of both SIL
+  # configs agrees to 8 digits, at a fifth of the CPU (tests/test_sil.py checks it).
+  substeps: 1
   duty_clamp: 1.0         # the simulation's clamp (the real rig's driver: 0.7)
   quantise_duty: true     # 12-bit PWM
   dead_time_ms: 0

@@ -99,31 +99,39 @@ class Emulator:
     def run(self) -> int:
         in_main = threading.current_thread() is threading.main_thread()
         previous = {s: signal.signal(s, self.request_stop) for s in STOP_SIGNALS} if in_main else {}
-        bus = open_bus(self.config.bus, receive_ids={BRAKE_COMMAND.frame_id})  # SocketCAN: kernel-filtered
-        self.bus = bus
-        cpu0 = resource.getrusage(resource.RUSAGE_SELF)
-        wall0 = time.monotonic()
+        self.open()
         try:
             if in_main:
                 gc.collect()
                 gc.freeze()
                 gc.disable()  # no collector pauses while answering commands
-            self.on_ready(f"rig-sim {READY}: {self.config.bus.describe()}, clock {self.config.clock}, "
-                          f"params {self.config.rig.params}")
             if self._realtime:
                 self._run_realtime()
             else:
                 self._run_lockstep()
         finally:
             gc.enable()
-            bus.shutdown()
+            self.close()
             for s, handler in previous.items():
                 signal.signal(s, handler)
-            cpu1 = resource.getrusage(resource.RUSAGE_SELF)
-            self.cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
-            self.wall_s = time.monotonic() - wall0
-            self._write_outputs()
         return 0
+
+    def open(self) -> None:
+        """Join the bus and say READY; run() or a caller that hands it frames
+        (on_lockstep_frame) follows, and close() ends it."""
+        self.bus = open_bus(self.config.bus, receive_ids={BRAKE_COMMAND.frame_id})  # SocketCAN: kernel-filtered
+        self._cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+        self._wall0 = time.monotonic()
+        self.on_ready(f"rig-sim {READY}: {self.config.bus.describe()}, clock {self.config.clock}, "
+                      f"params {self.config.rig.params}")
+
+    def close(self) -> None:
+        """Leave the bus and write truth.csv and emulator.json."""
+        self.bus.shutdown()
+        cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+        self.cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (self._cpu0.ru_utime + self._cpu0.ru_stime)
+        self.wall_s = time.monotonic() - self._wall0
+        self._write_outputs()
 
     # -- realtime -----------------------------------------------------------------------
     def _run_realtime(self) -> None:
@@ -182,26 +190,28 @@ class Emulator:
 
     # -- lockstep -----------------------------------------------------------------------
     def _run_lockstep(self) -> None:
-        bus, fw = self.bus, self.fw
-        cmd_id = BRAKE_COMMAND.frame_id
+        recv = self.bus.recv
         while not self._stop:
-            msg = bus.recv(0.05)
+            msg = recv(0.05)
             if msg is None:
                 self._check_parent()
-                continue
-            self.frames_read += 1
-            if msg.arbitration_id != cmd_id or msg.is_extended_id:
-                if msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
-                    self.other_frames += 1
-                continue
-            # A command's time is set by its CycleCounter (stall and drop windows use it).
-            data = bytes(msg.data)
-            t_cmd = (self.ticks + self._periods_to(data)) * PERIOD_S
-            cmd = self._on_command(data, t_cmd, t_cmd)
-            if cmd is not None:
-                self._apply(cmd, t_cmd)
-            if self.duration_s is not None and fw.time_s >= self.duration_s:
+            elif self.on_lockstep_frame(msg):
                 break
+
+    def on_lockstep_frame(self, msg: can.Message) -> bool:
+        """One frame read in lockstep; True once the run's duration is reached."""
+        self.frames_read += 1
+        if msg.arbitration_id != BRAKE_COMMAND.frame_id or msg.is_extended_id:
+            if msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
+                self.other_frames += 1
+            return False
+        # A command's time is set by its CycleCounter (stall and drop windows use it).
+        data = bytes(msg.data)
+        t_cmd = (self.ticks + self._periods_to(data)) * PERIOD_S
+        cmd = self._on_command(data, t_cmd, t_cmd)
+        if cmd is not None:
+            self._apply(cmd, t_cmd)
+        return self.duration_s is not None and self.fw.time_s >= self.duration_s
 
     # -- shared -------------------------------------------------------------------------
     def _on_command(self, data: bytes, t: float, read_s: float):

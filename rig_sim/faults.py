@@ -56,6 +56,7 @@ class FaultInjector:
     def __init__(self, config: FaultConfig):
         self.config = config
         self._rng = random.Random(config.seed)
+        self.active = config.active  # none configured (the usual run): every decision is "no fault"
         self.injected = {"drop_rx": 0, "drop_tx": 0, "delay": 0, "corrupt": 0, "duplicate": 0,
                          "glitch": 0, "stall": 0}
 
@@ -70,9 +71,11 @@ class FaultInjector:
 
     def stalled(self, t_s: float) -> bool:
         """The firmware does nothing in this window (no frames in or out)."""
-        return self._window(t_s, "stall") is not None
+        return self.active and self._window(t_s, "stall") is not None
 
     def drop_incoming(self, t_s: float) -> bool:
+        if not self.active:
+            return False
         if self._window(t_s, "drop_rx", "drop") or self._hit(self.config.drop_rx):
             self.injected["drop_rx"] += 1
             return True
@@ -80,6 +83,8 @@ class FaultInjector:
 
     def outgoing(self, t_s: float, data: bytes) -> list[tuple[float, bytes]]:
         """What leaves for one frame the firmware sends: (delay, payload) pairs, maybe none."""
+        if not self.active:
+            return [(0.0, data)]
         c = self.config
         if self._window(t_s, "drop_tx", "drop") or self._hit(c.drop_tx):
             self.injected["drop_tx"] += 1
@@ -104,6 +109,8 @@ class FaultInjector:
 
     def glitch(self, t_s: float) -> int:
         """Counts to add to this encoder sample (0 almost always)."""
+        if not self.active:
+            return 0
         if self._window(t_s, "glitch") or self._hit(self.config.glitch):
             self.injected["glitch"] += 1
             return self.config.glitch_counts

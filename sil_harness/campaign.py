@@ -24,7 +24,7 @@ from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError
 
 from .campaign_report import write_report, write_table
-from .campaign_run import run_one
+from .campaign_run import run_on_worker
 from .campaign_spec import Campaign, load_campaign
 
 
@@ -83,23 +83,27 @@ def run_campaign(campaign: Campaign, out: Path, cluster: str | None = None, work
     retried: list[str] = []
     try:
         n_workers = len(client.scheduler_info()["workers"])
-        futures = {client.submit(run_one, r.kind, r.data, key=f"run-{r.id}", pure=False): r for r in todo}
+        futures = {client.submit(run_on_worker, r.kind, r.data, key=f"run-{r.id}", pure=False): r for r in todo}
+        ids_by_key = {f.key: run.id for f, run in futures.items()}
         bar = _progress(len(campaign.runs), len(campaign.runs) - len(todo)) if progress else None
         for future in as_completed(futures):
-            run = futures[future]
+            # Once nothing here holds its future, the worker drops the result: its memory
+            # stays flat over any number of runs.
+            run = futures.pop(future)
             try:
-                summary = future.result()
+                result = future.result()
             except Exception as exc:  # a run that fails is reported with its reason, the rest go on
                 failed.append((run.id, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"))
             else:
                 record = {"id": run.id, "label": run.label, "kind": run.kind, "overrides": run.overrides,
-                          "summary": summary}
+                          "summary": result["summary"], "worker": result["worker"]}
                 write_text_atomic(runs_dir / f"{run.id}.json", json.dumps(record, indent=1, default=str) + "\n")
             if bar is not None:
                 bar.update(1)
                 left = bar.total - bar.n
                 bar.set_postfix(failed=len(failed), running=min(left, n_workers))
-        retried = _retried(client, {f.key: run.id for f, run in futures.items()})
+        runs_wall_s = time.monotonic() - start
+        retried = _retried(client, ids_by_key)
         if bar is not None:
             bar.close()
     finally:
@@ -111,15 +115,17 @@ def run_campaign(campaign: Campaign, out: Path, cluster: str | None = None, work
     write_report(out)
     return {"runs": len(campaign.runs), "done": len(list(runs_dir.glob("*.json"))),
             "skipped": len(campaign.runs) - len(todo), "failed": failed, "retried": len(retried),
-            "wall_s": time.monotonic() - start, "workers": n_workers}
+            "wall_s": time.monotonic() - start, "runs_wall_s": runs_wall_s, "workers": n_workers}
 
 
 def _retried(client, ids_by_key: dict[str, str]) -> list[str]:
-    """The runs the scheduler gave to another worker because theirs died ('suspicious' tasks)."""
-    def suspicious(dask_scheduler) -> list[str]:
-        return [key for key, ts in dask_scheduler.tasks.items() if ts.suspicious]
-
-    return sorted(ids_by_key[key] for key in client.run_on_scheduler(suspicious) if key in ids_by_key)
+    """The runs the scheduler gave to another worker because theirs died: the tasks it
+    was processing when the scheduler logged its unexpected removal."""
+    lost: set[str] = set()
+    for _t, event in client.get_events("all"):
+        if isinstance(event, dict) and event.get("action") == "remove-worker" and not event.get("expected"):
+            lost |= set(event.get("processing-tasks", ()))
+    return sorted(ids_by_key[key] for key in lost if key in ids_by_key)
 
 
 def _note_retried(out: Path, retried: list[str]) -> None:

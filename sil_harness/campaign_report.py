@@ -31,7 +31,8 @@ def table_rows(out: Path) -> list[dict]:
                "controller": s.get("controller"), "result": s.get("result", "done"),
                "slip_rms_mean": float(np.mean(rms)) if rms else None,
                "pd_share_mean": float(np.mean(shares)) if shares else None,
-               "stop_distance_m": s.get("stop_distance_m"), "cpu_s": s.get("cpu_s"),
+               "stop_distance_m": s.get("stop_distance_m"),
+               "run_wall_s": record.get("worker", {}).get("wall_s"), "run_cpu_s": record.get("worker", {}).get("cpu_s"),
                "retried": record["id"] in retried}
         row.update({f"slip_rms_{seg['road']}": seg["slip_rms_error"] for seg in segments})
         row.update({key: value for key, value in record["overrides"].items()})

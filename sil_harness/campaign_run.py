@@ -7,8 +7,11 @@ figures aside), so a run can be retried on another worker or run again alone.
 from __future__ import annotations
 
 import json
+import os
+import resource
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 from . import simulate
@@ -31,6 +34,28 @@ def run_one(kind: str, data: dict) -> dict:
         return json.loads((folder / "summary.json").read_text())
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def run_on_worker(kind: str, data: dict) -> dict:
+    """run_one's summary, and what running it cost on this worker: wall and CPU seconds
+    (the logger child of an experiment included), the worker's pid and its resident
+    memory after the run, for the campaign's figures (sil_harness/bench.py)."""
+    wall0, cpu0, children0 = time.monotonic(), time.process_time(), _children_cpu_s()
+    summary = run_one(kind, data)
+    return {"summary": summary, "worker": {
+        "pid": os.getpid(), "wall_s": round(time.monotonic() - wall0, 4),
+        "cpu_s": round(time.process_time() - cpu0 + _children_cpu_s() - children0, 4),
+        "rss_mb": round(_rss_bytes() / 2**20, 2), "finished_unix_s": round(time.time(), 4)}}
+
+
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
 def comparable(summary: dict) -> dict:

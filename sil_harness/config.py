@@ -16,7 +16,7 @@ from rig_sim.road import RoadSegment
 @dataclass(frozen=True)
 class PlantConfig:
     params: str = "manual"
-    substeps: int = 10
+    substeps: int = 1             # RK4 steps per period; 1 matches 10 (tests/test_sil.py)
     duty_clamp: float = 1.0        # 0.7 would be the real rig's driver
     quantise_duty: bool = True
     dead_time_ms: int = 0

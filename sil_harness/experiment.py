@@ -1,16 +1,16 @@
-"""The rig experiment of `abs-hil run`, in one process: the HIL loop and the emulator's
-firmware on python-can's in-process `virtual` bus, the emulator in lockstep.
+"""The rig experiment of `abs-hil run`, in one process and one thread: the HIL loop and
+the emulator's firmware on the `inline` bus (inline_bus.py), the emulator in lockstep.
 
-Same code on both sides as a lockstep HIL run; only the transport differs (a virtual bus
-between two threads instead of the host-local multicast bus (hop_limit 0) between two processes), so both must give
-the same trajectory and the same commands.
+Same code on both sides as a lockstep HIL run; only the transport differs: each
+BrakeCommand the loop sends is handed to the emulator, which answers it before send()
+returns, instead of crossing the host-local multicast bus (hop_limit 0) to another
+process. Both must give the same trajectory and the same commands.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-import threading
 from pathlib import Path
 
 from abs_hil import hil
@@ -20,30 +20,33 @@ from firmware_protocol.bus import BusConfig
 from rig_sim.config import EmulatorConfig
 from rig_sim.emulator import Emulator
 
+from .inline_bus import INTERFACE
 
-class EmulatorThread:
+
+class InlineEmulator:
+    """The emulator served frame by frame from the loop's own send() calls."""
+
     def __init__(self, config: EmulatorConfig, run_dir: Path):
-        self.ready = threading.Event()
-        self.emulator = Emulator(config, run_dir, on_ready=lambda _line: self.ready.set())
-        self.rc: int | None = None
-        self.thread = threading.Thread(target=self._run, name="rig-sim", daemon=True)
-        self.thread.start()
-        if not self.ready.wait(10):
-            raise RuntimeError("the in-process emulator did not start")
+        self.emulator = Emulator(config, run_dir, on_ready=lambda _line: None)
+        self.emulator.open()
+        self.emulator.bus.on_message = self._on_message
+        self._open = True
 
-    def _run(self) -> None:
-        self.rc = self.emulator.run()
+    def _on_message(self, msg) -> None:
+        if self.emulator.on_lockstep_frame(msg):
+            self.emulator.bus.on_message = None  # its run is over: later frames go unanswered
 
-    def stop(self) -> int | None:
-        self.emulator.request_stop()
-        self.thread.join(10)
-        return self.rc
+    def stop(self) -> int:
+        if self._open:
+            self._open = False
+            self.emulator.close()
+        return 0
 
 
 def run_experiment(cfg: HilConfig, emulator_config: EmulatorConfig, run_dir: Path, rerun: dict | None = None) -> int:
-    bus = BusConfig(interface="virtual", channel=f"sil-{os.getpid()}-{id(run_dir)}")
+    bus = BusConfig(interface=INTERFACE, channel=f"sil-{os.getpid()}-{id(run_dir)}")
     cfg = dataclasses.replace(cfg, bus=bus, status_line=False,
                               emulator=dataclasses.replace(cfg.emulator, start=False, clock="lockstep"))
-    emulator = EmulatorThread(dataclasses.replace(emulator_config, bus=bus, clock="lockstep"), run_dir)
+    emulator = InlineEmulator(dataclasses.replace(emulator_config, bus=bus, clock="lockstep"), run_dir)
     with quiet(hil.LOG):
         return hil.run(cfg, run_dir, emulator=emulator, rerun=rerun)

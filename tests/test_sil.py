@@ -80,3 +80,21 @@ def test_variant_learning_law_is_selectable_and_recorded(tmp_path, root):
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["learning_law"] == "variant"
     assert all(seg["slip_rms_error"] <= 0.005 for seg in summary["segments"])
+
+
+@pytest.mark.parametrize("config", ["configs/paper_sim.yaml", "configs/rig_sim.yaml"])
+def test_one_rk4_step_per_period_gives_the_figures_of_ten_sub_steps(config):
+    import dataclasses
+
+    from sil_harness.config import load
+    from sil_harness.simulate import run
+
+    cfg = load(config)
+    assert cfg.plant.substeps == 1
+    one = run(cfg)[0]
+    ten = run(dataclasses.replace(cfg, plant=dataclasses.replace(cfg.plant, substeps=10)))[0]
+    assert one["stop_distance_m"] == pytest.approx(ten["stop_distance_m"], rel=1e-6)
+    assert one["stop_time_s"] == ten["stop_time_s"]
+    for a, b in zip(one["segments"], ten["segments"]):
+        assert a["slip_rms_error"] == pytest.approx(b["slip_rms_error"], rel=1e-4, abs=1e-9), a["road"]
+        assert a["pd_share"] == pytest.approx(b["pd_share"], rel=1e-4, abs=1e-9), a["road"]

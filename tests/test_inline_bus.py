@@ -1,0 +1,31 @@
+"""The in-process experiment's bus: a frame reaches the other end before send() returns."""
+
+import can
+
+from sil_harness.inline_bus import InlineBus
+
+
+def test_a_frame_reaches_the_peers_callback_before_send_returns_and_never_the_sender():
+    controller, rig = InlineBus("t-callback"), InlineBus("t-callback")
+    got = []
+    rig.on_message = lambda msg: (got.append(msg.arbitration_id),
+                                  rig.send(can.Message(arbitration_id=0x101, is_extended_id=False)))
+    controller.send(can.Message(arbitration_id=0x100, is_extended_id=False))
+    assert got == [0x100]
+    assert controller.recv(0).arbitration_id == 0x101  # the answer, queued for the loop
+    assert controller.recv(0) is None and rig.recv(0) is None
+    controller.shutdown()
+    rig.shutdown()
+
+
+def test_buses_on_other_channels_do_not_hear_each_other():
+    a, b = InlineBus("t-a"), InlineBus("t-b")
+    a.send(can.Message(arbitration_id=0x100, is_extended_id=False))
+    assert b.recv(0) is None
+    a.shutdown()
+    b.shutdown()
+
+
+def test_it_is_opened_by_name_as_a_python_can_interface():
+    with can.Bus(interface="abs_hil_inline", channel="t-name") as bus:
+        assert isinstance(bus, InlineBus)
