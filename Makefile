@@ -60,6 +60,11 @@ browser:
 clean:
 	rm -rf $(VENV) runs build *.egg-info
 
+# SIL and in-process experiment speed, and a campaign of 200 SIL runs on 1 and on 2 workers.
+.PHONY: bench-sil
+bench-sil: $(STAMP)
+	$(BIN)/python -m sil_harness.bench --runs 200
+
 .PHONY: bench-codec c-code
 bench-codec: $(STAMP)
 	$(BIN)/python -m firmware_protocol.bench

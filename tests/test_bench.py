@@ -1,13 +1,15 @@
 """`abs-hil bench` as a command, and the pieces its figures come from."""
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from abs_hil.bench import parse_histogram
 from abs_hil.cpu import cpu_shares
-from helpers import run_cli
+from helpers import ROOT, run_cli
 
 
 def test_cpu_shares_are_cpu_seconds_per_wall_second_per_phase_and_before_stopped():
@@ -54,3 +56,26 @@ def test_bench_rejects_a_bad_run_count_in_one_line():
     assert result.returncode == 2 and "--runs: 0 must be at least 1" in result.stderr
     result = run_cli("abs-hil", "bench", "--floor-cycles", "-5")
     assert result.returncode == 2 and "--floor-cycles: -5 must be at least 0" in result.stderr
+
+
+@pytest.mark.slow
+def test_sil_bench_prints_speed_and_campaign_scaling_figures(tmp_path):
+    out = tmp_path / "bench.json"
+    result = subprocess.run([sys.executable, "-m", "sil_harness.bench", "--repeat", "1", "--runs", "6",
+                             "--json", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert "speed-up 2 workers over 1" in result.stdout
+    figures = json.loads(out.read_text())
+    assert [r["scenario"] for r in figures["speed"]] == ["paper scenario, SIL paper fidelity",
+                                                         "paper scenario, SIL rig fidelity",
+                                                         "lockstep experiment in-process"]
+    assert all(r["loop_x_real_time"] > 1.0 for r in figures["speed"])
+    for workers in ("1", "2"):
+        assert len(figures["campaign"][workers]["rss_mb_first_last"]) == int(workers)
+
+
+def test_sil_bench_rejects_a_run_count_below_two_in_one_line():
+    result = subprocess.run([sys.executable, "-m", "sil_harness.bench", "--runs", "1"], cwd=ROOT,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    assert "--runs at least 2" in result.stderr.strip().splitlines()[-1]
