@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from importlib.metadata import entry_points
 
+from . import plugins
+from .controller import CONTROLLER_MODES
 from .exitcodes import EXIT_USAGE
 
 
@@ -50,8 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the rig experiment of 'abs-hil run' in one process instead: the same "
                           "loop and emulator firmware in one thread, each command handed straight "
                           "to the emulator (lockstep)")
-    sim.add_argument("--controller", choices=("nffc+pd", "pd"), default=None,
-                     help="override the config's controller: NFFC with PD, or PD alone")
+    sim.add_argument("--controller", choices=CONTROLLER_MODES, default=None,
+                     help="override the config's controller: NFFC with PD (the paper's), or a "
+                          "baseline: PD alone, PID with anti-windup, the bang-bang relay")
     sim.add_argument("--out", default=None, metavar="DIR",
                      help="run folder (default: a new timestamped folder under runs/)")
     sim.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -71,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--clock", choices=("realtime", "lockstep"), default=None,
                      help="lockstep: the emulator advances one period per command and the loop does "
                           "not wait, so the run is deterministic")
-    run.add_argument("--controller", choices=("nffc+pd", "pd"), default=None, help="override the controller")
+    run.add_argument("--controller", choices=CONTROLLER_MODES, default=None, help="override the controller (as for simulate)")
     run.add_argument("--out", default=None, metavar="DIR", help="run folder (default: new folder under runs/)")
     run.add_argument("--arm", action="store_true",
                      help="required by configs that drive a real rig: nothing is sent before it")
@@ -94,6 +96,21 @@ def build_parser() -> argparse.ArgumentParser:
                       help="workers of the local cluster (default: one per core)")
     camp.add_argument("--report", default=None, metavar="DIR", help="only redraw DIR/report.png from its table")
     camp.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    comp = sub.add_parser(
+        "compare", help="NFFC+PD against PD, PID and the relay on the same scenarios: one table and a bar plot",
+        description="Runs every controller mode on five scenarios (the HIL experiment in lockstep on the rig "
+                    "curve; the SIL on the paper's three roads at rig fidelity, configs/rig_sim.yaml; a road "
+                    "change mid-brake; the emulator on the manual parameters; 5 %% of commands lost) through "
+                    "the campaign engine, then prints the table of slip RMS error, PD share, chatter and stop "
+                    "distance over the ideal stop (second half of each reference phase), and writes it to "
+                    "DIR/compare.md with a bar plot DIR/compare.png. Run it again on the same DIR to finish "
+                    "an interrupted one. Exit codes as for campaign.")
+    comp.add_argument("--out", default=None, metavar="DIR", help="folder (default: new folder under runs/)")
+    comp.add_argument("--cluster", default=None, metavar="ADDRESS", help="a running Dask scheduler (default: local)")
+    comp.add_argument("--workers", type=_whole(1), default=None, metavar="N",
+                      help="workers of the local cluster (default: one per core)")
+    comp.add_argument("--quiet", action="store_true", help="no progress bar")
 
     show = sub.add_parser("show", help="open a finished run's recording (run.rrd) in the Rerun viewer",
                           description="Opens DIR/run.rrd in the desktop viewer, or with --web serves the web "
@@ -138,22 +155,20 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(format="%(message)s", level=logging.INFO)  # diagnostics on stderr
     args = build_parser().parse_args(argv)
-    if args.command in ("simulate", "campaign"):
-        return _plugin("sil" if args.command == "simulate" else "campaign")(args)
+    if args.command in ("simulate", "campaign", "compare"):
+        return _plugin("sil" if args.command == "simulate" else args.command)(args)
     from . import commands  # the HIL stack only for the commands that use it
     return {"run": commands.run, "replay": commands.replay, "bench": commands.bench,
             "show": commands.show}[args.command](args)
 
 
 def _plugin(name: str):
-    # The SIL harness composes controller and rig physics; abs_hil must not import the
-    # emulator, so the harness plugs in through an entry point.
-    found = entry_points(group="abs_hil.simulators", name=name)
-    if not found:
+    command = plugins.find(name)
+    if command is None:
         print(f"abs-hil: the SIL harness is not installed (entry point abs_hil.simulators:{name}); "
               "reinstall the project with 'make venv'", file=sys.stderr)
         raise SystemExit(EXIT_USAGE)
-    return next(iter(found)).load()
+    return command
 
 
 if __name__ == "__main__":

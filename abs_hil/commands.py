@@ -84,9 +84,11 @@ def format_hil_summary(s: dict) -> str:
     for seg in s.get("segments", []):
         share = "-" if seg["pd_share"] is None else f"{seg['pd_share']:.3f}"
         lines.append(f"  {seg['road']:17s} slip_ref {seg['slip_ref']:.3f}  rms error {seg['slip_rms_error']:.4f}"
-                     f" ({s.get('slip_measured_against', '')})  PD share {share}")
+                     f" ({s.get('slip_measured_against', '')})  PD share {share}  chatter {seg['chatter_nm']:.2f} N m")
     if s.get("stop_distance_m") is not None:
-        lines.append(f"stop: {s['stop_distance_m']:.2f} m in {s['stop_time_s']:.2f} s ({s.get('stop_measured_by')})")
+        ideal = (f", {s['stop_distance_ratio']:.3f} x the ideal {s['ideal_stop_distance_m']:.2f} m"
+                 if s.get("stop_distance_ratio") is not None else "")
+        lines.append(f"stop: {s['stop_distance_m']:.2f} m in {s['stop_time_s']:.2f} s ({s.get('stop_measured_by')}){ideal}")
     cpu = {proc: phases["run"] for proc, phases in s.get("cpu_share", {}).items() if "run" in phases}
     if cpu:
         lines.append("cpu, share of one core over the run: " + "  ".join(f"{p} {v:.3f}" for p, v in cpu.items())

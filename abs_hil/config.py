@@ -14,6 +14,8 @@ from firmware_protocol.yamlconfig import build, check_range, load_yaml
 from .brake_map import BrakeMap
 from .controller import ControllerConfig, NFFCConfig
 from .estimator import EstimatorConfig
+from .lag import LagCompensation
+from .realtime import LOCKSTEP_REPLY_TIMEOUT_S
 from .learning import LearningRates
 
 
@@ -52,9 +54,13 @@ class EmulatorLaunch:
     # reply latency p99 145 us instead of 393 in a 10-run A/B, and both use less CPU (README).
     fifo_priority: int = 1
     cpu: int | None = None                # pin the emulator to this CPU
+    # Lockstep: how long the loop waits for a reply before it counts as lost. The in-process
+    # experiment answers inside send(), so there a reply that is not back at once never comes.
+    lockstep_reply_timeout_s: float = LOCKSTEP_REPLY_TIMEOUT_S
 
     def __post_init__(self):
         check_range("fifo_priority", self.fifo_priority, 0, 99)
+        check_range("lockstep_reply_timeout_s", self.lockstep_reply_timeout_s, 0.0, 60.0, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -74,9 +80,14 @@ class SafetyConfig:
 
 # The emulator's default rig is the maker's model: its brake dead zone is b's zero.
 _MAKER_BRAKE = BrakeMap(dead_zone_duty=6.21 / 15.24)
-# Rig fidelity gains of the SIL (configs/rig_sim.yaml): the actuator lag needs the damping.
-_HIL_CONTROLLER = ControllerConfig(kd_nms=1.0, brake=_MAKER_BRAKE,
-                                   nffc=NFFCConfig(learning=LearningRates(weight_rate=20.0)))
+# The rig's tuning (docs/model.md, "The controller on the rig"; swept with abs-hil campaign,
+# configs/campaigns/hil_tuning.yaml): the paper's law and network, with the brake's 48 ms
+# lag compensated, de/dt from the speed estimator, a slip-velocity error, wider error MFs
+# and a wider boundary layer (33) of the learning law.
+_HIL_CONTROLLER = ControllerConfig(
+    kd_nms=0.4, brake=_MAKER_BRAKE, error_rate_from="estimator", error_speed_scale_mps=19.444,  # 70 km/h
+    lag_compensation=LagCompensation(actuator_lag_s=0.048, closed_lag_s=0.024),
+    nffc=NFFCConfig(widths_error=(0.03, 0.03, 0.03), learning=LearningRates(weight_rate=200.0, delta=6.0)))
 
 
 @dataclass(frozen=True)

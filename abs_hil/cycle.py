@@ -112,7 +112,7 @@ class ControlCycle:
         phase = sup.phase
         brake = drive = 0.0
         if phase is Phase.ABS:
-            brake = self.controller.update(self.slip_ref, slip)
+            brake = self.controller.update(self.slip_ref, slip, est.slip_rate_per_s, est.road_speed_mps)
         elif phase is Phase.SPIN_UP:
             drive = ex.drive_duty
         elif phase is Phase.FULL_BRAKE:

@@ -147,6 +147,20 @@ class SlipEstimator:
         """No sample this cycle: speeds extrapolated dt_s past the last sample."""
         return self._refresh(self.wheel.speed_after(dt_s), self.road.speed_after(dt_s))
 
+    @property
+    def slip_rate_per_s(self) -> float:
+        """d(slip)/dt from both trackers' speeds and accelerations (0 where slip is not defined).
+
+        Smoother than differencing the slip estimate: the accelerations are the Kalman
+        filters' own states, not a difference of two quantised samples.
+        """
+        v2 = self.road_speed_mps
+        if v2 < self.config.min_road_speed_mps:
+            return 0.0
+        a1 = self.wheel.accel_radps2 * self._m_per_rad_wheel
+        a2 = self.road.accel_radps2 * self._m_per_rad_road
+        return (self.wheel_speed_mps * a2 - v2 * a1) / (v2 * v2)
+
     def _refresh(self, wheel_omega_radps: float, road_omega_radps: float) -> float:
         self.wheel_speed_mps = wheel_omega_radps * self._m_per_rad_wheel
         self.road_speed_mps = road_omega_radps * self._m_per_rad_road

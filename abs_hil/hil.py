@@ -115,7 +115,7 @@ def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict
         started = True
         gc.disable()
         try:
-            clock = (LockstepClock(cfg.period_s) if cfg.emulator.clock == "lockstep"
+            clock = (LockstepClock(cfg.period_s, cfg.emulator.lockstep_reply_timeout_s) if cfg.emulator.clock == "lockstep"
                      else CycleClock(cfg.period_s, cfg.realtime.wake_spin_s()))
             loop_stats = _loop(cfg, bus, clock, cycle, telemetry, stop)
         finally:

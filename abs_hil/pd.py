@@ -18,9 +18,12 @@ class PD:
         self._prev_error: float | None = None
         self.error_rate = 0.0  # [1/s]
 
-    def update(self, error: float) -> float:
-        """Return tau_c [N m] for this period's slip error."""
-        if self._prev_error is not None:
+    def update(self, error: float, error_rate: float | None = None) -> float:
+        """Return tau_c [N m] for this period's slip error; error_rate [1/s], when the
+        caller has a better one than the filtered difference, is used as it is."""
+        if error_rate is not None:
+            self.error_rate = error_rate
+        elif self._prev_error is not None:
             raw = (error - self._prev_error) / self.period_s
             self.error_rate += self._beta * (raw - self.error_rate)
         self._prev_error = error

@@ -56,8 +56,9 @@ class CycleClock:
 class LockstepClock:
     """CycleClock's interface without the wall clock: no wait, no deadline missed."""
 
-    def __init__(self, period_s: float):
+    def __init__(self, period_s: float, reply_timeout_s: float = LOCKSTEP_REPLY_TIMEOUT_S):
         self.period_s = period_s
+        self.reply_timeout_s = reply_timeout_s
         self.k = 0
         self.missed_total = 0
 
@@ -65,7 +66,7 @@ class LockstepClock:
         return 0.0
 
     def reply_deadline(self, t_sent: float) -> float:
-        return t_sent + LOCKSTEP_REPLY_TIMEOUT_S
+        return t_sent + self.reply_timeout_s
 
     def advance(self) -> int:
         self.k += 1

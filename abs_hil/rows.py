@@ -14,7 +14,8 @@ from firmware_protocol.frames import FirmwareState, Request
 from .controller import SlipController
 from .supervisor import Phase
 
-CONTROL_FIELDS = ("e", "e_dot", "tau_c", "tau_n", "tau")
+# tau_brake: the torque commanded to the brake (tau within its range, after the lag compensation)
+CONTROL_FIELDS = ("e", "e_dot", "tau_c", "tau_n", "tau", "tau_brake")
 NFFC_FIELDS = (*(f"mf_c{i}" for i in range(1, 7)), *(f"mf_sigma{i}" for i in range(1, 7)),
                *(f"f{i}{j}" for i in range(1, 4) for j in range(1, 4)))
 _CONTROL_OFF = (0.0,) * len(CONTROL_FIELDS)
@@ -23,7 +24,7 @@ _CONTROL_OFF = (0.0,) * len(CONTROL_FIELDS)
 def controller_fields(ctl: SlipController, active: bool) -> tuple:
     """CONTROL_FIELDS (0 while the controller is not braking), then NFFC_FIELDS."""
     centres, widths = ctl.net.mf_params()
-    control = (ctl.error, ctl.error_rate, ctl.tau_c, ctl.tau_n, ctl.tau) if active else _CONTROL_OFF
+    control = (ctl.error, ctl.error_rate, ctl.tau_c, ctl.tau_n, ctl.tau, ctl.brake_torque_nm) if active else _CONTROL_OFF
     return (*control, *centres, *widths, *ctl.net.f)
 
 

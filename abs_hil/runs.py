@@ -35,7 +35,8 @@ def format_summary(summary: dict) -> str:
         lines.append(f"{seg['road']:14s} {seg['t_start_s']:8.3f} {seg['t_end_s']:8.3f} "
                      f"{seg['slip_ref']:9.4f} {seg['slip_rms_error']:9.2e} {share:>9s}")
     if summary.get("stop_distance_m") is not None:
-        lines.append(f"stopped after {summary['stop_time_s']:.3f} s, stop distance {summary['stop_distance_m']:.2f} m")
+        lines.append(f"stopped after {summary['stop_time_s']:.3f} s, stop distance {summary['stop_distance_m']:.2f} m"
+                     f" = {summary['stop_distance_ratio']:.3f} x the ideal {summary['ideal_stop_distance_m']:.2f} m")
     if summary.get("cpu_per_simulated_s") is not None:
         lines.append(f"CPU {summary['cpu_s']:.2f} s, {summary['cpu_per_simulated_s']:.3f} s per simulated second")
     return "\n".join(lines)

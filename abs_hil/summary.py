@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 
+from . import plugins
 from .config import HilConfig
+from .controller import departures_from_paper
 from .cpu import cpu_shares
 from .cycle import ControlCycle
 from .metrics import segment_metrics
@@ -34,6 +37,7 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
                                                               "detail": cycle.supervisor.fault.detail},
         "controller": cfg.controller.mode,
         "learning_law": cfg.controller.nffc.learning.law,
+        "controller_departures_from_paper": departures_from_paper(cfg.controller),
         "clock": cfg.emulator.clock,
         "bus": cfg.bus.describe(),
         "cycles": loop["cycles"],
@@ -72,12 +76,35 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
         sel = abs_rows
         summary["slip_measured_against"] = "emulator truth" if truth_slip is not None else "controller estimate"
         summary["segments"] = segment_metrics(t[sel] - brake_t0, label[sel], slip[sel], trace["slip_ref"][sel],
-                                              trace["tau_c"][sel], trace["tau"][sel], float("inf"))
+                                              trace["tau_c"][sel], trace["tau"][sel], trace["tau_brake"][sel],
+                                              float("inf"))
         if truth_slip is not None:
             err = trace["slip_est"][sel] - truth_slip[sel]
             summary["estimator_slip_rms_error"] = float(np.sqrt(np.mean(err * err)))
     summary.update(_stop(cfg, trace, truth))
+    summary.update(_ideal(cfg, run_dir, trace, truth, summary["stop_distance_m"]))
     return summary
+
+
+def _ideal(cfg: HilConfig, run_dir: Path, trace: dict, truth: dict | None, stop_distance_m: float | None) -> dict:
+    """The lag-aware ideal stop from the same speed on the plant model, and the run's
+    stop distance over it (the SIL harness computes it: abs_hil has no plant model)."""
+    ideal_stop = plugins.find("ideal")
+    braking = np.flatnonzero(truth["state"] == "BRAKING") if truth is not None else []
+    if len(braking):
+        initial_speed = float(truth["road_speed_mps"][braking[0]])
+    else:
+        abs_rows = np.flatnonzero(trace["phase"] == "ABS")
+        if not len(abs_rows):
+            return {}
+        initial_speed = float(trace["road_speed_mps"][abs_rows[0]])
+    if ideal_stop is None:
+        return {"ideal_stop_distance_m": None, "ideal_model": "none (the SIL harness is not installed)"}
+    emulator_json = run_dir / "emulator.json"
+    plant = json.loads(emulator_json.read_text()).get("plant") if emulator_json.exists() else None
+    ideal = ideal_stop(cfg, plant, initial_speed)
+    ratio = stop_distance_m / ideal["ideal_stop_distance_m"] if stop_distance_m is not None else None
+    return {**ideal, "stop_distance_ratio": round(ratio, 4) if ratio is not None else None}
 
 
 EXTERNAL_STALL_US = 20_000.0  # a wake-up this late is the machine's (a VM stall), not the loop's

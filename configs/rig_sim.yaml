@@ -26,15 +26,23 @@ scenario:
 
 controller:
   mode: nffc+pd
-  # The actuator's 48 ms lag and the transport delay need more damping and slower
-  # weight learning than paper fidelity (swept on this config; see README).
+  # The actuator's 48 ms lag and the transport delay: the lag compensated, de/dt from the
+  # speed estimator, a slip-velocity error, wider error MFs and boundary layer (33);
+  # swept with abs-hil campaign (configs/campaigns/rig_sim_tuning.yaml, docs/model.md).
   kp_nm: 60.0
   kd_nms: 1.0
   derivative_filter_s: 0.002
+  error_rate_from: estimator
+  error_speed_scale_mps: 20.0      # e scaled by road speed / the initial 20 m/s
+  lag_compensation:
+    actuator_lag_s: 0.049          # 1 / c31 of the manual's parameters
+    closed_lag_s: 0.024
   nffc:
+    widths_error: [0.03, 0.03, 0.03]
     learning:
       law: printed        # eqs. (22)-(26) as printed; 'variant' for the published variant
-      weight_rate: 20.0
+      weight_rate: 100.0
+      delta: 4.0
 
 # Peak-friction slip of each simulated road by road speed [m/s] (the pseudo-static
 # curve); `rig-sim roads` prints these from the curves, a test keeps them in step.

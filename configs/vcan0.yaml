@@ -29,17 +29,24 @@ experiment:
   step_after_s: 0.6
   max_duration_s: 60.0
 
-controller:                  # the rig-fidelity tuning of configs/rig_sim.yaml
+controller:                  # the rig's tuning (docs/model.md; configs/campaigns/hil_tuning.yaml)
   mode: nffc+pd
   kp_nm: 60.0
-  kd_nms: 1.0
+  kd_nms: 0.4
+  error_rate_from: estimator          # de/dt from the speed estimator's accelerations
+  error_speed_scale_mps: 19.444       # slip-velocity error: e scaled by road speed / 70 km/h
+  lag_compensation:
+    actuator_lag_s: 0.048             # the brake's lag c31 ...
+    closed_lag_s: 0.024               # ... made to look half as long
   brake:
     dead_zone_duty: 0.4074803149606299  # = 6.21 / 15.24, the maker's model the emulator runs
     duty_clamp: 1.0
   nffc:
+    widths_error: [0.03, 0.03, 0.03]
     learning:
       law: printed
-      weight_rate: 20.0
+      weight_rate: 200.0
+      delta: 6.0
 
 safety:
   require_arm: false

@@ -22,12 +22,19 @@ class RigConfig:
     duty_clamp: float = 1.0          # brake driver clamp: 1.0 simulation, 0.7 the real rig
     quantise_duty: bool = True       # 12-bit PWM
     dead_time_ms: int = 0
+    # A road change mid-brake: after the road wheel has covered this far in BRAKING, the
+    # surface becomes road_after (None: the road stays as it is).
+    road_after: str | None = None
+    road_change_after_m: float = 0.0
 
     def __post_init__(self):
         if self.params not in PARAM_SETS:
             raise ValueError(f"params={self.params!r} unknown, allowed: {', '.join(PARAM_SETS)}")
-        if self.road not in ROADS:
-            raise ValueError(f"road={self.road!r} unknown, allowed: {', '.join(ROADS)}")
+        for name in ("road", "road_after"):
+            road = getattr(self, name)
+            if road is not None and road not in ROADS:
+                raise ValueError(f"{name}={road!r} unknown, allowed: {', '.join(ROADS)}")
+        check_range("road_change_after_m", self.road_change_after_m, 0.0)
         check_range("duty_clamp", self.duty_clamp, 0.0, 1.0)
         check_range("dead_time_ms", self.dead_time_ms, 0, 1000)
 

@@ -8,6 +8,7 @@ lockstep: the physics advances exactly one period per cycle of BrakeCommand rece
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import heapq
 import json
@@ -64,7 +65,6 @@ class Emulator:
         self.thresholds_tx = E2ESender(RIG_THRESHOLDS)
         self.timing_tx = E2ESender(RIG_TIMING)
         self.truth = TruthTrace()
-        self._road = ROAD_INDEX[config.rig.road]
         self.reply_delay_last_us = 0
         self.reply_delay_max_us = 0
         self._reply_latency_us = math.nan
@@ -305,7 +305,7 @@ class Emulator:
         fw = self.fw
         st = fw.physics.state
         self.truth.append(TruthRow(
-            t, -1 if self.last_cycle is None else self.last_cycle, fw.state, self._road, st.wheel_omega_radps,
+            t, -1 if self.last_cycle is None else self.last_cycle, fw.state, ROAD_INDEX[fw.road], st.wheel_omega_radps,
             st.road_omega_radps, fw.physics.slip, st.brake_torque_nm, fw.actuator.applied_duty,
             fw.applied_drive_duty, fw.physics.road_speed_mps, fw.physics.road_distance_m, self._reply_latency_us,
             self._cpu_s()))
@@ -352,6 +352,8 @@ class Emulator:
         self.truth.write_csv(self.out_dir / "truth.csv")
         summary = {
             "clock": self.config.clock, "params": self.config.rig.params, "ticks": self.ticks,
+            # The plant, for the ideal stop a run is measured against (rig_sim/ideal.py).
+            "plant": {**dataclasses.asdict(self.config.rig), "min_speed_kmh": self.config.thresholds.min_speed_kmh},
             "late_ticks": self.late_ticks, "replies": self.replies, "final_state": self.fw.state.name,
             "bad_frames": self.fw.bad_frames, "brake_command_rx": self.rx.summary(),
             "other_frames": self.other_frames, "frames_read": self.frames_read, "send_failures": self.send_failures,

@@ -45,6 +45,10 @@ class RigFirmware:
         self.brake_target_nm = 0.0
         self.applied_drive_duty = 0.0
         self._stopped_since: float | None = None
+        self.road = rig.road
+        self._road_after = rig.road_after
+        self._road_change_at_m: float | None = None   # road distance where it changes, set at BRAKING
+        self._road_change_after_m = rig.road_change_after_m
 
     # -- time ---------------------------------------------------------------------------
     def advance_to(self, t_s: float) -> None:
@@ -69,6 +73,11 @@ class RigFirmware:
         if self.state is FirmwareState.SPIN_UP and road >= self.spin_up_radps:
             self.state = FirmwareState.BRAKING
             self.applied_drive_duty = 0.0
+            if self._road_after is not None:
+                self._road_change_at_m = self.physics.road_distance_m + self._road_change_after_m
+        if self._road_change_at_m is not None and self.physics.road_distance_m >= self._road_change_at_m:
+            self.road, self._road_change_at_m = self._road_after, None
+            self.physics.road = road_curve(self.road)
         if self.state is FirmwareState.BRAKING and road < self.min_speed_radps:
             self._enter_full_brake()
         if self.state is FirmwareState.FULL_BRAKE:

@@ -72,15 +72,21 @@ def load_campaign(path: str) -> Campaign:
     for n, (entry, combo) in enumerate(itertools.product(listed, itertools.product(*grid.values()))):
         overrides = {k: v for k, v in entry.items() if k != "label"} | dict(zip(grid, combo))
         where = f"{source}: run {n + 1} ({', '.join(f'{k}={v}' for k, v in overrides.items()) or 'base'})"
-        data = copy.deepcopy(base)
-        for key, value in overrides.items():
-            _set(data, key, value, where, kind)
-        effective = _effective(kind, data, where)
-        run_id = hashlib.sha256(json.dumps(effective, sort_keys=True, default=str).encode()).hexdigest()[:12]
-        if run_id not in seen:
-            seen.add(run_id)
-            runs.append(CampaignRun(run_id, str(entry.get("label", "")), overrides, kind, data))
+        run = make_run(kind, base, overrides, str(entry.get("label", "")), where)
+        if run.id not in seen:
+            seen.add(run.id)
+            runs.append(run)
     return Campaign(str(raw.get("name") or Path(path).stem), kind, source, tuple(runs))
+
+
+def make_run(kind: str, base: dict, overrides: dict[str, Any], label: str, where: str) -> CampaignRun:
+    """One run: the base config data with the overrides set, validated, keyed by its hash."""
+    data = copy.deepcopy(base)
+    for key, value in overrides.items():
+        _set(data, key, value, where, kind)
+    effective = _effective(kind, data, where)
+    run_id = hashlib.sha256(json.dumps(effective, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    return CampaignRun(run_id, label, overrides, kind, data)
 
 
 def build_run_configs(kind: str, data: dict, where: str = "campaign run"):

@@ -69,6 +69,9 @@ class SilConfig:
             except ValueError as exc:
                 raise ValueError(f"reference_slip.{road}: {exc}") from None
 
+    def reference_tables(self) -> dict[str, ReferenceSlipTable]:
+        return {road: ReferenceSlipTable(points) for road, points in self.reference_slip.items()}
+
 
 def load(path: str) -> SilConfig:
     return build(SilConfig, load_yaml(path), str(path))

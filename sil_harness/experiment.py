@@ -22,6 +22,8 @@ from rig_sim.emulator import Emulator
 
 from .inline_bus import INTERFACE
 
+INLINE_REPLY_TIMEOUT_S = 0.002  # the reply is queued before send() returns, or it is lost
+
 
 class InlineEmulator:
     """The emulator served frame by frame from the loop's own send() calls."""
@@ -46,7 +48,8 @@ class InlineEmulator:
 def run_experiment(cfg: HilConfig, emulator_config: EmulatorConfig, run_dir: Path, rerun: dict | None = None) -> int:
     bus = BusConfig(interface=INTERFACE, channel=f"sil-{os.getpid()}-{id(run_dir)}")
     cfg = dataclasses.replace(cfg, bus=bus, status_line=False,
-                              emulator=dataclasses.replace(cfg.emulator, start=False, clock="lockstep"))
+                              emulator=dataclasses.replace(cfg.emulator, start=False, clock="lockstep",
+                                                           lockstep_reply_timeout_s=INLINE_REPLY_TIMEOUT_S))
     emulator = InlineEmulator(dataclasses.replace(emulator_config, bus=bus, clock="lockstep"), run_dir)
     with quiet(hil.LOG):
         return hil.run(cfg, run_dir, emulator=emulator, rerun=rerun)

@@ -10,12 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from abs_hil.controller import SlipController
+from abs_hil.controller import SlipController, departures_from_paper
 from abs_hil.estimator import SlipEstimator
 from abs_hil.exitcodes import EXIT_OK, EXIT_USAGE
 from abs_hil.figures import write_figures
 from abs_hil.metrics import segment_metrics
-from abs_hil.reference import ReferenceSlipTable
 from abs_hil.rows import SilRow, controller_fields
 from abs_hil.runs import default_run_dir, format_summary, with_controller_mode
 from abs_hil.supervisor import Phase
@@ -31,6 +30,7 @@ from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError
 
 from .config import SilConfig, load
+from .ideal import sil_ideal_stop_m
 
 
 def run(cfg: SilConfig) -> tuple[dict, Trace]:
@@ -49,7 +49,7 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
     # The encoders' speeds are known at brake start (the rig has just been spun up).
     estimator.reset(rig.state.wheel_omega_radps, rig.state.road_omega_radps)
     controller = SlipController(cfg.controller, period)
-    tables = {road: ReferenceSlipTable(points) for road, points in cfg.reference_slip.items()}
+    tables = cfg.reference_tables()
     full_duty = cfg.controller.brake.duty_clamp
     full_torque = cfg.controller.brake.max_torque_nm
 
@@ -64,16 +64,18 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
         t = k * period
         schedule.update(t, rig.road_distance_m)
         rig.road = schedule.curve
+        slip_rate = None  # paper fidelity: the PD differences the exact slip
         if paper:
             slip, road_speed = rig.slip, rig.road_speed_mps
         else:
             slip = estimator.update(encoder_count(rig.state.wheel_angle_rad),
                                     encoder_count(rig.state.road_angle_rad))
             road_speed = estimator.road_speed_mps
+            slip_rate = estimator.slip_rate_per_s
         slip_ref = tables[schedule.road].slip_ref(road_speed)
         abs_on = road_speed >= sc.abs_min_speed_mps
         if abs_on:
-            duty = controller.update(slip_ref, slip)
+            duty = controller.update(slip_ref, slip, slip_rate, road_speed)
             torque_cmd = controller.brake_torque_nm
             max_slip_abs = max(max_slip_abs, rig.slip)
         else:
@@ -107,11 +109,14 @@ def _summary(cfg: SilConfig, trace: Trace, stop_time, max_slip_abs, cpu_s) -> di
     duration = float(t[-1]) if len(t) else 0.0
     segments = segment_metrics(t, trace.column("road"), trace.column("slip_true"),
                                trace.column("slip_ref"), trace.column("tau_c"),
-                               trace.column("tau"), cfg.scenario.duration_s)
+                               trace.column("tau"), trace.column("tau_brake"), cfg.scenario.duration_s)
+    stop_distance = float(trace.column("road_distance_m")[-1]) if stop_time is not None else None
+    ideal = sil_ideal_stop_m(cfg)
     return {
         "controller": cfg.controller.mode,
         "fidelity": cfg.fidelity,
         "learning_law": cfg.controller.nffc.learning.law,
+        "controller_departures_from_paper": departures_from_paper(cfg.controller),
         "params": cfg.plant.params,
         "speed_conversion": cfg.estimator.distance_conversion if cfg.fidelity == "rig" else "exact",
         "cycles": len(t),
@@ -119,7 +124,9 @@ def _summary(cfg: SilConfig, trace: Trace, stop_time, max_slip_abs, cpu_s) -> di
         "sliding_slope_per_s": cfg.controller.sliding_slope_per_s,
         "duration_s": duration,
         "stop_time_s": stop_time,
-        "stop_distance_m": float(trace.column("road_distance_m")[-1]) if stop_time is not None else None,
+        "stop_distance_m": stop_distance,
+        "ideal_stop_distance_m": round(ideal, 3),
+        "stop_distance_ratio": round(stop_distance / ideal, 4) if stop_distance is not None else None,
         "distance_m": float(trace.column("road_distance_m")[-1]),
         "max_slip_while_abs": max_slip_abs,
         "estimator": _estimator_errors(trace) if cfg.fidelity == "rig" else None,

@@ -160,7 +160,10 @@ def test_a_separate_scheduler_and_worker_processes_survive_a_killed_worker(tmp_p
                 proc.kill()
 
 
-@pytest.mark.parametrize("name", ["gain_sweep", "paper_comparison", "experiment_glitches"])
+SHIPPED = {"gain_sweep": 27, "paper_comparison": 3, "experiment_glitches": 4, "hil_tuning": 81, "rig_sim_tuning": 108}
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_the_shipped_campaigns_load_and_expand(name):
     campaign = load_campaign(str(ROOT / "configs" / "campaigns" / f"{name}.yaml"))
-    assert len(campaign.runs) == {"gain_sweep": 27, "paper_comparison": 3, "experiment_glitches": 4}[name]
+    assert len(campaign.runs) == SHIPPED[name]

@@ -60,7 +60,7 @@ def test_run_folder_has_summary_trace_and_the_papers_figures(paper_runs):
         assert set(seg) >= {"road", "t_start_s", "t_end_s", "slip_ref", "slip_rms_error", "pd_share"}
     header = (folder / "trace.csv").read_text().splitlines()[0].split(",")
     for col in ("t_s", "wheel_omega_radps", "road_omega_radps", "slip_true", "slip_est", "slip_ref",
-                "e", "e_dot", "tau_c", "tau_n", "tau", "brake_duty", "brake_torque_nm", "road",
+                "e", "e_dot", "tau_c", "tau_n", "tau", "tau_brake", "brake_duty", "brake_torque_nm", "road",
                 "mf_c1", "mf_c6", "mf_sigma1", "mf_sigma6"):
         assert col in header
     rows = (folder / "trace.csv").read_text().splitlines()

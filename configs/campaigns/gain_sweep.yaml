@@ -1,5 +1,5 @@
-# How the rig-fidelity gains were tuned: kP x kD x the NFFC's weight rate on the SIL at rig
-# fidelity (27 runs). `abs-hil campaign configs/campaigns/gain_sweep.yaml`, then read
+# kP x kD x the NFFC's weight rate on the SIL at rig fidelity (27 runs): the first tuning of
+# the rig-fidelity gains; the present ones come from rig_sim_tuning.yaml. `abs-hil campaign configs/campaigns/gain_sweep.yaml`, then read
 # results.csv (slip_rms_mean, pd_share_mean) or report.png.
 name: gain-sweep
 kind: sil

@@ -1,0 +1,48 @@
+"""Compensation of the brake actuator's first-order lag (c31: 48 ms on the maker's rig).
+
+The controller keeps a model of the torque the brake has reached, M^ (the lag driven by
+its own past commands), and sends the command that would move M^ to the wanted torque
+with the faster time constant `closed_lag_s` instead: u = M^ + (tau - M^) T / Tc, clamped
+to what the brake can do. Where the command is not clamped, the brake then follows the
+controller about T / Tc times faster; the paper's law ignores this lag.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from firmware_protocol.yamlconfig import check_range
+
+
+@dataclass(frozen=True)
+class LagCompensation:
+    actuator_lag_s: float = 0.0    # T: the brake's lag (0: no compensation)
+    closed_lag_s: float = 0.010    # Tc: the lag the compensated brake should show
+    transport_periods: int = 1     # a command reaches the brake this many periods later
+
+    def __post_init__(self):
+        check_range("actuator_lag_s", self.actuator_lag_s, 0.0, 1.0)
+        check_range("closed_lag_s", self.closed_lag_s, 0.0, 1.0, low_open=True)
+        check_range("transport_periods", self.transport_periods, 0, 100)
+
+
+class LagCompensator:
+    def __init__(self, config: LagCompensation, period_s: float, max_torque_nm: float):
+        self.enabled = config.actuator_lag_s > 0.0
+        self._gain = config.actuator_lag_s / config.closed_lag_s if self.enabled else 1.0
+        self._alpha = period_s / (config.actuator_lag_s + period_s) if self.enabled else 1.0
+        self._max = max_torque_nm
+        self._in_flight = [0.0] * config.transport_periods
+        self.model_torque_nm = 0.0   # M^: where the brake is now, by the model
+
+    def command(self, wanted_nm: float) -> float:
+        """The torque to command this period for `wanted_nm` at the brake."""
+        if not self.enabled:
+            return wanted_nm
+        m = self.model_torque_nm
+        cmd = min(max(m + (wanted_nm - m) * self._gain, 0.0), self._max)
+        # The model advances with the command that reaches the brake now.
+        self._in_flight.append(cmd)
+        arriving = self._in_flight.pop(0)
+        self.model_torque_nm = m + self._alpha * (arriving - m)
+        return cmd

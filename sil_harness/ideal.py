@@ -1,0 +1,46 @@
+"""The ideal stop (rig_sim/ideal.py) for a SIL config and for a HIL run's summary.
+
+For a HIL run the plant is the emulator's, from its emulator.json (against the real rig:
+the maker's model on the rig's curve, the model the emulator defaults to), and the
+reference schedule and the initial speed are the run's.
+"""
+
+from __future__ import annotations
+
+from firmware_protocol.contract import KMH
+from rig_sim.config import RigConfig, ThresholdConfig
+from rig_sim.friction import road_curve
+from rig_sim.ideal import ideal_stop
+from rig_sim.params import param_set
+from rig_sim.road import RoadSchedule, RoadSegment
+
+from .config import SilConfig
+
+
+def sil_ideal_stop_m(cfg: SilConfig) -> float:
+    params = param_set(cfg.plant.params)
+    tables = cfg.reference_tables()
+    paper = cfg.fidelity == "paper"
+    full = cfg.controller.brake.max_torque_nm if paper else params.brake_torque_nm(cfg.plant.duty_clamp)
+    return ideal_stop(params, RoadSchedule(cfg.scenario.roads), cfg.scenario.initial_speed_mps,
+                      lambda _t, road, speed: tables[road].slip_ref(speed), cfg.scenario.abs_min_speed_mps,
+                      full, direct_brake=paper).distance_m
+
+
+def hil_ideal_stop(cfg, plant: dict | None, initial_speed_mps: float) -> dict:
+    """{'ideal_stop_distance_m', 'ideal_model'} for a HilConfig's experiment."""
+    plant = dict(plant or {})
+    min_speed_kmh = plant.pop("min_speed_kmh", ThresholdConfig().min_speed_kmh)
+    rig = RigConfig(**plant) if plant else RigConfig()
+    params = param_set(rig.params)
+    ex = cfg.experiment
+    roads = road_curve(rig.road) if rig.road_after is None else RoadSchedule(
+        (RoadSegment(rig.road, until_m=rig.road_change_after_m or 1e-9), RoadSegment(rig.road_after)))
+    stop = ideal_stop(params, roads, initial_speed_mps,
+                      lambda t, _road, _speed: ex.slip_ref if t < ex.step_after_s else ex.slip_ref_stepped,
+                      min_speed_kmh * KMH, params.brake_torque_nm(rig.duty_clamp))
+    return {"ideal_stop_distance_m": round(stop.distance_m, 3),
+            "ideal_model": f"{rig.params} parameters, road {rig.road}"
+                           + (f" then {rig.road_after} after {rig.road_change_after_m:g} m" if rig.road_after else "")
+                           + f", duty clamp {rig.duty_clamp:g}"
+                           + ("" if plant else " (no emulator: the model, not the rig)")}

@@ -1,0 +1,156 @@
+"""Control quality on the rig (issue: the NFFC takes over, no chatter, close to the limit).
+
+The bounds are pinned on the deterministic runs: the lockstep experiment in-process and
+the SIL. The realtime run is checked by the bench, not here.
+"""
+
+import json
+
+import pytest
+
+from abs_hil.controller import ControllerConfig, PIDConfig, SlipController
+from abs_hil.lag import LagCompensation, LagCompensator
+from abs_hil.relay import SlipRelay
+from rig_sim.friction import road_curve
+from rig_sim.ideal import ideal_stop
+from rig_sim.params import param_set
+
+from helpers import run_cli
+
+
+def _experiment_ref(t_s, _road, _speed):
+    return 0.10 if t_s < 0.6 else 0.1875
+
+
+def test_the_ideal_stop_counts_the_brake_lag_and_is_the_physical_limit_of_the_experiment():
+    p = param_set("maker")
+    args = (p, road_curve("rig"), 70 / 3.6, _experiment_ref, 3.0, p.brake_torque_nm(1.0))
+    lagged, direct = ideal_stop(*args), ideal_stop(*args, direct_brake=True)
+    assert 14.4 < lagged.distance_m < 14.8          # the issue's estimate: 14.6-14.7 m
+    assert 14.0 < direct.distance_m < 14.35         # and 14.2 m without the lag
+    assert lagged.distance_m > direct.distance_m
+
+
+def test_the_ideal_stop_is_shorter_on_a_grippier_road():
+    p = param_set("maker")
+    on = {road: ideal_stop(p, road_curve(road), 19.4, _experiment_ref, 3.0, p.brake_torque_nm(1.0)).distance_m
+          for road in ("rig", "compact_snow")}
+    assert on["rig"] < on["compact_snow"]
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory):
+    out = tmp_path_factory.mktemp("quality") / "run"
+    result = run_cli("abs-hil", "simulate", "--experiment", "--out", str(out), "--no-figures", "--rerun", "off")
+    assert result.returncode == 0, result.stderr[-2000:]
+    return json.loads((out / "summary.json").read_text()), result.stdout
+
+
+def test_the_lockstep_experiment_tracks_within_0_005_and_the_nffc_carries_the_brake(experiment):
+    summary, _ = experiment
+    assert [s["road"] for s in summary["segments"]] == ["slip_ref", "slip_ref_stepped"]
+    for seg in summary["segments"]:
+        assert seg["slip_rms_error"] <= 0.005, seg
+        assert seg["pd_share"] <= 0.10, seg
+
+
+def test_the_lockstep_experiment_does_not_chatter(experiment):
+    for seg in experiment[0]["segments"]:
+        assert seg["chatter_nm"] <= 0.3, seg
+
+
+def test_the_lockstep_experiment_stops_within_1_percent_of_the_ideal(experiment):
+    summary, stdout = experiment
+    assert summary["ideal_model"].startswith("maker parameters, road rig")
+    assert summary["stop_distance_ratio"] == pytest.approx(summary["stop_distance_m"] / summary["ideal_stop_distance_m"],
+                                                           rel=1e-3)
+    assert 1.0 <= summary["stop_distance_ratio"] <= 1.01
+    assert "x the ideal" in stdout
+
+
+def test_sil_at_rig_fidelity_reports_the_ideal_and_stays_near_it(tmp_path):
+    # The issue asks 1.5x the HIL bounds here; reached: the stop, and chatter on snow and
+    # asphalt. Not reached (docs/results.md): slip RMS on dry asphalt, the PD share on ice.
+    out = tmp_path / "rig"
+    result = run_cli("abs-hil", "simulate", "--config", "configs/rig_sim.yaml", "--out", str(out), "--no-figures",
+                     "--rerun", "off")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_distance_ratio"] <= 1.015
+    segs = {s["road"]: s for s in summary["segments"]}
+    assert segs["compact_snow"]["slip_rms_error"] <= 0.0075
+    assert segs["rough_ice"]["slip_rms_error"] <= 0.0075
+    for road in ("compact_snow", "dry_asphalt"):
+        assert segs[road]["chatter_nm"] <= 0.45
+        assert segs[road]["pd_share"] <= 0.15
+
+
+def test_the_relay_switches_once_per_crossing_of_its_band():
+    relay = SlipRelay(band=0.02, on_torque_nm=9.0)
+    errors = [0.05, 0.005, -0.005, -0.011, -0.005, 0.005, 0.011, 0.0]
+    assert [relay.update(e) for e in errors] == [9.0, 9.0, 9.0, 0.0, 0.0, 0.0, 9.0, 9.0]
+
+
+def test_the_pid_integral_holds_while_the_brake_is_saturated():
+    ctl = SlipController(ControllerConfig(mode="pid", pid=PIDConfig(kp_nm=500.0, ki_nm_per_s=1000.0, kd_nms=0.0)),
+                         0.001)
+    for _ in range(100):
+        ctl.update(0.2, 0.0)  # error 0.2: kp e = 100 N m, far above the brake's limit
+    assert ctl.brake_torque_nm == ctl.max_torque_nm
+    assert ctl.integral_nm == 0.0
+    for _ in range(100):
+        ctl.update(0.2, 0.199)  # small error, unsaturated: it integrates
+    assert ctl.integral_nm == pytest.approx(100 * 0.001 * 1000.0 * 0.001, rel=1e-6)
+
+
+def test_the_lag_compensated_brake_reaches_a_step_in_its_closed_lag_not_its_own():
+    period = 0.001
+    comp = LagCompensator(LagCompensation(actuator_lag_s=0.048, closed_lag_s=0.012, transport_periods=0), period,
+                          max_torque_nm=100.0)
+    brake = 0.0  # the real first-order lag, 48 ms
+    for k in range(1, 200):
+        cmd = comp.command(5.0)
+        brake += period / (0.048 + period) * (cmd - brake)
+        if brake >= 5.0 * (1 - 1 / 2.718281828):
+            break
+    assert 0.008 <= k * period <= 0.016   # about Tc = 12 ms, not 48
+    assert comp.model_torque_nm == pytest.approx(brake, rel=1e-9)
+
+
+@pytest.mark.slow
+def test_compare_runs_every_controller_on_every_scenario_and_the_nffc_stops_within_1_percent_of_the_best(tmp_path):
+    from sil_harness.compare import SCENARIOS, table
+    from abs_hil.controller import CONTROLLER_MODES
+    out = tmp_path / "compare"
+    result = run_cli("abs-hil", "compare", "--out", str(out), "--quiet", timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = table(out)
+    assert len(rows) == len(SCENARIOS) * len(CONTROLLER_MODES)
+    assert (out / "compare.png").stat().st_size > 10_000
+    assert "| scenario | controller | slip RMS | PD share | chatter [N m] | stop / ideal |" in result.stdout
+    for scenario in SCENARIOS:
+        group = {r["controller"]: r for r in rows if r["scenario"] == scenario.name}
+        best = min(r["stop_distance_ratio"] for r in group.values())
+        assert group["nffc+pd"]["stop_distance_ratio"] <= 1.01 * best, scenario.name
+        assert group["nffc+pd"]["slip_rms"] < group["pd"]["slip_rms"] / 5, scenario.name
+        assert group["nffc+pd"]["slip_rms"] < group["relay"]["slip_rms"], scenario.name
+
+
+def test_a_road_change_mid_brake_shows_in_the_emulators_truth(tmp_path):
+    cfg = tmp_path / "hil.yaml"
+    emu = tmp_path / "emulator.yaml"
+    emu.write_text("rig:\n  road_after: compact_snow\n  road_change_after_m: 4.0\n")
+    cfg.write_text(f"emulator:\n  config: {emu}\n")
+    out = tmp_path / "run"
+    result = run_cli("abs-hil", "simulate", "--experiment", "--config", str(cfg), "--out", str(out),
+                     "--no-figures", "--rerun", "off")
+    assert result.returncode == 0, result.stderr[-2000:]
+    from abs_hil.trace import read_csv
+    truth = read_csv(out / "truth.csv")
+    roads = truth["road"]
+    change = next(i for i in range(len(roads)) if roads[i] != roads[0])
+    braking = next(i for i in range(len(roads)) if truth["state"][i] == "BRAKING")
+    assert roads[0] == "rig" and roads[-1] == "compact_snow"
+    assert truth["road_distance_m"][change] - truth["road_distance_m"][braking] == pytest.approx(4.0, abs=0.05)
+    summary = json.loads((out / "summary.json").read_text())
+    assert "then compact_snow after 4 m" in summary["ideal_model"]
