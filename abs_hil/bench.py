@@ -160,8 +160,24 @@ def report(results: list, floor: dict, fifo: int, hog: bool) -> dict:
         "floor": floor,
         "floor_late_per_1000": round(1000 * floor["late_over_1ms"] / floor["n"], 2) if "n" in floor else None,
         "cpu_share_worst_run": cpu,
+        "control_worst_run": control_worst(summaries),
         "emulator_reply_latency_p99_us_worst_run": reply,
     }
+
+
+def control_worst(summaries: list[dict]) -> dict:
+    """Per reference phase the worst slip RMS error, PD share and chatter over the runs
+    that stopped, and the worst stop distance over the ideal stop."""
+    worst: dict = {}
+    stopped = [s for s in summaries if s["result"] == "STOPPED"]
+    for s in stopped:
+        for seg in s.get("segments", []):
+            w = worst.setdefault(seg["road"], {})
+            for key in ("slip_rms_error", "pd_share", "chatter_nm"):
+                if seg.get(key) is not None:
+                    w[key] = max(w.get(key, 0.0), seg[key])
+    ratios = [s["stop_distance_ratio"] for s in stopped if s.get("stop_distance_ratio") is not None]
+    return {"segments": worst, "stop_distance_ratio": max(ratios) if ratios else None}
 
 
 def stamp() -> dict:
@@ -207,6 +223,12 @@ def format_report(r: dict) -> str:
     lines.append("CPU, share of one core (worst run):")
     for proc, phases in r["cpu_share_worst_run"].items():
         lines.append(f"  {proc:9s} " + "  ".join(f"{ph} {v:.3f}" for ph, v in phases.items()))
+    control = r["control_worst_run"]
+    for phase, w in control["segments"].items():
+        lines.append(f"control, worst stopped run, {phase}: slip RMS {w['slip_rms_error']:.4f}, PD share "
+                     f"{w.get('pd_share', float('nan')):.3f}, chatter {w['chatter_nm']:.2f} N m")
+    if control["stop_distance_ratio"] is not None:
+        lines.append(f"stop distance over the ideal stop, worst stopped run: {control['stop_distance_ratio']:.4f}")
     reply = r["emulator_reply_latency_p99_us_worst_run"]
     lines.append("emulator reply latency p99 [us] by firmware state (worst run): "
                  + "  ".join(f"{st} {v:.0f}" for st, v in reply.items()))

@@ -81,10 +81,17 @@ class WheelSpeedTracker:
         if self._last_count is None:
             self._last_count = count
             return self.omega_radps
-        step = count_delta(count, self._last_count, self.counter_bits) * RAD_PER_COUNT
+        t = self.period_s if dt_s is None else dt_s
+        counts = count_delta(count, self._last_count, self.counter_bits)
+        # After a gap of more than half a wrap at this speed (65 ms at 70 km/h for the 14-bit
+        # counters) the shortest way round is wrong: take the reading's step nearest to the
+        # advance the tracker predicts.
+        wrap = 1 << self.counter_bits
+        expected = (self.omega_radps * t + 0.5 * t * t * self.accel_radps2) / RAD_PER_COUNT
+        counts += round((expected - counts) / wrap) * wrap
+        step = counts * RAD_PER_COUNT
         self._measured += step
         self._last_count = count
-        t = self.period_s if dt_s is None else dt_s
         if t > RESYNC_AFTER_PERIODS * self.period_s:
             # The gains are steady-state ones for one period; after a gap of missed samples
             # they would overshoot, so restart from the mean speed over the gap.

@@ -6,6 +6,7 @@ import pytest
 
 from abs_hil.estimator import (EstimatorConfig, SlipEstimator, WheelSpeedTracker, slip_from_speeds,
                                tracker_gains)
+from firmware_protocol.codec import WHEEL_ENCODERS
 from firmware_protocol.encoder import RAD_PER_COUNT, count_delta
 from rig_sim.encoder import encoder_count
 from rig_sim.friction import ROADS
@@ -109,3 +110,25 @@ def test_coasting_without_samples_never_raises_a_speed_estimate():
     assert est.coast(0.002) < last
     assert est.coast(10.0) == 0.0 and est.road_speed_mps == 0.0
 
+
+
+def test_a_gap_longer_than_the_counters_wrap_at_speed_keeps_the_speed():
+    # WheelEncoders carries 14 bits: at 194 rad/s (70 km/h) the shortest way round is wrong
+    # after 65 ms (half a wrap). A bench run's loop held off its CPU that long read +8239
+    # counts as -8145, and the tracker's recovery then tripped its overspeed limit.
+    bits = WHEEL_ENCODERS.signal_bits["road_count"]
+    omega = 194.0
+    tracker = WheelSpeedTracker(PERIOD, tracker_gains(PERIOD, 1e6), bits)
+    tracker.reset(omega)
+    angle = 0.0
+    for _ in range(50):
+        angle += omega * PERIOD
+        tracker.update(int(angle / RAD_PER_COUNT) % (1 << bits))
+    for gap_s in (0.065, 0.08, 0.12):
+        angle += omega * gap_s
+        speed = tracker.update(int(angle / RAD_PER_COUNT) % (1 << bits), gap_s)
+        assert speed == pytest.approx(omega, rel=0.01), gap_s
+        for _ in range(20):
+            angle += omega * PERIOD
+            speed = tracker.update(int(angle / RAD_PER_COUNT) % (1 << bits))
+            assert speed == pytest.approx(omega, rel=0.02), gap_s
