@@ -46,6 +46,7 @@ SAFE_COMMAND_CYCLES = 5    # the safe command is repeated so a lost frame cannot
 # The reply wait blocks until this long before its deadline, then polls: a blocking recv
 # overshoots its timeout by 50-200 us here, which would eat the compute budget.
 REPLY_POLL_S = 150e-6
+MAX_READS_PAST_DEADLINE = 64  # lockstep: frames read from the queue once the wait is over
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # each ends the run in order: exit 3
 
 
@@ -157,6 +158,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cy
     max_k = round(cfg.experiment.max_duration_s / cfg.period_s)
     late = 0
     poll = REPLY_POLL_S
+    late_replies = clock.late_replies
     safe_left = SAFE_COMMAND_CYCLES
     if stop["signal"] is not None:  # during start-up: not even the first RESET (it would clear a SAFE latch)
         cycle.force_safe(FaultKind.INTERRUPTED, f"interrupted by {signal.Signals(stop['signal']).name}")
@@ -174,12 +176,20 @@ def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cy
         deadline = clock.reply_deadline(t_sent)
         t_reply = None
         late_frame = False
+        reads_past_deadline = 0
         while True:
             remaining = deadline - now()
             if remaining <= 0.0:
-                break
+                # Realtime: the deadline ends the wait. Lockstep has no time to be late by:
+                # what is queued is read (the in-process emulator answers inside send(),
+                # and a slow moment must not lose that), up to a bound against a flood.
+                if late_replies or reads_past_deadline >= MAX_READS_PAST_DEADLINE:
+                    break
+                reads_past_deadline += 1
             msg = recv(remaining - poll if remaining > poll else 0.0)
             if msg is None:
+                if remaining <= 0.0:
+                    break
                 continue
             fid = msg.arbitration_id
             if msg.is_extended_id:
@@ -189,7 +199,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cy
             payload = bytes(msg.data)
             t_rx = now()
             frame(t_rx, fid, payload, True, msg.timestamp)
-            if t_rx > deadline and fid == reply_id:
+            if late_replies and t_rx > deadline and fid == reply_id:
                 cycle.on_late_frame()  # a reply read after the deadline (the loop was held up): not used
                 late_frame = True
                 continue
