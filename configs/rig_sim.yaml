@@ -30,19 +30,24 @@ controller:
   # speed estimator, a slip-velocity error, wider error MFs and boundary layer (33);
   # swept with abs-hil campaign (configs/campaigns/rig_sim_tuning.yaml, docs/model.md).
   kp_nm: 60.0
-  kd_nms: 1.0
+  kd_nms: 1.25
   derivative_filter_s: 0.002
   error_rate_from: estimator
   error_speed_scale_mps: 20.0      # e scaled by road speed / the initial 20 m/s
   lag_compensation:
     actuator_lag_s: 0.049          # 1 / c31 of the manual's parameters
-    closed_lag_s: 0.024
+    closed_lag_s: 0.016
   nffc:
     widths_error: [0.03, 0.03, 0.03]
     learning:
       law: printed        # eqs. (22)-(26) as printed; 'variant' for the published variant
       weight_rate: 100.0
-      delta: 4.0
+      delta: 2.0
+
+# A smoother speed estimate than the HIL's default (jerk noise 1e6): the roads here change
+# every 0.25 s, and the slip noise through kD de/dt mattered more than the tracker's lag.
+estimator:
+  jerk_noise: 60000.0
 
 # Peak-friction slip of each simulated road by road speed [m/s] (the pseudo-static
 # curve); `rig-sim roads` prints these from the curves, a test keeps them in step.

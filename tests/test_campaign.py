@@ -160,7 +160,7 @@ def test_a_separate_scheduler_and_worker_processes_survive_a_killed_worker(tmp_p
                 proc.kill()
 
 
-SHIPPED = {"gain_sweep": 27, "paper_comparison": 3, "experiment_glitches": 4, "hil_tuning": 81, "rig_sim_tuning": 108}
+SHIPPED = {"gain_sweep": 27, "paper_comparison": 3, "experiment_glitches": 4, "hil_tuning": 81, "rig_sim_tuning": 243}
 
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))

@@ -68,21 +68,18 @@ def test_the_lockstep_experiment_stops_within_1_percent_of_the_ideal(experiment)
     assert "x the ideal" in stdout
 
 
-def test_sil_at_rig_fidelity_reports_the_ideal_and_stays_near_it(tmp_path):
-    # The issue asks 1.5x the HIL bounds here; reached: the stop, and chatter on snow and
-    # asphalt. Not reached (docs/results.md): slip RMS on dry asphalt, the PD share on ice.
+def test_sil_at_rig_fidelity_stays_within_one_and_a_half_times_the_hil_bounds(tmp_path):
     out = tmp_path / "rig"
     result = run_cli("abs-hil", "simulate", "--config", "configs/rig_sim.yaml", "--out", str(out), "--no-figures",
                      "--rerun", "off")
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["stop_distance_ratio"] <= 1.015
-    segs = {s["road"]: s for s in summary["segments"]}
-    assert segs["compact_snow"]["slip_rms_error"] <= 0.0075
-    assert segs["rough_ice"]["slip_rms_error"] <= 0.0075
-    for road in ("compact_snow", "dry_asphalt"):
-        assert segs[road]["chatter_nm"] <= 0.45
-        assert segs[road]["pd_share"] <= 0.15
+    assert 1.0 <= summary["stop_distance_ratio"] <= 1.015
+    assert [s["road"] for s in summary["segments"]] == ["rough_ice", "compact_snow", "dry_asphalt"]
+    for seg in summary["segments"]:
+        assert seg["slip_rms_error"] <= 0.0075, seg
+        assert seg["pd_share"] <= 0.15, seg
+        assert seg["chatter_nm"] <= 0.45, seg
 
 
 def test_the_relay_switches_once_per_crossing_of_its_band():
