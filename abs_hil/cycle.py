@@ -26,7 +26,7 @@ class ControlCycle:
         self.estimator = SlipEstimator(config.estimator, period, WHEEL_ENCODERS.signal_bits["wheel_count"])
         self.controller = SlipController(config.controller, period)
         self.supervisor = Supervisor(Limits(
-            min_speed_mps=ex.min_speed_kmh * KMH,
+            min_speed_mps=ex.min_speed_kmh * KMH, spin_up_mps=ex.spin_up_speed_kmh * KMH,
             overspeed_mps=ex.overspeed_kmh * KMH, max_missed_replies=config.safety.max_missed_replies,
             max_overruns=config.safety.max_overruns,
             status_timeout_cycles=round(config.safety.status_timeout_s / period),
@@ -113,6 +113,8 @@ class ControlCycle:
         brake = drive = 0.0
         if phase is Phase.ABS:
             brake = self.controller.update(self.slip_ref, slip, est.slip_rate_per_s, est.road_speed_mps)
+            if self.fw_state is FirmwareState.SPIN_UP:
+                drive = ex.drive_duty  # the firmware switches the drive off at its own threshold
         elif phase is Phase.SPIN_UP:
             drive = ex.drive_duty
         elif phase is Phase.FULL_BRAKE:

@@ -60,6 +60,9 @@ class Limits:
     status_timeout_cycles: int
     min_replies_per_window: int = 0      # usable replies in the last REPLY_WINDOW_CYCLES, at least
     connect_timeout_cycles: int = 1000   # the rig must answer within this
+    # The firmware's spin-up threshold: ABS starts when the road-speed estimate reaches it,
+    # not up to a RigStatus period (10 ms, 0.2 m of road at 70 km/h) later (None: on RigStatus only)
+    spin_up_mps: float | None = None
 
 
 REPLY_WINDOW_CYCLES = 500  # half a second: a VM stall or a burst of late replies is no steady loss
@@ -134,8 +137,13 @@ class Supervisor:
                 self.fail(FaultKind.OVERSPEED,
                           f"road speed {road_speed_mps:.1f} m/s above the overspeed limit {lim.overspeed_mps:.1f} m/s")
         phase = self.phase
-        # The firmware decides when the threshold is reached (it switches the drive off).
-        if phase is Phase.SPIN_UP and fw_state is FirmwareState.BRAKING:
+        # The firmware decides when the threshold is reached (it switches the drive off and
+        # applies the brake command then in force); the controller's own estimate reaching
+        # it starts the brake commands at once, while the drive stays on until the firmware
+        # has switched (ControlCycle.compute).
+        if phase is Phase.SPIN_UP and (fw_state is FirmwareState.BRAKING or (
+                fw_state is FirmwareState.SPIN_UP and lim.spin_up_mps is not None
+                and road_speed_mps >= lim.spin_up_mps)):
             self.phase = phase = Phase.ABS
             self.brake_start_cycle = k
         if phase is Phase.ABS and (road_speed_mps < lim.min_speed_mps or fw_state is FirmwareState.FULL_BRAKE):

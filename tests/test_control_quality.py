@@ -43,11 +43,11 @@ def experiment(tmp_path_factory):
     out = tmp_path_factory.mktemp("quality") / "run"
     result = run_cli("abs-hil", "simulate", "--experiment", "--out", str(out), "--no-figures", "--rerun", "off")
     assert result.returncode == 0, result.stderr[-2000:]
-    return json.loads((out / "summary.json").read_text()), result.stdout
+    return json.loads((out / "summary.json").read_text()), result.stdout, out
 
 
 def test_the_lockstep_experiment_tracks_within_0_005_and_the_nffc_carries_the_brake(experiment):
-    summary, _ = experiment
+    summary = experiment[0]
     assert [s["road"] for s in summary["segments"]] == ["slip_ref", "slip_ref_stepped"]
     for seg in summary["segments"]:
         assert seg["slip_rms_error"] <= 0.005, seg
@@ -60,12 +60,23 @@ def test_the_lockstep_experiment_does_not_chatter(experiment):
 
 
 def test_the_lockstep_experiment_stops_within_1_percent_of_the_ideal(experiment):
-    summary, stdout = experiment
+    summary, stdout, _ = experiment
     assert summary["ideal_model"].startswith("maker parameters, road rig")
     assert summary["stop_distance_ratio"] == pytest.approx(summary["stop_distance_m"] / summary["ideal_stop_distance_m"],
                                                            rel=1e-3)
     assert 1.0 <= summary["stop_distance_ratio"] <= 1.01
     assert "x the ideal" in stdout
+
+
+def test_braking_starts_on_the_estimate_and_the_drive_stays_on_until_the_firmware_switches(experiment):
+    from abs_hil.trace import read_csv
+    trace = read_csv(experiment[2] / "trace.csv")
+    abs_rows = [i for i, p in enumerate(trace["phase"]) if p == "ABS"]
+    first = abs_rows[0]
+    assert trace["fw_state"][first] == "SPIN_UP"  # before the next RigStatus said BRAKING
+    for i in abs_rows:
+        assert trace["drive_duty"][i] == (1.0 if trace["fw_state"][i] == "SPIN_UP" else 0.0)
+        assert trace["brake_duty"][i] > 0.0 or trace["fw_state"][i] != "SPIN_UP"
 
 
 def test_sil_at_rig_fidelity_stays_within_one_and_a_half_times_the_hil_bounds(tmp_path):

@@ -35,3 +35,15 @@ def test_forty_missed_in_a_row_end_the_run_on_the_41st():
     sup, k = run(lambda k: not 1000 <= k < 1100)
     assert sup.fault.kind is FaultKind.REPLIES_LOST and k == 1040
     assert "41 cycles in a row" in sup.fault.detail
+
+
+def test_abs_starts_when_the_estimate_reaches_the_spin_up_threshold_not_at_the_next_status():
+    import dataclasses
+    sup = Supervisor(dataclasses.replace(LIMITS, spin_up_mps=19.444))
+    sup.note_reply(True)
+    sup.step(0, 0.0, FirmwareState.IDLE, True)
+    for k, speed in enumerate((19.40, 19.43, 19.445), start=1):
+        sup.note_reply(True)
+        sup.step(k, speed, FirmwareState.SPIN_UP, False)  # the firmware's status still says SPIN_UP
+    assert sup.phase is Phase.ABS and sup.brake_start_cycle == 3
+
