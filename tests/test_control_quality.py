@@ -64,7 +64,9 @@ def test_the_lockstep_experiment_stops_within_1_percent_of_the_ideal(experiment)
     assert summary["ideal_model"].startswith("maker parameters, road rig")
     assert summary["stop_distance_ratio"] == pytest.approx(summary["stop_distance_m"] / summary["ideal_stop_distance_m"],
                                                            rel=1e-3)
-    assert 1.0 <= summary["stop_distance_ratio"] <= 1.01
+    # The ideal holds the reference; a slip a little above a reference below the friction
+    # peak brakes harder than that, so a ratio a little under 1 is no error.
+    assert 0.99 <= summary["stop_distance_ratio"] <= 1.01
     assert "x the ideal" in stdout
 
 
