@@ -149,6 +149,21 @@ def build_parser() -> argparse.ArgumentParser:
                        help="cyclictest cycles for the floor (default 30000 = 30 s; 0: skip)")
     bench.add_argument("--out", default=None, metavar="DIR", help="bench folder (default: new folder under runs/)")
     _add_rerun(bench)
+
+    soak = sub.add_parser(
+        "soak", help="the experiment back to back for M minutes, watching every process's memory and files",
+        description="Runs the default experiment (abs-hil run) again and again until --minutes have passed, "
+                    "each in its own folder, while a sampler process records once a second the resident "
+                    "memory and open file descriptors of this process and of each run's rig-sim and logger, "
+                    "and the shared-memory segments (samples.csv). Prints how they grew, the telemetry rows "
+                    "and frames lost and how every run ended; writes soak.json. Exit 0 when every run reached "
+                    "STOPPED, 1 otherwise, 3 when interrupted.")
+    soak.add_argument("--minutes", type=float, default=30.0, help="how long (default 30); the last run finishes")
+    soak.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
+                      help="realtime (default) or lockstep: the same processes without the timing")
+    soak.add_argument("--config", default=None, help="HIL config (default: the built-in one)")
+    soak.add_argument("--out", default=None, metavar="DIR", help="soak folder (default: new folder under runs/)")
+    _add_rerun(soak)
     return parser
 
 
@@ -159,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
         return _plugin("sil" if args.command == "simulate" else args.command)(args)
     from . import commands  # the HIL stack only for the commands that use it
     return {"run": commands.run, "replay": commands.replay, "bench": commands.bench,
-            "show": commands.show}[args.command](args)
+            "show": commands.show, "soak": commands.soak}[args.command](args)
 
 
 def _plugin(name: str):

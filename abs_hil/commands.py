@@ -130,6 +130,31 @@ def bench(args: argparse.Namespace) -> int:
     return EXIT_OK if report["stopped"] == report["runs"] else EXIT_FAULT
 
 
+def soak(args: argparse.Namespace) -> int:
+    """The experiment back to back for --minutes; the resource report is the result."""
+    from .soak import format_report, run_soak
+    if not args.minutes > 0:
+        print(f"abs-hil soak: --minutes {args.minutes:g}: must be more than 0", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        cfg = load(args.config) if args.config else HilConfig()
+    except ConfigError as exc:
+        print(f"abs-hil soak: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    cfg = dataclasses.replace(cfg, status_line=False, emulator=dataclasses.replace(cfg.emulator, clock=args.clock))
+    out = Path(args.out) if args.out else default_run_dir("soak")
+    try:
+        report = run_soak(args.minutes, out, cfg, rerun_options(args))
+    except START_FAILURES as exc:
+        return _start_failed("soak", exc)
+    write_text_atomic(out / "soak.json", json.dumps(report, indent=2) + "\n")
+    print(format_report(report))
+    print(f"soak folder: {out}")
+    if report["interrupted"]:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if report["stopped"] == report["runs"] else EXIT_FAULT
+
+
 def show(args: argparse.Namespace) -> int:
     from .dashboard import rerun_cli
     rrd = Path(args.run_dir) / "run.rrd"

@@ -8,6 +8,7 @@ record to the telemetry rings. The loop does no other I/O.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import gc
 import json
 import logging
@@ -82,6 +83,18 @@ def run(cfg: HilConfig, run_dir: Path, emulator=None, rerun: dict | None = None)
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+        _release_memory()
+
+
+def _release_memory() -> None:
+    """Give the run's freed heap back to the system: a process that runs one experiment
+    after another (soak, bench, a campaign worker) keeps the same size instead of creeping
+    up by a few hundred kB a run in the allocator's free lists."""
+    gc.collect()
+    try:
+        ctypes.CDLL(None).malloc_trim(0)  # glibc; elsewhere there is no such call, and no need
+    except (OSError, AttributeError):
+        pass
 
 
 def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict) -> int:

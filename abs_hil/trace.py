@@ -35,15 +35,23 @@ class Trace:
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a trace CSV by name; numeric where every value parses."""
-    with open(path, newline="") as fh:
-        reader = csv.reader(fh)
-        header = next(reader)
-        data = list(zip(*reader)) or [()] * len(header)
+    """Columns of a trace CSV by name: float where every value is a number (nan included),
+    else str.
+
+    Parsed by Arrow's CSV reader (pyarrow comes with rerun-sdk): a run's trace is some
+    400 000 cells, and as Python strings each summary left the long-running process that
+    reads them (abs-hil soak, a campaign worker) megabytes of fragmented heap.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(strings_can_be_null=False))
     out = {}
-    for name, values in zip(header, data):
-        try:
-            out[name] = np.array(values, dtype=float)
-        except ValueError:
-            out[name] = np.array(values)
+    for name, column in zip(table.column_names, table.columns):
+        kind = column.type
+        if pa.types.is_null(kind):  # every value nan
+            out[name] = np.full(len(column), np.nan)
+        elif pa.types.is_integer(kind) or pa.types.is_floating(kind) or pa.types.is_boolean(kind):
+            out[name] = column.to_numpy(zero_copy_only=False).astype(float)
+        else:
+            out[name] = np.array(column.to_pylist())
     return out
