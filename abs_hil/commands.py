@@ -122,9 +122,14 @@ def bench(args: argparse.Namespace) -> int:
         report = run_bench(args.runs, out, cfg, args.hog, args.floor_cycles, rerun_options(args))
     except START_FAILURES as exc:
         return _start_failed("bench", exc)
-    write_text_atomic(out / "bench.json", json.dumps(report, indent=2) + "\n")
-    print(format_report(report))
-    print(f"bench folder: {out}")
+    return _series_result("bench", out, report, format_report(report))
+
+
+def _series_result(command: str, out: Path, report: dict, text: str) -> int:
+    """A bench's or a soak's end: its JSON and its text, and the exit code from its runs."""
+    write_text_atomic(out / f"{command}.json", json.dumps(report, indent=2) + "\n")
+    print(text)
+    print(f"{command} folder: {out}")
     if report["interrupted"]:
         return EXIT_INTERRUPTED
     return EXIT_OK if report["stopped"] == report["runs"] else EXIT_FAULT
@@ -147,12 +152,7 @@ def soak(args: argparse.Namespace) -> int:
         report = run_soak(args.minutes, out, cfg, rerun_options(args))
     except START_FAILURES as exc:
         return _start_failed("soak", exc)
-    write_text_atomic(out / "soak.json", json.dumps(report, indent=2) + "\n")
-    print(format_report(report))
-    print(f"soak folder: {out}")
-    if report["interrupted"]:
-        return EXIT_INTERRUPTED
-    return EXIT_OK if report["stopped"] == report["runs"] else EXIT_FAULT
+    return _series_result("soak", out, report, format_report(report))
 
 
 def show(args: argparse.Namespace) -> int:

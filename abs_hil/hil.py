@@ -89,7 +89,9 @@ def run(cfg: HilConfig, run_dir: Path, emulator=None, rerun: dict | None = None)
 def _release_memory() -> None:
     """Give the run's freed heap back to the system: a process that runs one experiment
     after another (soak, bench, a campaign worker) keeps the same size instead of creeping
-    up by a few hundred kB a run in the allocator's free lists."""
+    up by a few hundred kB a run in the allocator's free lists. The start-up's gc.freeze()
+    (RealtimeConfig.freeze_gc) is undone first, or what each run froze would stay for good."""
+    gc.unfreeze()
     gc.collect()
     try:
         ctypes.CDLL(None).malloc_trim(0)  # glibc; elsewhere there is no such call, and no need

@@ -38,7 +38,7 @@ def ideal_stop(params: RigParams, roads: RoadSchedule | RigCurve | BurckhardtCur
     schedule = roads if isinstance(roads, RoadSchedule) else None
     rig = RigPhysics(params, roads if schedule is None else schedule.curve)
     rig.reset(initial_speed_mps / params.wheel_radius_m, initial_speed_mps / params.road_radius_m)
-    f = rig._f
+    f = rig.derivatives
     r1, r2 = params.wheel_radius_m, params.road_radius_m
     holding = False
     t = 0.0

@@ -76,7 +76,7 @@ class RigPhysics:
         self.substeps = substeps
         # Direct: the brake torque is what is commanded (no actuator lag), as the paper simulated.
         self.direct_brake = direct_brake
-        self._f = rig_derivatives(params, drive, direct_brake)
+        self.derivatives = rig_derivatives(params, drive, direct_brake)
         self.state = RigState()
 
     def reset(self, wheel_omega_radps: float, road_omega_radps: float) -> None:
@@ -91,7 +91,7 @@ class RigPhysics:
             m1 = max(brake_target_nm, 0.0)
         h = period_s / self.substeps
         hh, h6 = 0.5 * h, h / 6.0
-        f, mu, u, d = self._f, self.road.mu, brake_target_nm, drive_duty
+        f, mu, u, d = self.derivatives, self.road.mu, brake_target_nm, drive_duty
         for _ in range(self.substeps):
             k1 = f(x1, x2, m1, mu, u, d)
             y1, y2 = x1 + hh * k1[0], x2 + hh * k1[1]

@@ -72,12 +72,17 @@ def table(out: Path) -> list[dict]:
             if s is None:
                 continue
             segs = s.get("segments", [])
-            mean = lambda key: sum(g[key] for g in segs) / len(segs) if segs and all(g.get(key) is not None for g in segs) else None  # noqa: E731
             rows.append({"scenario": scenario.name, "controller": mode, "result": s.get("result", "done"),
-                         "slip_rms": mean("slip_rms_error"),
-                         "pd_share": None if mode == "relay" else mean("pd_share"),
-                         "chatter_nm": mean("chatter_nm"), "stop_distance_ratio": s.get("stop_distance_ratio")})
+                         "slip_rms": _mean(segs, "slip_rms_error"),
+                         "pd_share": None if mode == "relay" else _mean(segs, "pd_share"),
+                         "chatter_nm": _mean(segs, "chatter_nm"), "stop_distance_ratio": s.get("stop_distance_ratio")})
     return rows
+
+
+def _mean(segments: list[dict], key: str) -> float | None:
+    """The mean over the reference phases, None where a phase has no value."""
+    values = [g.get(key) for g in segments]
+    return sum(values) / len(values) if values and None not in values else None
 
 
 def verdicts(rows: list[dict]) -> list[str]:
