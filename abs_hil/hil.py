@@ -30,7 +30,7 @@ from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.process import NotReady, start_ready
-from firmware_protocol.realtime import apply
+from firmware_protocol.realtime import apply, release
 
 from .config import HilConfig
 from .cycle import ControlCycle
@@ -89,9 +89,7 @@ def run(cfg: HilConfig, run_dir: Path, emulator=None, rerun: dict | None = None)
 def _release_memory() -> None:
     """Give the run's freed heap back to the system: a process that runs one experiment
     after another (soak, bench, a campaign worker) keeps the same size instead of creeping
-    up by a few hundred kB a run in the allocator's free lists. The start-up's gc.freeze()
-    (RealtimeConfig.freeze_gc) is undone first, or what each run froze would stay for good."""
-    gc.unfreeze()
+    up by a few hundred kB a run in the allocator's free lists."""
     gc.collect()
     try:
         ctypes.CDLL(None).malloc_trim(0)  # glibc; elsewhere there is no such call, and no need
@@ -136,6 +134,7 @@ def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict
             loop_stats = _loop(cfg, bus, clock, cycle, telemetry, stop)
         finally:
             gc.enable()
+            release(cfg.realtime)
     # Closed above; both return what they returned then.
     emulator_rc = emulator.stop() if emulator is not None else None
     telemetry_stats = telemetry.close()

@@ -101,6 +101,17 @@ def apply(config: RealtimeConfig) -> list[str]:
     return report
 
 
+def release(config: RealtimeConfig) -> None:
+    """After the loop: undo what would weigh on the process's later work (the summary, a
+    next run). Locked memory above all: with MCL_FUTURE every later mapping is locked and
+    populated at once, and a library that reserves large arenas (Arrow's allocator, used by
+    the summary) had the run killed for memory in a 1 GB SocketCAN guest."""
+    if config.mlockall:
+        _libc().munlockall()
+    if config.freeze_gc:
+        gc.unfreeze()
+
+
 def _under_fifo() -> bool:
     """This process runs SCHED_FIFO (False where the OS has no such policy: not Linux)."""
     getter = getattr(os, "sched_getscheduler", None)

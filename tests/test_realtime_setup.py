@@ -51,3 +51,21 @@ def test_under_sched_fifo_no_slice_is_asked_and_the_wake_up_spins():
 def test_an_out_of_range_item_is_refused(field, value):
     with pytest.raises(ValueError, match=field):
         RealtimeConfig(**{field: value})
+
+
+def test_after_the_loop_memory_is_unlocked_and_the_gc_unfrozen():
+    # With MCL_FUTURE still set, the summary's libraries were locked and populated whole:
+    # the run was killed for memory in a 1 GB SocketCAN guest.
+    code = ("import gc\n"
+            "from firmware_protocol.realtime import RealtimeConfig, apply, release\n"
+            "cfg = RealtimeConfig(mlockall=True)\n"
+            "lines = apply(cfg)\n"
+            "locked = lambda: int(next(l for l in open('/proc/self/status') if l.startswith('VmLck')).split()[1])\n"
+            "print('mlockall: set' in lines, locked() > 0, gc.get_freeze_count() > 0)\n"
+            "release(cfg)\n"
+            "print(locked(), gc.get_freeze_count())\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
+    if out[0].split()[0] == "False":
+        pytest.skip("mlockall is not allowed here (needs root or CAP_IPC_LOCK)")
+    assert out[0] == "True True True"
+    assert out[1] == "0 0"
