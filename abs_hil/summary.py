@@ -65,7 +65,7 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
         "compute": percentiles_us(trace["compute_us"]),
     }
     if cfg.emulator.clock == "realtime":
-        summary.update(stall_evidence(trace["lateness_us"]))
+        summary.update(stall_evidence(trace["lateness_us"], trace["k"], cfg.period_s))
     abs_rows = trace["phase"] == "ABS"
     if abs_rows.any():
         t = trace["t_s"]
@@ -110,10 +110,16 @@ def _ideal(cfg: HilConfig, run_dir: Path, trace: dict, truth: dict | None, stop_
 EXTERNAL_STALL_US = 20_000.0  # a wake-up this late is the machine's (a VM stall), not the loop's
 
 
-def stall_evidence(lateness_us: np.ndarray) -> dict:
+def stall_evidence(lateness_us: np.ndarray, k: np.ndarray | None = None, period_s: float = 0.001) -> dict:
     """The loop's worst wake lateness, and whether it proves an external stall: a run whose
-    link fault follows such a stall was stopped by the machine, and says so."""
-    worst = float(lateness_us.max()) if len(lateness_us) else 0.0
+    link fault follows such a stall was stopped by the machine, and says so. A wake-up that
+    skipped cycles (the clock counts them missed and measures from the next deadline) was
+    late by those cycles too: a loop held off its CPU for 100 ms once showed 0.02 ms."""
+    late = np.asarray(lateness_us, dtype=float)
+    if k is not None and len(k) > 1:
+        late = late.copy()
+        late[1:] += np.maximum(np.diff(np.asarray(k, dtype=float)) - 1.0, 0.0) * period_s * 1e6
+    worst = float(late.max()) if len(late) else 0.0
     return {"max_wake_lateness_ms": round(worst / 1000, 2), "external_stall": worst > EXTERNAL_STALL_US}
 
 

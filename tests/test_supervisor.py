@@ -47,3 +47,13 @@ def test_abs_starts_when_the_estimate_reaches_the_spin_up_threshold_not_at_the_n
         sup.step(k, speed, FirmwareState.SPIN_UP, False)  # the firmware's status still says SPIN_UP
     assert sup.phase is Phase.ABS and sup.brake_start_cycle == 3
 
+
+
+def test_a_wake_up_that_skipped_cycles_counts_them_as_lateness_in_the_stall_evidence():
+    import numpy as np
+    from abs_hil.summary import stall_evidence
+    k = np.array([0, 1, 2, 103, 104])            # the loop skipped 100 cycles
+    lateness = np.array([10.0, 20.0, 30.0, 24.0, 15.0])
+    evidence = stall_evidence(lateness, k, 0.001)
+    assert evidence["max_wake_lateness_ms"] == 100.02 and evidence["external_stall"]
+    assert not stall_evidence(lateness, np.arange(5), 0.001)["external_stall"]
