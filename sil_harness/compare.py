@@ -10,7 +10,6 @@ a bar plot, compare.png. Figures are over the second half of each reference phas
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError, load_yaml
 
 from .campaign import run_campaign
+from .campaign_report import table_rows
 from .campaign_spec import Campaign, make_run
 
 SIL_BASE = "configs/rig_sim.yaml"
@@ -60,29 +60,18 @@ def plan(sil_base: str = SIL_BASE) -> list:
 
 
 def table(out: Path) -> list[dict]:
-    """One row per scenario and controller, in the plan's order."""
-    records = {}
-    for path in (out / "runs").glob("*.json"):
-        r = json.loads(path.read_text())
-        records[(r["label"], r["summary"]["controller"])] = r["summary"]
+    """One row per scenario and controller, in the plan's order, from the campaign's table."""
+    by_run = {(r["label"], r["controller"]): r for r in table_rows(out)}
     rows = []
     for scenario in SCENARIOS:
         for mode in CONTROLLER_MODES:
-            s = records.get((scenario.name, mode))
-            if s is None:
-                continue
-            segs = s.get("segments", [])
-            rows.append({"scenario": scenario.name, "controller": mode, "result": s.get("result", "done"),
-                         "slip_rms": _mean(segs, "slip_rms_error"),
-                         "pd_share": None if mode == "relay" else _mean(segs, "pd_share"),
-                         "chatter_nm": _mean(segs, "chatter_nm"), "stop_distance_ratio": s.get("stop_distance_ratio")})
+            r = by_run.get((scenario.name, mode))
+            if r is not None:
+                rows.append({"scenario": scenario.name, "controller": mode, "result": r["result"],
+                             "slip_rms": r["slip_rms_mean"],
+                             "pd_share": None if mode == "relay" else r["pd_share_mean"],
+                             "chatter_nm": r["chatter_mean_nm"], "stop_distance_ratio": r["stop_distance_ratio"]})
     return rows
-
-
-def _mean(segments: list[dict], key: str) -> float | None:
-    """The mean over the reference phases, None where a phase has no value."""
-    values = [g.get(key) for g in segments]
-    return sum(values) / len(values) if values and None not in values else None
 
 
 def verdicts(rows: list[dict]) -> list[str]:
