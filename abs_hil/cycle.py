@@ -32,9 +32,10 @@ class ControlCycle:
             status_timeout_cycles=round(config.safety.status_timeout_s / period),
             min_replies_per_window=round(config.safety.min_reply_share * REPLY_WINDOW_CYCLES)), repeat=ex.repeat)
         self.replies = StreamReceiver(WHEEL_ENCODERS, is_current=self._answers_this_cycle)
-        self.statuses = StreamReceiver(RIG_STATUS)
-        self.thresholds = StreamReceiver(RIG_THRESHOLDS)
-        self.timing = StreamReceiver(RIG_TIMING)
+        # The slower frames are fresh by their own time or sequence, judged on the cycle clock.
+        self.statuses = StreamReceiver(RIG_STATUS, clock=self._time_s)
+        self.thresholds = StreamReceiver(RIG_THRESHOLDS, clock=self._time_s)
+        self.timing = StreamReceiver(RIG_TIMING, clock=self._time_s)
         self.firmware_reply_delay_max_us = 0
         self.brake_clamp = config.controller.brake.duty_clamp
         self.fw_state: FirmwareState | None = None
@@ -85,6 +86,9 @@ class ControlCycle:
         """A reply read after the cycle's deadline: counted, never used (its sample time
         would be outside the window the estimator's interval reconstruction assumes)."""
         self.late_frames += 1
+
+    def _time_s(self) -> float:
+        return self.k * self.period_s
 
     def _answers_this_cycle(self, reply) -> bool:
         return reply.cycle_echo == self.k % CYCLE_COUNTER_MODULO

@@ -48,6 +48,7 @@ class FrameCodec:
         self.cycle_time_s = attrs["GenMsgCycleTime"] / 1000.0
         self.data_id = attrs["E2EDataID"]
         self.max_delta_counter = attrs["E2EMaxDeltaCounter"]
+        self.freshness = _freshness(message, attrs)
         self.frame_type = frame_type
         by_field = {field_name(sig): sig for sig in message.signals}
         unbounded = [sig.name for sig in message.signals if sig.minimum is None or sig.maximum is None]
@@ -66,6 +67,25 @@ class FrameCodec:
         self.encode = namespace["encode"]
         self.decode = namespace["decode"]
         self.crc_ok = namespace["crc_ok"]
+
+
+class FreshnessRule(NamedTuple):
+    """From the DBC's FreshnessSignal and FreshnessWindow (ms): a frame is fresh when its
+    `field` is 1..max_step ahead, modulo `modulo`, of the last fresh frame's."""
+    field: str
+    modulo: int
+    max_step: int
+    window_s: float
+
+
+def _freshness(message: cantools.database.Message, attrs: dict) -> FreshnessRule | None:
+    name = attrs.get("FreshnessSignal")
+    if not name:
+        return None
+    signal = message.get_signal_by_name(name)
+    window_ms = attrs["FreshnessWindow"]
+    step_ms = 1 if signal.unit == "ms" else attrs["GenMsgCycleTime"]  # a time, or a frame sequence
+    return FreshnessRule(field_name(signal), 1 << signal.length, window_ms // step_ms, window_ms / 1000.0)
 
 
 def _generate(name: str, length: int, frame_type, by_field) -> str:

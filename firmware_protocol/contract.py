@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from .codec import BRAKE_COMMAND, CODECS, RIG_STATUS, RIG_TIMING, WHEEL_ENCODERS
+from .codec import BRAKE_COMMAND, CODECS, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 
 PERIOD_S = 0.001                 # the controller sends BrakeCommand(k) at t0 + k * PERIOD_S
 # The wraps of the counters on the wire, from their widths in the DBC.
@@ -12,6 +12,8 @@ CYCLE_COUNTER_MODULO = 1 << BRAKE_COMMAND.signal_bits["cycle_counter"]        # 
 SAMPLE_TIME_MODULO_US = 1 << WHEEL_ENCODERS.signal_bits["sample_time_us"]     # WheelEncoders.SampleTime
 FIRMWARE_TIME_MODULO_MS = 1 << RIG_STATUS.signal_bits["firmware_time_ms"]     # RigStatus.FirmwareTime
 REPLIES_MODULO = 1 << RIG_TIMING.signal_bits["replies"]                       # RigTiming.Replies
+REPLY_DELAY_MAX_US = (1 << RIG_TIMING.signal_bits["reply_delay_max_us"]) - 1  # RigTiming's delays saturate here
+THRESHOLDS_SEQUENCE_MODULO = 1 << RIG_THRESHOLDS.signal_bits["sequence"]      # RigThresholds.Sequence
 REPLY_DEADLINE_S = 0.0008        # WheelEncoders(k) must reach the controller by t_k + this
 FIRMWARE_REPLY_BUDGET_S = 0.0002 # the firmware queues the reply within this of receiving
 # The two timeouts below leave room for the whole-machine stalls of 20-30 ms measured on

@@ -54,23 +54,25 @@ class RigStatus(NamedTuple):
     fault_supply: int
     bad_frames: int
     applied_brake_duty: float
-    applied_drive_duty: float
-    firmware_time_ms: int
+    applied_drive_duty: float   # 8-bit on the wire
+    firmware_time_ms: int       # mod 65536 ms: the frame's freshness
     counter: int = 0
     crc: int = 0
 
 
 class RigTiming(NamedTuple):
     """Rig -> controller, every 10 ms: the firmware's own reply timing."""
-    reply_delay_last_us: int
+    reply_delay_last_us: int    # both delays saturate at 4095 us
     reply_delay_max_us: int
-    replies: int
+    replies: int                # mod 4096
+    firmware_time_ms: int       # as in RigStatus: the frame's freshness
     counter: int = 0
     crc: int = 0
 
 
 class RigThresholds(NamedTuple):
     """Rig -> controller, every 100 ms: the firmware's configured limits."""
+    sequence: int               # frames sent, mod 4096: the frame's freshness
     spin_up_speed_radps: float
     min_speed_radps: float
     overspeed_limit_radps: float

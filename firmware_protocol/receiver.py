@@ -4,8 +4,31 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-from .codec import FrameCodec, FrameError
+from .codec import FrameCodec, FrameError, FreshnessRule
 from .e2e import E2EChecker, E2EStatus
+
+
+class Freshness:
+    """The stale-frame rule of the frames that carry a time or a sequence (README: stale
+    frames): fresh when that value is 1..max_step ahead of the last fresh frame's, so a
+    replay of any age up to nearly the value's wrap is refused however many arrive in a
+    row. Only after a whole window on the receiver's `clock` (s) without a fresh frame
+    is the next one taken as the new start: a restarted firmware, or a receiver held up."""
+
+    def __init__(self, rule: FreshnessRule, fields: tuple[str, ...], clock: Callable[[], float]):
+        self.rule = rule
+        self.index = fields.index(rule.field)
+        self.clock = clock
+        self._last: int | None = None
+        self._last_s = 0.0
+
+    def __call__(self, frame) -> bool:
+        value, now, rule = frame[self.index], self.clock(), self.rule
+        if (self._last is not None and now - self._last_s <= rule.window_s
+                and not 0 < (value - self._last) % rule.modulo <= rule.max_step):
+            return False
+        self._last, self._last_s = value, now
+        return True
 
 
 class StreamReceiver:
@@ -19,10 +42,16 @@ class StreamReceiver:
     whose CRC holds: for frames that carry a cycle number it rejects stale replays,
     which a 4-bit counter cannot tell from fresh frames after some loss. Those are
     counted as STALE and leave the sequence alone; a frame it accepts is new, so a
-    counter jump only means lost frames (OK_SOME_LOST, the sequence follows it).
+    counter jump only means lost frames (OK_SOME_LOST, the sequence follows it). A frame
+    type whose DBC names a freshness signal gets the `Freshness` check on `clock`.
     """
 
-    def __init__(self, codec: FrameCodec, is_current: Callable[[Any], bool] | None = None):
+    def __init__(self, codec: FrameCodec, is_current: Callable[[Any], bool] | None = None,
+                 clock: Callable[[], float] | None = None):
+        if codec.freshness is not None and is_current is None:
+            if clock is None:
+                raise ValueError(f"{codec.name} carries {codec.freshness.field}: its receiver needs a clock")
+            is_current = Freshness(codec.freshness, codec.frame_type._fields, clock)
         self.codec = codec
         self.is_current = is_current
         self.e2e = E2EChecker(codec.max_delta_counter)

@@ -26,8 +26,8 @@ import can
 from firmware_protocol.bus import open_bus
 from firmware_protocol.codec import (BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS, E2ESender,
                                      FrameError)
-from firmware_protocol.contract import (CYCLE_COUNTER_MODULO, PERIOD_S, REPLIES_MODULO, SAMPLE_TIME_MODULO_US,
-                                        WATCHDOG_TIMEOUT_S, cycle_is_newer)
+from firmware_protocol.contract import (CYCLE_COUNTER_MODULO, PERIOD_S, REPLIES_MODULO, REPLY_DELAY_MAX_US,
+                                        SAMPLE_TIME_MODULO_US, WATCHDOG_TIMEOUT_S, cycle_is_newer)
 from firmware_protocol.e2e import E2EStatus
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.frames import RigTiming, WheelEncoders
@@ -315,10 +315,12 @@ class Emulator:
         if self.ticks % STATUS_EVERY == 0:
             self._send(RIG_STATUS.frame_id, self.status_tx.encode(fw.status()), t)
             self._send(RIG_TIMING.frame_id, self.timing_tx.encode(RigTiming(
-                self.reply_delay_last_us, self.reply_delay_max_us, self.replies % REPLIES_MODULO)), t)
+                min(self.reply_delay_last_us, REPLY_DELAY_MAX_US), min(self.reply_delay_max_us, REPLY_DELAY_MAX_US),
+                self.replies % REPLIES_MODULO, fw.firmware_time_ms)), t)
             self.reply_delay_max_us = 0
         if self.ticks % THRESHOLDS_EVERY == 0:
-            self._send(RIG_THRESHOLDS.frame_id, self.thresholds_tx.encode(fw.thresholds()), t)
+            self._send(RIG_THRESHOLDS.frame_id,
+                       self.thresholds_tx.encode(fw.thresholds(self.ticks // THRESHOLDS_EVERY - 1)), t)
 
     def _send(self, frame_id: int, data: bytes, t: float) -> None:
         for delay, payload in self.faults.outgoing(t, data):

@@ -9,7 +9,7 @@ import math
 
 from firmware_protocol.codec import WHEEL_ENCODERS
 from firmware_protocol.contract import (FIRMWARE_TIME_MODULO_MS, STOPPED_HOLD_S, STOPPED_SPEED_RADPS,
-                                        WATCHDOG_TIMEOUT_S)
+                                        THRESHOLDS_SEQUENCE_MODULO, WATCHDOG_TIMEOUT_S)
 from firmware_protocol.encoder import COUNTER_BITS, RAD_PER_COUNT
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds
 
@@ -164,8 +164,12 @@ class RigFirmware:
         bad = self.bad_frames_since_status
         self.bad_frames_since_status = False
         return RigStatus(self.state, int(self.fault_watchdog), int(self.fault_overspeed), int(bad), 0,
-                         self.bad_frames, self.actuator.applied_duty, self.applied_drive_duty,
-                         int(self.time_s * 1000) % FIRMWARE_TIME_MODULO_MS)
+                         self.bad_frames, self.actuator.applied_duty, self.applied_drive_duty, self.firmware_time_ms)
 
-    def thresholds(self) -> RigThresholds:
-        return RigThresholds(self.spin_up_radps, self.min_speed_radps, self.overspeed_radps, self.duty_clamp)
+    @property
+    def firmware_time_ms(self) -> int:
+        return round(self.time_s * 1000) % FIRMWARE_TIME_MODULO_MS
+
+    def thresholds(self, frames_sent: int) -> RigThresholds:
+        return RigThresholds(frames_sent % THRESHOLDS_SEQUENCE_MODULO, self.spin_up_radps, self.min_speed_radps,
+                             self.overspeed_radps, self.duty_clamp)

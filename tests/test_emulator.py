@@ -138,8 +138,9 @@ def test_two_emulators_on_different_channels_do_not_mix_traffic(tmp_path, separa
     assert sa["replies"] >= 190
     assert sb["replies"] == 0 and sb["other_frames"] == 0 and sum(sb["brake_command_rx"].values()) == 0
     # Only a's status stream reached a's bus: one unbroken E2E sequence.
-    status_rx = StreamReceiver(RIG_STATUS)
-    for _, i, d in client.frames:
+    received_s = 0.0
+    status_rx = StreamReceiver(RIG_STATUS, clock=lambda: received_s)
+    for received_s, i, d in client.frames:
         if i == RIG_STATUS.frame_id:
             status_rx.accept(d)
     assert status_rx.summary()["OK"] >= 15 and status_rx.rejected == 0

@@ -172,18 +172,19 @@ def test_duplicated_frames_are_rejected_and_counted(tmp_path):
     genuine = {name: sum(i == c.frame_id for i, _ in frames) - sum(i == c.frame_id for i, _ in repeats)
                for name, c in STREAMS.items()}
     accepted = {name: s["frames"][name]["OK"] + s["frames"][name]["OK_SOME_LOST"] for name in STREAMS}
-    # A duplicated reply arrives after its cycle's reply was taken: STALE (or read late);
-    # a duplicated status frame is REPEATED.
+    # A duplicated reply arrives after its cycle's reply was taken: STALE (or read late); so
+    # is a duplicated 10 ms or 100 ms frame, whose time or sequence has not moved forward.
     fw = s["frames"]
     record_fault("duplicate", "5% of the rig's frames sent twice", "every duplicate rejected and counted, none used; "
                  "STOPPED", f"{s['result'].split(';')[0]}; {injected['duplicate']} duplicated, {duplicates} reached "
-                 f"the controller; rejected: {total(s, 'REPEATED')} REPEATED, {fw['wheel_encoders']['STALE']} stale "
-                 f"replies, {fw['late_frames']} read late; no frame accepted twice", injected=injected["duplicate"],
+                 f"the controller; rejected: {total(s, 'REPEATED')} REPEATED, {total(s, 'STALE')} stale "
+                 f"({fw['wheel_encoders']['STALE']} of them replies), {fw['late_frames']} read late; "
+                 "no frame accepted twice", injected=injected["duplicate"],
                  duplicates=duplicates)
     assert result.returncode == 0, s["result"]
     assert injected["duplicate"] > 400
     assert injected["duplicate"] - 3 <= duplicates <= injected["duplicate"]  # the last few may be in flight
-    assert total(s, "REPEATED") + fw["wheel_encoders"]["STALE"] + fw["late_frames"] >= duplicates
+    assert total(s, "REPEATED") + total(s, "STALE") + fw["late_frames"] >= duplicates
     for name in STREAMS:
         assert accepted[name] <= genuine[name], name  # none used twice
 

@@ -26,7 +26,7 @@ class ScriptedRig:
         c = self.cycle
         c.begin(self.k)
         if self.k % 10 == 0:
-            c.on_frame(RIG_STATUS.frame_id, self.status.encode(RigStatus(state, 0, 0, 0, 0, 0, 0.0, 0.0, 0)))
+            c.on_frame(RIG_STATUS.frame_id, self.status.encode(RigStatus(state, 0, 0, 0, 0, 0, 0.0, 0.0, self.k)))
         c.on_frame(WHEEL_ENCODERS.frame_id, self.replies.encode(WheelEncoders(
             self.k % 4096, wheel_count % 16384, road_count % 16384, (self.k * 1000) % 4096)))
         self.commands.append(c.compute())

@@ -1,5 +1,5 @@
 """Random traffic on the bus for a whole run: random IDs, lengths and payloads, and stale
-replays of real frames with valid CRCs and old counters, driven by hypothesis. No crash,
+replays of real frames of any age, with valid CRCs, driven by hypothesis. No crash,
 every injected frame counted by whichever side it reached, and the run's result
 unchanged: in lockstep the controller sends exactly the commands of a clean run."""
 
@@ -23,11 +23,12 @@ from firmware_protocol.frames import FirmwareState
 
 CONTRACT = {c.frame_id: c for c in CODECS.values()}
 RIG_IDS = sorted(set(CONTRACT) - {BRAKE_COMMAND.frame_id})
-# The 1 ms frames carry a 12-bit cycle number: a replay of any age is caught. The others
-# rely on the 4-bit counter (mod 15, up to 2 frames lost): ages 1-5 stay detectable
-# even when the injector's view lags the controller's by 7 frames (README: stale frames).
+# Every frame carries a cycle number, a time or a sequence (README: stale frames): a replay
+# of any age is caught, the 1 ms frames' up to 2047 cycles, the slower frames' far beyond
+# the 4000 frames replayed here. Older than the run, a slower frame is rebuilt as the
+# firmware sent it then: its freshness signal and counter wound back by its age.
 MAX_AGE = {BRAKE_COMMAND.frame_id: 2000, WHEEL_ENCODERS.frame_id: 2000}
-STATUS_MAX_AGE = 5
+SLOWER_MAX_AGE = 4000
 
 
 @dataclass(frozen=True)
@@ -52,26 +53,24 @@ class Stale:
 garbage = st.builds(Garbage, frame_id=st.one_of(st.integers(0, 0x7FF), st.sampled_from(sorted(CONTRACT))),
                     extended=st.booleans(), data=st.binary(max_size=8)).filter(lambda g: not g.valid_looking())
 stale = st.sampled_from(sorted(CONTRACT)).flatmap(
-    lambda fid: st.builds(Stale, frame_id=st.just(fid), age=st.integers(1, MAX_AGE.get(fid, STATUS_MAX_AGE))))
+    lambda fid: st.builds(Stale, frame_id=st.just(fid), age=st.integers(1, MAX_AGE.get(fid, SLOWER_MAX_AGE))))
 traffic = st.lists(st.one_of(garbage, stale), min_size=50, max_size=300)
 
 
 class Injector(threading.Thread):
     """Joins the run's bus, remembers the genuine frames and sends the planned traffic
     over and over, one frame every `gap_s`, from the first reply until the firmware
-    reports FULL_BRAKE (so that every frame is read before the controller stops). At
-    most one replay per stream between two genuine frames of it: a burst of replays in
-    sequence is what a restarted sender looks like. Before each frame it reads all that
-    is queued, so a replay's age is judged on the newest frames even when the machine
-    is loaded."""
+    reports FULL_BRAKE (so that every frame is read before the controller stops). Before
+    each frame it reads all that is queued, so a replay's age is judged on the newest
+    frames even when the machine is loaded."""
 
     def __init__(self, port: int, plan: list, gap_s: float = 0.002):
         super().__init__(daemon=True)
         self.bus = open_bus(BusConfig(port=port))
         self.plan, self.gap_s = plan, gap_s
         self.history = collections.defaultdict(lambda: collections.deque(maxlen=2100))
-        self.replayed = set()  # streams replayed since their last genuine frame
         self.sent = collections.Counter()
+        self.slower_ages: list[int] = []  # the ages of the slower frames' replays sent
         self.stop = threading.Event()
         self.started = self.saw_full_brake = False
         self._echoes: collections.deque = collections.deque()  # (sent at, id, data): the bus echoes ours
@@ -110,7 +109,6 @@ class Injector(threading.Thread):
             self._echoes.remove(echo)
         elif not msg.is_extended_id and msg.arbitration_id in CONTRACT:
             self.history[msg.arbitration_id].append(key[1])
-            self.replayed.discard(msg.arbitration_id)
             self.started = self.started or msg.arbitration_id == WHEEL_ENCODERS.frame_id
             if msg.arbitration_id == RIG_STATUS.frame_id and RIG_STATUS.crc_ok(key[1]):
                 state = RIG_STATUS.decode(key[1]).state
@@ -121,12 +119,14 @@ class Injector(threading.Thread):
         if isinstance(item, Garbage):
             return can.Message(arbitration_id=item.frame_id, is_extended_id=item.extended, data=item.data)
         seen = self.history[item.frame_id]
-        if len(seen) <= item.age or item.frame_id in self.replayed:
+        if len(seen) > item.age:
+            old = seen[-1 - item.age]
+        elif item.frame_id in MAX_AGE or not seen:
             return None
-        old = seen[-1 - item.age]
-        if item.frame_id not in MAX_AGE and ((seen[-1][1] & 0x0F) - (old[1] & 0x0F)) % 15 != item.age:
-            return None  # frames of this stream went missing here: the age by counter is unknown
-        self.replayed.add(item.frame_id)
+        else:
+            old = wound_back(CONTRACT[item.frame_id], seen[-1], item.age)
+        if item.frame_id not in MAX_AGE:
+            self.slower_ages.append(item.age)
         return can.Message(arbitration_id=item.frame_id, is_extended_id=False, data=old)
 
     @staticmethod
@@ -136,6 +136,14 @@ class Injector(threading.Thread):
             return "foreign"
         side = "to_rig" if frame.arbitration_id == BRAKE_COMMAND.frame_id else "to_controller"
         return f"{side}_{'stale' if isinstance(item, Stale) else 'garbage'}"
+
+
+def wound_back(codec, data: bytes, age: int) -> bytes:
+    """The frame of this stream its sender sent `age` frames before `data`."""
+    frame, rule = codec.decode(data), codec.freshness
+    per_frame = round(codec.cycle_time_s * 1000) if rule.field.endswith("_ms") else 1
+    value = (getattr(frame, rule.field) - age * per_frame) % rule.modulo
+    return codec.encode(frame._replace(**{rule.field: value}), (frame.counter - age) % 15)
 
 
 def lockstep_run(tmp_path, plan=None):
@@ -194,11 +202,14 @@ def test_random_traffic_for_a_whole_run_changes_nothing_and_is_all_counted(tmp_p
     assert commands == clean_commands
     replay = run_cli("abs-hil", "replay", str(out))  # the recording, garbage and all, replays bit for bit
     assert replay.returncode == 0, replay.stdout + replay.stderr
-    examples.append((sum(sent.values()), dict(sent), frames["bad_frames"], rig_rejected))
+    examples.append((sum(sent.values()), dict(sent), frames["bad_frames"], rig_rejected, injector.slower_ages))
     total = [sum(e[0] for e in examples), sum(e[2] for e in examples), sum(e[3] for e in examples)]
     stale_sent = sum(e[1].get("to_controller_stale", 0) + e[1].get("to_rig_stale", 0) for e in examples)
+    slower = [age for e in examples for age in e[4]]
     record_fault("traffic", "random traffic for a whole run (hypothesis, lockstep)",
                  "no crash, every bad frame counted, the result unchanged",
-                 f"{len(examples)} runs, {total[0]} frames injected ({stale_sent} stale replays with valid CRCs); "
+                 f"{len(examples)} runs, {total[0]} frames injected ({stale_sent} stale replays with valid CRCs, "
+                 f"{len(slower)} of them 10 ms and 100 ms frames {min(slower, default=0)}-{max(slower, default=0)} "
+                 "frames old); "
                  f"{total[1]} rejected by the controller, {total[2]} by the rig, the rest counted as foreign; "
                  "every command identical to the clean run, and replayed bit for bit", frames=total[0])

@@ -58,14 +58,14 @@ def random_frames(rng, n):
                 CODECS["WheelEncoders"].frame_type(*v, counter=counter)
         elif k == 2:
             v = (rng.randrange(6), *(rng.randrange(2) for _ in range(4)), rng.randrange(256),
-                 rng.random(), rng.random(), rng.randrange(4096))
+                 rng.random(), rng.random(), rng.randrange(65536))
             yield f"RigStatus {counter} {' '.join(repr(x) for x in v)}", \
                 CODECS["RigStatus"].frame_type(FirmwareState(v[0]), *v[1:], counter=counter)
         elif k == 3:
-            v = tuple(rng.randrange(65536) for _ in range(3))
+            v = tuple(rng.randrange(4096) for _ in range(3)) + (rng.randrange(65536),)
             yield f"RigTiming {counter} {' '.join(map(str, v))}", CODECS["RigTiming"].frame_type(*v, counter=counter)
         else:
-            v = tuple(rng.uniform(0, 409.5) for _ in range(3)) + (rng.random(),)
+            v = (rng.randrange(4096), *(rng.uniform(0, 409.2) for _ in range(3)), rng.random())
             yield f"RigThresholds {counter} {' '.join(repr(x) for x in v)}", \
                 CODECS["RigThresholds"].frame_type(*v, counter=counter)
 

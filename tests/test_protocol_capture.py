@@ -25,8 +25,8 @@ def sample_frames():
         frames.append(WheelEncoders(k, (k * 977) % 16384, (k * 1013) % 16384, (k * 997) % 4096))
         if k % 5 == 0:
             frames.append(RigStatus(FirmwareState.BRAKING, 0, 0, k % 2, 0, k, k / 20, 0.0, 10 * k))
-            frames.append(RigThresholds(196.4, 30.3, 245.4, 0.7))
-            frames.append(RigTiming(20 + k, 300 + k, k))
+            frames.append(RigThresholds(k, 196.4, 30.4, 245.2, 0.7))
+            frames.append(RigTiming(20 + k, 300 + k, k, 10 * k))
     return [(CODECS[type(f).__name__].frame_id, senders[type(f).__name__].encode(f)) for f in frames]
 
 

@@ -4,7 +4,7 @@ import re
 
 import cantools
 
-from firmware_protocol.codec import BRAKE_COMMAND, DBC_PATH
+from firmware_protocol.codec import BRAKE_COMMAND, CODECS, DBC_PATH, RIG_STATUS, RIG_THRESHOLDS, field_name
 from firmware_protocol.contract import (CONTROLLER_MAX_MISSED_REPLIES, REPLY_DEADLINE_S, WATCHDOG_TIMEOUT_S,
                                         bus_load, frame_bits_worst_case)
 from firmware_protocol.frames import BrakeCommand, Request
@@ -12,11 +12,34 @@ from firmware_protocol.frames import BrakeCommand, Request
 DOC = (DBC_PATH.parent / "README.md").read_text()
 
 
-def test_every_frame_and_signal_of_the_dbc_is_documented():
+def test_every_frame_and_signal_of_the_dbc_is_documented_with_its_bits():
     for message in cantools.database.load_file(str(DBC_PATH)).messages:
         assert f"`{message.name}` — ID 0x{message.frame_id:03X}" in DOC
+        section = DOC.split(f"### `{message.name}`")[1].split("###")[0]
         for sig in message.signals:
-            assert f"`{sig.name}`" in DOC, (message.name, sig.name)
+            first, last = sig.start, sig.start + sig.length - 1
+            bits = f"{first}" if first == last else f"{first}–{last}"
+            assert f"| {bits} | `{sig.name}` |" in section, (message.name, sig.name)
+
+
+def test_documented_freshness_is_the_dbcs():
+    for codec in CODECS.values():
+        rule = codec.freshness
+        if rule is not None:
+            signal = next(s for s in cantools.database.load_file(str(DBC_PATH)).get_message_by_name(
+                codec.name).signals if field_name(s) == rule.field)
+            assert f"`{codec.name}` — ID 0x{codec.frame_id:03X}" in DOC
+            assert (f"`{codec.name}` — ID 0x{codec.frame_id:03X}, 8 bytes, every {codec.cycle_time_s * 1000:g} ms, "
+                    f"Rig → Controller; E2E data ID 0x{codec.data_id:04X}, max delta counter "
+                    f"{codec.max_delta_counter}; fresh by `{signal.name}` within {rule.window_s * 1000:g} ms") in DOC
+
+
+def test_documented_replay_ages_are_the_oldest_the_freshness_rule_refuses():
+    for codec, words in ((RIG_STATUS, "status frames"), (RIG_THRESHOLDS, "threshold frames")):
+        rule = codec.freshness
+        per_frame = round(codec.cycle_time_s * 1000) if rule.field.endswith("_ms") else 1
+        oldest = next(age for age in range(1, rule.modulo) if 0 < (-age * per_frame) % rule.modulo <= rule.max_step)
+        assert f"{oldest - 1} {words}" in DOC
 
 
 def test_bus_load_is_under_40_percent_at_1_mbit_and_as_documented():

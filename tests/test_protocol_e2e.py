@@ -2,9 +2,9 @@
 
 import pytest
 
-from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.e2e import E2EChecker, E2EStatus, crc8_sae_j1850
-from firmware_protocol.frames import BrakeCommand, Request, WheelEncoders
+from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds, WheelEncoders
 from firmware_protocol.receiver import StreamReceiver
 
 
@@ -104,3 +104,62 @@ def test_malformed_payloads_are_counted_not_raised():
 def test_checker_limits():
     with pytest.raises(ValueError):
         E2EChecker(15)
+
+
+def statuses(n, start_ms=0):
+    """RigStatus frames as the firmware sends them, every 10 ms of its clock."""
+    sender = E2ESender(RIG_STATUS)
+    return [sender.encode(RigStatus(FirmwareState.BRAKING, 0, 0, 0, 0, 0, 0.5, 0.0, (start_ms + 10 * i) % 65536))
+            for i in range(n)]
+
+
+class Clock:
+    def __init__(self):
+        self.s = 0.0
+
+    def __call__(self) -> float:
+        return self.s
+
+
+def test_a_slower_frame_needs_a_clock_to_check_its_freshness():
+    with pytest.raises(ValueError, match="RigStatus carries firmware_time_ms: its receiver needs a clock"):
+        StreamReceiver(RIG_STATUS)
+
+
+def test_status_replays_of_any_age_are_stale_even_many_in_a_row():
+    frames, clock = statuses(4200, start_ms=60000), Clock()  # FirmwareTime wraps on the way
+    rx = StreamReceiver(RIG_STATUS, clock=clock)
+    for i, f in enumerate(frames):
+        clock.s = 0.010 * i
+        assert rx.accept(f) is not None, i
+    for age in range(1, 4001):  # every age at once, with no genuine frame between them
+        assert rx.accept(frames[-1 - age]) is None, age
+    assert rx.summary()["STALE"] == 4000 and rx.rejected == 4000
+    clock.s += 0.010
+    assert rx.accept(statuses(4201, start_ms=60000)[-1]) is not None and rx.status is E2EStatus.OK
+
+
+def test_lost_status_frames_within_the_window_are_taken_and_only_a_silence_restarts_the_clock():
+    frames, clock = statuses(60), Clock()
+    rx = StreamReceiver(RIG_STATUS, clock=clock)
+    for i in (0, 1, 2, 12):  # 9 lost: 100 ms ahead, the window's edge; the counter alone says WRONG_SEQUENCE
+        clock.s = 0.010 * i
+        assert rx.accept(frames[i]) is not None and rx.status in (E2EStatus.OK, E2EStatus.OK_SOME_LOST), i
+    clock.s = 0.010 * 13
+    assert rx.accept(frames[24]) is None and rx.summary()["STALE"] == 1  # 120 ms ahead: too far
+    clock.s = 0.010 * 12 + 0.101  # the receiver's clock shows a whole window without a fresh frame
+    restarted = E2ESender(RIG_STATUS).encode(RigStatus(FirmwareState.IDLE, 0, 0, 0, 0, 0, 0.0, 0.0, 3))
+    assert rx.accept(restarted) is not None  # a restarted firmware's clock starts again
+    clock.s += 0.010
+    assert rx.accept(frames[13]) is None and rx.status is E2EStatus.WRONG_SEQUENCE  # the old clock is gone
+
+
+def test_threshold_replays_are_stale_by_their_sequence():
+    sender, clock = E2ESender(RIG_THRESHOLDS), Clock()
+    frames = [sender.encode(RigThresholds(i % 4096, 196.4, 30.4, 245.2, 1.0)) for i in range(4100)]
+    rx = StreamReceiver(RIG_THRESHOLDS, clock=clock)
+    for i, f in enumerate(frames):
+        clock.s = 0.1 * i
+        assert rx.accept(f) is not None
+    assert all(rx.accept(frames[-1 - age]) is None for age in range(1, 4001))
+    assert rx.summary()["STALE"] == 4000

@@ -487,10 +487,9 @@ int abs_rig_rig_status_pack(
     dst_p[3] |= pack_right_shift_u8(src_p->bad_frames, 4u, 0x0fu);
     dst_p[3] |= pack_left_shift_u16(src_p->applied_brake_duty, 4u, 0xf0u);
     dst_p[4] |= pack_right_shift_u16(src_p->applied_brake_duty, 4u, 0xffu);
-    dst_p[5] |= pack_left_shift_u16(src_p->applied_drive_duty, 0u, 0xffu);
-    dst_p[6] |= pack_right_shift_u16(src_p->applied_drive_duty, 8u, 0x0fu);
-    dst_p[6] |= pack_left_shift_u16(src_p->firmware_time, 4u, 0xf0u);
-    dst_p[7] |= pack_right_shift_u16(src_p->firmware_time, 4u, 0xffu);
+    dst_p[5] |= pack_left_shift_u8(src_p->applied_drive_duty, 0u, 0xffu);
+    dst_p[6] |= pack_left_shift_u16(src_p->firmware_time, 0u, 0xffu);
+    dst_p[7] |= pack_right_shift_u16(src_p->firmware_time, 8u, 0xffu);
 
     return (8);
 }
@@ -515,10 +514,9 @@ int abs_rig_rig_status_unpack(
     dst_p->bad_frames |= unpack_left_shift_u8(src_p[3], 4u, 0x0fu);
     dst_p->applied_brake_duty = unpack_right_shift_u16(src_p[3], 4u, 0xf0u);
     dst_p->applied_brake_duty |= unpack_left_shift_u16(src_p[4], 4u, 0xffu);
-    dst_p->applied_drive_duty = unpack_right_shift_u16(src_p[5], 0u, 0xffu);
-    dst_p->applied_drive_duty |= unpack_left_shift_u16(src_p[6], 8u, 0x0fu);
-    dst_p->firmware_time = unpack_right_shift_u16(src_p[6], 4u, 0xf0u);
-    dst_p->firmware_time |= unpack_left_shift_u16(src_p[7], 4u, 0xffu);
+    dst_p->applied_drive_duty = unpack_right_shift_u8(src_p[5], 0u, 0xffu);
+    dst_p->firmware_time = unpack_right_shift_u16(src_p[6], 0u, 0xffu);
+    dst_p->firmware_time |= unpack_left_shift_u16(src_p[7], 8u, 0xffu);
 
     return (0);
 }
@@ -716,19 +714,21 @@ bool abs_rig_rig_status_applied_brake_duty_is_in_phys_range(double value)
     return ((value >= 0.0) && (value <= 1.0));
 }
 
-uint16_t abs_rig_rig_status_applied_drive_duty_encode(double value)
+uint8_t abs_rig_rig_status_applied_drive_duty_encode(double value)
 {
-    return (uint16_t)(cantools_unsigned_from_double(round(value / 0.000244200244200244)));
+    return (uint8_t)(cantools_unsigned_from_double(round(value / 0.00392156862745098)));
 }
 
-double abs_rig_rig_status_applied_drive_duty_decode(uint16_t value)
+double abs_rig_rig_status_applied_drive_duty_decode(uint8_t value)
 {
-    return ((double)value * 0.000244200244200244);
+    return ((double)value * 0.00392156862745098);
 }
 
-bool abs_rig_rig_status_applied_drive_duty_is_in_range(uint16_t value)
+bool abs_rig_rig_status_applied_drive_duty_is_in_range(uint8_t value)
 {
-    return (value <= 4095u);
+    (void)value;
+
+    return (true);
 }
 
 bool abs_rig_rig_status_applied_drive_duty_is_in_phys_range(double value)
@@ -748,12 +748,14 @@ double abs_rig_rig_status_firmware_time_decode(uint16_t value)
 
 bool abs_rig_rig_status_firmware_time_is_in_range(uint16_t value)
 {
-    return (value <= 4095u);
+    (void)value;
+
+    return (true);
 }
 
 bool abs_rig_rig_status_firmware_time_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 4095.0));
+    return ((value >= 0.0) && (value <= 65535.0));
 }
 
 int abs_rig_rig_timing_pack(
@@ -769,12 +771,14 @@ int abs_rig_rig_timing_pack(
 
     dst_p[0] |= pack_left_shift_u8(src_p->crc, 0u, 0xffu);
     dst_p[1] |= pack_left_shift_u8(src_p->counter, 0u, 0x0fu);
-    dst_p[2] |= pack_left_shift_u16(src_p->reply_delay_last, 0u, 0xffu);
-    dst_p[3] |= pack_right_shift_u16(src_p->reply_delay_last, 8u, 0xffu);
-    dst_p[4] |= pack_left_shift_u16(src_p->reply_delay_max, 0u, 0xffu);
-    dst_p[5] |= pack_right_shift_u16(src_p->reply_delay_max, 8u, 0xffu);
-    dst_p[6] |= pack_left_shift_u16(src_p->replies, 0u, 0xffu);
-    dst_p[7] |= pack_right_shift_u16(src_p->replies, 8u, 0xffu);
+    dst_p[1] |= pack_left_shift_u16(src_p->reply_delay_last, 4u, 0xf0u);
+    dst_p[2] |= pack_right_shift_u16(src_p->reply_delay_last, 4u, 0xffu);
+    dst_p[3] |= pack_left_shift_u16(src_p->reply_delay_max, 0u, 0xffu);
+    dst_p[4] |= pack_right_shift_u16(src_p->reply_delay_max, 8u, 0x0fu);
+    dst_p[4] |= pack_left_shift_u16(src_p->replies, 4u, 0xf0u);
+    dst_p[5] |= pack_right_shift_u16(src_p->replies, 4u, 0xffu);
+    dst_p[6] |= pack_left_shift_u16(src_p->firmware_time, 0u, 0xffu);
+    dst_p[7] |= pack_right_shift_u16(src_p->firmware_time, 8u, 0xffu);
 
     return (8);
 }
@@ -790,12 +794,14 @@ int abs_rig_rig_timing_unpack(
 
     dst_p->crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
     dst_p->counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
-    dst_p->reply_delay_last = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
-    dst_p->reply_delay_last |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
-    dst_p->reply_delay_max = unpack_right_shift_u16(src_p[4], 0u, 0xffu);
-    dst_p->reply_delay_max |= unpack_left_shift_u16(src_p[5], 8u, 0xffu);
-    dst_p->replies = unpack_right_shift_u16(src_p[6], 0u, 0xffu);
-    dst_p->replies |= unpack_left_shift_u16(src_p[7], 8u, 0xffu);
+    dst_p->reply_delay_last = unpack_right_shift_u16(src_p[1], 4u, 0xf0u);
+    dst_p->reply_delay_last |= unpack_left_shift_u16(src_p[2], 4u, 0xffu);
+    dst_p->reply_delay_max = unpack_right_shift_u16(src_p[3], 0u, 0xffu);
+    dst_p->reply_delay_max |= unpack_left_shift_u16(src_p[4], 8u, 0x0fu);
+    dst_p->replies = unpack_right_shift_u16(src_p[4], 4u, 0xf0u);
+    dst_p->replies |= unpack_left_shift_u16(src_p[5], 4u, 0xffu);
+    dst_p->firmware_time = unpack_right_shift_u16(src_p[6], 0u, 0xffu);
+    dst_p->firmware_time |= unpack_left_shift_u16(src_p[7], 8u, 0xffu);
 
     return (0);
 }
@@ -863,14 +869,12 @@ double abs_rig_rig_timing_reply_delay_last_decode(uint16_t value)
 
 bool abs_rig_rig_timing_reply_delay_last_is_in_range(uint16_t value)
 {
-    (void)value;
-
-    return (true);
+    return (value <= 4095u);
 }
 
 bool abs_rig_rig_timing_reply_delay_last_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 65535.0));
+    return ((value >= 0.0) && (value <= 4095.0));
 }
 
 uint16_t abs_rig_rig_timing_reply_delay_max_encode(double value)
@@ -885,14 +889,12 @@ double abs_rig_rig_timing_reply_delay_max_decode(uint16_t value)
 
 bool abs_rig_rig_timing_reply_delay_max_is_in_range(uint16_t value)
 {
-    (void)value;
-
-    return (true);
+    return (value <= 4095u);
 }
 
 bool abs_rig_rig_timing_reply_delay_max_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 65535.0));
+    return ((value >= 0.0) && (value <= 4095.0));
 }
 
 uint16_t abs_rig_rig_timing_replies_encode(double value)
@@ -907,12 +909,32 @@ double abs_rig_rig_timing_replies_decode(uint16_t value)
 
 bool abs_rig_rig_timing_replies_is_in_range(uint16_t value)
 {
+    return (value <= 4095u);
+}
+
+bool abs_rig_rig_timing_replies_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 4095.0));
+}
+
+uint16_t abs_rig_rig_timing_firmware_time_encode(double value)
+{
+    return (uint16_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double abs_rig_rig_timing_firmware_time_decode(uint16_t value)
+{
+    return ((double)value);
+}
+
+bool abs_rig_rig_timing_firmware_time_is_in_range(uint16_t value)
+{
     (void)value;
 
     return (true);
 }
 
-bool abs_rig_rig_timing_replies_is_in_phys_range(double value)
+bool abs_rig_rig_timing_firmware_time_is_in_phys_range(double value)
 {
     return ((value >= 0.0) && (value <= 65535.0));
 }
@@ -930,14 +952,16 @@ int abs_rig_rig_thresholds_pack(
 
     dst_p[0] |= pack_left_shift_u8(src_p->crc, 0u, 0xffu);
     dst_p[1] |= pack_left_shift_u8(src_p->counter, 0u, 0x0fu);
-    dst_p[2] |= pack_left_shift_u16(src_p->spin_up_speed, 0u, 0xffu);
-    dst_p[3] |= pack_right_shift_u16(src_p->spin_up_speed, 8u, 0x0fu);
-    dst_p[3] |= pack_left_shift_u16(src_p->min_speed, 4u, 0xf0u);
-    dst_p[4] |= pack_right_shift_u16(src_p->min_speed, 4u, 0xffu);
-    dst_p[5] |= pack_left_shift_u16(src_p->overspeed_limit, 0u, 0xffu);
-    dst_p[6] |= pack_right_shift_u16(src_p->overspeed_limit, 8u, 0x0fu);
-    dst_p[6] |= pack_left_shift_u16(src_p->brake_duty_clamp, 4u, 0xf0u);
-    dst_p[7] |= pack_right_shift_u16(src_p->brake_duty_clamp, 4u, 0xffu);
+    dst_p[1] |= pack_left_shift_u16(src_p->sequence, 4u, 0xf0u);
+    dst_p[2] |= pack_right_shift_u16(src_p->sequence, 4u, 0xffu);
+    dst_p[3] |= pack_left_shift_u16(src_p->spin_up_speed, 0u, 0xffu);
+    dst_p[4] |= pack_right_shift_u16(src_p->spin_up_speed, 8u, 0x03u);
+    dst_p[4] |= pack_left_shift_u16(src_p->min_speed, 2u, 0xfcu);
+    dst_p[5] |= pack_right_shift_u16(src_p->min_speed, 6u, 0x0fu);
+    dst_p[5] |= pack_left_shift_u16(src_p->overspeed_limit, 4u, 0xf0u);
+    dst_p[6] |= pack_right_shift_u16(src_p->overspeed_limit, 4u, 0x3fu);
+    dst_p[6] |= pack_left_shift_u16(src_p->brake_duty_clamp, 6u, 0xc0u);
+    dst_p[7] |= pack_right_shift_u16(src_p->brake_duty_clamp, 2u, 0xffu);
 
     return (8);
 }
@@ -953,14 +977,16 @@ int abs_rig_rig_thresholds_unpack(
 
     dst_p->crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
     dst_p->counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
-    dst_p->spin_up_speed = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
-    dst_p->spin_up_speed |= unpack_left_shift_u16(src_p[3], 8u, 0x0fu);
-    dst_p->min_speed = unpack_right_shift_u16(src_p[3], 4u, 0xf0u);
-    dst_p->min_speed |= unpack_left_shift_u16(src_p[4], 4u, 0xffu);
-    dst_p->overspeed_limit = unpack_right_shift_u16(src_p[5], 0u, 0xffu);
-    dst_p->overspeed_limit |= unpack_left_shift_u16(src_p[6], 8u, 0x0fu);
-    dst_p->brake_duty_clamp = unpack_right_shift_u16(src_p[6], 4u, 0xf0u);
-    dst_p->brake_duty_clamp |= unpack_left_shift_u16(src_p[7], 4u, 0xffu);
+    dst_p->sequence = unpack_right_shift_u16(src_p[1], 4u, 0xf0u);
+    dst_p->sequence |= unpack_left_shift_u16(src_p[2], 4u, 0xffu);
+    dst_p->spin_up_speed = unpack_right_shift_u16(src_p[3], 0u, 0xffu);
+    dst_p->spin_up_speed |= unpack_left_shift_u16(src_p[4], 8u, 0x03u);
+    dst_p->min_speed = unpack_right_shift_u16(src_p[4], 2u, 0xfcu);
+    dst_p->min_speed |= unpack_left_shift_u16(src_p[5], 6u, 0x0fu);
+    dst_p->overspeed_limit = unpack_right_shift_u16(src_p[5], 4u, 0xf0u);
+    dst_p->overspeed_limit |= unpack_left_shift_u16(src_p[6], 4u, 0x3fu);
+    dst_p->brake_duty_clamp = unpack_right_shift_u16(src_p[6], 6u, 0xc0u);
+    dst_p->brake_duty_clamp |= unpack_left_shift_u16(src_p[7], 2u, 0xffu);
 
     return (0);
 }
@@ -1016,79 +1042,99 @@ bool abs_rig_rig_thresholds_counter_is_in_phys_range(double value)
     return ((value >= 0.0) && (value <= 14.0));
 }
 
+uint16_t abs_rig_rig_thresholds_sequence_encode(double value)
+{
+    return (uint16_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double abs_rig_rig_thresholds_sequence_decode(uint16_t value)
+{
+    return ((double)value);
+}
+
+bool abs_rig_rig_thresholds_sequence_is_in_range(uint16_t value)
+{
+    return (value <= 4095u);
+}
+
+bool abs_rig_rig_thresholds_sequence_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 4095.0));
+}
+
 uint16_t abs_rig_rig_thresholds_spin_up_speed_encode(double value)
 {
-    return (uint16_t)(cantools_unsigned_from_double(round(value / 0.1)));
+    return (uint16_t)(cantools_unsigned_from_double(round(value / 0.4)));
 }
 
 double abs_rig_rig_thresholds_spin_up_speed_decode(uint16_t value)
 {
-    return ((double)value * 0.1);
+    return ((double)value * 0.4);
 }
 
 bool abs_rig_rig_thresholds_spin_up_speed_is_in_range(uint16_t value)
 {
-    return (value <= 4095u);
+    return (value <= 1023u);
 }
 
 bool abs_rig_rig_thresholds_spin_up_speed_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 409.5));
+    return ((value >= 0.0) && (value <= 409.2));
 }
 
 uint16_t abs_rig_rig_thresholds_min_speed_encode(double value)
 {
-    return (uint16_t)(cantools_unsigned_from_double(round(value / 0.1)));
+    return (uint16_t)(cantools_unsigned_from_double(round(value / 0.4)));
 }
 
 double abs_rig_rig_thresholds_min_speed_decode(uint16_t value)
 {
-    return ((double)value * 0.1);
+    return ((double)value * 0.4);
 }
 
 bool abs_rig_rig_thresholds_min_speed_is_in_range(uint16_t value)
 {
-    return (value <= 4095u);
+    return (value <= 1023u);
 }
 
 bool abs_rig_rig_thresholds_min_speed_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 409.5));
+    return ((value >= 0.0) && (value <= 409.2));
 }
 
 uint16_t abs_rig_rig_thresholds_overspeed_limit_encode(double value)
 {
-    return (uint16_t)(cantools_unsigned_from_double(round(value / 0.1)));
+    return (uint16_t)(cantools_unsigned_from_double(round(value / 0.4)));
 }
 
 double abs_rig_rig_thresholds_overspeed_limit_decode(uint16_t value)
 {
-    return ((double)value * 0.1);
+    return ((double)value * 0.4);
 }
 
 bool abs_rig_rig_thresholds_overspeed_limit_is_in_range(uint16_t value)
 {
-    return (value <= 4095u);
+    return (value <= 1023u);
 }
 
 bool abs_rig_rig_thresholds_overspeed_limit_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 409.5));
+    return ((value >= 0.0) && (value <= 409.2));
 }
 
 uint16_t abs_rig_rig_thresholds_brake_duty_clamp_encode(double value)
 {
-    return (uint16_t)(cantools_unsigned_from_double(round(value / 0.000244200244200244)));
+    return (uint16_t)(cantools_unsigned_from_double(round(value / 0.0009775171065493646)));
 }
 
 double abs_rig_rig_thresholds_brake_duty_clamp_decode(uint16_t value)
 {
-    return ((double)value * 0.000244200244200244);
+    return ((double)value * 0.0009775171065493646);
 }
 
 bool abs_rig_rig_thresholds_brake_duty_clamp_is_in_range(uint16_t value)
 {
-    return (value <= 4095u);
+    return (value <= 1023u);
 }
 
 bool abs_rig_rig_thresholds_brake_duty_clamp_is_in_phys_range(double value)

@@ -123,8 +123,10 @@ extern "C" {
 #define ABS_RIG_RIG_TIMING_REPLY_DELAY_LAST_NAME "ReplyDelayLast"
 #define ABS_RIG_RIG_TIMING_REPLY_DELAY_MAX_NAME "ReplyDelayMax"
 #define ABS_RIG_RIG_TIMING_REPLIES_NAME "Replies"
+#define ABS_RIG_RIG_TIMING_FIRMWARE_TIME_NAME "FirmwareTime"
 #define ABS_RIG_RIG_THRESHOLDS_CRC_NAME "CRC"
 #define ABS_RIG_RIG_THRESHOLDS_COUNTER_NAME "Counter"
+#define ABS_RIG_RIG_THRESHOLDS_SEQUENCE_NAME "Sequence"
 #define ABS_RIG_RIG_THRESHOLDS_SPIN_UP_SPEED_NAME "SpinUpSpeed"
 #define ABS_RIG_RIG_THRESHOLDS_MIN_SPEED_NAME "MinSpeed"
 #define ABS_RIG_RIG_THRESHOLDS_OVERSPEED_LIMIT_NAME "OverspeedLimit"
@@ -336,16 +338,16 @@ struct abs_rig_rig_status_t {
     uint16_t applied_brake_duty;
 
     /**
-     * Range: 0..4095 (0..1 -)
-     * Scale: 0.000244200244200244
+     * Range: 0..255 (0..1 -)
+     * Scale: 0.00392156862745098
      * Offset: 0
      */
-    uint16_t applied_drive_duty;
+    uint8_t applied_drive_duty;
 
     /**
-     * Firmware clock, wraps every 4.096 s.
+     * Firmware clock, wraps every 65.536 s. Fresh when 1..FreshnessWindow ms ahead of the last fresh RigStatus.
      *
-     * Range: 0..4095 (0..4095 ms)
+     * Range: 0..65535 (0..65535 ms)
      * Scale: 1
      * Offset: 0
      */
@@ -375,18 +377,18 @@ struct abs_rig_rig_timing_t {
     uint8_t counter;
 
     /**
-     * Firmware time from the last BrakeCommand received to its WheelEncoders queued.
+     * Firmware time from the last BrakeCommand received to its WheelEncoders queued, saturating at 4095.
      *
-     * Range: 0..65535 (0..65535 us)
+     * Range: 0..4095 (0..4095 us)
      * Scale: 1
      * Offset: 0
      */
     uint16_t reply_delay_last;
 
     /**
-     * Largest such time since the previous RigTiming.
+     * Largest such time since the previous RigTiming, saturating at 4095.
      *
-     * Range: 0..65535 (0..65535 us)
+     * Range: 0..4095 (0..4095 us)
      * Scale: 1
      * Offset: 0
      */
@@ -395,11 +397,20 @@ struct abs_rig_rig_timing_t {
     /**
      * WheelEncoders frames sent since RESET, wrapping.
      *
-     * Range: 0..65535 (0..65535 frames)
+     * Range: 0..4095 (0..4095 frames)
      * Scale: 1
      * Offset: 0
      */
     uint16_t replies;
+
+    /**
+     * Firmware clock, as in RigStatus. Fresh when 1..FreshnessWindow ms ahead of the last fresh RigTiming.
+     *
+     * Range: 0..65535 (0..65535 ms)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint16_t firmware_time;
 };
 
 /**
@@ -425,10 +436,19 @@ struct abs_rig_rig_thresholds_t {
     uint8_t counter;
 
     /**
+     * RigThresholds frames sent since power-on, wrapping. Fresh when 1..FreshnessWindow / GenMsgCycleTime ahead of the last fresh one.
+     *
+     * Range: 0..4095 (0..4095 frames)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint16_t sequence;
+
+    /**
      * SPIN_UP ends (drive off, braking may start) when the road wheel reaches this.
      *
-     * Range: 0..4095 (0..409.5 rad/s)
-     * Scale: 0.1
+     * Range: 0..1023 (0..409.2 rad/s)
+     * Scale: 0.4
      * Offset: 0
      */
     uint16_t spin_up_speed;
@@ -436,8 +456,8 @@ struct abs_rig_rig_thresholds_t {
     /**
      * Below this road-wheel speed the firmware applies maximum brake whatever the command.
      *
-     * Range: 0..4095 (0..409.5 rad/s)
-     * Scale: 0.1
+     * Range: 0..1023 (0..409.2 rad/s)
+     * Scale: 0.4
      * Offset: 0
      */
     uint16_t min_speed;
@@ -445,8 +465,8 @@ struct abs_rig_rig_thresholds_t {
     /**
      * Hardware trip speed of the road wheel.
      *
-     * Range: 0..4095 (0..409.5 rad/s)
-     * Scale: 0.1
+     * Range: 0..1023 (0..409.2 rad/s)
+     * Scale: 0.4
      * Offset: 0
      */
     uint16_t overspeed_limit;
@@ -454,8 +474,8 @@ struct abs_rig_rig_thresholds_t {
     /**
      * The largest brake duty the firmware applies.
      *
-     * Range: 0..4095 (0..1 -)
-     * Scale: 0.000244200244200244
+     * Range: 0..1023 (0..1 -)
+     * Scale: 0.0009775171065493646
      * Offset: 0
      */
     uint16_t brake_duty_clamp;
@@ -1419,7 +1439,7 @@ bool abs_rig_rig_status_applied_brake_duty_is_in_phys_range(double value);
  *
  * @return Encoded signal.
  */
-uint16_t abs_rig_rig_status_applied_drive_duty_encode(double value);
+uint8_t abs_rig_rig_status_applied_drive_duty_encode(double value);
 
 /**
  * Decode given signal by applying scaling and offset.
@@ -1428,7 +1448,7 @@ uint16_t abs_rig_rig_status_applied_drive_duty_encode(double value);
  *
  * @return Decoded signal.
  */
-double abs_rig_rig_status_applied_drive_duty_decode(uint16_t value);
+double abs_rig_rig_status_applied_drive_duty_decode(uint8_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -1437,7 +1457,7 @@ double abs_rig_rig_status_applied_drive_duty_decode(uint16_t value);
  *
  * @return true if in range, false otherwise.
  */
-bool abs_rig_rig_status_applied_drive_duty_is_in_range(uint16_t value);
+bool abs_rig_rig_status_applied_drive_duty_is_in_range(uint8_t value);
 
 /**
  * Check that given physical value is in allowed range before encoding.
@@ -1730,6 +1750,46 @@ bool abs_rig_rig_timing_replies_is_in_range(uint16_t value);
 bool abs_rig_rig_timing_replies_is_in_phys_range(double value);
 
 /**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint16_t abs_rig_rig_timing_firmware_time_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double abs_rig_rig_timing_firmware_time_decode(uint16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_firmware_time_is_in_range(uint16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_timing_firmware_time_is_in_phys_range(double value);
+
+/**
  * Pack message RigThresholds.
  *
  * @param[out] dst_p Buffer to pack the message into.
@@ -1845,6 +1905,46 @@ bool abs_rig_rig_thresholds_counter_is_in_range(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool abs_rig_rig_thresholds_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint16_t abs_rig_rig_thresholds_sequence_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double abs_rig_rig_thresholds_sequence_decode(uint16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_thresholds_sequence_is_in_range(uint16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool abs_rig_rig_thresholds_sequence_is_in_phys_range(double value);
 
 /**
  * Encode given signal by applying scaling and offset.

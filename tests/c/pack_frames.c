@@ -75,21 +75,24 @@ int main(void)
             abs_rig_e2e_protect(ABS_RIG_RIG_STATUS_E2E_DATA_ID, frame, sizeof frame);
         } else if (strcmp(name, "RigTiming") == 0) {
             struct abs_rig_rig_timing_t m;
-            unsigned last, max, replies;
+            unsigned last, max, replies, time_ms;
             abs_rig_rig_timing_init(&m);
-            if (sscanf(rest, "%u %u %u", &last, &max, &replies) != 3) return 2;
+            if (sscanf(rest, "%u %u %u %u", &last, &max, &replies, &time_ms) != 4) return 2;
             m.counter = (uint8_t)counter;
             m.reply_delay_last = (uint16_t)last;
             m.reply_delay_max = (uint16_t)max;
             m.replies = (uint16_t)replies;
+            m.firmware_time = (uint16_t)time_ms;
             abs_rig_rig_timing_pack(frame, &m, sizeof frame);
             abs_rig_e2e_protect(ABS_RIG_RIG_TIMING_E2E_DATA_ID, frame, sizeof frame);
         } else if (strcmp(name, "RigThresholds") == 0) {
             struct abs_rig_rig_thresholds_t m;
+            unsigned sequence;
             double spin, min, over, clamp;
             abs_rig_rig_thresholds_init(&m);
-            if (sscanf(rest, "%lf %lf %lf %lf", &spin, &min, &over, &clamp) != 4) return 2;
+            if (sscanf(rest, "%u %lf %lf %lf %lf", &sequence, &spin, &min, &over, &clamp) != 5) return 2;
             m.counter = (uint8_t)counter;
+            m.sequence = (uint16_t)sequence;
             m.spin_up_speed = abs_rig_rig_thresholds_spin_up_speed_encode(spin);
             m.min_speed = abs_rig_rig_thresholds_min_speed_encode(min);
             m.overspeed_limit = abs_rig_rig_thresholds_overspeed_limit_encode(over);
