@@ -161,7 +161,8 @@ def show(args: argparse.Namespace) -> int:
     if not rrd.exists():
         print(f"abs-hil show: {rrd} not found (runs record it unless --rerun off)", file=sys.stderr)
         return EXIT_USAGE
-    cmd = [rerun_cli(), str(rrd)]
+    truth = rrd.with_name("truth.rrd")  # there only if the end-of-run merge failed: opened alongside
+    cmd = [rerun_cli(), str(rrd), *([str(truth)] if truth.exists() else [])]
     if args.web:
         cmd += ["--serve-web", "--bind", "127.0.0.1", "--port", str(args.grpc_port),
                 "--web-viewer-port", str(args.web_port)]

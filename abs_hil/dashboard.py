@@ -2,7 +2,9 @@
 
 The loop never calls Rerun: the telemetry logger (abs_hil/logger.py) hands each 50 ms
 batch of trace rows to `Dashboard.send`, which sends one `send_columns` per series
-(fresh arrays, since Rerun keeps references to what it is given).
+(fresh arrays, since Rerun keeps references to what it is given). The emulator logs its
+truth into the same recording (its id is passed to rig-sim) as truth.rrd and to the same
+viewer; at the end `merge_truth` folds truth.rrd into run.rrd.
 """
 
 from __future__ import annotations
@@ -43,6 +45,21 @@ SERIES = {
     **{f"nffc/weight/{name}": (name, 1.0) for name in NFFC_FIELDS if name.startswith("f")},
 }
 MODES = ("save", "spawn", "connect", "serve", "off")
+VIEWER_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"  # the viewer that spawn and serve start
+
+
+def live_url(mode: str, url: str | None) -> str | None:
+    """Where a mode streams live, besides run.rrd: None for save (and spawn without a display)."""
+    if mode == "connect":
+        return url
+    if mode == "serve" or (mode == "spawn" and _display()):
+        return VIEWER_GRPC_URL
+    return None
+
+
+def _display() -> bool:
+    import os
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def blueprint(window_s: float = 5.0):
@@ -65,6 +82,7 @@ def blueprint(window_s: float = 5.0):
                          series("nffc/width", "NFFC MF widths"),
                          series("nffc/weight", "NFFC weights f_ij")),
             rrb.Vertical(series("health", "Loop health"),
+                         series("rig", "Rig truth (emulator): applied duties, state"),
                          rrb.TextLogView(origin="events", name="States and faults")),
         ),
         collapse_panels=True,
@@ -75,26 +93,24 @@ class Dashboard:
     """One recording: sinks per mode, the blueprint, then batches of trace columns."""
 
     def __init__(self, mode: str, run_dir: Path, url: str | None = None, thresholds_kmh: dict | None = None,
-                 sliding_slope_per_s: float | None = None):
+                 sliding_slope_per_s: float | None = None, recording_id: str | None = None):
         import rerun as rr
 
         self.rr = rr
-        self.rec = rr.RecordingStream("abs-hil")
+        self.rec = rr.RecordingStream("abs-hil", recording_id=recording_id)
         self.path = run_dir / "run.rrd"
         self.viewer = None    # a desktop viewer stays open after the run
         self.serving = None   # a web viewer server stops with the run
         self.thresholds_kmh = thresholds_kmh or {}
         self.slope = sliding_slope_per_s
         sinks = [rr.FileSink(str(self.path))]
-        if mode == "connect":
-            sinks.append(rr.GrpcSink(url))
-        elif mode == "serve":
-            self.serving, url = _serve_web()
-            sinks.append(rr.GrpcSink(url))
+        if mode == "serve":
+            self.serving = _serve_web()
         elif mode == "spawn":
             self.viewer = _spawn_viewer()
-            if self.viewer is not None:
-                sinks.append(rr.GrpcSink("rerun+http://127.0.0.1:9876/proxy"))
+        url = live_url(mode, url)
+        if url is not None:
+            sinks.append(rr.GrpcSink(url))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint())
         self.rr.send_blueprint(blueprint(), recording=self.rec)
         if sliding_slope_per_s:
@@ -162,22 +178,38 @@ def rerun_cli() -> str | None:
     return shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 
 
+def merge_truth(run_dir: Path) -> None:
+    """Fold the emulator's truth.rrd into run.rrd (one recording id, so one recording):
+    through run.rrd.part, so a failed merge leaves both files as they were."""
+    truth, run = run_dir / "truth.rrd", run_dir / "run.rrd"
+    if not truth.exists() or not run.exists():
+        return
+    part = run_dir / "run.rrd.part"
+    result = subprocess.run([rerun_cli(), "rrd", "merge", str(run), str(truth), "-o", str(part)],
+                            capture_output=True, text=True)
+    if result.returncode != 0 or not part.exists():
+        part.unlink(missing_ok=True)
+        LOG.warning("dashboard: the emulator's truth stays in truth.rrd (merge failed: %s)",
+                    (result.stderr.strip().splitlines() or ["no message"])[-1])
+        return
+    part.replace(run)
+    truth.unlink()
+
+
 def _serve_web(grpc_port: int = 9876, web_port: int = 9090):
-    """The viewer's own gRPC and web servers, bound to 127.0.0.1 only."""
+    """The viewer's own gRPC and web servers, bound to 127.0.0.1 only (VIEWER_GRPC_URL)."""
     cli = rerun_cli()
     proc = subprocess.Popen([cli, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
                              "--web-viewer-port", str(web_port), "--expect-data-soon"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
     LOG.info("dashboard: http://127.0.0.1:%d/?url=rerun%%2Bhttp%%3A%%2F%%2F127.0.0.1%%3A%d%%2Fproxy",
              web_port, grpc_port)
     time.sleep(1.0)  # let it bind before the SDK connects (it waits otherwise)
-    return proc, url
+    return proc
 
 
 def _spawn_viewer():
-    import os
-    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+    if not _display():
         LOG.info("dashboard: no display for the desktop viewer; recording to run.rrd only "
             "(open it later with 'abs-hil show DIR')")
         return None

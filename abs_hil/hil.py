@@ -19,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from dataclasses import asdict
 from pathlib import Path
 
@@ -34,6 +35,7 @@ from firmware_protocol.realtime import apply, release
 
 from .config import HilConfig
 from .cycle import ControlCycle
+from .dashboard import live_url
 from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from .realtime import CycleClock, LockstepClock
 from .rows import HilRow, controller_fields
@@ -114,11 +116,12 @@ def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict
         rerun = dict(rerun or {"mode": "save"},
                      thresholds_kmh={"spin_up_threshold_kmh": ex.spin_up_speed_kmh,
                                      "min_threshold_kmh": ex.min_speed_kmh},
-                     sliding_slope_per_s=cfg.controller.sliding_slope_per_s)
+                     sliding_slope_per_s=cfg.controller.sliding_slope_per_s,
+                     recording_id=uuid.uuid4().hex)  # shared with the emulator, which logs its truth
         telemetry = stack.enter_context(Telemetry(
             run_dir, cfg.status_line, cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0", rerun=rerun))
         if emulator is None and cfg.emulator.start:
-            emulator = EmulatorProcess(cfg, run_dir)
+            emulator = EmulatorProcess(cfg, run_dir, rerun)
         if emulator is not None:
             stack.callback(emulator.stop)
         cycle = ControlCycle(cfg)
@@ -253,7 +256,7 @@ def _trace_row(cycle: ControlCycle, k, lateness_s, rtt_s, compute_us, late, miss
 class EmulatorProcess:
     """rig-sim as a child process on the run's bus, writing its truth into the run folder."""
 
-    def __init__(self, cfg: HilConfig, run_dir: Path):
+    def __init__(self, cfg: HilConfig, run_dir: Path, rerun: dict):
         exe = shutil.which("rig-sim", path=os.path.dirname(sys.executable)) or shutil.which("rig-sim")
         cmd = [exe] if exe else [sys.executable, "-m", "rig_sim.cli"]
         if cfg.emulator.config:
@@ -266,6 +269,11 @@ class EmulatorProcess:
             cmd += ["--fifo", str(cfg.emulator.fifo_priority)]
         if cfg.emulator.cpu is not None:
             cmd += ["--cpu", str(cfg.emulator.cpu)]
+        if rerun["mode"] != "off":
+            cmd += ["--rerun-recording-id", rerun["recording_id"]]
+            url = live_url(rerun["mode"], rerun.get("url"))
+            if url is not None:
+                cmd += ["--rerun-url", url]
         # Its messages go to a file: a pipe that nobody drains would block it mid-run. Its own
         # session: a Ctrl-C at the terminal reaches the controller, which stops it after
         # the safe command, as a real rig's firmware would see it.

@@ -117,7 +117,8 @@ class CpuSamples:
 
 
 class DashboardSink:
-    """Batches of trace columns to the Rerun dashboard; at the end, the emulator's truth."""
+    """Batches of trace columns to the Rerun dashboard; at the end, the emulator's truth.rrd
+    (written alongside, live, by rig-sim) folded into run.rrd."""
 
     def __init__(self, dash, out: Path):
         self.dash, self.out = dash, out
@@ -140,11 +141,12 @@ class DashboardSink:
         self.dash.send(cols)
 
     def close(self) -> None:
-        """After TraceCsv's close: the truth is aligned by the trace's cycles."""
+        """The emulator has stopped by now (the loop's process stops it first)."""
         if self.pending:
             self._send()
-        _send_truth(self.dash, self.out)
         self.dash.close()
+        from .dashboard import merge_truth
+        merge_truth(self.out)
 
 
 class CanLog:
@@ -171,27 +173,13 @@ class CanLog:
         self.writer.stop()
 
 
-def _send_truth(dash, out: Path) -> None:
-    """The emulator's true slip, known once it has written truth.csv, aligned by cycle."""
-    from .summary import truth_at_cycles
-    from .trace import read_csv
-    truth_path = out / "truth.csv"
-    if not truth_path.exists():
-        return
-    trace = read_csv(out / "trace.csv")
-    if len(trace.get("k", [])):
-        slip = truth_at_cycles(read_csv(truth_path), trace["k"])
-        if slip is not None:
-            dash.send({"t_s": trace["t_s"], "slip_true": slip})
-
-
 def _dashboard(rerun: dict, out: Path):
     if rerun.get("mode", "off") == "off":
         return None
     from .dashboard import Dashboard
     try:
         return Dashboard(rerun["mode"], out, rerun.get("url"), rerun.get("thresholds_kmh"),
-                         rerun.get("sliding_slope_per_s"))
+                         rerun.get("sliding_slope_per_s"), rerun.get("recording_id"))
     except Exception as exc:  # the dashboard is never worth losing the run's files
         LOG.warning("dashboard: off (%s)", exc)
         return None
@@ -222,7 +210,7 @@ def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line
         trace_sinks += [PhaseLines(tty), StatusLine(tty)]
     dash = _dashboard(rerun, out)
     if dash is not None:
-        trace_sinks.append(DashboardSink(dash, out))  # last: it reads trace.csv when it closes
+        trace_sinks.append(DashboardSink(dash, out))  # last: it rewrites run.rrd when it closes
     os.dup2(2, 1)  # started: anything printed from now on goes where the status line goes
     trace.ring.header[2] = 1.0  # ready
     while True:

@@ -70,6 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--fifo", type=int, default=0, metavar="PRIO",
                         help="run under SCHED_FIFO at this priority (best effort; reported)")
     parser.add_argument("--cpu", type=int, default=None, help="pin the emulator to this CPU (best effort)")
+    parser.add_argument("--rerun-recording-id", metavar="ID",
+                        help="log the truth (true slip, speeds, brake torque, duties, state) live into "
+                             "this Rerun recording, the controller's, as DIR/truth.rrd (needs --out); "
+                             "abs-hil passes its own")
+    parser.add_argument("--rerun-url", metavar="URL",
+                        help="also stream that truth to the viewer at this gRPC URL (rerun+http://...)")
     parser.add_argument("--stop-with-parent", action="store_true",
                         help="stop, as on SIGTERM, when the process that started rig-sim is gone "
                              "(abs-hil passes this to the emulator it starts)")
@@ -203,6 +209,10 @@ def _run_emulator(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"rig-sim: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    if (args.rerun_recording_id or args.rerun_url) and not (args.rerun_recording_id and args.out):
+        print("rig-sim: --rerun-recording-id needs --out (truth.rrd goes there), and --rerun-url needs both",
+              file=sys.stderr)
+        return EXIT_USAGE
     try:
         rt = RealtimeConfig(sched_fifo_priority=args.fifo, cpu=args.cpu, freeze_gc=False, timer_slack_ns=None,
                             cpu_dma_latency_us=None)
@@ -211,9 +221,15 @@ def _run_emulator(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     for line in apply(rt):
         LOG.info("rig-sim realtime: %s", line)
+    live = None
+    if args.rerun_recording_id:
+        from .live_truth import LiveTruth
+        from .params import param_set
+        live = LiveTruth(args.rerun_recording_id, Path(args.out) / "truth.rrd", args.rerun_url,
+                         param_set(cfg.rig.params).wheel_radius_m)
     try:
         return Emulator(cfg, Path(args.out) if args.out else None, args.duration,
-                        parent_pid=os.getppid() if args.stop_with_parent else None).run()
+                        parent_pid=os.getppid() if args.stop_with_parent else None, live=live).run()
     except BusUnavailable as exc:
         print(f"rig-sim: {exc}", file=sys.stderr)
         return EXIT_FAILURE

@@ -37,6 +37,7 @@ from firmware_protocol.receiver import StreamReceiver
 from .config import EmulatorConfig
 from .faults import FaultInjector
 from .firmware import RigFirmware
+from .live_truth import LiveTruth
 from .truth import ROAD_INDEX, TruthRow, TruthTrace
 
 LOG = logging.getLogger(__name__)
@@ -50,8 +51,10 @@ THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
 
 class Emulator:
     def __init__(self, config: EmulatorConfig, out_dir: Path | None = None,
-                 duration_s: float | None = None, on_ready=None, parent_pid: int | None = None):
+                 duration_s: float | None = None, on_ready=None, parent_pid: int | None = None,
+                 live: LiveTruth | None = None):
         self.config = config
+        self.live = live  # the truth streamed into the controller's recording as it is made
         self.parent_pid = parent_pid
         self.out_dir = out_dir
         self.duration_s = duration_s
@@ -131,6 +134,8 @@ class Emulator:
         cpu1 = resource.getrusage(resource.RUSAGE_SELF)
         self.cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (self._cpu0.ru_utime + self._cpu0.ru_stime)
         self.wall_s = time.monotonic() - self._wall0
+        if self.live is not None:
+            self.live.close(self.truth)
         self._write_outputs()
 
     # -- realtime -----------------------------------------------------------------------
@@ -310,6 +315,8 @@ class Emulator:
             fw.applied_drive_duty, fw.physics.road_speed_mps, fw.physics.road_distance_m, self._reply_latency_us,
             self._cpu_s()))
         self._reply_latency_us = math.nan
+        if self.live is not None:
+            self.live.on_tick(self.truth)
         if self.faults.stalled(t):
             return
         if self.ticks % STATUS_EVERY == 0:

@@ -56,6 +56,12 @@ class TruthTrace:
     def __len__(self) -> int:
         return self._n
 
+    def rows(self, start: int, stop: int) -> np.ndarray:
+        """Rows start..stop-1 as one new array."""
+        parts = [self._blocks[b][max(start - b * self.BLOCK, 0):stop - b * self.BLOCK]
+                 for b in range(start // self.BLOCK, (stop - 1) // self.BLOCK + 1)] if stop > start else []
+        return np.concatenate(parts) if parts else np.empty((0, len(TruthRow._fields)))
+
     def write_csv(self, path: Path) -> None:
         """Through a temporary file, so a crash never leaves a half-written trace."""
         with AtomicFile(path, newline="") as fh:

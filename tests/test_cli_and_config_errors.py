@@ -87,6 +87,14 @@ def test_open_loop_rejects_bad_arguments_without_writing(tmp_path, args, message
     assert not out.exists()
 
 
+@pytest.mark.parametrize("args", [["--rerun-recording-id", "abc"], ["--rerun-url", "rerun+http://127.0.0.1:9876/proxy"]])
+def test_rig_sim_live_truth_needs_a_run_folder_and_a_recording(args):
+    result = run_cli("rig-sim", *args, "--duration", "0.1")
+    assert result.returncode == 2
+    assert result.stderr.strip() == ("rig-sim: --rerun-recording-id needs --out (truth.rrd goes there), "
+                                     "and --rerun-url needs both")
+
+
 def test_help_explains_the_commands():
     result = run_cli("abs-hil", "simulate", "--help")
     assert result.returncode == 0 and "--controller" in result.stdout

@@ -5,18 +5,27 @@ import pytest
 from rerun.chunk import RrdReader
 
 from abs_hil.trace import read_csv
-from helpers import ROOT, hil_config, run_cli
+from firmware_protocol.frames import FirmwareState
+from helpers import ROOT, RigSimProcess, free_port, hil_config, run_cli
+
+STATE_INDEX = {state.name: int(state) for state in FirmwareState}
 
 
-def series(rrd, entity):
+def timed_series(rrd, entity, timeline="time"):
+    """(times in s, values) of one scalar series, in time order."""
     chunks = RrdReader(str(rrd)).stream().filter(content=entity, is_static=False,
                                                  components="Scalars:scalars").to_chunks()
     times, values = [], []
     for chunk in chunks:
         batch = chunk.to_record_batch()
-        times.extend(batch.column("time").cast("int64").to_pylist())  # nanoseconds
+        times.extend(batch.column(timeline).cast("int64").to_pylist())  # nanoseconds
         values.extend(v[0] for v in batch.column("Scalars:scalars").to_pylist())
-    return np.array(values)[np.argsort(np.array(times), kind="stable")]
+    order = np.argsort(np.array(times), kind="stable")
+    return np.array(times)[order] * 1e-9, np.array(values)[order]
+
+
+def series(rrd, entity):
+    return timed_series(rrd, entity)[1]
 
 
 @pytest.fixture(scope="module")
@@ -44,12 +53,26 @@ def test_each_time_series_has_one_row_per_cycle_equal_to_the_trace(lockstep_run,
     np.testing.assert_allclose(values, trace[column] * scale, rtol=1e-8, atol=1e-9)
 
 
-def test_true_slip_from_the_emulator_is_in_the_recording(lockstep_run):
+@pytest.mark.parametrize("entity, column, scale", [
+    ("/slip/true", "slip", 1.0), ("/speed/road_true_kmh", "road_speed_mps", 3.6),
+    ("/control/brake_torque_nm", "brake_torque_nm", 1.0), ("/rig/brake_duty", "brake_duty", 1.0),
+    ("/rig/drive_duty", "drive_duty", 1.0), ("/rig/state", "state", 1.0),
+])
+def test_the_emulator_logs_its_truth_into_the_recording_one_row_per_tick(lockstep_run, entity, column, scale):
+    truth = read_csv(lockstep_run / "truth.csv")
+    assert not (lockstep_run / "truth.rrd").exists()  # folded into run.rrd at the end
+    t, values = timed_series(lockstep_run / "run.rrd", entity, "firmware_time")
+    np.testing.assert_allclose(t, truth["t_s"], atol=1e-6)
+    expected = np.array([STATE_INDEX[s] for s in truth["state"]]) if column == "state" else truth[column] * scale
+    np.testing.assert_allclose(values, expected, rtol=1e-8, atol=1e-9)
+
+
+def test_the_truth_is_on_the_controllers_timeline_beside_its_estimate(lockstep_run):
     trace = read_csv(lockstep_run / "trace.csv")
-    true_slip = series(lockstep_run / "run.rrd", "/slip/true")
-    assert len(true_slip) == len(trace["k"])
+    t, true_slip = timed_series(lockstep_run / "run.rrd", "/slip/true")
+    i = np.clip(np.searchsorted(t, trace["t_s"] - 1e-9), 0, len(t) - 1)
     abs_phase = trace["phase"] == "ABS"
-    assert np.nanmax(np.abs(true_slip[abs_phase] - trace["slip_est"][abs_phase])) < 0.05
+    assert np.nanmax(np.abs(true_slip[i][abs_phase] - trace["slip_est"][abs_phase])) < 0.03
 
 
 def test_sil_writes_the_same_recording(tmp_path):
@@ -120,3 +143,18 @@ def test_web_viewer_on_loopback_shows_the_dashboard_plots_in_headless_chromium(l
 def test_the_sliding_line_of_fig_7_is_drawn_in_the_phase_plane(lockstep_run):
     chunks = RrdReader(str(lockstep_run / "run.rrd")).stream().filter(content="/phase_plane_xy/sp_line").to_chunks()
     assert chunks, "no Sp = 0 line in the recording"
+
+
+def test_an_emulator_the_controller_did_not_start_logs_no_truth_and_the_run_is_whole(tmp_path):
+    # As against the real rig, or a third-party emulator: nobody passes it the recording id.
+    port = free_port()
+    cfg = hil_config(tmp_path, port, **{"  start: true ": "  start: false "})
+    out = tmp_path / "run"
+    with RigSimProcess("--clock", "lockstep", port=port, out=tmp_path / "rig") as rig:
+        result = run_cli("abs-hil", "run", "--config", str(cfg), "--clock", "lockstep", "--quiet", "--out", str(out),
+                         timeout=120)
+        assert rig.stop() == 0
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert not (out / "truth.rrd").exists() and not (tmp_path / "rig" / "truth.rrd").exists()
+    assert len(series(out / "run.rrd", "/slip/true")) == 0
+    assert len(series(out / "run.rrd", "/slip/estimated")) == len(read_csv(out / "trace.csv")["k"])
