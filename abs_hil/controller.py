@@ -122,9 +122,10 @@ class SlipController:
         self.learning_held = False
 
     def update(self, slip_ref: float, slip: float, slip_rate: float | None = None,
-               road_speed_mps: float | None = None) -> float:
+               road_speed_mps: float | None = None, periods: int = 1) -> float:
         """Return the brake duty for this period. slip_rate [1/s]: the estimator's, used for
-        de/dt (the reference is piecewise constant) when the config asks for it."""
+        de/dt (the reference is piecewise constant) when the config asks for it. periods:
+        since the last update (a realtime loop held off its CPU skips cycles)."""
         if not (math.isfinite(slip_ref) and math.isfinite(slip)):
             return self.brake_duty  # a corrupt sample: hold the last command
         scale = 1.0
@@ -153,7 +154,7 @@ class SlipController:
             if not self.learning_held:
                 self.learning.step(self.net, tau_c)
         self.tau_c, self.tau_n, self.tau = tau_c, tau_n, tau
-        self.brake_torque_nm = brake = self.lag.command(brake)
+        self.brake_torque_nm = brake = self.lag.command(brake, periods)
         self.brake_duty = self.config.brake.duty(brake)
         return self.brake_duty
 

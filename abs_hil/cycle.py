@@ -45,6 +45,7 @@ class ControlCycle:
         self.reply = None
         self._status_fresh = False
         self._k_sample: int | None = None
+        self._k_computed = -1   # the cycle of the last compute: a late loop skips some
         self._sample_time_us = 0
         self._threshold_mismatch: str | None = None
         # Outputs of the last compute, for the trace.
@@ -116,7 +117,8 @@ class ControlCycle:
         phase = sup.phase
         brake = drive = 0.0
         if phase is Phase.ABS:
-            brake = self.controller.update(self.slip_ref, slip, est.slip_rate_per_s, est.road_speed_mps)
+            brake = self.controller.update(self.slip_ref, slip, est.slip_rate_per_s, est.road_speed_mps,
+                                           self.k - self._k_computed)
             if self.fw_state is FirmwareState.SPIN_UP:
                 drive = ex.drive_duty  # the firmware switches the drive off at its own threshold
         elif phase is Phase.SPIN_UP:
@@ -124,6 +126,7 @@ class ControlCycle:
         elif phase is Phase.FULL_BRAKE:
             brake = self.brake_clamp
         self.command = BrakeCommand(request, 0, brake, drive)
+        self._k_computed = self.k
         if not 0.0 <= brake <= self.brake_clamp:  # NaN included: never sent to the brake
             self.force_safe(FaultKind.BAD_DUTY,
                             f"controller produced brake duty {brake!r}, outside [0, {self.brake_clamp:g}]")

@@ -26,6 +26,9 @@ class LagCompensation:
         check_range("transport_periods", self.transport_periods, 0, 100)
 
 
+MAX_SKIPPED_PERIODS = 100  # beyond the controller's give-up (40 cycles without a reply)
+
+
 class LagCompensator:
     def __init__(self, config: LagCompensation, period_s: float, max_torque_nm: float):
         self.enabled = config.actuator_lag_s > 0.0
@@ -34,15 +37,24 @@ class LagCompensator:
         self._max = max_torque_nm
         self._in_flight = [0.0] * config.transport_periods
         self.model_torque_nm = 0.0   # M^: where the brake is now, by the model
+        self._last_nm = 0.0
 
-    def command(self, wanted_nm: float) -> float:
-        """The torque to command this period for `wanted_nm` at the brake."""
+    def command(self, wanted_nm: float, periods: int = 1) -> float:
+        """The torque to command this period for `wanted_nm` at the brake, `periods` after
+        the last command: in the periods a late loop skipped, the firmware kept applying
+        that command, and the model moves with it as the brake did."""
         if not self.enabled:
             return wanted_nm
+        for _ in range(min(periods, MAX_SKIPPED_PERIODS + 1) - 1):
+            self._advance(self._last_nm)
         m = self.model_torque_nm
         cmd = min(max(m + (wanted_nm - m) * self._gain, 0.0), self._max)
-        # The model advances with the command that reaches the brake now.
-        self._in_flight.append(cmd)
-        arriving = self._in_flight.pop(0)
-        self.model_torque_nm = m + self._alpha * (arriving - m)
+        self._advance(cmd)
+        self._last_nm = cmd
         return cmd
+
+    def _advance(self, command_nm: float) -> None:
+        """One period: the model moves with the command that reaches the brake now."""
+        self._in_flight.append(command_nm)
+        arriving = self._in_flight.pop(0)
+        self.model_torque_nm += self._alpha * (arriving - self.model_torque_nm)

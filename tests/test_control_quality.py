@@ -127,6 +127,21 @@ def test_the_lag_compensated_brake_reaches_a_step_in_its_closed_lag_not_its_own(
     assert comp.model_torque_nm == pytest.approx(brake, rel=1e-9)
 
 
+def test_the_lag_model_follows_the_brake_through_cycles_a_late_loop_skipped():
+    period, lag_s = 0.001, 0.048
+    comp = LagCompensator(LagCompensation(actuator_lag_s=lag_s, closed_lag_s=0.024, transport_periods=1), period,
+                          max_torque_nm=100.0)
+    brake, in_flight, applied = 0.0, [0.0], 0.0  # the real brake: one period of transport, then the lag
+    skips = {30: 4, 31: 1, 45: 10}  # at these commands the loop is then held off for that many cycles
+    for n in range(60):
+        applied = comp.command(5.0 + (n % 7), periods=1 + skips.get(n - 1, 0))
+        for _ in range(1 + skips.get(n, 0)):  # the firmware keeps the last command while none comes
+            in_flight.append(applied)
+            brake += period / (lag_s + period) * (in_flight.pop(0) - brake)
+        if n not in skips:  # (a skip is caught up at the next command, when the loop knows of it)
+            assert comp.model_torque_nm == pytest.approx(brake, rel=1e-12), n
+
+
 @pytest.mark.slow
 def test_compare_runs_every_controller_on_every_scenario_and_the_nffc_stops_within_1_percent_of_the_best(tmp_path):
     from sil_harness.compare import SCENARIOS, table
