@@ -10,6 +10,7 @@ viewer; at the end `merge_truth` folds truth.rrd into run.rrd.
 from __future__ import annotations
 
 import logging
+import os
 import shutil
 import subprocess
 import sys
@@ -17,6 +18,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from firmware_protocol.recording import close_stream
 
 from .rows import CONTROL_FIELDS, NFFC_FIELDS
 
@@ -46,6 +49,7 @@ SERIES = {
 }
 MODES = ("save", "spawn", "connect", "serve", "off")
 VIEWER_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"  # the viewer that spawn and serve start
+LIVE_EVERY_ROWS = 10  # a live viewer gets one cycle in ten; run.rrd keeps every one
 
 
 def live_url(mode: str, url: str | None) -> str | None:
@@ -58,7 +62,6 @@ def live_url(mode: str, url: str | None) -> str | None:
 
 
 def _display() -> bool:
-    import os
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
@@ -90,40 +93,60 @@ def blueprint(window_s: float = 5.0):
 
 
 class Dashboard:
-    """One recording: sinks per mode, the blueprint, then batches of trace columns."""
+    """One recording: sinks per mode, the blueprint, then batches of trace columns.
+
+    Two streams of it: run.rrd gets every row, a live viewer one row in LIVE_EVERY_ROWS
+    (100 a second). A software-rendered web viewer on the run's two cores took 1.4 cores
+    drawing every cycle, and the loop missed a fifth of its cycles.
+    """
 
     def __init__(self, mode: str, run_dir: Path, url: str | None = None, thresholds_kmh: dict | None = None,
                  sliding_slope_per_s: float | None = None, recording_id: str | None = None):
         import rerun as rr
 
         self.rr = rr
-        self.rec = rr.RecordingStream("abs-hil", recording_id=recording_id)
         self.path = run_dir / "run.rrd"
         self.viewer = None    # a desktop viewer stays open after the run
         self.serving = None   # a web viewer server stops with the run
         self.thresholds_kmh = thresholds_kmh or {}
         self.slope = sliding_slope_per_s
-        sinks = [rr.FileSink(str(self.path))]
         if mode == "serve":
             self.serving = _serve_web()
         elif mode == "spawn":
             self.viewer = _spawn_viewer()
         url = live_url(mode, url)
+        self.rec = rr.RecordingStream("abs-hil", recording_id=recording_id)
+        self.rec.set_sinks(rr.FileSink(str(self.path)), default_blueprint=blueprint())
+        self.live = None
         if url is not None:
-            sinks.append(rr.GrpcSink(url))
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint())
-        self.rr.send_blueprint(blueprint(), recording=self.rec)
-        if sliding_slope_per_s:
-            # Fig. 7's sliding line Sp = de/dt + w e = 0, in the view's units (de/dt / 100).
-            e = np.array([-0.05, 0.3])
-            rr.log("phase_plane_xy/sp_line", rr.LineStrips2D([np.column_stack([e, -sliding_slope_per_s * e / 100.0])],
-                                                             labels=["Sp = 0"]), static=True, recording=self.rec)
+            self.live = rr.RecordingStream("abs-hil", recording_id=self.rec.get_recording_id())
+            self.live.set_sinks(rr.GrpcSink(url), default_blueprint=blueprint())
+        self.streams = [(self.rec, 1)] + ([(self.live, LIVE_EVERY_ROWS)] if self.live else [])
+        for rec, _ in self.streams:
+            rr.send_blueprint(blueprint(), recording=rec)
+            if sliding_slope_per_s:
+                # Fig. 7's sliding line Sp = de/dt + w e = 0, in the view's units (de/dt / 100).
+                e = np.array([-0.05, 0.3])
+                rr.log("phase_plane_xy/sp_line",
+                       rr.LineStrips2D([np.column_stack([e, -sliding_slope_per_s * e / 100.0])], labels=["Sp = 0"]),
+                       static=True, recording=rec)
+        self.rows = 0  # rows sent so far: the live stream keeps those at multiples of its step
         self._last_phase = None
         self._last_fw = None
 
     def send(self, cols: dict[str, np.ndarray]) -> None:
-        rr, rec = self.rr, self.rec
-        t = np.asarray(cols["t_s"], dtype=np.float64).copy()
+        t = np.asarray(cols["t_s"], dtype=np.float64)
+        n = len(t)
+        if n == 0:
+            return
+        for rec, step in self.streams:
+            keep = slice(None) if step == 1 else slice((-self.rows) % step, None, step)
+            self._send(rec, t[keep].copy(), {name: np.asarray(v)[keep] for name, v in cols.items()})
+        self.rows += n
+        self._events(t, cols)
+
+    def _send(self, rec, t: np.ndarray, cols: dict) -> None:
+        rr = self.rr
         if len(t) == 0:
             return
         index = [rr.TimeColumn("time", duration=t)]
@@ -139,27 +162,24 @@ class Dashboard:
             xy = np.column_stack([np.asarray(cols["e"], float), np.asarray(cols["e_dot"], float) / 100.0])
             rr.send_columns("phase_plane_xy/error", indexes=index,
                             columns=rr.Points2D.columns(positions=xy.copy()), recording=rec)
-        self._events(t, cols)
 
     def _events(self, t: np.ndarray, cols: dict) -> None:
-        rr = self.rr
         for key, attr in (("phase", "_last_phase"), ("fw_state", "_last_fw")):
             if key not in cols:
                 continue
             for i, value in enumerate(cols[key]):
                 if value != getattr(self, attr):
                     setattr(self, attr, value)
-                    rr.set_time("time", duration=float(t[i]), recording=self.rec)
-                    level = "ERROR" if value in ("FAULT", "SAFE") else "INFO"
-                    rr.log("events", rr.TextLog(f"{key} -> {value}", level=level), recording=self.rec)
+                    self.event(float(t[i]), f"{key} -> {value}", "ERROR" if value in ("FAULT", "SAFE") else "INFO")
 
     def event(self, t_s: float, text: str, level: str = "INFO") -> None:
-        self.rr.set_time("time", duration=t_s, recording=self.rec)
-        self.rr.log("events", self.rr.TextLog(text, level=level), recording=self.rec)
+        for rec, _ in self.streams:
+            self.rr.set_time("time", duration=t_s, recording=rec)
+            self.rr.log("events", self.rr.TextLog(text, level=level), recording=rec)
 
     def close(self) -> None:
-        self.rec.flush()
-        self.rec.disconnect()
+        for rec, _ in self.streams:
+            close_stream(rec, live=rec is self.live, log=LOG, who="dashboard")
         if self.serving is not None:
             self.serving.terminate()  # the run is over: `abs-hil show DIR --web` serves run.rrd
             self.serving.wait(5)
@@ -201,7 +221,8 @@ def _serve_web(grpc_port: int = 9876, web_port: int = 9090):
     cli = rerun_cli()
     proc = subprocess.Popen([cli, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
                              "--web-viewer-port", str(web_port), "--expect-data-soon"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            preexec_fn=lambda: os.nice(10))  # yields to the loop, as the logger does
     LOG.info("dashboard: http://127.0.0.1:%d/?url=rerun%%2Bhttp%%3A%%2F%%2F127.0.0.1%%3A%d%%2Fproxy",
              web_port, grpc_port)
     time.sleep(1.0)  # let it bind before the SDK connects (it waits otherwise)

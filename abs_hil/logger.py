@@ -12,6 +12,7 @@ import csv
 import json
 import logging
 import os
+import resource
 import signal
 import sys
 import time
@@ -226,7 +227,8 @@ def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line
     for sink in (can_log, *trace_sinks):
         sink.close()
     stats = {"trace_rows": trace.done, "frames": frames.done, "trace_rows_lost": trace.lost,
-             "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": cpu.shares()}
+             "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": cpu.shares(),
+             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
     write_text_atomic(out / "telemetry.json", json.dumps(stats) + "\n")
     trace.ring.close()
     frames.ring.close()

@@ -4,7 +4,8 @@ Rerun merges what several processes log under one recording id, so the controlle
 passes its id (`rig-sim --rerun-recording-id`) and the truth joins its estimate on the
 dashboard while the run goes on. Truth rows go out in batches of LIVE_BATCH_TICKS, and
 a batch goes out one entity per firmware tick: one `send_columns` takes about 0.1 ms
-here, so a whole batch at once would hold up the next reply.
+here, so a whole batch at once would hold up the next reply. truth.rrd gets every tick,
+a live viewer one in LIVE_EVERY_TICKS, as the controller's own live stream.
 
 Two timelines: `firmware_time`, the tick's own time, and `time`, the controller's
 (cycle k at k * 1 ms). A tick tagged with command c is the rig's state at the controller's
@@ -14,15 +15,19 @@ fixes the offset between the clocks; the ticks before it wait for it.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 
 from firmware_protocol.contract import PERIOD_S
+from firmware_protocol.recording import close_stream
 
 from .truth import TruthRow, TruthTrace
 
+LOG = logging.getLogger(__name__)
 LIVE_BATCH_TICKS = 200   # 0.2 s: the controller's dashboard batches as often
+LIVE_EVERY_TICKS = 10    # as abs_hil.dashboard.LIVE_EVERY_ROWS
 _COLUMN = {name: i for i, name in enumerate(TruthRow._fields)}
 
 
@@ -32,7 +37,12 @@ class LiveTruth:
 
         self.rr = rr
         self.rec = rr.RecordingStream("abs-hil", recording_id=recording_id)
-        self.rec.set_sinks(rr.FileSink(str(path)), *([rr.GrpcSink(url)] if url else []))
+        self.rec.set_sinks(rr.FileSink(str(path)))
+        self.streams = [(self.rec, 1)]
+        if url:
+            live = rr.RecordingStream("abs-hil", recording_id=recording_id)
+            live.set_sinks(rr.GrpcSink(url))
+            self.streams.append((live, LIVE_EVERY_TICKS))
         # entity -> (truth column, scale); the names the SIL's rows use for the same truths
         self.series = {"slip/true": ("slip", 1.0), "speed/road_true_kmh": ("road_speed_mps", 3.6),
                        "speed/wheel_true_kmh": ("wheel_omega_radps", 3.6 * wheel_radius_m),
@@ -40,7 +50,7 @@ class LiveTruth:
                        "rig/drive_duty": ("drive_duty", 1.0), "rig/state": ("state", 1.0)}
         self.sent = 0                     # truth rows already batched
         self.offset_s: float | None = None
-        self.pending: list[tuple[str, list, np.ndarray]] = []
+        self.pending: list[tuple] = []  # (stream, entity, indexes, values), one send each
 
     def on_tick(self, truth: TruthTrace) -> None:
         if self.pending:
@@ -52,8 +62,8 @@ class LiveTruth:
         self._batch(truth, final=True)
         while self.pending:
             self._send(*self.pending.pop())
-        self.rec.flush()
-        self.rec.disconnect()
+        for rec, step in self.streams:
+            close_stream(rec, live=step > 1, log=LOG, who="rig-sim")
 
     def _batch(self, truth: TruthTrace, final: bool) -> None:
         rows = truth.rows(self.sent, len(truth))
@@ -66,15 +76,19 @@ class LiveTruth:
                 return  # no command yet: the controller's time of these ticks is unknown
         if not len(rows):
             return
+        first = self.sent
         self.sent += len(rows)
         rr = self.rr
-        t = rows[:, _COLUMN["t_s"]].copy()
-        indexes = [rr.TimeColumn("firmware_time", duration=t)]
-        if self.offset_s is not None:
-            indexes.append(rr.TimeColumn("time", duration=t - self.offset_s))
-        self.pending = [(entity, indexes, rows[:, _COLUMN[column]] * scale)
-                        for entity, (column, scale) in self.series.items()]
+        for rec, step in self.streams:
+            part = rows[(-first) % step::step]
+            t = part[:, _COLUMN["t_s"]].copy()
+            indexes = [rr.TimeColumn("firmware_time", duration=t)]
+            if self.offset_s is not None:
+                indexes.append(rr.TimeColumn("time", duration=t - self.offset_s))
+            self.pending += [(rec, entity, indexes, part[:, _COLUMN[column]] * scale)
+                             for entity, (column, scale) in self.series.items()]
 
-    def _send(self, entity: str, indexes: list, values: np.ndarray) -> None:
-        self.rr.send_columns(entity, indexes=indexes, columns=self.rr.Scalars.columns(scalars=values),
-                             recording=self.rec)
+    def _send(self, rec, entity: str, indexes: list, values: np.ndarray) -> None:
+        if len(values):
+            self.rr.send_columns(entity, indexes=indexes, columns=self.rr.Scalars.columns(scalars=values),
+                                 recording=rec)
