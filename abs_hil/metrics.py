@@ -13,7 +13,8 @@ def moving_average(x: np.ndarray, window_s: float, t_s: np.ndarray) -> np.ndarra
     window shrinks at the ends instead of padding."""
     if len(x) < 2:
         return x.astype(float)
-    n = max(1, int(round(window_s / float(np.median(np.diff(t_s))))))
+    # at most the whole series: a longer kernel would make numpy's "same" output longer than x
+    n = min(max(1, int(round(window_s / float(np.median(np.diff(t_s)))))), len(x))
     kernel = np.ones(n)
     return np.convolve(x, kernel, mode="same") / np.convolve(np.ones(len(x)), kernel, mode="same")
 

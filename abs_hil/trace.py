@@ -40,11 +40,15 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
 
     Parsed by Arrow's CSV reader (pyarrow comes with rerun-sdk): a run's trace is some
     400 000 cells, and as Python strings each summary left the long-running process that
-    reads them (abs-hil soak, a campaign worker) megabytes of fragmented heap.
+    reads them (abs-hil soak, a campaign worker) megabytes of fragmented heap. Through the
+    system allocator, not Arrow's own pool: reading a run's two traces 40 times, mimalloc's
+    pool held 20-70 MB more from one read to the next, malloc (trimmed after each run)
+    stayed within 4 MB.
     """
     import pyarrow as pa
     import pyarrow.csv as pacsv
-    table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(strings_can_be_null=False))
+    table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(strings_can_be_null=False),
+                           memory_pool=pa.system_memory_pool())
     out = {}
     for name, column in zip(table.column_names, table.columns):
         kind = column.type

@@ -6,10 +6,12 @@ the SIL. The realtime run is checked by the bench, not here.
 
 import json
 
+import numpy as np
 import pytest
 
 from abs_hil.controller import ControllerConfig, PIDConfig, SlipController
 from abs_hil.lag import LagCompensation, LagCompensator
+from abs_hil.metrics import moving_average, segment_metrics
 from abs_hil.relay import SlipRelay
 from rig_sim.friction import road_curve
 from rig_sim.ideal import ideal_stop
@@ -125,6 +127,16 @@ def test_the_lag_compensated_brake_reaches_a_step_in_its_closed_lag_not_its_own(
             break
     assert 0.008 <= k * period <= 0.016   # about Tc = 12 ms, not 48
     assert comp.model_torque_nm == pytest.approx(brake, rel=1e-9)
+
+
+def test_a_road_segment_shorter_than_the_chatter_window_still_has_its_figures():
+    # A run that faults 6 ms into ABS: one segment of 6 cycles, under the 50 ms window.
+    t = np.arange(6) * 0.001
+    tau = np.array([1.0, 2.0, 1.0, 2.0, 1.0, 2.0])
+    (segment,) = segment_metrics(t, np.array(["rig"] * 6), np.full(6, 0.1), np.full(6, 0.1), tau * 0.1, tau, tau,
+                                 t_end_s=1.0)
+    assert segment["slip_rms_error"] == 0.0 and 0.4 < segment["chatter_nm"] < 0.6  # a 1 N m square wave
+    assert np.allclose(moving_average(np.full(6, 3.0), 0.05, t), 3.0)
 
 
 def test_the_lag_model_follows_the_brake_through_cycles_a_late_loop_skipped():
