@@ -35,7 +35,7 @@ from firmware_protocol.realtime import apply, release
 
 from .config import HilConfig
 from .cycle import ControlCycle
-from .dashboard import live_url
+from .dashboard import live_url, viewer_warning
 from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from .realtime import CycleClock, LockstepClock
 from .rows import HilRow, controller_fields
@@ -127,6 +127,9 @@ def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict
         cycle = ControlCycle(cfg)
         for line in apply(cfg.realtime):
             LOG.info("realtime: %s", line)
+        warning = viewer_warning(rerun["mode"], cfg.emulator.clock, cfg.realtime.sched_fifo_priority)
+        if warning:
+            LOG.warning(warning)
         LOG.info("abs-hil: %s, clock %s, controller %s, run folder %s", cfg.bus.describe(), cfg.emulator.clock,
                  cfg.controller.mode, run_dir)
         started = True

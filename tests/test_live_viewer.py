@@ -12,7 +12,7 @@ import time
 import psutil
 import pytest
 
-from abs_hil.dashboard import rerun_cli
+from abs_hil.dashboard import rerun_cli, viewer_warning
 from abs_hil.trace import read_csv
 from helpers import BIN, free_port, hil_config, realtime_run
 from test_dashboard import series
@@ -22,6 +22,15 @@ from test_dashboard import series
 # cycles (docs/usage.md: a live viewer on the same cores).
 FIFO = {"  sched_fifo_priority: 0     # e.g. 50": "  sched_fifo_priority: 50    # e.g. 50"}
 MAX_MISSED_SHARE = 0.02
+
+
+def test_opening_a_viewer_beside_a_normal_priority_loop_says_what_it_costs():
+    assert "16-21 % of its cycles" in viewer_warning("serve", "realtime", 0)
+    assert "realtime.sched_fifo_priority" in viewer_warning("spawn", "realtime", 0)
+    assert viewer_warning("serve", "realtime", 50) is None      # the loop is on time anyway
+    assert viewer_warning("serve", "lockstep", 0) is None       # nothing to be late for
+    assert viewer_warning("connect", "realtime", 0) is None     # the viewer may be elsewhere
+    assert viewer_warning("save", "realtime", 0) is None
 
 
 def fifo_allowed() -> bool:
