@@ -29,6 +29,7 @@ RIG_IDS = sorted(set(CONTRACT) - {BRAKE_COMMAND.frame_id})
 # firmware sent it then: its freshness signal and counter wound back by its age.
 MAX_AGE = {BRAKE_COMMAND.frame_id: 2000, WHEEL_ENCODERS.frame_id: 2000}
 SLOWER_MAX_AGE = 4000
+POSITION = {BRAKE_COMMAND.frame_id: ("cycle_counter", 4096), WHEEL_ENCODERS.frame_id: ("cycle_echo", 4096)}
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,7 @@ class Injector(threading.Thread):
         self.bus = open_bus(BusConfig(port=port))
         self.plan, self.gap_s = plan, gap_s
         self.history = collections.defaultdict(lambda: collections.deque(maxlen=2100))
+        self.position: dict[int, int] = {}  # the newest genuine frame's cycle, time or sequence, per stream
         self.sent = collections.Counter()
         self.slower_ages: list[int] = []  # the ages of the slower frames' replays sent
         self.stop = threading.Event()
@@ -107,12 +109,28 @@ class Injector(threading.Thread):
         echo = next((e for e in self._echoes if e[1:] == key), None)
         if echo is not None:
             self._echoes.remove(echo)
-        elif not msg.is_extended_id and msg.arbitration_id in CONTRACT:
+        elif not msg.is_extended_id and msg.arbitration_id in CONTRACT and self._advances(msg.arbitration_id, key[1]):
             self.history[msg.arbitration_id].append(key[1])
             self.started = self.started or msg.arbitration_id == WHEEL_ENCODERS.frame_id
             if msg.arbitration_id == RIG_STATUS.frame_id and RIG_STATUS.crc_ok(key[1]):
                 state = RIG_STATUS.decode(key[1]).state
                 self.saw_full_brake = state in (FirmwareState.FULL_BRAKE, FirmwareState.STOPPED)
+        return True
+
+    def _advances(self, frame_id: int, data: bytes) -> bool:
+        """A genuine frame moves its stream's cycle number, time or sequence forward. An echo
+        of our own replay that the echo filter missed (a loaded machine) never does; kept, a
+        replay of it would be older than the 1 ms frames' 2047-cycle horizon, which the
+        firmware takes as new (README: stale frames)."""
+        codec = CONTRACT[frame_id]
+        if len(data) != codec.length or not codec.crc_ok(data):
+            return False
+        field, modulo = POSITION.get(frame_id) or (codec.freshness.field, codec.freshness.modulo)
+        value = getattr(codec.decode(data), field)
+        last = self.position.get(frame_id)
+        if last is not None and not 0 < (value - last) % modulo < modulo // 2:
+            return False
+        self.position[frame_id] = value
         return True
 
     def _frame(self, item) -> can.Message | None:
