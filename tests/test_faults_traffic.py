@@ -27,7 +27,10 @@ RIG_IDS = sorted(set(CONTRACT) - {BRAKE_COMMAND.frame_id})
 # of any age is caught, the 1 ms frames' up to 2047 cycles, the slower frames' far beyond
 # the 4000 frames replayed here. Older than the run, a slower frame is rebuilt as the
 # firmware sent it then: its freshness signal and counter wound back by its age.
-MAX_AGE = {BRAKE_COMMAND.frame_id: 2000, WHEEL_ENCODERS.frame_id: 2000}
+# The firmware's horizon is 2047 cycles behind the last command it took, and in lockstep on
+# a loaded machine the injector's view lags the rig's by up to hundreds of cycles (two CI
+# runs: replays meant 2000 old arrived older than 2047, were taken as new, the rig went SAFE).
+MAX_AGE = {BRAKE_COMMAND.frame_id: 1000, WHEEL_ENCODERS.frame_id: 2000}
 SLOWER_MAX_AGE = 4000
 POSITION = {BRAKE_COMMAND.frame_id: ("cycle_counter", 4096), WHEEL_ENCODERS.frame_id: ("cycle_echo", 4096)}
 
