@@ -191,7 +191,11 @@ class Dashboard:
             close_stream(rec, live=rec is self.live, log=LOG, who="dashboard")
         if self.serving is not None:
             self.serving.terminate()  # the run is over: `abs-hil show DIR --web` serves run.rrd
-            self.serving.wait(5)
+            try:
+                self.serving.wait(5)
+            except subprocess.TimeoutExpired:  # it can ignore SIGTERM while a browser is connected
+                self.serving.kill()
+                self.serving.wait()
 
 
 def rerun_cli() -> str | None:
