@@ -138,10 +138,41 @@ def record_fault(group: str, case: str, expected: str, measured: str, **figures)
 
 
 # A run ended by the machine, not the product: a link fault after the loop itself woke more
-# than 20 ms late (summary.json 'external_stall'). Each is counted; more than one such run
-# in a suite fails the suite (pytest_sessionfinish), so an overloaded product cannot hide.
+# than 20 ms late (summary.json 'external_stall'). Each is counted. One that the machine's
+# own witnesses saw too (a CPU stopped for 20 ms or more during the run, tests/stall_witness.py)
+# is the machine's; of the others, more than one in a suite fails the suite
+# (pytest_sessionfinish), so an overloaded product cannot hide.
 EXTERNAL_STALLS: list[str] = []
+WITNESSED_STALLS: list[str] = []
 MAX_EXTERNAL_STALLS = 1
+WITNESS_DIR = ROOT / "test-output" / "stall-witness"
+WITNESSED_STALL_MS = 20.0
+
+
+def start_witnesses() -> list[subprocess.Popen]:
+    """One stall witness per CPU (SCHED_FIFO 99); none where that is not permitted."""
+    WITNESS_DIR.mkdir(parents=True, exist_ok=True)
+    for old in WITNESS_DIR.glob("cpu*.txt"):
+        old.unlink()
+    procs = [subprocess.Popen([sys.executable, str(ROOT / "tests/stall_witness.py"), str(cpu),
+                               str(WITNESS_DIR / f"cpu{cpu}.txt")], stderr=subprocess.DEVNULL)
+             for cpu in sorted(os.sched_getaffinity(0))]
+    time.sleep(0.3)
+    return [p for p in procs if p.poll() is None]
+
+
+def witnessed_stall(since: float, directory: Path = WITNESS_DIR) -> str | None:
+    """The longest stall a witness saw since wall time `since`, if one reached WITNESSED_STALL_MS."""
+    seen = []
+    for path in directory.glob("cpu*.txt"):
+        for line in path.read_text().splitlines():
+            woke, late_ms, cpu = line.split()
+            if float(woke) >= since and float(late_ms) >= WITNESSED_STALL_MS:
+                seen.append((float(late_ms), cpu))
+    if not seen:
+        return None
+    late_ms, cpu = max(seen)
+    return f"the witness on CPU {cpu} woke {late_ms:.1f} ms late"
 
 
 def ended_by_external_stall(summary: dict) -> bool:
@@ -149,19 +180,24 @@ def ended_by_external_stall(summary: dict) -> bool:
     return bool(summary.get("external_stall")) and fault.get("kind") in {k.value for k in STALL_FAULTS}
 
 
-def counted_external_stall(what: str, summary: dict) -> bool:
-    """True, and counted, when `summary` is of a run that a proven external stall ended."""
+def counted_external_stall(what: str, summary: dict, since: float) -> bool:
+    """True, and counted, when `summary` is of a run, started at wall time `since`, that a
+    proven external stall ended."""
     if not ended_by_external_stall(summary):
         return False
-    EXTERNAL_STALLS.append(f"{what}: {summary['result'][:90]} (the loop woke {summary['max_wake_lateness_ms']} ms late)")
+    line = f"{what}: {summary['result'][:90]} (the loop woke {summary['max_wake_lateness_ms']} ms late"
+    witness = witnessed_stall(since)
+    (WITNESSED_STALLS if witness else EXTERNAL_STALLS).append(f"{line}; {witness or 'no witness saw it'})")
     return True
 
 
-def realtime_run(what: str, start):
+def realtime_run(what: str, start, rerun_if=lambda summary: True):
     """start() -> (completed process, summary dict, ...). Run again once, and count it, only
-    when the first run was ended by a proven external stall; any other outcome is the test's."""
+    when the first run was ended by a proven external stall and rerun_if(summary) (by default
+    any such run); any other outcome is the test's."""
+    since = time.time()
     outcome = start()
-    if counted_external_stall(what, outcome[1]):
+    if rerun_if(outcome[1]) and counted_external_stall(what, outcome[1], since):
         outcome = start()
     return outcome
 

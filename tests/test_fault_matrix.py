@@ -24,8 +24,9 @@ BY_ID = {codec.frame_id: codec for codec in STREAMS.values()}
 
 
 def run_with_faults(tmp_path, faults: dict, expect_fault: bool = False):
-    """One realtime run with the emulator injecting `faults`. Unless the run is meant to end
-    in a fault, one ended by a proven external stall is counted and run again (conftest)."""
+    """One realtime run with the emulator injecting `faults`. A run ended by a proven external
+    stall is counted and run again (conftest), unless the run may end in a fault and the
+    controller gave up itself: the firmware's watchdog then tripped first only if it stalled."""
     attempt = iter(range(2))
 
     def start():
@@ -42,7 +43,10 @@ def run_with_faults(tmp_path, faults: dict, expect_fault: bool = False):
         injected = json.loads((out / "emulator.json").read_text())["faults_injected"]
         return result, summary, injected, out
 
-    return start() if expect_fault else realtime_run(f"faults {faults}", start)
+    def not_given_up(summary):
+        return not (expect_fault and (summary.get("fault") or {}).get("kind") in GIVE_UP)
+
+    return realtime_run(f"faults {faults}", start, rerun_if=not_given_up)
 
 
 def worst_slip_rms(s) -> float:
