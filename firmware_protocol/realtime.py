@@ -80,7 +80,8 @@ def apply(config: RealtimeConfig) -> list[str]:
 
     if config.sched_fifo_priority:
         attempt(f"SCHED_FIFO priority {config.sched_fifo_priority}",
-                lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(config.sched_fifo_priority)))
+                lambda: os.sched_setscheduler(0, os.SCHED_FIFO | _RESET_ON_FORK,
+                                              os.sched_param(config.sched_fifo_priority)))
     if config.cpu is not None:
         attempt(f"CPU affinity {{{config.cpu}}}", lambda: os.sched_setaffinity(0, {config.cpu}))
     if config.mlockall:
@@ -112,10 +113,17 @@ def release(config: RealtimeConfig) -> None:
         gc.unfreeze()
 
 
+# Only the thread that asks runs SCHED_FIFO; the threads and processes it starts later do
+# not. A library's helper threads would inherit the policy: Rerun's encoder and writer
+# threads in the emulator, at FIFO 1, held the normal-priority loop off both cores for up to
+# 100 ms, and the firmware's watchdog tripped.
+_RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0)
+
+
 def _under_fifo() -> bool:
-    """This process runs SCHED_FIFO (False where the OS has no such policy: not Linux)."""
+    """This thread runs SCHED_FIFO (False where the OS has no such policy: not Linux)."""
     getter = getattr(os, "sched_getscheduler", None)
-    return getter is not None and getter(0) == os.SCHED_FIFO
+    return getter is not None and getter(0) & ~_RESET_ON_FORK == os.SCHED_FIFO
 
 
 _dma_latency_request = None  # the open request; the kernel drops it when the process ends

@@ -4,6 +4,7 @@ unless `require` says so."""
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -69,3 +70,19 @@ def test_after_the_loop_memory_is_unlocked_and_the_gc_unfrozen():
         pytest.skip("mlockall is not allowed here (needs root or CAP_IPC_LOCK)")
     assert out[0] == "True True True"
     assert out[1] == "0 0"
+
+
+def test_under_sched_fifo_only_the_firmware_thread_is_real_time_not_reruns_threads(tmp_path):
+    """An emulator at FIFO 1 that logs its truth to Rerun: Rerun's encoder and writer threads,
+    had they inherited FIFO 1, would hold a normal-priority loop off both cores."""
+    from helpers import RigSimProcess
+    with RigSimProcess("--fifo", "1", "--rerun-recording-id", "test", out=tmp_path) as rig:
+        tasks = Path(f"/proc/{rig.proc.pid}/task")
+        fifo = {int(t.name): os.sched_getscheduler(int(t.name)) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
+                for t in tasks.iterdir()}
+        if not fifo[rig.proc.pid]:
+            pytest.skip("this machine does not permit SCHED_FIFO (emulator.log says so)")
+        names = sorted((tasks / str(tid) / "comm").read_text().strip() for tid in fifo)
+        assert "RecordingStream" in names and "file_writer" in names, names  # Rerun's threads were started
+        assert [tid for tid, is_fifo in fifo.items() if is_fifo] == [rig.proc.pid], names
+        rig.stop()
