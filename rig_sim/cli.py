@@ -213,6 +213,12 @@ def _run_emulator(args: argparse.Namespace) -> int:
         print("rig-sim: --rerun-recording-id needs --out (truth.rrd goes there), and --rerun-url needs both",
               file=sys.stderr)
         return EXIT_USAGE
+    if args.rerun_recording_id:
+        try:
+            Path(args.out).mkdir(parents=True, exist_ok=True)  # truth.rrd is written from the start
+        except OSError as exc:
+            print(f"rig-sim: cannot create the --out folder {args.out}: {exc.strerror}", file=sys.stderr)
+            return EXIT_USAGE
     try:
         rt = RealtimeConfig(sched_fifo_priority=args.fifo, cpu=args.cpu, freeze_gc=False, timer_slack_ns=None,
                             cpu_dma_latency_us=None)

@@ -5,7 +5,7 @@ import csv
 import pytest
 
 from firmware_protocol.yamlconfig import ConfigError
-from helpers import run_cli
+from helpers import free_port, run_cli
 from sil_harness.config import load as load_sil
 
 
@@ -93,6 +93,18 @@ def test_rig_sim_live_truth_needs_a_run_folder_and_a_recording(args):
     assert result.returncode == 2
     assert result.stderr.strip() == ("rig-sim: --rerun-recording-id needs --out (truth.rrd goes there), "
                                      "and --rerun-url needs both")
+
+
+def test_rig_sim_live_truth_creates_its_run_folder_or_says_why_it_cannot(tmp_path):
+    made = run_cli("rig-sim", "--rerun-recording-id", "abc", "--out", str(tmp_path / "new" / "run"),
+                   "--port", str(free_port()), "--duration", "0.2")
+    assert made.returncode == 0, made.stderr
+    assert (tmp_path / "new" / "run" / "truth.rrd").stat().st_size > 0
+    (tmp_path / "file").write_text("")
+    refused = run_cli("rig-sim", "--rerun-recording-id", "abc", "--out", str(tmp_path / "file" / "run"),
+                      "--duration", "0.1")
+    assert refused.returncode == 2
+    assert refused.stderr.strip() == f"rig-sim: cannot create the --out folder {tmp_path}/file/run: Not a directory"
 
 
 def test_help_explains_the_commands():
