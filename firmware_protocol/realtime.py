@@ -106,7 +106,10 @@ def release(config: RealtimeConfig) -> None:
     """After the loop: undo what would weigh on the process's later work (the summary, a
     next run). Locked memory above all: with MCL_FUTURE every later mapping is locked and
     populated at once, and a library that reserves large arenas (Arrow's allocator, used by
-    the summary) had the run killed for memory in a 1 GB SocketCAN guest."""
+    the summary) had the run killed for memory in a 1 GB SocketCAN guest. And SCHED_FIFO:
+    writing a run's files at FIFO priority held normal-priority processes off a CPU."""
+    if config.sched_fifo_priority and _under_fifo():
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     if config.mlockall:
         _libc().munlockall()
     if config.freeze_gc:

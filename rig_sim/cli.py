@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from firmware_protocol.bus import BusUnavailable
-from firmware_protocol.realtime import RealtimeConfig, apply
+from firmware_protocol.realtime import RealtimeConfig
 from firmware_protocol.yamlconfig import ConfigError
 
 from .config import EmulatorConfig, load
@@ -40,7 +40,6 @@ def _checked(test, problem: str):
     return parse
 
 
-LOG = logging.getLogger(__name__)
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2  # clean stop; runtime failure (the bus, a file); bad config or arguments
 
 _positive = _checked(lambda v: v > 0, "must be > 0")
@@ -225,8 +224,6 @@ def _run_emulator(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"rig-sim: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    for line in apply(rt):
-        LOG.info("rig-sim realtime: %s", line)
     live = None
     if args.rerun_recording_id:
         from .live_truth import LiveTruth
@@ -235,7 +232,8 @@ def _run_emulator(args: argparse.Namespace) -> int:
                          param_set(cfg.rig.params).wheel_radius_m)
     try:
         return Emulator(cfg, Path(args.out) if args.out else None, args.duration,
-                        parent_pid=os.getppid() if args.stop_with_parent else None, live=live).run()
+                        parent_pid=os.getppid() if args.stop_with_parent else None, live=live,
+                        realtime=rt).run()
     except BusUnavailable as exc:
         print(f"rig-sim: {exc}", file=sys.stderr)
         return EXIT_FAILURE

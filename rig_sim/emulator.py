@@ -32,6 +32,7 @@ from firmware_protocol.e2e import E2EStatus
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.frames import RigTiming, WheelEncoders
 from firmware_protocol.process import READY
+from firmware_protocol.realtime import RealtimeConfig, apply, release
 from firmware_protocol.receiver import StreamReceiver
 
 from .config import EmulatorConfig
@@ -52,8 +53,9 @@ THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
 class Emulator:
     def __init__(self, config: EmulatorConfig, out_dir: Path | None = None,
                  duration_s: float | None = None, on_ready=None, parent_pid: int | None = None,
-                 live: LiveTruth | None = None):
+                 live: LiveTruth | None = None, realtime: RealtimeConfig | None = None):
         self.config = config
+        self.realtime = realtime  # set for the firmware's loop alone, after every start-up cost
         self.live = live  # the truth streamed into the controller's recording as it is made
         self.parent_pid = parent_pid
         self.out_dir = out_dir
@@ -108,11 +110,17 @@ class Emulator:
                 gc.collect()
                 gc.freeze()
                 gc.disable()  # no collector pauses while answering commands
+            # Not before: imports and start-up at FIFO priority held a normal-priority loop
+            # off its CPU for 30-70 ms in every run's first second.
+            for line in apply(self.realtime) if self.realtime else ():
+                LOG.info("rig-sim realtime: %s", line)
             if self._realtime:
                 self._run_realtime()
             else:
                 self._run_lockstep()
         finally:
+            if self.realtime:
+                release(self.realtime)
             gc.enable()
             self.close()
             for s, handler in previous.items():

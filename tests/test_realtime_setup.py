@@ -2,8 +2,10 @@
 unless `require` says so."""
 
 import os
+import resource
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -72,17 +74,39 @@ def test_after_the_loop_memory_is_unlocked_and_the_gc_unfrozen():
     assert out[1] == "0 0"
 
 
-def test_under_sched_fifo_only_the_firmware_thread_is_real_time_not_reruns_threads(tmp_path):
-    """An emulator at FIFO 1 that logs its truth to Rerun: Rerun's encoder and writer threads,
-    had they inherited FIFO 1, would hold a normal-priority loop off both cores."""
+def fifo_allowed() -> bool:
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= 1
+
+
+def is_fifo(tid: int) -> bool:
+    return os.sched_getscheduler(tid) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
+
+
+@pytest.mark.skipif(not fifo_allowed(), reason="SCHED_FIFO is not permitted to this user (root, CAP_SYS_NICE or rtprio)")
+def test_under_sched_fifo_only_the_firmware_loop_is_real_time_not_its_start_up_nor_reruns_threads(tmp_path):
+    """An emulator at FIFO 1 that logs its truth to Rerun. Rerun's encoder and writer threads,
+    had they inherited FIFO 1, and its start-up (imports, Rerun's sinks), had it run at FIFO 1,
+    would hold a normal-priority loop off its CPU; so would the writing of its files."""
     from helpers import RigSimProcess
     with RigSimProcess("--fifo", "1", "--rerun-recording-id", "test", out=tmp_path) as rig:
         tasks = Path(f"/proc/{rig.proc.pid}/task")
-        fifo = {int(t.name): os.sched_getscheduler(int(t.name)) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
-                for t in tasks.iterdir()}
-        if not fifo[rig.proc.pid]:
-            pytest.skip("this machine does not permit SCHED_FIFO (emulator.log says so)")
-        names = sorted((tasks / str(tid) / "comm").read_text().strip() for tid in fifo)
-        assert "RecordingStream" in names and "file_writer" in names, names  # Rerun's threads were started
-        assert [tid for tid, is_fifo in fifo.items() if is_fifo] == [rig.proc.pid], names
+        end = time.monotonic() + 5.0
+        while not is_fifo(rig.proc.pid) and time.monotonic() < end:  # the loop starts just after READY
+            time.sleep(0.01)
+        names = {int(t.name): (t / "comm").read_text().strip() for t in tasks.iterdir()}
+        assert {"RecordingStream", "file_writer"} <= set(names.values()), names  # Rerun's threads run
+        assert [tid for tid in names if is_fifo(tid)] == [rig.proc.pid], names
         rig.stop()
+
+
+def test_after_the_loop_the_thread_is_back_at_normal_priority():
+    code = ("import os\n"
+            "from firmware_protocol.realtime import RealtimeConfig, apply, release\n"
+            "cfg = RealtimeConfig(sched_fifo_priority=1)\n"
+            "print(apply(cfg)[0])\n"
+            "release(cfg)\n"
+            "print(os.sched_getscheduler(0) == os.SCHED_OTHER)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
+    if out[0] != "SCHED_FIFO priority 1: set":
+        pytest.skip(f"SCHED_FIFO is not permitted to this user: {out[0]}")
+    assert out[1] == "True"
