@@ -43,11 +43,14 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     reads them (abs-hil soak, a campaign worker) megabytes of fragmented heap. Through the
     system allocator, not Arrow's own pool: reading a run's two traces 40 times, mimalloc's
     pool held 20-70 MB more from one read to the next, malloc (trimmed after each run)
-    stayed within 4 MB.
+    stayed within 4 MB. On this thread alone: Arrow's pool threads each got an allocator
+    arena of their own, and over 30 realtime runs in one process its RSS went up and down by
+    2.7 MB; read on one thread, it was flat to 0.1 MB from the 14th run on.
     """
     import pyarrow as pa
     import pyarrow.csv as pacsv
-    table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(strings_can_be_null=False),
+    table = pacsv.read_csv(path, read_options=pacsv.ReadOptions(use_threads=False),
+                           convert_options=pacsv.ConvertOptions(strings_can_be_null=False),
                            memory_pool=pa.system_memory_pool())
     out = {}
     for name, column in zip(table.column_names, table.columns):
