@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_protocol.recording import close_stream
+from firmware_protocol.recording import Streams
 
 from .rows import CONTROL_FIELDS, NFFC_FIELDS
 
@@ -123,14 +123,7 @@ class Dashboard:
             self.serving = _serve_web()
         elif mode == "spawn":
             self.viewer = _spawn_viewer()
-        url = live_url(mode, url)
-        self.rec = rr.RecordingStream("abs-hil", recording_id=recording_id)
-        self.rec.set_sinks(rr.FileSink(str(self.path)), default_blueprint=blueprint())
-        self.live = None
-        if url is not None:
-            self.live = rr.RecordingStream("abs-hil", recording_id=self.rec.get_recording_id())
-            self.live.set_sinks(rr.GrpcSink(url), default_blueprint=blueprint())
-        self.streams = [(self.rec, 1)] + ([(self.live, LIVE_EVERY_ROWS)] if self.live else [])
+        self.streams = Streams(rr, recording_id, self.path, live_url(mode, url), LIVE_EVERY_ROWS, blueprint())
         for rec, _ in self.streams:
             rr.send_blueprint(blueprint(), recording=rec)
             if sliding_slope_per_s:
@@ -149,7 +142,7 @@ class Dashboard:
         if n == 0:
             return
         for rec, step in self.streams:
-            keep = slice(None) if step == 1 else slice((-self.rows) % step, None, step)
+            keep = Streams.kept(step, self.rows)
             self._send(rec, t[keep].copy(), {name: np.asarray(v)[keep] for name, v in cols.items()})
         self.rows += n
         self._events(t, cols)
@@ -187,8 +180,7 @@ class Dashboard:
             self.rr.log("events", self.rr.TextLog(text, level=level), recording=rec)
 
     def close(self) -> None:
-        for rec, _ in self.streams:
-            close_stream(rec, live=rec is self.live, log=LOG, who="dashboard")
+        self.streams.close(LOG, "dashboard")
         if self.serving is not None:
             self.serving.terminate()  # the run is over: `abs-hil show DIR --web` serves run.rrd
             try:

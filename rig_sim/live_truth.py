@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_protocol.contract import PERIOD_S
-from firmware_protocol.recording import close_stream
+from firmware_protocol.recording import Streams
 
 from .truth import TruthRow, TruthTrace
 
@@ -36,13 +36,7 @@ class LiveTruth:
         import rerun as rr  # only for a run that records
 
         self.rr = rr
-        self.rec = rr.RecordingStream("abs-hil", recording_id=recording_id)
-        self.rec.set_sinks(rr.FileSink(str(path)))
-        self.streams = [(self.rec, 1)]
-        if url:
-            live = rr.RecordingStream("abs-hil", recording_id=recording_id)
-            live.set_sinks(rr.GrpcSink(url))
-            self.streams.append((live, LIVE_EVERY_TICKS))
+        self.streams = Streams(rr, recording_id, path, url or None, LIVE_EVERY_TICKS)
         # entity -> (truth column, scale); the names the SIL's rows use for the same truths
         self.series = {"slip/true": ("slip", 1.0), "speed/road_true_kmh": ("road_speed_mps", 3.6),
                        "speed/wheel_true_kmh": ("wheel_omega_radps", 3.6 * wheel_radius_m),
@@ -62,8 +56,7 @@ class LiveTruth:
         self._batch(truth, final=True)
         while self.pending:
             self._send(*self.pending.pop())
-        for rec, step in self.streams:
-            close_stream(rec, live=step > 1, log=LOG, who="rig-sim")
+        self.streams.close(LOG, "rig-sim")
 
     def _batch(self, truth: TruthTrace, final: bool) -> None:
         rows = truth.rows(self.sent, len(truth))
@@ -80,7 +73,7 @@ class LiveTruth:
         self.sent += len(rows)
         rr = self.rr
         for rec, step in self.streams:
-            part = rows[(-first) % step::step]
+            part = rows[Streams.kept(step, first)]
             t = part[:, _COLUMN["t_s"]].copy()
             indexes = [rr.TimeColumn("firmware_time", duration=t)]
             if self.offset_s is not None:
