@@ -268,7 +268,9 @@ class EmulatorProcess:
                 "--out", str(run_dir), "--stop-with-parent"]
         if cfg.bus.interface == "udp_multicast":  # host-local (hop_limit 0): buses differ by port too
             cmd += ["--port", str(cfg.bus.port)]
-        if cfg.emulator.fifo_priority:
+        # Lockstep has no deadlines: at FIFO, an emulator answering as fast as the loop asks
+        # only takes a core from everything else (a realtime run beside one overran).
+        if cfg.emulator.fifo_priority and cfg.emulator.clock == "realtime":
             cmd += ["--fifo", str(cfg.emulator.fifo_priority)]
         if cfg.emulator.cpu is not None:
             cmd += ["--cpu", str(cfg.emulator.cpu)]

@@ -7,7 +7,7 @@ bus:
 emulator:
   start: true                # start rig-sim as a child process; it writes truth.csv
   clock: realtime            # or lockstep: deterministic, the loop does not wait
-  fifo_priority: 1           # the emulator at the lowest SCHED_FIFO priority, best effort (0: normal)
+  fifo_priority: 1           # realtime: the emulator at the lowest SCHED_FIFO priority, best effort (0: normal)
 
 realtime:                    # each item opt-in; what cannot be set is reported
   sched_fifo_priority: 0     # e.g. 50 (needs root or CAP_SYS_NICE)
