@@ -29,7 +29,8 @@ class Browser:
         self.profile = tempfile.mkdtemp(prefix="chromium-")
         self.proc = subprocess.Popen([CHROMIUM, *FLAGS, f"--remote-debugging-port={self.port}",
                                       f"--user-data-dir={self.profile}", f"--window-size={width},{height}",
-                                      "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                      "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                     start_new_session=True)  # as a user's browser: its own autogroup
         deadline = time.monotonic() + 20
         while True:
             try:
