@@ -194,7 +194,8 @@ def test_the_launcher_leaves_nothing_running_after_ctrl_c_or_its_timeout(how):
     if how == "ctrl-c":
         time.sleep(2.5)  # booted, the job running
         os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole foreground group
-    out, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 125, out
+    proc.wait(timeout=60)  # the launcher, not its output: a guest left running would still hold that
     time.sleep(0.5)
     assert _guests() <= before, "a guest is still running"
+    out = proc.stdout.read()
+    assert proc.returncode == 125, out

@@ -70,12 +70,15 @@ TMPDIR=/dev/shm setsid timeout -k 10 "$TMO" "$KERNEL" mem="$MEM" rootfstype=host
   init="$SELF" UMLJOB="$J" UMLMOD="$W/modroot" UMLIFS="$IFACES" uml_dir="$W/umldir" \
   con0=null,fd:1 con=null ssl=null ubd0=/dev/null < /dev/null 2> "$J/uml.stderr" &
 GUEST=$!
-# timeout runs in a session of its own: pass our signals on, so Ctrl-C leaves nothing running.
-trap 'kill -TERM -- -"$GUEST" 2>/dev/null' INT TERM HUP
+# timeout runs in a session of its own, and the kernel makes one more for itself: on our
+# signals both go, so Ctrl-C leaves nothing running. As KILL: the kernel can take a TERM as
+# Ctrl-Alt-Del, which the guest's init (PID 1) ignores, and the job then ran on to its end
+# (a fresh-clone CI run). The guest has nothing to save.
+trap 'for g in $(pgrep -P "$GUEST") "$GUEST"; do kill -KILL -- -"$g" 2>/dev/null; done' INT TERM HUP
 wait "$GUEST"; urc=$?
 while (( urc > 128 )) && kill -0 "$GUEST" 2>/dev/null; do wait "$GUEST"; urc=$?; done  # a trapped signal
 if [[ $urc != 0 ]]; then
-  echo "run-in-uml: the guest ended with $urc (124: timeout after ${TMO} s, 143: stopped)" >&2
+  echo "run-in-uml: the guest ended with $urc (124: timeout after ${TMO} s, 137: stopped)" >&2
   cat "$J/uml.stderr" >&2
   exit 125
 fi
