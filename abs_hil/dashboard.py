@@ -65,7 +65,7 @@ def viewer_warning(mode: str, clock: str, sched_fifo_priority: int) -> str | Non
     """What to tell a user who opens a viewer on the loop's own machine at normal priority."""
     if mode in ("serve", "spawn") and clock == "realtime" and not sched_fifo_priority:
         return ("dashboard: the viewer shares this machine's cores with the loop at normal priority; "
-                "on 2 cores a browser without a GPU made the loop miss 7-21 % of its cycles "
+                "on 2 cores a browser without a GPU made the loop miss 4-21 % of its cycles "
                 "(docs/usage.md); realtime.sched_fifo_priority (root or CAP_SYS_NICE) keeps it on time")
     return None
 

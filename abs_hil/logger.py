@@ -29,7 +29,10 @@ from .rows import ENUMS, HilRow, status_text
 
 LOG = logging.getLogger(__name__)
 DRAIN_EVERY_S = 0.05
-DASHBOARD_BATCH_S = 0.2  # one send_columns per series this often: the viewer lags by at most this
+# One send_columns per series this often: the viewer lags by at most this. Every batch
+# makes a live viewer redraw: beside a software-rendered browser on two cores, the loop
+# at normal priority missed 3.9-4.5 % of its cycles at 1 s, 6.7-7.2 % at 0.2 s.
+DASHBOARD_BATCH_S = 1.0
 _FIELDS = HilRow._fields
 _ENUM_INDEX = {_FIELDS.index(name): names for name, names in ENUMS.items()}
 _PHASE, _K, _T = _FIELDS.index("phase"), _FIELDS.index("k"), _FIELDS.index("t_s")

@@ -26,7 +26,7 @@ from firmware_protocol.recording import Streams
 from .truth import TruthRow, TruthTrace
 
 LOG = logging.getLogger(__name__)
-LIVE_BATCH_TICKS = 200   # 0.2 s: the controller's dashboard batches as often
+LIVE_BATCH_TICKS = 1000  # 1 s: as often as the controller's dashboard (abs_hil.logger.DASHBOARD_BATCH_S)
 LIVE_EVERY_TICKS = 10    # as abs_hil.dashboard.LIVE_EVERY_ROWS
 _COLUMN = {name: i for i, name in enumerate(TruthRow._fields)}
 

@@ -18,14 +18,14 @@ from helpers import BIN, free_port, hil_config, realtime_run
 from test_dashboard import series
 
 # The default run at SCHED_FIFO: a software-rendered web viewer on the run's two cores
-# takes all the CPU it can get, and at normal priority the loop then misses 7-18 % of its
+# takes all the CPU it can get, and at normal priority the loop then misses 4-18 % of its
 # cycles (docs/usage.md: a live viewer on the same cores).
 FIFO = {"  sched_fifo_priority: 0     # e.g. 50": "  sched_fifo_priority: 50    # e.g. 50"}
 MAX_MISSED_SHARE = 0.02
 
 
 def test_opening_a_viewer_beside_a_normal_priority_loop_says_what_it_costs():
-    assert "7-21 % of its cycles" in viewer_warning("serve", "realtime", 0)
+    assert "4-21 % of its cycles" in viewer_warning("serve", "realtime", 0)
     assert "realtime.sched_fifo_priority" in viewer_warning("spawn", "realtime", 0)
     assert viewer_warning("serve", "realtime", 50) is None      # the loop is on time anyway
     assert viewer_warning("serve", "lockstep", 0) is None       # nothing to be late for
