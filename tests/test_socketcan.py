@@ -189,8 +189,11 @@ def test_the_launcher_leaves_nothing_running_after_ctrl_c_or_its_timeout(how):
         pytest.skip("the host has its own vcan interfaces: no guest to launch")
     before = _guests()
     args = ["-t", "3"] if how == "timeout" else []
+    # A terminal's foreground job: SIGINT at its default. Where the suite itself was started
+    # in the background it is ignored, and a shell cannot trap a signal ignored on entry.
     proc = subprocess.Popen([str(SOCKETCAN / "run-in-uml.sh"), *args, "sleep", "60"], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     if how == "ctrl-c":
         time.sleep(2.5)  # booted, the job running
         os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole foreground group
