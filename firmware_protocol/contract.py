@@ -41,10 +41,18 @@ def check_speed_thresholds(spin_up_speed_kmh: float, min_speed_kmh: float) -> No
         raise ValueError(f"min_speed_kmh={min_speed_kmh:g} must be below spin_up_speed_kmh={spin_up_speed_kmh:g}")
 
 
+# A controller sends one BrakeCommand a period, so within the watchdog's 50 ms its
+# CycleCounter moves on by about 50 (a little more after a late send); after a longer
+# silence the firmware is SAFE and its next command starts a new session anyway. Ahead by
+# at most this much, then: a replay 1..3995 cycles old is stale (with 1..2047 ahead, one
+# 2049 cycles old was taken as new).
+COMMAND_MAX_STEP = 100
+
+
 def cycle_is_newer(cycle: int, last_accepted: int) -> bool:
     """The firmware's stale-command rule: a BrakeCommand's CycleCounter must be ahead of
-    the last accepted one by 1..2047 (README: stale frames)."""
-    return 0 < (cycle - last_accepted) % CYCLE_COUNTER_MODULO < CYCLE_COUNTER_MODULO // 2
+    the last accepted one by 1..COMMAND_MAX_STEP (README: stale frames)."""
+    return 0 < (cycle - last_accepted) % CYCLE_COUNTER_MODULO <= COMMAND_MAX_STEP
 
 
 def frame_bits_worst_case(data_bytes: int) -> int:

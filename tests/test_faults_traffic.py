@@ -24,13 +24,13 @@ from firmware_protocol.frames import FirmwareState
 CONTRACT = {c.frame_id: c for c in CODECS.values()}
 RIG_IDS = sorted(set(CONTRACT) - {BRAKE_COMMAND.frame_id})
 # Every frame carries a cycle number, a time or a sequence (README: stale frames): a replay
-# of any age is caught, the 1 ms frames' up to 2047 cycles, the slower frames' far beyond
-# the 4000 frames replayed here. Older than the run, a slower frame is rebuilt as the
-# firmware sent it then: its freshness signal and counter wound back by its age.
-# The firmware's horizon is 2047 cycles behind the last command it took, and in lockstep on
-# a loaded machine the injector's view lags the rig's by up to hundreds of cycles (two CI
-# runs: replays meant 2000 old arrived older than 2047, were taken as new, the rig went SAFE).
-MAX_AGE = {BRAKE_COMMAND.frame_id: 1000, WHEEL_ENCODERS.frame_id: 2000}
+# of any age is caught, BrakeCommand's up to 3995 cycles, WheelEncoders' but for whole
+# wraps of 4096, the slower frames' far beyond the 4000 frames replayed here. Older than
+# the run, a slower frame is rebuilt as the firmware sent it then: its freshness signal
+# and counter wound back by its age. In lockstep on a loaded machine the injector's view
+# lags the rig's by up to hundreds of cycles (two CI runs: a replay meant 2000 old arrived
+# 2410 old), so the commands replayed stay well inside the firmware's horizon.
+MAX_AGE = {BRAKE_COMMAND.frame_id: 3000, WHEEL_ENCODERS.frame_id: 2000}
 SLOWER_MAX_AGE = 4000
 POSITION = {BRAKE_COMMAND.frame_id: ("cycle_counter", 4096), WHEEL_ENCODERS.frame_id: ("cycle_echo", 4096)}
 
@@ -123,8 +123,8 @@ class Injector(threading.Thread):
     def _advances(self, frame_id: int, data: bytes) -> bool:
         """A genuine frame moves its stream's cycle number, time or sequence forward. An echo
         of our own replay that the echo filter missed (a loaded machine) never does; kept, a
-        replay of it would be older than the 1 ms frames' 2047-cycle horizon, which the
-        firmware takes as new (README: stale frames)."""
+        replay of it could be older than the firmware's 3995-cycle horizon for commands,
+        which it takes as new (README: stale frames)."""
         codec = CONTRACT[frame_id]
         if len(data) != codec.length or not codec.crc_ok(data):
             return False

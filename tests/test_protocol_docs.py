@@ -5,8 +5,9 @@ import re
 import cantools
 
 from firmware_protocol.codec import BRAKE_COMMAND, CODECS, DBC_PATH, RIG_STATUS, RIG_THRESHOLDS, field_name
-from firmware_protocol.contract import (CONTROLLER_MAX_MISSED_REPLIES, REPLY_DEADLINE_S, WATCHDOG_TIMEOUT_S,
-                                        bus_load, frame_bits_worst_case)
+from firmware_protocol.contract import (COMMAND_MAX_STEP, CONTROLLER_MAX_MISSED_REPLIES, CYCLE_COUNTER_MODULO,
+                                        REPLY_DEADLINE_S, WATCHDOG_TIMEOUT_S, bus_load, cycle_is_newer,
+                                        frame_bits_worst_case)
 from firmware_protocol.frames import BrakeCommand, Request
 
 DOC = (DBC_PATH.parent / "README.md").read_text()
@@ -40,6 +41,12 @@ def test_documented_replay_ages_are_the_oldest_the_freshness_rule_refuses():
         per_frame = round(codec.cycle_time_s * 1000) if rule.field.endswith("_ms") else 1
         oldest = next(age for age in range(1, rule.modulo) if 0 < (-age * per_frame) % rule.modulo <= rule.max_step)
         assert f"{oldest - 1} {words}" in DOC
+
+
+def test_documented_command_replay_age_is_the_oldest_the_stale_command_rule_refuses():
+    oldest = next(age for age in range(1, CYCLE_COUNTER_MODULO) if cycle_is_newer(-age % CYCLE_COUNTER_MODULO, 0))
+    assert f"by 1 to {COMMAND_MAX_STEP} (" in DOC
+    assert f"up to {oldest - 1} commands old" in DOC
 
 
 def test_bus_load_is_under_40_percent_at_1_mbit_and_as_documented():

@@ -33,6 +33,7 @@ bool abs_rig_e2e_crc_ok(uint16_t data_id, const uint8_t *frame, size_t length)
 
 #define COUNTER_MODULO 15u
 #define CYCLE_MODULO 4096u
+#define COMMAND_MAX_STEP 100u  /* firmware_protocol/contract.py COMMAND_MAX_STEP */
 
 void abs_rig_e2e_checker_init(abs_rig_e2e_checker *checker, uint8_t max_delta)
 {
@@ -94,5 +95,5 @@ abs_rig_e2e_status abs_rig_e2e_check(abs_rig_e2e_checker *checker, uint8_t count
 bool abs_rig_cycle_is_newer(uint16_t cycle, uint16_t last_accepted)
 {
     unsigned delta = ((unsigned)cycle + CYCLE_MODULO - (last_accepted % CYCLE_MODULO)) % CYCLE_MODULO;
-    return delta > 0u && delta < CYCLE_MODULO / 2u;
+    return delta > 0u && delta <= COMMAND_MAX_STEP;
 }

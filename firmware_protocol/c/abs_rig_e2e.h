@@ -52,7 +52,7 @@ abs_rig_e2e_status abs_rig_e2e_check(abs_rig_e2e_checker *checker, uint8_t count
                                      bool fresh);
 
 /* The firmware's stale-command rule: a BrakeCommand is acted on only if its 12-bit
- * CycleCounter is ahead of the last accepted one by 1..2047 (check it, on a frame whose
+ * CycleCounter is ahead of the last accepted one by 1..100 (check it, on a frame whose
  * CRC holds, before abs_rig_e2e_check: a stale one must not move the sequence). */
 bool abs_rig_cycle_is_newer(uint16_t cycle, uint16_t last_accepted);
 
