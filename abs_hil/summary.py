@@ -107,12 +107,15 @@ def _ideal(cfg: HilConfig, run_dir: Path, trace: dict, truth: dict | None, stop_
     return {**ideal, "stop_distance_ratio": round(ratio, 4) if ratio is not None else None}
 
 
-EXTERNAL_STALL_US = 20_000.0  # a wake-up this late is the machine's (a VM stall), not the loop's
+# A wake-up this late is not the loop's own doing: the machine (a VM stall) or another
+# process held it off its CPU. Which one the loop cannot tell: the emulator's Rerun threads,
+# at FIFO priority, once did it (the test suite's FIFO-99 witnesses tell them apart).
+EXTERNAL_STALL_US = 20_000.0
 
 
 def stall_evidence(lateness_us: np.ndarray, k: np.ndarray | None = None, period_s: float = 0.001) -> dict:
     """The loop's worst wake lateness, and whether it proves an external stall: a run whose
-    link fault follows such a stall was stopped by the machine, and says so. A wake-up that
+    link fault follows such a stall was stopped by something outside the loop, and says so. A wake-up that
     skipped cycles (the clock counts them missed and measures from the next deadline) was
     late by those cycles too: a loop held off its CPU for 100 ms once showed 0.02 ms."""
     late = np.asarray(lateness_us, dtype=float)
