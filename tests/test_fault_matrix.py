@@ -68,15 +68,16 @@ def sent_frames(run_dir):
     return [(m.arbitration_id, bytes(m.data)) for m in can.CanutilsLogReader(str(run_dir / "can.log")) if not m.is_rx]
 
 
-def longest_gap(trace_csv) -> tuple[int, str]:
-    """Longest run of cycles without a usable reply, and the phase it started in. Counted
-    by cycle number: cycles the loop skipped after an overrun are part of the gap."""
+def longest_gap(trace_csv, within_k: tuple[int, int]) -> tuple[int, str]:
+    """Longest run of cycles without a usable reply that overlaps the cycles `within_k`,
+    and the phase it started in. Counted by cycle number: cycles the loop skipped after an
+    overrun are part of the gap."""
     import csv
     best, phase, last_k, last_phase = 0, "", None, ""
     for row in csv.DictReader(open(trace_csv)):
         if row["reply"] != "0":
             k = int(row["k"])
-            if last_k is not None and k - last_k - 1 > best:
+            if last_k is not None and last_k < within_k[1] and k > within_k[0] and k - last_k - 1 > best:
                 best, phase = k - last_k - 1, last_phase
             last_k, last_phase = k, row["phase"]
     return best, phase
@@ -159,7 +160,9 @@ def test_every_reply_delayed_within_the_deadline_is_still_used(tmp_path):
 def test_a_30_ms_firmware_stall_mid_brake_is_ridden_out(tmp_path):
     result, s, injected, out = run_with_faults(tmp_path, {"seed": 0, "timeline": [
         {"at_s": 5.3, "kind": "stall", "for_s": 0.030}]})
-    gap, phase = longest_gap(out / "trace.csv")
+    # The gap of the stall (the firmware's 5.3 s is the controller's cycle 5300 within a few
+    # cycles), not the run's longest: a machine stall in the spin-up once left a longer one.
+    gap, phase = longest_gap(out / "trace.csv", within_k=(5250, 5400))
     record_fault("stall", "firmware stalled 30 ms mid-brake", "ridden out (give-up is 40 cycles); STOPPED",
                  f"{s['result'].split(';')[0]}; longest gap {gap} cycles, in {phase}; "
                  f"slip RMS {worst_slip_rms(s):.4f}", gap=gap)
