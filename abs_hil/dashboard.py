@@ -49,7 +49,6 @@ SERIES = {
 }
 MODES = ("save", "spawn", "connect", "serve", "off")
 VIEWER_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"  # the viewer that spawn and serve start
-LIVE_EVERY_ROWS = 10  # a live viewer gets one cycle in ten; run.rrd keeps every one
 
 
 def live_url(mode: str, url: str | None) -> str | None:
@@ -104,7 +103,7 @@ def blueprint(window_s: float = 5.0):
 class Dashboard:
     """One recording: sinks per mode, the blueprint, then batches of trace columns.
 
-    Two streams of it: run.rrd gets every row, a live viewer one row in LIVE_EVERY_ROWS
+    Two streams of it: run.rrd gets every row, a live viewer one row in recording.LIVE_EVERY
     (100 a second). A software-rendered web viewer on the run's two cores took 1.4 cores
     drawing every cycle, and the loop missed a fifth of its cycles.
     """
@@ -123,9 +122,10 @@ class Dashboard:
             self.serving = _serve_web()
         elif mode == "spawn":
             self.viewer = _spawn_viewer()
-        self.streams = Streams(rr, recording_id, self.path, live_url(mode, url), LIVE_EVERY_ROWS, blueprint())
+        layout = blueprint()
+        self.streams = Streams(rr, recording_id, self.path, live_url(mode, url), layout)
         for rec, _ in self.streams:
-            rr.send_blueprint(blueprint(), recording=rec)
+            rr.send_blueprint(layout, recording=rec)
             if sliding_slope_per_s:
                 # Fig. 7's sliding line Sp = de/dt + w e = 0, in the view's units (de/dt / 100).
                 e = np.array([-0.05, 0.3])

@@ -22,6 +22,7 @@ import can
 import numpy as np
 
 from firmware_protocol.files import AtomicFile, write_text_atomic
+from firmware_protocol.recording import BATCH_S
 
 from .cpu import cpu_shares
 from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS, Ring, RingReader
@@ -29,10 +30,6 @@ from .rows import ENUMS, HilRow, status_text
 
 LOG = logging.getLogger(__name__)
 DRAIN_EVERY_S = 0.05
-# One send_columns per series this often: the viewer lags by at most this. Every batch
-# makes a live viewer redraw: beside a software-rendered browser on two cores, the loop
-# at normal priority missed 3.9-4.5 % of its cycles at 1 s, 6.7-7.2 % at 0.2 s.
-DASHBOARD_BATCH_S = 1.0
 _FIELDS = HilRow._fields
 _ENUM_INDEX = {_FIELDS.index(name): names for name, names in ENUMS.items()}
 _PHASE, _K, _T = _FIELDS.index("phase"), _FIELDS.index("k"), _FIELDS.index("t_s")
@@ -132,7 +129,7 @@ class DashboardSink:
     def write(self, block: np.ndarray) -> None:
         if len(block):
             self.pending.append(block)
-        if self.pending and time.monotonic() - self.last >= DASHBOARD_BATCH_S:
+        if self.pending and time.monotonic() - self.last >= BATCH_S:
             self._send()
 
     def _send(self) -> None:

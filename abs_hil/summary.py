@@ -115,9 +115,10 @@ EXTERNAL_STALL_US = 20_000.0
 
 def stall_evidence(lateness_us: np.ndarray, k: np.ndarray | None = None, period_s: float = 0.001) -> dict:
     """The loop's worst wake lateness, and whether it proves an external stall: a run whose
-    link fault follows such a stall was stopped by something outside the loop, and says so. A wake-up that
-    skipped cycles (the clock counts them missed and measures from the next deadline) was
-    late by those cycles too: a loop held off its CPU for 100 ms once showed 0.02 ms."""
+    link fault follows such a stall was stopped by something outside the loop, and says
+    so. A wake-up that skipped cycles (the clock counts them missed and measures from the
+    next deadline) was late by those cycles too: a loop held off its CPU for 100 ms once
+    showed 0.02 ms."""
     late = np.asarray(lateness_us, dtype=float)
     if k is not None and len(k) > 1:
         late = late.copy()

@@ -2,7 +2,10 @@
 they close.
 
 The file's stream gets every row; a live viewer's stream, when there is one, one row in
-`live_every` (a software-rendered web viewer drawing every cycle took 1.4 of two cores).
+LIVE_EVERY (a software-rendered web viewer drawing every cycle took 1.4 of two cores).
+Both sides send a batch every BATCH_S: each batch makes a live viewer redraw, and beside
+a software-rendered browser on two cores a normal-priority loop missed 3.9-4.5 % of its
+cycles at 1 s, 6.7-7.2 % at 0.2 s. A live viewer lags by up to that.
 
 A live viewer that is not there, or went away, must not cost the run its files. Rerun's
 flush raises when its gRPC sink has not connected; a stream to a file never does. So
@@ -16,21 +19,22 @@ import logging
 from pathlib import Path
 
 LIVE_FLUSH_S = 1.0
+LIVE_EVERY = 10   # rows: the live viewer gets 100 a second of the 1 ms loop's
+BATCH_S = 1.0
 
 
 class Streams:
     """(stream, step) pairs: the file's at step 1, then the live viewer's, if any."""
 
-    def __init__(self, rr, recording_id: str | None, path: Path, url: str | None, live_every: int,
-                 blueprint=None):
+    def __init__(self, rr, recording_id: str | None, path: Path, url: str | None, blueprint=None):
         sinks = {"default_blueprint": blueprint} if blueprint is not None else {}
-        self.file = rr.RecordingStream("abs-hil", recording_id=recording_id)
-        self.file.set_sinks(rr.FileSink(str(path)), **sinks)
-        self.pairs = [(self.file, 1)]
+        file = rr.RecordingStream("abs-hil", recording_id=recording_id)
+        file.set_sinks(rr.FileSink(str(path)), **sinks)
+        self.pairs = [(file, 1)]
         if url is not None:
-            live = rr.RecordingStream("abs-hil", recording_id=self.file.get_recording_id())
+            live = rr.RecordingStream("abs-hil", recording_id=file.get_recording_id())
             live.set_sinks(rr.GrpcSink(url), **sinks)
-            self.pairs.append((live, live_every))
+            self.pairs.append((live, LIVE_EVERY))
 
     def __iter__(self):
         return iter(self.pairs)

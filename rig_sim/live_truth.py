@@ -5,7 +5,7 @@ passes its id (`rig-sim --rerun-recording-id`) and the truth joins its estimate 
 dashboard while the run goes on. Truth rows go out in batches of LIVE_BATCH_TICKS, and
 a batch goes out one entity per firmware tick: one `send_columns` takes about 0.1 ms
 here, so a whole batch at once would hold up the next reply. truth.rrd gets every tick,
-a live viewer one in LIVE_EVERY_TICKS, as the controller's own live stream.
+a live viewer one in recording.LIVE_EVERY, as the controller's own live stream.
 
 Two timelines: `firmware_time`, the tick's own time, and `time`, the controller's
 (cycle k at k * 1 ms). A tick tagged with command c is the rig's state at the controller's
@@ -21,13 +21,12 @@ from pathlib import Path
 import numpy as np
 
 from firmware_protocol.contract import PERIOD_S
-from firmware_protocol.recording import Streams
+from firmware_protocol.recording import BATCH_S, Streams
 
 from .truth import TruthRow, TruthTrace
 
 LOG = logging.getLogger(__name__)
-LIVE_BATCH_TICKS = 1000  # 1 s: as often as the controller's dashboard (abs_hil.logger.DASHBOARD_BATCH_S)
-LIVE_EVERY_TICKS = 10    # as abs_hil.dashboard.LIVE_EVERY_ROWS
+LIVE_BATCH_TICKS = round(BATCH_S / PERIOD_S)  # as often as the controller's dashboard
 _COLUMN = {name: i for i, name in enumerate(TruthRow._fields)}
 
 
@@ -36,7 +35,7 @@ class LiveTruth:
         import rerun as rr  # only for a run that records
 
         self.rr = rr
-        self.streams = Streams(rr, recording_id, path, url or None, LIVE_EVERY_TICKS)
+        self.streams = Streams(rr, recording_id, path, url or None)
         # entity -> (truth column, scale); the names the SIL's rows use for the same truths
         self.series = {"slip/true": ("slip", 1.0), "speed/road_true_kmh": ("road_speed_mps", 3.6),
                        "speed/wheel_true_kmh": ("wheel_omega_radps", 3.6 * wheel_radius_m),

@@ -149,6 +149,12 @@ WITNESS_DIR = ROOT / "test-output" / "stall-witness"
 WITNESSED_STALL_MS = 20.0
 
 
+def fifo_allowed(priority: int) -> bool:
+    """SCHED_FIFO at `priority` is permitted to this user (root, or an rtprio limit)."""
+    import resource
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= priority
+
+
 def start_witnesses() -> list[subprocess.Popen]:
     """One stall witness per CPU (SCHED_FIFO 99); none where that is not permitted."""
     WITNESS_DIR.mkdir(parents=True, exist_ok=True)

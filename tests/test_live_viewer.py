@@ -2,9 +2,7 @@
 is not there and one that goes away mid-run. The run goes on, and its files are whole."""
 
 import json
-import os
 import re
-import resource
 import subprocess
 import threading
 import time
@@ -14,7 +12,7 @@ import pytest
 
 from abs_hil.dashboard import rerun_cli, viewer_warning
 from abs_hil.trace import read_csv
-from helpers import BIN, free_port, hil_config, realtime_run
+from helpers import BIN, fifo_allowed, free_port, hil_config, realtime_run
 from test_dashboard import series
 
 # The default run at SCHED_FIFO: a software-rendered web viewer on the run's two cores
@@ -31,10 +29,6 @@ def test_opening_a_viewer_beside_a_normal_priority_loop_says_what_it_costs():
     assert viewer_warning("serve", "lockstep", 0) is None       # nothing to be late for
     assert viewer_warning("connect", "realtime", 0) is None     # the viewer may be elsewhere
     assert viewer_warning("save", "realtime", 0) is None
-
-
-def fifo_allowed() -> bool:
-    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= 50
 
 
 def run(tmp_path, name, *args, config=None, on_stderr_line=None):
@@ -100,7 +94,7 @@ def test_a_headless_browser_on_the_served_viewer_for_the_whole_run_does_not_star
     import cdp
     if cdp.CHROMIUM is None:
         pytest.skip("Debian's chromium is not installed (make test installs it when run as root)")
-    if not fifo_allowed():
+    if not fifo_allowed(50):
         pytest.skip("SCHED_FIFO is not permitted to this user (needs root, CAP_SYS_NICE or an rtprio limit)")
     browser, chromium_cpu_s = [], []
 

@@ -2,7 +2,6 @@
 unless `require` says so."""
 
 import os
-import resource
 import subprocess
 import sys
 import time
@@ -11,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from firmware_protocol.realtime import RealtimeConfig
+from helpers import RigSimProcess, fifo_allowed
 
 
 def apply_in_child(config_args: str) -> list[str]:
@@ -74,20 +74,15 @@ def test_after_the_loop_memory_is_unlocked_and_the_gc_unfrozen():
     assert out[1] == "0 0"
 
 
-def fifo_allowed() -> bool:
-    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= 1
-
-
 def is_fifo(tid: int) -> bool:
     return os.sched_getscheduler(tid) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
 
 
-@pytest.mark.skipif(not fifo_allowed(), reason="SCHED_FIFO is not permitted to this user (root, CAP_SYS_NICE or rtprio)")
+@pytest.mark.skipif(not fifo_allowed(1), reason="SCHED_FIFO is not permitted to this user (root, CAP_SYS_NICE or rtprio)")
 def test_under_sched_fifo_only_the_firmware_loop_is_real_time_not_its_start_up_nor_reruns_threads(tmp_path):
     """An emulator at FIFO 1 that logs its truth to Rerun. Rerun's encoder and writer threads,
     had they inherited FIFO 1, and its start-up (imports, Rerun's sinks), had it run at FIFO 1,
     would hold a normal-priority loop off its CPU; so would the writing of its files."""
-    from helpers import RigSimProcess
     with RigSimProcess("--fifo", "1", "--rerun-recording-id", "test", out=tmp_path) as rig:
         tasks = Path(f"/proc/{rig.proc.pid}/task")
         end = time.monotonic() + 5.0
