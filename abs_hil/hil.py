@@ -26,7 +26,7 @@ from pathlib import Path
 import can
 import yaml
 
-from firmware_protocol.bus import BusUnavailable, open_bus
+from firmware_protocol.bus import BusUnavailable, discard_queued, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 from firmware_protocol.files import write_text_atomic
@@ -180,6 +180,9 @@ def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cy
     poll = REPLY_POLL_S
     late_replies = clock.late_replies
     safe_left = SAFE_COMMAND_CYCLES
+    queued = discard_queued(bus)  # sent while this process started up: not this run's
+    if queued:
+        LOG.info("abs-hil: %d frames queued before the first cycle, read off and not used", queued)
     if stop["signal"] is not None:  # during start-up: not even the first RESET (it would clear a SAFE latch)
         cycle.force_safe(FaultKind.INTERRUPTED, f"interrupted by {signal.Signals(stop['signal']).name}")
     while True:
@@ -243,7 +246,8 @@ def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cy
             cycle.supervisor.fail(FaultKind.TIMEOUT,
                                   f"the run did not reach STOPPED within {cfg.experiment.max_duration_s:g} s")
         cycle.supervisor.note_overruns(clock.advance())
-    return {"cycles": clock.k + 1, "missed_cycles": clock.missed_total, "late_cycles": late}
+    return {"cycles": clock.k + 1, "missed_cycles": clock.missed_total, "late_cycles": late,
+            "queued_before_start": queued}
 
 
 def _trace_row(cycle: ControlCycle, k, lateness_s, rtt_s, compute_us, late, missed, late_frame, cpu_s) -> HilRow:

@@ -49,7 +49,7 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
                    "rig_timing": cycle.timing.summary(), "rig_thresholds": cycle.thresholds.summary(),
                    "firmware_reply_delay_max_us": cycle.firmware_reply_delay_max_us,
                    "late_frames": cycle.late_frames, "foreign_frames": cycle.foreign_frames,
-                   "bad_frames": cycle.bad_frames},
+                   "bad_frames": cycle.bad_frames, "queued_before_start": loop["queued_before_start"]},
         "telemetry": telemetry,
         "emulator_exit_code": emulator_rc,
     }

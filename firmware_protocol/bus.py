@@ -66,6 +66,22 @@ class BusUnavailable(RuntimeError):
     """The configured bus cannot be opened; the message says what to check."""
 
 
+MAX_DISCARDED_FRAMES = 100_000  # a bus that never falls quiet must not hold up a start
+
+
+def discard_queued(bus: can.BusABC) -> int:
+    """Read off, without waiting, every frame the bus has queued; return how many.
+
+    A node that opened its bus before it was ready to listen (the controller opens it
+    first, then starts its logger and the emulator) finds the peer's periodic frames piled
+    up, and on udp_multicast, where a full socket buffer drops later frames, with a hole in
+    them that the receivers' freshness checks would rightly refuse."""
+    discarded = 0
+    while discarded < MAX_DISCARDED_FRAMES and bus.recv(0.0) is not None:
+        discarded += 1
+    return discarded
+
+
 def open_bus(config: BusConfig, receive_ids: Collection[int] | None = None) -> can.BusABC:
     """The bus of `config`. receive_ids: the 11-bit IDs this node reads (None: all); where
     the interface filters in the kernel (SocketCAN) it delivers only those."""

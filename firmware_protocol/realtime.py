@@ -16,7 +16,7 @@ from .yamlconfig import check_range
 
 _PR_SET_TIMERSLACK = 29
 FIFO_SPIN_S = 150e-6
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
+_MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 
 
 @dataclass(frozen=True)
@@ -104,9 +104,9 @@ def apply(config: RealtimeConfig) -> list[str]:
 
 def release(config: RealtimeConfig) -> None:
     """After the loop: undo what would weigh on the process's later work (the summary, a
-    next run). Locked memory above all: with MCL_FUTURE every later mapping is locked and
-    populated at once, and a library that reserves large arenas (Arrow's allocator, used by
-    the summary) had the run killed for memory in a 1 GB SocketCAN guest. And SCHED_FIFO:
+    next run). Locked memory above all: with MCL_FUTURE every page the summary touches stays
+    locked, and where the kernel has no MCL_ONFAULT every later mapping is populated at
+    once (Arrow's reserved arenas had a run killed for memory in a 1 GB SocketCAN guest). And SCHED_FIFO:
     writing a run's files at FIFO priority held normal-priority processes off a CPU."""
     if config.sched_fifo_priority and _under_fifo():
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -166,9 +166,17 @@ def _libc():
 
 
 def _mlockall() -> None:
-    if _libc().mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
-        err = ctypes.get_errno()
-        raise OSError(err, os.strerror(err))
+    # MCL_ONFAULT (Linux >= 4.4): lock each page when it is first touched. Without it every
+    # mapping is populated at once, reserved arenas too: in a process that had already used
+    # Arrow (a previous run's summary) mlockall took 2.6 s and 1.3 GB here, while the
+    # emulator's frames piled up unread and the run faulted at its start.
+    libc = _libc()
+    if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE | _MCL_ONFAULT) == 0:
+        return
+    if ctypes.get_errno() == errno.EINVAL and libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+        return  # a kernel without MCL_ONFAULT
+    err = ctypes.get_errno()
+    raise OSError(err, os.strerror(err))
 
 
 def _prctl(option: int, value: int) -> None:
