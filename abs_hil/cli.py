@@ -6,6 +6,8 @@ import argparse
 import logging
 import sys
 
+from firmware_protocol.realtime import RealtimeConfig
+
 from . import plugins
 from .controller import CONTROLLER_MODES
 from .exitcodes import EXIT_USAGE
@@ -138,8 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--runs", type=_whole(1), default=10, metavar="N", help="experiments in a row (default 10)")
     bench.add_argument("--hog", action="store_true",
                        help="keep one core busy with a CPU hog (started and stopped by the bench) throughout")
-    bench.add_argument("--fifo", type=int, default=0, metavar="PRIO",
-                       help="SCHED_FIFO priority for the loop and for cyclictest (default 0: normal scheduling)")
+    bench.add_argument("--fifo", type=int, default=RealtimeConfig().sched_fifo_priority, metavar="PRIO",
+                       help=f"SCHED_FIFO priority for the loop and for cyclictest (default "
+                            f"{RealtimeConfig().sched_fifo_priority}, as abs-hil run; 0: normal scheduling)")
     bench.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     bench.add_argument("--emulator-cpu", type=int, default=None, help="pin the emulator to this CPU")
     bench.add_argument("--emulator-fifo", type=int, default=1, metavar="PRIO",

@@ -60,12 +60,14 @@ def live_url(mode: str, url: str | None) -> str | None:
     return None
 
 
-def viewer_warning(mode: str, clock: str, sched_fifo_priority: int) -> str | None:
-    """What to tell a user who opens a viewer on the loop's own machine at normal priority."""
-    if mode in ("serve", "spawn") and clock == "realtime" and not sched_fifo_priority:
+def viewer_warning(mode: str, clock: str, loop_under_fifo: bool) -> str | None:
+    """What to tell a user who opens a viewer on the loop's own machine, the loop at normal
+    priority (not asked for SCHED_FIFO, or refused it)."""
+    if mode in ("serve", "spawn") and clock == "realtime" and not loop_under_fifo:
         return ("dashboard: the viewer shares this machine's cores with the loop at normal priority; "
                 "on 2 cores a browser without a GPU made the loop miss 4-21 % of its cycles "
-                "(docs/usage.md); realtime.sched_fifo_priority (root or CAP_SYS_NICE) keeps it on time")
+                "(docs/usage.md); realtime.sched_fifo_priority with root, CAP_SYS_NICE or an rtprio "
+                "limit keeps it on time")
     return None
 
 

@@ -20,7 +20,7 @@ import sys
 import threading
 import time
 import uuid
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import can
@@ -31,7 +31,7 @@ from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.process import NotReady, start_ready
-from firmware_protocol.realtime import apply, release
+from firmware_protocol.realtime import apply, release, under_fifo
 
 from .config import HilConfig
 from .cycle import ControlCycle
@@ -125,9 +125,13 @@ def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict
         if emulator is not None:
             stack.callback(emulator.stop)
         cycle = ControlCycle(cfg)
-        for line in apply(cfg.realtime):
+        realtime = cfg.realtime
+        if cfg.emulator.clock == "lockstep":
+            # No deadline to keep, and a loop that never sleeps would hold a core at FIFO priority.
+            realtime = replace(realtime, sched_fifo_priority=0)
+        for line in apply(realtime):
             LOG.info("realtime: %s", line)
-        warning = viewer_warning(rerun["mode"], cfg.emulator.clock, cfg.realtime.sched_fifo_priority)
+        warning = viewer_warning(rerun["mode"], cfg.emulator.clock, under_fifo())
         if warning:
             LOG.warning(warning)
         LOG.info("abs-hil: %s, clock %s, controller %s, run folder %s", cfg.bus.describe(), cfg.emulator.clock,
@@ -136,11 +140,11 @@ def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict
         gc.disable()
         try:
             clock = (LockstepClock(cfg.period_s, cfg.emulator.lockstep_reply_timeout_s) if cfg.emulator.clock == "lockstep"
-                     else CycleClock(cfg.period_s, cfg.realtime.wake_spin_s()))
+                     else CycleClock(cfg.period_s, cfg.realtime.spin_s))
             loop_stats = _loop(cfg, bus, clock, cycle, telemetry, stop)
         finally:
             gc.enable()
-            release(cfg.realtime)
+            release(realtime)
     # Closed above; both return what they returned then.
     emulator_rc = emulator.stop() if emulator is not None else None
     telemetry_stats = telemetry.close()

@@ -10,8 +10,8 @@ emulator:
   clock: realtime            # or lockstep: deterministic, the loop does not wait
   fifo_priority: 1           # realtime: the emulator at the lowest SCHED_FIFO priority, best effort (0: normal)
 
-realtime:                    # each item opt-in; what cannot be set is reported
-  sched_fifo_priority: 0     # e.g. 50 (needs root or CAP_SYS_NICE)
+realtime:                    # each item best effort; what cannot be set is reported
+  sched_fifo_priority: 50    # without root, CAP_SYS_NICE or an rtprio limit: NOT set (0: normal)
   cpu: null
   mlockall: false
   freeze_gc: true

@@ -15,14 +15,18 @@ from dataclasses import dataclass
 from .yamlconfig import check_range
 
 _PR_SET_TIMERSLACK = 29
-FIFO_SPIN_S = 150e-6
 _MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 
 
 @dataclass(frozen=True)
 class RealtimeConfig:
-    """Each item is opt-in; what cannot be set is reported, and fatal only with `require`."""
-    sched_fifo_priority: int = 0      # 1..99 for SCHED_FIFO; 0 leaves normal scheduling
+    """Each item best effort: what cannot be set is reported, and fatal only with `require`."""
+    # 1..99 for SCHED_FIFO; 0 leaves normal scheduling. At 50 (10-run benches, 2026-12-15,
+    # docs/results.md): missed cycles 1.95 per 1000 against 10.6 at normal priority, the loop's
+    # CPU 0.17 of a core against 0.14, and a software-rendered live viewer beside the run
+    # costs it 0.5 % of its cycles instead of 4-5 %. Without root, CAP_SYS_NICE or an rtprio
+    # limit it is reported NOT set and the run goes on at normal priority.
+    sched_fifo_priority: int = 50
     cpu: int | None = None            # pin the loop to this CPU
     mlockall: bool = False            # lock all pages in RAM (no page faults in the loop)
     freeze_gc: bool = True            # gc.freeze() after start-up, no collection inside the loop
@@ -35,10 +39,10 @@ class RealtimeConfig:
     # preempts the one running instead of waiting out its slice (the kernel's default,
     # 0.75 ms x (1 + log2 CPUs)). It halved the loop's missed cycles here. None: untouched.
     slice_us: int | None = 100
-    # Sleep until this long before a deadline, then spin. None: 150 us under SCHED_FIFO,
-    # where it takes the wake-up p99 from ~25 us to < 1 us; 0 at normal priority, where
-    # spinning costs 15 % of a core and a busy machine's wake-ups are late all the same.
-    spin_s: float | None = None
+    # Sleep until this long before a deadline, then spin. Off: at SCHED_FIFO 50, spinning
+    # the last 150 us took the loop's wake-up p99 from 54 to 0.3 us and cost it 13 % of a
+    # core (10-run benches, 2026-12-15); its reply is due 0.8 ms after the wake-up anyway.
+    spin_s: float = 0.0
     require: bool = False             # fail instead of running without what was asked
 
     def __post_init__(self):
@@ -51,14 +55,7 @@ class RealtimeConfig:
             check_range("cpu_dma_latency_us", self.cpu_dma_latency_us, 0, 2_000_000_000)
         if self.slice_us is not None:
             check_range("slice_us", self.slice_us, 100, 100_000)
-        if self.spin_s is not None:
-            check_range("spin_s", self.spin_s, 0.0, 0.001)
-
-    def wake_spin_s(self) -> float:
-        """spin_s, or by the policy this process actually runs under (after apply())."""
-        if self.spin_s is not None:
-            return self.spin_s
-        return FIFO_SPIN_S if _under_fifo() else 0.0
+        check_range("spin_s", self.spin_s, 0.0, 0.001)
 
 
 class RealtimeSetupError(RuntimeError):
@@ -88,7 +85,7 @@ def apply(config: RealtimeConfig) -> list[str]:
         attempt("mlockall", _mlockall)
     if config.timer_slack_ns is not None:
         attempt(f"timer slack {config.timer_slack_ns} ns", lambda: _prctl(_PR_SET_TIMERSLACK, config.timer_slack_ns))
-    if config.slice_us is not None and not _under_fifo():  # SCHED_FIFO has no slice
+    if config.slice_us is not None and not under_fifo():  # SCHED_FIFO has no slice
         attempt(f"scheduler slice {config.slice_us} us", lambda: _set_slice(config.slice_us))
     if config.cpu_dma_latency_us is not None:
         attempt(f"cpu_dma_latency {config.cpu_dma_latency_us} us", lambda: _hold_dma_latency(config.cpu_dma_latency_us))
@@ -108,7 +105,7 @@ def release(config: RealtimeConfig) -> None:
     locked, and where the kernel has no MCL_ONFAULT every later mapping is populated at
     once (Arrow's reserved arenas had a run killed for memory in a 1 GB SocketCAN guest). And SCHED_FIFO:
     writing a run's files at FIFO priority held normal-priority processes off a CPU."""
-    if config.sched_fifo_priority and _under_fifo():
+    if config.sched_fifo_priority and under_fifo():
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     if config.mlockall:
         _libc().munlockall()
@@ -123,7 +120,7 @@ def release(config: RealtimeConfig) -> None:
 _RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0)
 
 
-def _under_fifo() -> bool:
+def under_fifo() -> bool:
     """This thread runs SCHED_FIFO (False where the OS has no such policy: not Linux)."""
     getter = getattr(os, "sched_getscheduler", None)
     return getter is not None and getter(0) & ~_RESET_ON_FORK == os.SCHED_FIFO

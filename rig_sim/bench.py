@@ -25,9 +25,7 @@ from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_TIMING, WHEEL
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, FIRMWARE_TIME_MODULO_MS, PERIOD_S, REPLY_DEADLINE_S
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 from firmware_protocol.process import start_ready
-from firmware_protocol.realtime import FIFO_SPIN_S
-
-SPIN_S = FIFO_SPIN_S  # sleep until this long before a deadline, then spin (as the loop under FIFO)
+SPIN_S = 150e-6  # the client sleeps until this long before a deadline, then spins: on time, to time the emulator
 
 
 def percentile(sorted_values: list[float], q: float) -> float:

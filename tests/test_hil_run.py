@@ -146,11 +146,12 @@ def test_real_rig_config_sends_nothing_without_arm(tmp_path):
                  f"exit 2 after {took_s:.2f} s, the bus never opened, no run folder")
 
 
-def test_a_lockstep_run_leaves_the_emulator_at_normal_priority(tmp_path):
-    """No deadlines in lockstep: an emulator at FIFO would only take a core from the rest."""
+def test_a_lockstep_run_leaves_the_loop_and_the_emulator_at_normal_priority(tmp_path):
+    """No deadlines in lockstep: at FIFO the loop and the emulator would only take cores from the rest."""
     out = tmp_path / "run"
     result = run_cli("abs-hil", "run", "--config", str(hil_config(tmp_path)), "--clock", "lockstep", "--quiet",
                      "--rerun", "off", "--out", str(out))
     assert result.returncode == 0, result.stderr
     log = (out / "emulator.log").read_text()
     assert "rig-sim realtime: scheduler slice" in log and "SCHED_FIFO" not in log, log
+    assert "realtime: scheduler slice" in result.stderr and "SCHED_FIFO" not in result.stderr, result.stderr

@@ -15,20 +15,19 @@ from abs_hil.trace import read_csv
 from helpers import BIN, fifo_allowed, free_port, hil_config, realtime_run
 from test_dashboard import series
 
-# The default run at SCHED_FIFO: a software-rendered web viewer on the run's two cores
-# takes all the CPU it can get, and at normal priority the loop then misses 4-18 % of its
+# A software-rendered web viewer on the run's two cores takes all the CPU it can get: the
+# default loop, at SCHED_FIFO 50, stays on time; at normal priority it missed 4-18 % of its
 # cycles (docs/usage.md: a live viewer on the same cores).
-FIFO = {"  sched_fifo_priority: 0     # e.g. 50": "  sched_fifo_priority: 50    # e.g. 50"}
 MAX_MISSED_SHARE = 0.02
 
 
 def test_opening_a_viewer_beside_a_normal_priority_loop_says_what_it_costs():
-    assert "4-21 % of its cycles" in viewer_warning("serve", "realtime", 0)
-    assert "realtime.sched_fifo_priority" in viewer_warning("spawn", "realtime", 0)
-    assert viewer_warning("serve", "realtime", 50) is None      # the loop is on time anyway
-    assert viewer_warning("serve", "lockstep", 0) is None       # nothing to be late for
-    assert viewer_warning("connect", "realtime", 0) is None     # the viewer may be elsewhere
-    assert viewer_warning("save", "realtime", 0) is None
+    assert "4-21 % of its cycles" in viewer_warning("serve", "realtime", False)
+    assert "realtime.sched_fifo_priority" in viewer_warning("spawn", "realtime", False)
+    assert viewer_warning("serve", "realtime", True) is None      # the loop is on time anyway
+    assert viewer_warning("serve", "lockstep", False) is None     # nothing to be late for
+    assert viewer_warning("connect", "realtime", False) is None   # the viewer may be elsewhere
+    assert viewer_warning("save", "realtime", False) is None
 
 
 def run(tmp_path, name, *args, config=None, on_stderr_line=None):
@@ -109,7 +108,7 @@ def test_a_headless_browser_on_the_served_viewer_for_the_whole_run_does_not_star
         procs += procs[0].children(recursive=True)
         return sum(sum(p.cpu_times()[:2]) for p in procs if p.is_running())
 
-    config = hil_config(tmp_path / "cfg", **FIFO)
+    config = hil_config(tmp_path / "cfg")
 
     def start():
         browser.clear()

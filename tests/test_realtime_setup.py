@@ -20,11 +20,19 @@ def apply_in_child(config_args: str) -> list[str]:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.splitlines()
 
 
-def test_the_default_setup_reports_slice_and_pm_qos_and_the_gc():
+def test_the_default_setup_asks_for_fifo_50_and_reports_pm_qos_and_the_gc():
     lines = apply_in_child("")
-    assert [line.split(":")[0] for line in lines] == ["timer slack 1000 ns", "scheduler slice 100 us",
+    fifo_set = lines[0] == "SCHED_FIFO priority 50: set"
+    slice_ = ["scheduler slice 100 us"] if not fifo_set else []  # refused FIFO: normal priority, with a slice
+    assert [line.split(":")[0] for line in lines] == ["SCHED_FIFO priority 50", "timer slack 1000 ns", *slice_,
                                                        "cpu_dma_latency 0 us", "gc"]
     assert all(line.endswith(": set") or ": NOT set (" in line or line.startswith("gc:") for line in lines)
+
+
+def test_at_normal_priority_the_setup_reports_slice_and_pm_qos_and_the_gc():
+    lines = apply_in_child("sched_fifo_priority=0")
+    assert [line.split(":")[0] for line in lines] == ["timer slack 1000 ns", "scheduler slice 100 us",
+                                                       "cpu_dma_latency 0 us", "gc"]
 
 
 KERNEL = tuple(int(part) for part in os.uname().release.split("-")[0].split(".")[:2])
@@ -35,7 +43,8 @@ KERNEL = tuple(int(part) for part in os.uname().release.split("-")[0].split(".")
 def test_a_slice_request_is_what_the_kernel_then_reports():
     code = ("import ctypes, struct\n"
             "from firmware_protocol.realtime import RealtimeConfig, apply\n"
-            "apply(RealtimeConfig(slice_us=250, freeze_gc=False, cpu_dma_latency_us=None, timer_slack_ns=None))\n"
+            "apply(RealtimeConfig(sched_fifo_priority=0, slice_us=250, freeze_gc=False, cpu_dma_latency_us=None,\n"
+            "                     timer_slack_ns=None))\n"
             "buf = ctypes.create_string_buffer(56)\n"
             "ctypes.CDLL(None).syscall(315, 0, buf, 56, 0)\n"
             "print(struct.unpack('IIQiIQQQII', buf.raw)[5])")
@@ -43,8 +52,7 @@ def test_a_slice_request_is_what_the_kernel_then_reports():
     assert int(out) == 250_000
 
 
-def test_under_sched_fifo_no_slice_is_asked_and_the_wake_up_spins():
-    assert RealtimeConfig(spin_s=None).wake_spin_s() == 0.0  # this test process runs SCHED_OTHER
+def test_under_sched_fifo_no_slice_is_asked():
     lines = apply_in_child("sched_fifo_priority=1, require=False")
     fifo_set = lines[0] == "SCHED_FIFO priority 1: set"
     assert any(line.startswith("scheduler slice") for line in lines) is not fifo_set
