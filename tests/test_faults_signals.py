@@ -101,8 +101,10 @@ def test_a_signal_in_any_phase_ends_the_run_in_order(tmp_path, phase, sig):
     safe_ms = max(0.0, (sent_frames[-5].timestamp - sent_wall) * 1000)  # 0: the signal came before the loop
     rows = (out / "trace.csv").read_text().splitlines()
     assert len(rows) - 1 == summary["telemetry"]["trace_rows"] and not (out / "trace.csv.part").exists()
-    if phase != "RESTART":
-        assert json.loads((out / "emulator.json").read_text())["ticks"] > 0  # rig-sim stopped in order
+    if phase != "RESTART":  # rig-sim stopped in order: exit 0, its summary written
+        ticks = json.loads((out / "emulator.json").read_text())["ticks"]
+        # From start-up the loop's 5 safe cycles can end before the emulator's first tick.
+        assert summary["emulator_exit_code"] == 0 and (ticks > 0 or phase == "start-up"), (summary, ticks)
     assert not left_running(port, out)
     # the phase before the FAULT rows of the safe commands; none if the loop had not started
     phase_at_signal = rows[-7].split(",")[2] if len(rows) > 7 else "before the loop"
