@@ -251,7 +251,7 @@ def _loop(cfg: HilConfig, bus: can.BusABC, clock: CycleClock | LockstepClock, cy
                                   f"the run did not reach STOPPED within {cfg.experiment.max_duration_s:g} s")
         cycle.supervisor.note_overruns(clock.advance())
     return {"cycles": clock.k + 1, "missed_cycles": clock.missed_total, "late_cycles": late,
-            "queued_before_start": queued}
+            "queued_before_start": queued, "t0_unix_s": clock.t0_unix_s}
 
 
 def _trace_row(cycle: ControlCycle, k, lateness_s, rtt_s, compute_us, late, missed, late_frame, cpu_s) -> HilRow:

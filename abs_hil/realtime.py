@@ -27,6 +27,7 @@ class CycleClock:
         self.period_s = period_s
         self.spin_s = spin_s
         self.t0 = time.monotonic() + 0.002
+        self.t0_unix_s = time.time() - time.monotonic() + self.t0  # for matching with other clocks' records
         self.k = 0
         self.missed_total = 0
 
@@ -59,6 +60,7 @@ class LockstepClock:
     """CycleClock's interface without the wall clock: no wait, no deadline missed."""
 
     late_replies = False  # no wall-clock time: a reply read at all is in time
+    t0_unix_s = None
 
     def __init__(self, period_s: float, reply_timeout_s: float = LOCKSTEP_REPLY_TIMEOUT_S):
         self.period_s = period_s

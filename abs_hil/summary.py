@@ -65,7 +65,7 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
         "compute": percentiles_us(trace["compute_us"]),
     }
     if cfg.emulator.clock == "realtime":
-        summary.update(stall_evidence(trace["lateness_us"], trace["k"], cfg.period_s))
+        summary.update(stall_evidence(trace["lateness_us"], trace["k"], cfg.period_s, loop["t0_unix_s"]))
     abs_rows = trace["phase"] == "ABS"
     if abs_rows.any():
         t = trace["t_s"]
@@ -113,18 +113,27 @@ def _ideal(cfg: HilConfig, run_dir: Path, trace: dict, truth: dict | None, stop_
 EXTERNAL_STALL_US = 20_000.0
 
 
-def stall_evidence(lateness_us: np.ndarray, k: np.ndarray | None = None, period_s: float = 0.001) -> dict:
+def stall_evidence(lateness_us: np.ndarray, k: np.ndarray | None = None, period_s: float = 0.001,
+                   t0_unix_s: float | None = None) -> dict:
     """The loop's worst wake lateness, and whether it proves an external stall: a run whose
     link fault follows such a stall was stopped by something outside the loop, and says
     so. A wake-up that skipped cycles (the clock counts them missed and measures from the
     next deadline) was late by those cycles too: a loop held off its CPU for 100 ms once
-    showed 0.02 ms."""
-    late = np.asarray(lateness_us, dtype=float)
+    showed 0.02 ms. With the wall time of cycle 0's deadline, also when that wake-up came,
+    to be matched with what else on the machine saw a stall then."""
+    measured = np.asarray(lateness_us, dtype=float)
+    late = measured
     if k is not None and len(k) > 1:
-        late = late.copy()
+        late = measured.copy()
         late[1:] += np.maximum(np.diff(np.asarray(k, dtype=float)) - 1.0, 0.0) * period_s * 1e6
-    worst = float(late.max()) if len(late) else 0.0
-    return {"max_wake_lateness_ms": round(worst / 1000, 2), "external_stall": worst > EXTERNAL_STALL_US}
+    if not len(late):
+        return {"max_wake_lateness_ms": 0.0, "external_stall": False}
+    i = int(late.argmax())
+    worst = float(late[i])
+    evidence = {"max_wake_lateness_ms": round(worst / 1000, 2), "external_stall": worst > EXTERNAL_STALL_US}
+    if t0_unix_s is not None and k is not None:
+        evidence["max_wake_lateness_at_unix_s"] = round(t0_unix_s + float(k[i]) * period_s + measured[i] / 1e6, 3)
+    return evidence
 
 
 def _cpu(trace: dict, truth: dict | None, telemetry: dict) -> dict:

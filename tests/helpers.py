@@ -139,14 +139,15 @@ def record_fault(group: str, case: str, expected: str, measured: str, **figures)
 
 # A run ended by the machine, not the product: a link fault after the loop itself woke more
 # than 20 ms late (summary.json 'external_stall'). Each is counted. One that the machine's
-# own witnesses saw too (a CPU stopped for 20 ms or more during the run, tests/stall_witness.py)
-# is the machine's; of the others, more than one in a suite fails the suite
-# (pytest_sessionfinish), so an overloaded product cannot hide.
+# own witnesses saw too (a CPU stopped for 20 ms or more at the same time as the loop's
+# worst wake-up, tests/stall_witness.py) is the machine's; of the others, more than one in
+# a suite fails the suite (pytest_sessionfinish), so an overloaded product cannot hide.
 EXTERNAL_STALLS: list[str] = []
 WITNESSED_STALLS: list[str] = []
 MAX_EXTERNAL_STALLS = 1
 WITNESS_DIR = ROOT / "test-output" / "stall-witness"
 WITNESSED_STALL_MS = 20.0
+WITNESS_SLACK_S = 0.005  # the witness's 2 ms period and both records' 1 ms rounding
 
 
 def fifo_allowed(priority: int) -> bool:
@@ -167,14 +168,18 @@ def start_witnesses() -> list[subprocess.Popen]:
     return [p for p in procs if p.poll() is None]
 
 
-def witnessed_stall(since: float, directory: Path = WITNESS_DIR) -> str | None:
-    """The longest stall a witness saw since wall time `since`, if one reached WITNESSED_STALL_MS."""
+def witnessed_stall(stall: tuple[float, float], directory: Path = WITNESS_DIR) -> str | None:
+    """The longest stall of WITNESSED_STALL_MS or more that a witness saw overlapping `stall`
+    (wall-clock start and end of the loop's own)."""
+    start, end = stall
     seen = []
     for path in directory.glob("cpu*.txt"):
         for line in path.read_text().splitlines():
             woke, late_ms, cpu = line.split()
-            if float(woke) >= since and float(late_ms) >= WITNESSED_STALL_MS:
-                seen.append((float(late_ms), cpu))
+            woke, late_ms = float(woke), float(late_ms)
+            if (late_ms >= WITNESSED_STALL_MS and woke - late_ms / 1000 <= end + WITNESS_SLACK_S
+                    and woke >= start - WITNESS_SLACK_S):
+                seen.append((late_ms, cpu))
     if not seen:
         return None
     late_ms, cpu = max(seen)
@@ -186,13 +191,13 @@ def ended_by_external_stall(summary: dict) -> bool:
     return bool(summary.get("external_stall")) and fault.get("kind") in {k.value for k in STALL_FAULTS}
 
 
-def counted_external_stall(what: str, summary: dict, since: float) -> bool:
-    """True, and counted, when `summary` is of a run, started at wall time `since`, that a
-    proven external stall ended."""
+def counted_external_stall(what: str, summary: dict) -> bool:
+    """True, and counted, when `summary` is of a run that a proven external stall ended."""
     if not ended_by_external_stall(summary):
         return False
-    line = f"{what}: {summary['result'][:90]} (the loop woke {summary['max_wake_lateness_ms']} ms late"
-    witness = witnessed_stall(since)
+    late_ms, at = summary["max_wake_lateness_ms"], summary.get("max_wake_lateness_at_unix_s")
+    line = f"{what}: {summary['result'][:90]} (the loop woke {late_ms} ms late"
+    witness = witnessed_stall((at - late_ms / 1000, at)) if at is not None else None
     (WITNESSED_STALLS if witness else EXTERNAL_STALLS).append(f"{line}; {witness or 'no witness saw it'})")
     return True
 
@@ -201,9 +206,8 @@ def realtime_run(what: str, start, rerun_if=lambda summary: True):
     """start() -> (completed process, summary dict, ...). Run again once, and count it, only
     when the first run was ended by a proven external stall and rerun_if(summary) (by default
     any such run); any other outcome is the test's."""
-    since = time.time()
     outcome = start()
-    if rerun_if(outcome[1]) and counted_external_stall(what, outcome[1], since):
+    if rerun_if(outcome[1]) and counted_external_stall(what, outcome[1]):
         outcome = start()
     return outcome
 

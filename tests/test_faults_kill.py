@@ -23,19 +23,18 @@ pytestmark = pytest.mark.realtime
 def start_run(tmp_path, port):
     cfg = hil_config(tmp_path, port)
     out = tmp_path / "run"
-    since = time.time()
     proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(cfg), "--quiet", "--out", str(out)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    return proc, out, since
+    return proc, out
 
 
-def ended_before_the_kill(proc, out, what: str, since: float) -> bool:
+def ended_before_the_kill(proc, out, what: str) -> bool:
     """A run must still be braking when it is killed; only a proven external stall (counted)
     excuses one that ended before."""
     if proc.poll() is None:
         return False
     summary = json.loads((out / "summary.json").read_text())
-    assert counted_external_stall(what, summary, since), f"the run ended before the kill: {summary['result']}"
+    assert counted_external_stall(what, summary), f"the run ended before the kill: {summary['result']}"
     return True
 
 
@@ -47,9 +46,9 @@ def emulator_pid(port):
 
 def test_emulator_killed_mid_brake_is_detected_and_the_run_folder_is_complete(tmp_path):
     port = free_port()
-    proc, out, since = start_run(tmp_path, port)
+    proc, out = start_run(tmp_path, port)
     time.sleep(5.5)  # spin-up takes about 4.5 s: braking now
-    if ended_before_the_kill(proc, out, "emulator kill", since):
+    if ended_before_the_kill(proc, out, "emulator kill"):
         return
     os.kill(emulator_pid(port), signal.SIGKILL)
     killed = time.monotonic()
@@ -77,11 +76,11 @@ def test_emulator_killed_mid_brake_is_detected_and_the_run_folder_is_complete(tm
 
 def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tmp_path):
     port = free_port()
-    proc, out, since = start_run(tmp_path, port)
+    proc, out = start_run(tmp_path, port)
     rig = None
     try:
         time.sleep(5.5)
-        if ended_before_the_kill(proc, out, "controller kill", since):
+        if ended_before_the_kill(proc, out, "controller kill"):
             return
         rig = emulator_pid(port)
         with open_bus(BusConfig(port=port)) as bus:

@@ -67,7 +67,6 @@ def left_running(port, out) -> list[str]:
 @pytest.mark.parametrize("phase", list(PHASES))
 def test_a_signal_in_any_phase_ends_the_run_in_order(tmp_path, phase, sig):
     for attempt in range(2):
-        since = time.time()
         proc, out, port, lines = start(tmp_path / f"a{attempt}", phase)
         try:
             wait_for(phase, proc, out, lines)
@@ -79,7 +78,7 @@ def test_a_signal_in_any_phase_ends_the_run_in_order(tmp_path, phase, sig):
             break
         # Ended before the signal: only a proven external stall (counted) earns a second run.
         summary = json.loads((out / "summary.json").read_text())
-        assert not attempt and counted_external_stall(f"{sig.name} in {phase}", summary, since), summary["result"]
+        assert not attempt and counted_external_stall(f"{sig.name} in {phase}", summary), summary["result"]
     sent, sent_wall = time.monotonic(), time.time()
     if sig is signal.SIGINT:
         os.killpg(proc.pid, sig)  # Ctrl-C: the controller and the children in its group

@@ -68,6 +68,9 @@ def test_run_folder_has_summary_traces_and_a_candump_log(default_run):
     assert {"SPIN_UP", "ABS", "FULL_BRAKE"} <= set(summary["cpu_share"]["loop"])
     assert {"SPIN_UP", "BRAKING", "FULL_BRAKE"} <= set(summary["emulator_reply_latency_us"])
     assert summary["external_stall"] is (summary["max_wake_lateness_ms"] > 20)
+    # When it came, on the wall clock (matched with the stall witnesses'): within the run.
+    started, ended = (out / "config.yaml").stat().st_mtime, (out / "summary.json").stat().st_mtime
+    assert started < summary["max_wake_lateness_at_unix_s"] < ended
     rows = (out / "trace.csv").read_text().splitlines()
     assert len(rows) - 1 == summary["telemetry"]["trace_rows"]
     # cantools, a third-party tool, reads the log with the contract's DBC.

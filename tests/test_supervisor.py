@@ -57,3 +57,5 @@ def test_a_wake_up_that_skipped_cycles_counts_them_as_lateness_in_the_stall_evid
     evidence = stall_evidence(lateness, k, 0.001)
     assert evidence["max_wake_lateness_ms"] == 100.02 and evidence["external_stall"]
     assert not stall_evidence(lateness, np.arange(5), 0.001)["external_stall"]
+    # When it woke, on the wall clock: cycle 103's deadline and its own 24 us.
+    assert stall_evidence(lateness, k, 0.001, t0_unix_s=1000.0)["max_wake_lateness_at_unix_s"] == 1000.103
