@@ -7,6 +7,9 @@ reference schedule and the initial speed are the run's.
 
 from __future__ import annotations
 
+import functools
+
+from abs_hil.reference import ReferenceSlipTable
 from firmware_protocol.contract import KMH
 from rig_sim.config import RigConfig, ThresholdConfig
 from rig_sim.friction import road_curve
@@ -14,16 +17,26 @@ from rig_sim.ideal import ideal_stop
 from rig_sim.params import param_set
 from rig_sim.road import RoadSchedule, RoadSegment
 
-from .config import SilConfig
+from .config import ScenarioConfig, SilConfig
 
 
 def sil_ideal_stop_m(cfg: SilConfig) -> float:
-    params = param_set(cfg.plant.params)
-    tables = cfg.reference_tables()
-    paper = cfg.fidelity == "paper"
-    full = cfg.controller.brake.max_torque_nm if paper else params.brake_torque_nm(cfg.plant.duty_clamp)
-    return ideal_stop(params, RoadSchedule(cfg.scenario.roads), cfg.scenario.initial_speed_mps,
-                      lambda _t, road, speed: tables[road].slip_ref(speed), cfg.scenario.abs_min_speed_mps,
+    # A sweep of the controller's parameters runs one scenario many times, and its ideal
+    # stop (about 70 ms, most of a SIL run's summary) is the same each time: computed once
+    # per process from what it depends on.
+    return _sil_ideal_stop_m(cfg.plant.params, cfg.plant.duty_clamp, cfg.fidelity, cfg.scenario,
+                             tuple(sorted(cfg.reference_slip.items())), cfg.controller.brake.max_torque_nm)
+
+
+@functools.lru_cache(maxsize=256)
+def _sil_ideal_stop_m(params_name: str, duty_clamp: float, fidelity: str, scenario: ScenarioConfig,
+                      reference_slip: tuple, max_torque_nm: float) -> float:
+    params = param_set(params_name)
+    tables = {road: ReferenceSlipTable(points) for road, points in reference_slip}
+    paper = fidelity == "paper"
+    full = max_torque_nm if paper else params.brake_torque_nm(duty_clamp)
+    return ideal_stop(params, RoadSchedule(scenario.roads), scenario.initial_speed_mps,
+                      lambda _t, road, speed: tables[road].slip_ref(speed), scenario.abs_min_speed_mps,
                       full, direct_brake=paper).distance_m
 
 

@@ -17,7 +17,7 @@ from rig_sim.friction import road_curve
 from rig_sim.ideal import ideal_stop
 from rig_sim.params import param_set
 
-from helpers import run_cli
+from helpers import ROOT, run_cli
 
 
 def _experiment_ref(t_s, _road, _speed):
@@ -38,6 +38,20 @@ def test_the_ideal_stop_is_shorter_on_a_grippier_road():
     on = {road: ideal_stop(p, road_curve(road), 19.4, _experiment_ref, 3.0, p.brake_torque_nm(1.0)).distance_m
           for road in ("rig", "compact_snow")}
     assert on["rig"] < on["compact_snow"]
+
+
+def test_sil_runs_of_one_scenario_with_other_gains_share_its_ideal_stop_and_other_scenarios_do_not():
+    from dataclasses import replace
+
+    from sil_harness.config import load
+    from sil_harness.ideal import _sil_ideal_stop_m, sil_ideal_stop_m
+    cfg = load(str(ROOT / "configs/paper_sim.yaml"))
+    _sil_ideal_stop_m.cache_clear()
+    first = sil_ideal_stop_m(cfg)
+    other_gains = replace(cfg, controller=replace(cfg.controller, kp_nm=2 * cfg.controller.kp_nm))
+    assert sil_ideal_stop_m(other_gains) == first and _sil_ideal_stop_m.cache_info().hits == 1
+    slower = replace(cfg, scenario=replace(cfg.scenario, initial_speed_mps=15.0))
+    assert sil_ideal_stop_m(slower) < first and _sil_ideal_stop_m.cache_info().misses == 2
 
 
 @pytest.fixture(scope="module")
