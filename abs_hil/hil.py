@@ -65,11 +65,14 @@ LOG = logging.getLogger(__name__)
 RIG_SIM_EXIT_USAGE = 2  # rig-sim's exit code for a bad config or arguments (rig-sim --help)
 
 
-def run(cfg: HilConfig, run_dir: Path, emulator=None, rerun: dict | None = None) -> int:
+def run(cfg: HilConfig, run_dir: Path, emulator=None, rerun: dict | None = None,
+        telemetry_in_process: bool = False) -> int:
     """One HIL run in `run_dir`; returns the process exit code (README: exit codes).
 
     `emulator`: something with stop() -> exit code that runs the rig side (the SIL harness
     passes an in-process one); by default rig-sim is started when the config says so.
+    `telemetry_in_process`: the files are written by a thread of this process, not by a
+    logger process (for a lockstep run in one process: abs_hil/telemetry.py).
     """
     stop = {"signal": None}
 
@@ -81,7 +84,7 @@ def run(cfg: HilConfig, run_dir: Path, emulator=None, rerun: dict | None = None)
     in_main = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, on_signal) for s in STOP_SIGNALS} if in_main else {}
     try:
-        return _run(cfg, run_dir, emulator, rerun, stop)
+        return _run(cfg, run_dir, emulator, rerun, stop, telemetry_in_process)
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
@@ -99,7 +102,8 @@ def _release_memory() -> None:
         pass
 
 
-def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict) -> int:
+def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict,
+         telemetry_in_process: bool) -> int:
     existed = frozenset(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else None
     started = False
     # Whatever fails, everything opened so far is closed in reverse order: the emulator
@@ -119,7 +123,8 @@ def _run(cfg: HilConfig, run_dir: Path, emulator, rerun: dict | None, stop: dict
                      sliding_slope_per_s=cfg.controller.sliding_slope_per_s,
                      recording_id=uuid.uuid4().hex)  # shared with the emulator, which logs its truth
         telemetry = stack.enter_context(Telemetry(
-            run_dir, cfg.status_line, cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0", rerun=rerun))
+            run_dir, cfg.status_line, cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0", rerun=rerun,
+            in_process=telemetry_in_process))
         if emulator is None and cfg.emulator.start:
             emulator = EmulatorProcess(cfg, run_dir, rerun)
         if emulator is not None:

@@ -100,14 +100,16 @@ class StatusLine:
 
 
 class CpuSamples:
-    """The logger's own CPU time at each drain, against the loop's time and phase."""
+    """The logger's own CPU time at each drain (`clock`: its process's, or in-process its
+    thread's), against the loop's time and phase."""
 
-    def __init__(self):
+    def __init__(self, clock=time.process_time):
+        self.clock = clock
         self.samples: list[tuple[float, float, float]] = []
 
     def write(self, block: np.ndarray) -> None:
         if len(block):
-            self.samples.append((float(block[-1, _T]), float(block[-1, _PHASE]), time.process_time()))
+            self.samples.append((float(block[-1, _T]), float(block[-1, _PHASE]), self.clock()))
 
     def close(self) -> None:
         pass
@@ -186,52 +188,71 @@ def _dashboard(rerun: dict, out: Path):
         return None
 
 
+class Drain:
+    """Both rings into their sinks: step() hands on what was written since the last step,
+    finish() closes the sinks and writes telemetry.json. Raises OSError if the files
+    cannot be opened."""
+
+    def __init__(self, out: Path, trace: Ring, frames: Ring, status_line: bool, can_channel: str,
+                 wall_minus_mono: float, rerun: dict, cpu_clock=time.process_time):
+        self.out = out
+        self.trace, self.frames = RingReader(trace), RingReader(frames)
+        trace_csv = TraceCsv(out)
+        self.can_log = CanLog(out, can_channel, wall_minus_mono)
+        self.cpu = CpuSamples(cpu_clock)
+        self.trace_sinks = [trace_csv, self.cpu]
+        if status_line:
+            tty = sys.stderr.isatty()
+            self.trace_sinks += [PhaseLines(tty), StatusLine(tty)]
+        dash = _dashboard(rerun, out)
+        if dash is not None:
+            self.trace_sinks.append(DashboardSink(dash, out))  # last: it rewrites run.rrd when it closes
+
+    def step(self) -> None:
+        block = self.trace.drain()
+        for sink in self.trace_sinks:
+            sink.write(block)
+        self.can_log.write(self.frames.drain())
+
+    def finish(self, orphaned: bool = False) -> None:
+        for sink in (self.can_log, *self.trace_sinks):
+            sink.close()
+        trace, frames = self.trace, self.frames
+        stats = {"trace_rows": trace.done, "frames": frames.done, "trace_rows_lost": trace.lost,
+                 "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": self.cpu.shares(),
+                 "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
+        write_text_atomic(self.out / "telemetry.json", json.dumps(stats) + "\n")
+
+
 def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line: bool, can_channel: str,
          wall_minus_mono: float, parent_pid: int, rerun: dict) -> None:
     """Drain both rings until the loop says it is done, or its process is gone."""
-    out = Path(run_dir)
     # The loop's process decides when the files are complete (it says so, or it is gone):
     # a Ctrl-C at the terminal, which reaches the whole process group, must not cut them short.
     for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(s, signal.SIG_IGN)
     # Files and dashboard yield to the loop and to the emulator, which share these cores.
     os.nice(10)
-    trace = RingReader(Ring(rows, len(_FIELDS), trace_name))
-    frames = RingReader(Ring(4 * rows, len(FRAME_COLUMNS), frames_name))
+    trace = Ring(rows, len(_FIELDS), trace_name)
+    frames = Ring(4 * rows, len(FRAME_COLUMNS), frames_name)
     try:
-        trace_csv, can_log = TraceCsv(out), CanLog(out, can_channel, wall_minus_mono)
+        drain = Drain(Path(run_dir), trace, frames, status_line, can_channel, wall_minus_mono, rerun)
     except OSError as exc:
         # On stdout, which the parent reads only when the start fails: its one-line error.
         print(f"cannot write {exc.filename}: {exc.strerror}", flush=True)
         sys.exit(1)
-    tty = sys.stderr.isatty()
-    cpu = CpuSamples()
-    trace_sinks = [trace_csv, cpu]
-    if status_line:
-        trace_sinks += [PhaseLines(tty), StatusLine(tty)]
-    dash = _dashboard(rerun, out)
-    if dash is not None:
-        trace_sinks.append(DashboardSink(dash, out))  # last: it rewrites run.rrd when it closes
     os.dup2(2, 1)  # started: anything printed from now on goes where the status line goes
-    trace.ring.header[2] = 1.0  # ready
+    trace.header[2] = 1.0  # ready
     while True:
-        finishing = trace.ring.header[1] == 1.0
+        finishing = trace.header[1] == 1.0
         orphaned = os.getppid() != parent_pid
-        block = trace.drain()
-        for sink in trace_sinks:
-            sink.write(block)
-        can_log.write(frames.drain())
+        drain.step()
         if finishing or orphaned:
             break
         time.sleep(DRAIN_EVERY_S)
-    for sink in (can_log, *trace_sinks):
-        sink.close()
-    stats = {"trace_rows": trace.done, "frames": frames.done, "trace_rows_lost": trace.lost,
-             "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": cpu.shares(),
-             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
-    write_text_atomic(out / "telemetry.json", json.dumps(stats) + "\n")
-    trace.ring.close()
-    frames.ring.close()
+    drain.finish(orphaned)
+    trace.close()
+    frames.close()
 
 
 if __name__ == "__main__":

@@ -3,7 +3,10 @@
 (trace.csv, can.log), the live status line and the dashboard.
 
 The loop never blocks on it: a full ring overwrites its oldest rows, and the loss is
-counted and reported.
+counted and reported. `in_process`: the logger's drain runs in a thread of this process
+instead, for a lockstep run in one process (the in-process experiment, a campaign's
+runs), which has no deadline to keep and would otherwise pay a Python start-up and
+the imports, about 0.3 s of CPU, per run.
 """
 
 from __future__ import annotations
@@ -12,9 +15,11 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
+from .logger import DRAIN_EVERY_S, Drain
 from .rings import FRAME_COLUMNS, Ring, frame_row
 from .rows import HilRow
 
@@ -29,10 +34,15 @@ class Telemetry:
     """The producer side, used by the loop."""
 
     def __init__(self, run_dir: Path, status_line: bool, can_channel: str, rows: int = 16384,
-                 rerun: dict | None = None):
+                 rerun: dict | None = None, in_process: bool = False):
         self.run_dir = run_dir
         self.trace = Ring(rows, len(HilRow._fields))
         self.frames = Ring(4 * rows, len(FRAME_COLUMNS))
+        self._stats: dict | None = None
+        self.process = self._thread = None
+        if in_process:
+            self._start_thread(status_line, can_channel, rerun or {"mode": "off"})
+            return
         # A process of its own (not multiprocessing): it must not depend on how the
         # parent was started, and it outlives a parent killed mid-run to flush the files.
         # Its own session too (as rig-sim's): a Ctrl-C at the terminal while it is still
@@ -41,7 +51,6 @@ class Telemetry:
                 "rows": rows, "status_line": status_line, "can_channel": can_channel,
                 "wall_minus_mono": time.time() - time.monotonic(), "parent_pid": os.getpid(),
                 "rerun": rerun or {"mode": "off"}}
-        self._stats: dict | None = None
         try:
             self.process = subprocess.Popen([sys.executable, "-m", "abs_hil.logger", json.dumps(spec)],
                                             stdout=subprocess.PIPE, text=True, preexec_fn=os.setsid)
@@ -58,6 +67,25 @@ class Telemetry:
                 raise TelemetryUnavailable(f"the telemetry logger did not start: {reason}")
             time.sleep(0.01)
         self.process.stdout.close()
+
+    def _start_thread(self, status_line: bool, can_channel: str, rerun: dict) -> None:
+        try:
+            drain = Drain(self.run_dir, self.trace, self.frames, status_line, can_channel,
+                          time.time() - time.monotonic(), rerun, cpu_clock=time.thread_time)
+        except OSError as exc:
+            self._release_rings()
+            raise TelemetryUnavailable(f"the telemetry logger did not start: cannot write {exc.filename}: "
+                                       f"{exc.strerror}") from None
+        self._finished = threading.Event()
+
+        def run() -> None:
+            while not self._finished.wait(DRAIN_EVERY_S):
+                drain.step()
+            drain.step()
+            drain.finish()
+
+        self._thread = threading.Thread(target=run, name="telemetry", daemon=True)
+        self._thread.start()
 
     def __enter__(self) -> Telemetry:
         return self
@@ -77,6 +105,17 @@ class Telemetry:
         if self._stats is not None:
             return self._stats
         self.trace.header[1] = 1.0
+        if self._thread is not None:
+            self._finished.set()
+            self._thread.join()
+        else:
+            self._stop_process(timeout_s)
+        self._release_rings()
+        stats = self.run_dir / "telemetry.json"
+        self._stats = json.loads(stats.read_text()) if stats.exists() else {"error": "the logger wrote no statistics"}
+        return self._stats
+
+    def _stop_process(self, timeout_s: float) -> None:
         try:
             self.process.wait(timeout_s)
         except subprocess.TimeoutExpired:
@@ -86,10 +125,6 @@ class Telemetry:
             except subprocess.TimeoutExpired:
                 self.process.kill()
                 self.process.wait()
-        self._release_rings()
-        stats = self.run_dir / "telemetry.json"
-        self._stats = json.loads(stats.read_text()) if stats.exists() else {"error": "the logger wrote no statistics"}
-        return self._stats
 
     def _release_rings(self) -> None:
         for ring in (self.trace, self.frames):

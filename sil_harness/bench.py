@@ -58,7 +58,8 @@ def _experiment(folder: Path) -> tuple[float, float]:
     summary = json.loads((folder / "summary.json").read_text())
     if summary["result"] != "STOPPED":
         raise RuntimeError(f"the experiment did not stop: {summary['result']}")
-    return summary["duration_s"], summary["cpu_share"]["loop"]["run"] * summary["duration_s"]
+    share = summary["cpu_share"]  # the process's, which includes the logger's drain thread here
+    return summary["duration_s"], (share["loop"]["run"] - share["logger"]["run"]) * summary["duration_s"]
 
 
 def speed(repeat: int) -> list[dict]:

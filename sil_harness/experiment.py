@@ -1,5 +1,6 @@
-"""The rig experiment of `abs-hil run`, in one process and one thread: the HIL loop and
-the emulator's firmware on the `inline` bus (inline_bus.py), the emulator in lockstep.
+"""The rig experiment of `abs-hil run` in one process: the HIL loop and the emulator's
+firmware in one thread on the `inline` bus (inline_bus.py), the emulator in lockstep, and
+the telemetry logger's drain in a second thread (abs_hil/telemetry.py).
 
 Same code on both sides as a lockstep HIL run; only the transport differs: each
 BrakeCommand the loop sends is handed to the emulator, which answers it before send()
@@ -52,4 +53,4 @@ def run_experiment(cfg: HilConfig, emulator_config: EmulatorConfig, run_dir: Pat
                                                            lockstep_reply_timeout_s=INLINE_REPLY_TIMEOUT_S))
     emulator = InlineEmulator(dataclasses.replace(emulator_config, bus=bus, clock="lockstep"), run_dir)
     with quiet(hil.LOG):
-        return hil.run(cfg, run_dir, emulator=emulator, rerun=rerun)
+        return hil.run(cfg, run_dir, emulator=emulator, rerun=rerun, telemetry_in_process=True)
