@@ -74,8 +74,8 @@ def discard_queued(bus: can.BusABC) -> int:
 
     A node that opened its bus before it was ready to listen (the controller opens it
     first, then starts its logger and the emulator) finds the peer's periodic frames piled
-    up, and on udp_multicast, where a full socket buffer drops later frames, with a hole in
-    them that the receivers' freshness checks would rightly refuse."""
+    up, and on the host-local bus (hop_limit 0), whose full socket buffer drops later
+    frames, with a hole in them that the receivers' freshness checks would rightly refuse."""
     discarded = 0
     while discarded < MAX_DISCARDED_FRAMES and bus.recv(0.0) is not None:
         discarded += 1

@@ -70,7 +70,12 @@ class SilConfig:
                 raise ValueError(f"reference_slip.{road}: {exc}") from None
 
     def reference_tables(self) -> dict[str, ReferenceSlipTable]:
-        return {road: ReferenceSlipTable(points) for road, points in self.reference_slip.items()}
+        return reference_tables(self.reference_slip.items())
+
+
+def reference_tables(reference_slip) -> dict[str, ReferenceSlipTable]:
+    """(road, points) pairs -> each road's reference table."""
+    return {road: ReferenceSlipTable(points) for road, points in reference_slip}
 
 
 def load(path: str) -> SilConfig:

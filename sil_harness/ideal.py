@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import functools
 
-from abs_hil.reference import ReferenceSlipTable
 from firmware_protocol.contract import KMH
 from rig_sim.config import RigConfig, ThresholdConfig
 from rig_sim.friction import road_curve
@@ -17,7 +16,7 @@ from rig_sim.ideal import ideal_stop
 from rig_sim.params import param_set
 from rig_sim.road import RoadSchedule, RoadSegment
 
-from .config import ScenarioConfig, SilConfig
+from .config import ScenarioConfig, SilConfig, reference_tables
 
 
 def sil_ideal_stop_m(cfg: SilConfig) -> float:
@@ -32,7 +31,7 @@ def sil_ideal_stop_m(cfg: SilConfig) -> float:
 def _sil_ideal_stop_m(params_name: str, duty_clamp: float, fidelity: str, scenario: ScenarioConfig,
                       reference_slip: tuple, max_torque_nm: float) -> float:
     params = param_set(params_name)
-    tables = {road: ReferenceSlipTable(points) for road, points in reference_slip}
+    tables = reference_tables(reference_slip)
     paper = fidelity == "paper"
     full = max_torque_nm if paper else params.brake_torque_nm(duty_clamp)
     return ideal_stop(params, RoadSchedule(scenario.roads), scenario.initial_speed_mps,
