@@ -7,6 +7,7 @@ counts what it lost. Rows are float64: the trace ring holds `HilRow`s, the frame
 
 from __future__ import annotations
 
+import struct
 from multiprocessing import resource_tracker, shared_memory
 
 import numpy as np
@@ -38,16 +39,21 @@ class Ring:
         self.data = buf[3:].reshape(rows, columns)
         self.rows = rows
         self._count = 0
+        # A row packed straight into the segment: half the cost of numpy's row assignment,
+        # which was a twentieth of a lockstep run's CPU (a trace row and two or three frames a cycle).
+        self._pack_into = struct.Struct(f"={columns}d").pack_into
+        self._row_bytes = 8 * columns
+        self._buf = self.shm.buf
         if name is None:
             self.header[:] = 0.0
 
     def push(self, row) -> None:
-        self.data[self._count % self.rows] = row
+        self._pack_into(self._buf, 24 + self._row_bytes * (self._count % self.rows), *row)
         self._count += 1
         self.header[0] = self._count   # after the data: x86 keeps stores in order
 
     def close(self) -> None:
-        self.header = self.data = None
+        self.header = self.data = self._buf = None
         self.shm.close()
 
 

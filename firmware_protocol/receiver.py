@@ -58,12 +58,15 @@ class StreamReceiver:
         self.wrong_length = 0
         self.undefined_value = 0
         self.stale = 0
+        # Every rejection, kept as it happens: the HIL loop reads it into each cycle's trace row.
+        self.rejected = 0
         self.status = E2EStatus.NO_NEW_DATA
 
     def accept(self, data: bytes):
         codec = self.codec
         if len(data) != codec.length:
             self.wrong_length += 1
+            self.rejected += 1
             self.status = E2EStatus.WRONG_CRC
             return None
         crc_ok = codec.crc_ok(data)
@@ -73,25 +76,24 @@ class StreamReceiver:
                 frame = codec.decode(data)
             except FrameError:
                 self.undefined_value += 1
+                self.rejected += 1
                 self.status = E2EStatus.WRONG_CRC
                 return None
             if self.is_current is not None and not self.is_current(frame):
                 self.stale += 1
+                self.rejected += 1
                 self.status = E2EStatus.WRONG_SEQUENCE
                 return None
         status = self.e2e.check(data[1] & 0x0F, crc_ok, fresh=frame is not None and self.is_current is not None)
         self.status = status
-        return frame if status is E2EStatus.OK or status is E2EStatus.OK_SOME_LOST else None
+        if status is E2EStatus.OK or status is E2EStatus.OK_SOME_LOST:
+            return frame
+        self.rejected += 1  # REPEATED, WRONG_SEQUENCE or WRONG_CRC
+        return None
 
     def missed(self) -> None:
         """This period's frame did not arrive."""
         self.status = self.e2e.no_new_data()
-
-    @property
-    def rejected(self) -> int:
-        c = self.e2e.counts
-        return (c[E2EStatus.REPEATED] + c[E2EStatus.WRONG_SEQUENCE] + c[E2EStatus.WRONG_CRC]
-                + self.wrong_length + self.undefined_value + self.stale)
 
     def summary(self) -> dict[str, int]:
         return {**self.e2e.summary(), "WRONG_LENGTH": self.wrong_length,

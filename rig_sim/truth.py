@@ -8,6 +8,7 @@ numbers and written by name.
 from __future__ import annotations
 
 import csv
+import struct
 from pathlib import Path
 from typing import NamedTuple
 
@@ -20,6 +21,7 @@ from .friction import ROADS
 
 _ROAD_NAMES = tuple(ROADS)
 ROAD_INDEX = {name: i for i, name in enumerate(_ROAD_NAMES)}
+_WRITE_ROWS = 4096
 
 
 class TruthRow(NamedTuple):
@@ -41,16 +43,20 @@ class TruthRow(NamedTuple):
 
 class TruthTrace:
     BLOCK = 60_000
+    # Each row is packed into its block: numpy's row assignment cost twice as much, once a tick.
+    _ROW = struct.Struct(f"={len(TruthRow._fields)}d")
 
     def __init__(self):
-        self._blocks = [np.empty((self.BLOCK, len(TruthRow._fields)))]
+        self._blocks: list[np.ndarray] = []
+        self._block_bytes: memoryview | None = None  # the last block's
         self._n = 0
 
     def append(self, row: TruthRow) -> None:
         i = self._n % self.BLOCK
-        if i == 0 and self._n:
+        if i == 0:
             self._blocks.append(np.empty((self.BLOCK, len(TruthRow._fields))))
-        self._blocks[-1][i] = row
+            self._block_bytes = memoryview(self._blocks[-1]).cast("B")
+        self._ROW.pack_into(self._block_bytes, i * self._ROW.size, *row)
         self._n += 1
 
     def __len__(self) -> int:
@@ -64,10 +70,13 @@ class TruthTrace:
 
     def write_csv(self, path: Path) -> None:
         """Through a temporary file, so a crash never leaves a half-written trace."""
+        # One format per row, applied in C (a tenth of the in-process experiment's CPU went
+        # into formatting this file value by value); csv.writer's line ends, as before.
+        row_format = "%.6f,%d,%s,%s," + ",".join(["%.9g"] * (len(TruthRow._fields) - 4)) + "\r\n"
+        states = {int(s): s.name for s in FirmwareState}
         with AtomicFile(path, newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(TruthRow._fields)
-            for n in range(self._n):
-                r = self._blocks[n // self.BLOCK][n % self.BLOCK]
-                writer.writerow([f"{r[0]:.6f}", int(r[1]), FirmwareState(int(r[2])).name, _ROAD_NAMES[int(r[3])],
-                                 *(f"{v:.9g}" for v in r[4:])])
+            csv.writer(fh).writerow(TruthRow._fields)
+            for start in range(0, self._n, _WRITE_ROWS):  # in chunks: no whole trace as Python floats
+                rows = self.rows(start, min(start + _WRITE_ROWS, self._n)).tolist()
+                fh.write("".join([row_format % (r[0], r[1], states[int(r[2])], _ROAD_NAMES[int(r[3])], *r[4:])
+                                  for r in rows]))

@@ -41,18 +41,27 @@ def _sil_ideal_stop_m(params_name: str, duty_clamp: float, fidelity: str, scenar
 
 def hil_ideal_stop(cfg, plant: dict | None, initial_speed_mps: float) -> dict:
     """{'ideal_stop_distance_m', 'ideal_model'} for a HilConfig's experiment."""
-    plant = dict(plant or {})
+    # Cached as the SIL's is: a gain sweep of the experiment brakes from the same speed on
+    # the same plant each run, and this stop (about 40 ms) was a tenth of a run's summary.
+    ex = cfg.experiment
+    return dict(_hil_ideal_stop(tuple(sorted((plant or {}).items())), ex.slip_ref, ex.slip_ref_stepped,
+                                ex.step_after_s, initial_speed_mps))
+
+
+@functools.lru_cache(maxsize=256)
+def _hil_ideal_stop(plant_items: tuple, slip_ref: float, slip_ref_stepped: float, step_after_s: float,
+                    initial_speed_mps: float) -> dict:
+    plant = dict(plant_items)
     min_speed_kmh = plant.pop("min_speed_kmh", ThresholdConfig().min_speed_kmh)
     rig = RigConfig(**plant) if plant else RigConfig()
     params = param_set(rig.params)
-    ex = cfg.experiment
     roads = road_curve(rig.road) if rig.road_after is None else RoadSchedule(
         (RoadSegment(rig.road, until_m=rig.road_change_after_m or 1e-9), RoadSegment(rig.road_after)))
     stop = ideal_stop(params, roads, initial_speed_mps,
-                      lambda t, _road, _speed: ex.slip_ref if t < ex.step_after_s else ex.slip_ref_stepped,
+                      lambda t, _road, _speed: slip_ref if t < step_after_s else slip_ref_stepped,
                       min_speed_kmh * KMH, params.brake_torque_nm(rig.duty_clamp))
     return {"ideal_stop_distance_m": round(stop.distance_m, 3),
             "ideal_model": f"{rig.params} parameters, road {rig.road}"
                            + (f" then {rig.road_after} after {rig.road_change_after_m:g} m" if rig.road_after else "")
                            + f", duty clamp {rig.duty_clamp:g}"
-                           + ("" if plant else " (no emulator: the model, not the rig)")}
+                           + ("" if plant_items else " (no emulator: the model, not the rig)")}

@@ -1,6 +1,8 @@
 """E2E protection: every corruption is caught, every sequence fault classified and counted."""
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.e2e import E2EChecker, E2EStatus, crc8_sae_j1850
@@ -50,6 +52,25 @@ def test_sequence_ok_repeated_some_lost_wrong_sequence_no_new_data():
                             "STALE": 0}
     assert rx.rejected == 2
 
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 40), st.sampled_from(["as sent", "flipped bit", "short", "missed"])),
+                max_size=60))
+def test_rejected_counts_every_refused_frame_whatever_the_stream(stream):
+    frames = commands(41)
+    rx = StreamReceiver(BRAKE_COMMAND)
+    refused = 0
+    for k, how in stream:
+        if how == "missed":
+            rx.missed()
+            continue
+        data = {"as sent": frames[k], "short": frames[k][:7],
+                "flipped bit": bytes([frames[k][0] ^ 1]) + frames[k][1:]}[how]
+        refused += rx.accept(data) is None
+    s = rx.summary()
+    assert rx.rejected == refused == sum(s[n] for n in ("REPEATED", "WRONG_SEQUENCE", "WRONG_CRC", "WRONG_LENGTH",
+                                                        "UNDEFINED_VALUE", "STALE"))
 
 def test_one_stale_replay_does_not_cost_the_next_genuine_frame():
     frames = commands(30)
