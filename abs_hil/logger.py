@@ -18,7 +18,6 @@ import sys
 import time
 from pathlib import Path
 
-import can
 import numpy as np
 
 from firmware_protocol.files import AtomicFile, write_text_atomic
@@ -36,7 +35,8 @@ _PHASE, _K, _T = _FIELDS.index("phase"), _FIELDS.index("k"), _FIELDS.index("t_s"
 
 
 def _named(value: float, names: dict[int, str]) -> str:
-    return names.get(int(value), str(value))
+    name = names.get(int(value))
+    return str(value) if name is None else name
 
 
 class TraceCsv:
@@ -50,12 +50,12 @@ class TraceCsv:
         self.row_format = ",".join("%s" if i in _ENUM_INDEX else "%.9g" for i in range(len(_FIELDS))) + "\n"
 
     def write(self, block: np.ndarray) -> None:
-        lines = []
-        for row in block.tolist():
-            for i, names in _ENUM_INDEX.items():
+        rows = block.tolist()
+        for i, names in _ENUM_INDEX.items():
+            for row in rows:
                 row[i] = _named(row[i], names)
-            lines.append(self.row_format % tuple(row))
-        self.fh.write("".join(lines))
+        row_format = self.row_format
+        self.fh.write("".join([row_format % tuple(row) for row in rows]))
 
     def close(self) -> None:
         self.fh.close()
@@ -153,27 +153,36 @@ class DashboardSink:
 
 
 class CanLog:
-    """can.log in candump format (python-can's CanutilsLogWriter), from the frames ring.
+    """can.log in candump format, line for line what python-can's CanutilsLogWriter writes
+    (tests/test_logger_sinks.py), from the frames ring; can.CanutilsLogReader reads it.
 
     A received frame is stamped with the interface's own receive time where it gives one
     (the kernel's, as candump would), a sent one with the loop's clock when it sent it.
+    Formatted here rather than through a can.Message per frame: that was two thirds of the
+    logger's CPU.
     """
 
     def __init__(self, out: Path, channel: str, wall_minus_mono: float):
-        self.writer = can.CanutilsLogWriter(str(out / "can.log"), channel=channel)
+        self.fh = open(out / "can.log", "w")
+        self.channel = f"can{channel}" if channel.isdigit() else channel
         self.wall_minus_mono = wall_minus_mono
+        self.first_s: float | None = None
 
     def write(self, block: np.ndarray) -> None:
+        lines = []
         for t_mono, t_kernel, fid, is_rx, dlc, *payload in block.tolist():
-            fid, dlc = int(fid), int(dlc)
-            self.writer.on_message_received(can.Message(
-                timestamp=t_kernel if t_kernel > 0.0 else t_mono + self.wall_minus_mono,
-                arbitration_id=fid & ~EXTENDED_ID_FLAG,
-                is_extended_id=bool(fid & EXTENDED_ID_FLAG), is_rx=bool(is_rx), dlc=dlc,
-                data=bytes(int(b) for b in payload[:dlc])))
+            t = t_kernel if t_kernel > 0.0 else t_mono + self.wall_minus_mono
+            if self.first_s is None:
+                self.first_s = t
+            fid = int(fid)
+            ident = f"{fid & ~EXTENDED_ID_FLAG:08X}" if fid & EXTENDED_ID_FLAG else f"{fid:03X}"
+            # No stamp before the first frame's, as CanutilsLogWriter has it.
+            lines.append(f"({max(t, self.first_s):f}) {self.channel} {ident}#"
+                         f"{bytes(map(int, payload[:int(dlc)])).hex().upper()} {'R' if is_rx else 'T'}\n")
+        self.fh.write("".join(lines))
 
     def close(self) -> None:
-        self.writer.stop()
+        self.fh.close()
 
 
 def _dashboard(rerun: dict, out: Path):
