@@ -7,8 +7,11 @@ counts what it lost. Rows are float64: the trace ring holds `HilRow`s, the frame
 
 from __future__ import annotations
 
+import os
+import secrets
 import struct
 from multiprocessing import resource_tracker, shared_memory
+from pathlib import Path
 
 import numpy as np
 
@@ -29,7 +32,7 @@ class Ring:
 
     def __init__(self, rows: int, columns: int, name: str | None = None):
         size = 8 * (3 + rows * columns)
-        self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=size)
+        self.shm = _create(size) if name is None else shared_memory.SharedMemory(name=name, size=size)
         if name is not None:
             # Attaching registers the segment with this process's resource tracker, which
             # would unlink it when the reader exits (Python < 3.13 has no track=False).
@@ -55,6 +58,29 @@ class Ring:
     def close(self) -> None:
         self.header = self.data = self._buf = None
         self.shm.close()
+
+    def unlink(self) -> None:
+        """Remove the segment (the writer, once the reader is done with it)."""
+        try:
+            self.shm.unlink()  # the segment first, then the resource tracker's record of it
+        except OSError:
+            _remove(self.shm.name)  # the tracker was gone (BrokenPipeError): the segment may be too
+
+
+def _create(size: int) -> shared_memory.SharedMemory:
+    # Named here, so that it can be removed if SharedMemory fails after making it: it tells
+    # the resource tracker last, and a tracker that could not start (an interpreter this
+    # user may not run) raised BrokenPipeError with the segment made and its name lost.
+    name = f"abs_hil_{os.getpid()}_{secrets.token_hex(4)}"
+    try:
+        return shared_memory.SharedMemory(name=name, create=True, size=size)
+    except OSError:
+        _remove(name)
+        raise
+
+
+def _remove(name: str) -> None:
+    Path("/dev/shm", name.lstrip("/")).unlink(missing_ok=True)  # where Linux keeps POSIX shared memory
 
 
 class RingReader:

@@ -30,14 +30,28 @@ class TelemetryUnavailable(RuntimeError):
     """The logger process did not start; the message says where it writes."""
 
 
+def _rings(rows: int) -> tuple[Ring, Ring]:
+    """The trace and frames rings, or TelemetryUnavailable with none left behind."""
+    trace = None
+    try:
+        trace = Ring(rows, len(HilRow._fields))
+        return trace, Ring(4 * rows, len(FRAME_COLUMNS))
+    except OSError as exc:
+        if trace is not None:
+            trace.close()
+            trace.unlink()
+        reason = (f"Python's resource tracker did not start (cannot run {sys.executable}?)"
+                  if isinstance(exc, BrokenPipeError) else exc.strerror or str(exc))
+        raise TelemetryUnavailable(f"the telemetry rings cannot be made in shared memory (/dev/shm): {reason}") from None
+
+
 class Telemetry:
     """The producer side, used by the loop."""
 
     def __init__(self, run_dir: Path, status_line: bool, can_channel: str, rows: int = 16384,
                  rerun: dict | None = None, in_process: bool = False):
         self.run_dir = run_dir
-        self.trace = Ring(rows, len(HilRow._fields))
-        self.frames = Ring(4 * rows, len(FRAME_COLUMNS))
+        self.trace, self.frames = _rings(rows)
         self._stats: dict | None = None
         self.process = self._thread = None
         if in_process:
@@ -54,9 +68,10 @@ class Telemetry:
         try:
             self.process = subprocess.Popen([sys.executable, "-m", "abs_hil.logger", json.dumps(spec)],
                                             stdout=subprocess.PIPE, text=True, preexec_fn=os.setsid)
-        except OSError:
+        except OSError as exc:
             self._release_rings()
-            raise
+            raise TelemetryUnavailable(f"the telemetry logger did not start: cannot run {sys.executable}: "
+                                       f"{exc.strerror or exc}") from None
         # Its start-up (imports) takes a core for a moment: let it finish before the loop runs.
         deadline = time.monotonic() + START_TIMEOUT_S
         while self.trace.header[2] != 1.0:
@@ -129,4 +144,4 @@ class Telemetry:
     def _release_rings(self) -> None:
         for ring in (self.trace, self.frames):
             ring.close()
-            ring.shm.unlink()
+            ring.unlink()

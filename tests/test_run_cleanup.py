@@ -2,8 +2,11 @@
 half-written run folder, and one line saying why."""
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
+import pytest
 from helpers import hil_config, run_cli
 
 
@@ -49,3 +52,32 @@ def test_a_realtime_setup_that_fails_after_the_emulator_started_stops_it_and_cle
     line = _run_that_fails_to_start(tmp_path, config, out)
     assert "CPU affinity" in line
     assert not out.exists()
+
+
+LOGGER_WITH_AN_INTERPRETER_IT_CANNOT_RUN = """
+import sys
+if sys.argv[3] == "tracker running":
+    from multiprocessing import resource_tracker
+    resource_tracker.ensure_running()
+sys.executable = sys.argv[1]  # as a venv whose python this user may not run (multiprocessing reads it at import)
+from pathlib import Path
+from abs_hil.telemetry import Telemetry, TelemetryUnavailable
+try:
+    Telemetry(Path(sys.argv[2]), False, "can0")
+except TelemetryUnavailable as exc:
+    print(exc)
+    sys.exit(4)
+"""
+
+
+@pytest.mark.parametrize("tracker", ["tracker not started", "tracker running"])
+def test_telemetry_without_a_runnable_interpreter_is_one_error_with_no_rings_left(tmp_path, tracker):
+    python = tmp_path / "python"
+    python.write_text("")  # not executable, not even by root
+    before = _shared_memory()
+    result = subprocess.run([sys.executable, "-c", LOGGER_WITH_AN_INTERPRETER_IT_CANNOT_RUN, str(python),
+                             str(tmp_path), tracker], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 4, result.stderr
+    # Without a tracker, which step fails first is a race: either way the line names the interpreter.
+    assert f"run {python}" in result.stdout and "Traceback" not in result.stderr, result.stdout + result.stderr
+    assert _shared_memory() <= before, "shared-memory rings left behind"
