@@ -200,15 +200,17 @@ def _dashboard(rerun: dict, out: Path):
 class Drain:
     """Both rings into their sinks: step() hands on what was written since the last step,
     finish() closes the sinks and writes telemetry.json. Raises OSError if the files
-    cannot be opened."""
+    cannot be opened. `in_process`: a thread of the loop's process, not a process of its
+    own (its CPU is the thread's; its memory cannot be told from the process's)."""
 
     def __init__(self, out: Path, trace: Ring, frames: Ring, status_line: bool, can_channel: str,
-                 wall_minus_mono: float, rerun: dict, cpu_clock=time.process_time):
+                 wall_minus_mono: float, rerun: dict, in_process: bool = False):
         self.out = out
+        self.in_process = in_process
         self.trace, self.frames = RingReader(trace), RingReader(frames)
         trace_csv = TraceCsv(out)
         self.can_log = CanLog(out, can_channel, wall_minus_mono)
-        self.cpu = CpuSamples(cpu_clock)
+        self.cpu = CpuSamples(time.thread_time if in_process else time.process_time)
         self.trace_sinks = [trace_csv, self.cpu]
         if status_line:
             tty = sys.stderr.isatty()
@@ -228,8 +230,9 @@ class Drain:
             sink.close()
         trace, frames = self.trace, self.frames
         stats = {"trace_rows": trace.done, "frames": frames.done, "trace_rows_lost": trace.lost,
-                 "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": self.cpu.shares(),
-                 "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
+                 "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": self.cpu.shares()}
+        peak_rss_mb = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        stats["process_peak_rss_mb" if self.in_process else "peak_rss_mb"] = peak_rss_mb
         write_text_atomic(self.out / "telemetry.json", json.dumps(stats) + "\n")
 
 

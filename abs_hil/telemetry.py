@@ -86,7 +86,7 @@ class Telemetry:
     def _start_thread(self, status_line: bool, can_channel: str, rerun: dict) -> None:
         try:
             drain = Drain(self.run_dir, self.trace, self.frames, status_line, can_channel,
-                          time.time() - time.monotonic(), rerun, cpu_clock=time.thread_time)
+                          time.time() - time.monotonic(), rerun, in_process=True)
         except OSError as exc:
             self._release_rings()
             raise TelemetryUnavailable(f"the telemetry logger did not start: cannot write {exc.filename}: "

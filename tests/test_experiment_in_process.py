@@ -42,4 +42,5 @@ def test_the_in_process_experiment_starts_no_logger_process_and_its_files_are_wh
     assert telemetry["trace_rows"] == summary["cycles"] == len(read_csv(out / "trace.csv")["k"])
     assert telemetry["trace_rows_lost"] == 0 and telemetry["frames_lost"] == 0
     assert sum(1 for _ in (out / "can.log").open()) == telemetry["frames"] > 2 * summary["cycles"]
+    assert "peak_rss_mb" not in telemetry and telemetry["process_peak_rss_mb"] > 0  # a thread has no RSS of its own
     assert not (out / "trace.csv.part").exists()
