@@ -67,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "emulator.json here on exit")
     _add_duration(parser, "duration", None, "stop by itself after S seconds of firmware time")
     parser.add_argument("--fifo", type=int, default=0, metavar="PRIO",
-                        help="run under SCHED_FIFO at this priority (best effort; reported)")
+                        help="run under SCHED_FIFO at this priority (best effort; reported); realtime clock only")
     parser.add_argument("--cpu", type=int, default=None, help="pin the emulator to this CPU (best effort)")
     parser.add_argument("--rerun-recording-id", metavar="ID",
                         help="log the truth (true slip, speeds, brake torque, duties, state) live into "
@@ -210,6 +210,12 @@ def _run_emulator(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     if (args.rerun_recording_id or args.rerun_url) and not (args.rerun_recording_id and args.out):
         print("rig-sim: --rerun-recording-id needs --out (truth.rrd goes there), and --rerun-url needs both",
+              file=sys.stderr)
+        return EXIT_USAGE
+    if args.fifo and cfg.clock == "lockstep":
+        # No deadline to keep: at FIFO, an emulator answering as fast as a loop asks would
+        # only hold a core from everything else on the machine.
+        print(f"rig-sim: --fifo {args.fifo} needs --clock realtime; a lockstep emulator runs at normal priority",
               file=sys.stderr)
         return EXIT_USAGE
     if args.rerun_recording_id:
