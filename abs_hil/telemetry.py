@@ -42,7 +42,8 @@ def _rings(rows: int) -> tuple[Ring, Ring]:
             trace.unlink()
         reason = (f"Python's resource tracker did not start (cannot run {sys.executable}?)"
                   if isinstance(exc, BrokenPipeError) else exc.strerror or str(exc))
-        raise TelemetryUnavailable(f"the telemetry rings cannot be made in shared memory (/dev/shm): {reason}") from None
+        raise TelemetryUnavailable(f"the telemetry rings cannot be made in shared memory (/dev/shm): "
+                                   f"{reason}") from None
 
 
 class Telemetry:

@@ -137,9 +137,11 @@ def test_late_replies_are_never_used_and_braking_goes_on(tmp_path):
                  injected=injected["delay"], stale=stale)
     assert result.returncode == 0, s["result"]
     assert injected["delay"] > 100
-    # Each delayed reply (status frames are delayed too) is missing in its cycle and discarded later.
-    assert missed >= 0.9 * injected["delay"] * 0.9
-    assert stale >= 0.9 * 0.9 * injected["delay"]
+    # Each delayed reply is missing in its cycle and discarded when it comes. The status frames
+    # are delayed too: replies are this share of what the firmware sends (the DBC's cycle times).
+    reply_share = (1 / WHEEL_ENCODERS.cycle_time_s) / sum(
+        1 / codec.cycle_time_s for codec in (WHEEL_ENCODERS, RIG_STATUS, RIG_TIMING, RIG_THRESHOLDS))
+    assert missed >= stale >= 0.9 * reply_share * injected["delay"]
     assert worst_slip_rms(s) < 0.05
 
 
