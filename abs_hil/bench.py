@@ -209,10 +209,12 @@ def format_report(r: dict) -> str:
         lines.append(f"host steal per run (CPU time the hypervisor took, both cores): median {steal[len(steal) // 2]:g} ms, "
                      f"max {steal[-1]:g} ms")
     if "n" in floor:
-        ratio = r["missed_per_1000"] / r["floor_late_per_1000"] if r["floor_late_per_1000"] else float("inf")
+        # A floor that saw no late wake-up gives no ratio (it was not infinitely better).
+        ratio = (f"ratio {r['missed_per_1000'] / r['floor_late_per_1000']:.2f}" if r["floor_late_per_1000"]
+                 else "no ratio: the floor saw none")
         lines += [f"missed cycles: {r['missed_cycles']} of {r['cycles']} = {r['missed_per_1000']:.2f} per 1000; "
                   f"cyclictest floor {floor['late_over_1ms']} of {floor['n']} wake-ups over 1 ms late = "
-                  f"{r['floor_late_per_1000']:.2f} per 1000; ratio {ratio:.2f}",
+                  f"{r['floor_late_per_1000']:.2f} per 1000; {ratio}",
                   "wake lateness [us]   p50      p99    p99.9      max",
                   f"  loop          {lat['p50']:8.1f} {lat['p99']:8.1f} {lat['p99.9']:8.1f} {lat['max']:8.1f}",
                   f"  cyclictest    {floor['p50']:8.1f} {floor['p99']:8.1f} {floor['p99.9']:8.1f} {floor['max']:8.1f}"]

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from abs_hil.bench import parse_histogram
+from abs_hil.bench import format_report, parse_histogram
 from abs_hil.cpu import cpu_shares
 from helpers import ROOT, run_cli
 
@@ -31,6 +31,20 @@ def test_cyclictest_histogram_counts_wake_ups_over_one_period_late():
     assert floor["p50"] == 50 and floor["p99"] == 100 and floor["p99.9"] == float("inf")
     assert floor["max"] == 4000
 
+
+
+@pytest.mark.parametrize("floor_late, said", [(3, "ratio 3.33"), (0, "no ratio: the floor saw none")])
+def test_the_report_gives_missed_cycles_over_the_floor_only_where_the_floor_saw_some(floor_late, said):
+    latency = {"p50": 20.0, "p99": 40.0, "p99.9": 90.0, "max": 300.0}
+    report = {"machine": "vm", "date": "2026-12-17", "commit": "abc1234", "policy": "SCHED_FIFO 50", "cpu_hog": False,
+              "stopped": 1, "runs": 1, "external_stalls": 0, "results": ["STOPPED"], "host_steal_ms": [0.0],
+              "missed_cycles": 10, "cycles": 10_000, "missed_per_1000": 1.0, "wake_lateness_us": latency,
+              "floor": {**latency, "n": 10_000, "late_over_1ms": floor_late},
+              "floor_late_per_1000": round(1000 * floor_late / 10_000, 2), "cpu_share_worst_run": {},
+              "control_worst_run": {"segments": {}, "stop_distance_ratio": None},
+              "emulator_reply_latency_p99_us_worst_run": {}}
+    text = format_report(report)
+    assert f"over 1 ms late = {report['floor_late_per_1000']:.2f} per 1000; {said}" in text and "inf" not in text
 
 @pytest.mark.realtime
 @pytest.mark.slow
