@@ -80,7 +80,7 @@ def _create(size: int) -> shared_memory.SharedMemory:
 
 
 def _remove(name: str) -> None:
-    Path("/dev/shm", name.lstrip("/")).unlink(missing_ok=True)  # where Linux keeps POSIX shared memory
+    Path("/dev/shm", name).unlink(missing_ok=True)  # where Linux keeps POSIX shared memory
 
 
 class RingReader:

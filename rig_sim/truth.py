@@ -21,6 +21,7 @@ from .friction import ROADS
 
 _ROAD_NAMES = tuple(ROADS)
 ROAD_INDEX = {name: i for i, name in enumerate(_ROAD_NAMES)}
+_STATE_NAMES = {int(s): s.name for s in FirmwareState}
 _WRITE_ROWS = 4096
 
 
@@ -73,10 +74,9 @@ class TruthTrace:
         # One format per row, applied in C (a tenth of the in-process experiment's CPU went
         # into formatting this file value by value); csv.writer's line ends, as before.
         row_format = "%.6f,%d,%s,%s," + ",".join(["%.9g"] * (len(TruthRow._fields) - 4)) + "\r\n"
-        states = {int(s): s.name for s in FirmwareState}
         with AtomicFile(path, newline="") as fh:
             csv.writer(fh).writerow(TruthRow._fields)
             for start in range(0, self._n, _WRITE_ROWS):  # in chunks: no whole trace as Python floats
                 rows = self.rows(start, min(start + _WRITE_ROWS, self._n)).tolist()
-                fh.write("".join([row_format % (r[0], r[1], states[int(r[2])], _ROAD_NAMES[int(r[3])], *r[4:])
+                fh.write("".join([row_format % (r[0], r[1], _STATE_NAMES[int(r[2])], _ROAD_NAMES[int(r[3])], *r[4:])
                                   for r in rows]))

@@ -32,7 +32,6 @@ def test_cyclictest_histogram_counts_wake_ups_over_one_period_late():
     assert floor["max"] == 4000
 
 
-
 @pytest.mark.parametrize("floor_late, said", [(3, "ratio 3.33"), (0, "no ratio: the floor saw none")])
 def test_the_report_gives_missed_cycles_over_the_floor_only_where_the_floor_saw_some(floor_late, said):
     latency = {"p50": 20.0, "p99": 40.0, "p99.9": 90.0, "max": 300.0}
@@ -45,6 +44,7 @@ def test_the_report_gives_missed_cycles_over_the_floor_only_where_the_floor_saw_
               "emulator_reply_latency_p99_us_worst_run": {}}
     text = format_report(report)
     assert f"over 1 ms late = {report['floor_late_per_1000']:.2f} per 1000; {said}" in text and "inf" not in text
+
 
 @pytest.mark.realtime
 @pytest.mark.slow

@@ -95,12 +95,12 @@ def test_rig_sim_live_truth_needs_a_run_folder_and_a_recording(args):
                                      "and --rerun-url needs both")
 
 
-
 def test_rig_sim_refuses_fifo_for_a_lockstep_emulator():
     result = run_cli("rig-sim", "--clock", "lockstep", "--fifo", "10", "--duration", "0.1")
     assert result.returncode == 2
     assert result.stderr.strip() == ("rig-sim: --fifo 10 needs --clock realtime; a lockstep emulator runs at "
                                      "normal priority")
+
 
 def test_rig_sim_live_truth_creates_its_run_folder_or_says_why_it_cannot(tmp_path):
     made = run_cli("rig-sim", "--rerun-recording-id", "abc", "--out", str(tmp_path / "new" / "run"),

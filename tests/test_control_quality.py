@@ -54,7 +54,6 @@ def test_sil_runs_of_one_scenario_with_other_gains_share_its_ideal_stop_and_othe
     assert sil_ideal_stop_m(slower) < first and _sil_ideal_stop_m.cache_info().misses == 2
 
 
-
 def test_hil_runs_on_one_plant_from_one_speed_share_their_ideal_stop_and_other_plants_do_not():
     from abs_hil.config import HilConfig
     from sil_harness.ideal import _hil_ideal_stop, hil_ideal_stop
@@ -66,6 +65,7 @@ def test_hil_runs_on_one_plant_from_one_speed_share_their_ideal_stop_and_other_p
     assert again["ideal_stop_distance_m"] > 0 and _hil_ideal_stop.cache_info().hits == 1
     snow = hil_ideal_stop(HilConfig(), {**plant, "road": "compact_snow"}, 15.0)
     assert snow["ideal_stop_distance_m"] > again["ideal_stop_distance_m"] and _hil_ideal_stop.cache_info().misses == 2
+
 
 @pytest.fixture(scope="module")
 def experiment(tmp_path_factory):

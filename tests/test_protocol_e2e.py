@@ -53,7 +53,6 @@ def test_sequence_ok_repeated_some_lost_wrong_sequence_no_new_data():
     assert rx.rejected == 2
 
 
-
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 40), st.sampled_from(["as sent", "flipped bit", "short", "missed"])),
                 max_size=60))
@@ -71,6 +70,7 @@ def test_rejected_counts_every_refused_frame_whatever_the_stream(stream):
     s = rx.summary()
     assert rx.rejected == refused == sum(s[n] for n in ("REPEATED", "WRONG_SEQUENCE", "WRONG_CRC", "WRONG_LENGTH",
                                                         "UNDEFINED_VALUE", "STALE"))
+
 
 def test_one_stale_replay_does_not_cost_the_next_genuine_frame():
     frames = commands(30)
