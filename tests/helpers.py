@@ -53,6 +53,34 @@ def hil_config(tmp_path: Path, port: int | None = None, **changes: str) -> Path:
     return path
 
 
+def yaml_config(tmp_path: Path, base: str = "configs/hil.yaml", name: str = "config.yaml", **changes) -> Path:
+    """A copy of a shipped config with keys changed through YAML: `bus__channel="can0"` sets
+    bus.channel. A config on the host-local bus gets a port of the test's own (hop_limit 0)."""
+    import yaml
+    data = yaml.safe_load((ROOT / base).read_text())
+    if data.get("bus", {}).get("interface", "udp_multicast") == "udp_multicast":
+        data.setdefault("bus", {})["port"] = free_port()
+    for dotted, value in changes.items():
+        *parents, key = dotted.split("__")
+        node = data
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[key] = value
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def skip_unless_interface_absent(name: str) -> None:
+    """A test outside the SocketCAN guest passes --arm only after this: on a lab PC the rig
+    may be on can0. It skips, before anything starts, when the interface exists here."""
+    import pytest
+    if os.path.exists(f"/sys/class/net/{name}"):
+        pytest.skip(f"this machine has a network interface {name} (a real rig may be on it): "
+                    "this test passes --arm only where it is absent")
+
+
 class RigSimProcess:
     """A real rig-sim process on its own port, started and stopped by a test."""
 

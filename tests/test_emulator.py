@@ -13,7 +13,7 @@ from firmware_protocol.codec import RIG_STATUS, WHEEL_ENCODERS
 from firmware_protocol.contract import WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import FirmwareState, Request
 from firmware_protocol.receiver import StreamReceiver
-from helpers import ROOT, Client, RigSimProcess, free_port, run_cli
+from helpers import ROOT, Client, RigSimProcess, free_port, run_cli, skip_unless_interface_absent
 
 
 @pytest.mark.realtime
@@ -158,10 +158,9 @@ def test_clean_shutdown_on_signal_flushes_the_trace_and_exits_0(tmp_path, sig):
 
 
 def test_missing_bus_is_a_clear_error_within_a_second():
+    skip_unless_interface_absent("vcan0")  # decided before anything starts, never from the run's result
     start = time.monotonic()
     result = run_cli("rig-sim", "--interface", "socketcan", "--channel", "vcan0")
-    if result.returncode == 0:
-        pytest.skip("this machine has vcan0")
     assert time.monotonic() - start < 5.0  # process start-up included
     assert result.returncode == 1
     assert "cannot open CAN bus socketcan vcan0" in result.stderr and "ip link" in result.stderr

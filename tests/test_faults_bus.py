@@ -2,12 +2,11 @@
 (1 when the bus is there but nobody answers), and no run folder left half-written."""
 
 import json
-import os
 import time
 
 import pytest
 
-from helpers import ROOT, hil_config, record_fault, run_cli
+from helpers import ROOT, hil_config, record_fault, run_cli, skip_unless_interface_absent
 
 
 def timed_run(*args):
@@ -16,8 +15,8 @@ def timed_run(*args):
     return result, time.monotonic() - start
 
 
-@pytest.mark.skipif(os.path.exists("/sys/class/net/vcan0"), reason="this machine has vcan0")
 def test_missing_vcan0_says_how_to_create_it(tmp_path):
+    skip_unless_interface_absent("vcan0")
     cfg = ROOT / "configs/vcan0.yaml"
     result, took_s = timed_run("--config", str(cfg), "--rerun", "off", "--out", str(tmp_path / "run"))
     assert result.returncode == 4
@@ -29,9 +28,8 @@ def test_missing_vcan0_says_how_to_create_it(tmp_path):
 
 
 def test_real_rig_config_refuses_to_run_without_its_interface(tmp_path):
+    skip_unless_interface_absent("can0")  # --arm, so only where no rig can be on can0
     result, took_s = timed_run("--config", "configs/rig.yaml", "--arm", "--out", str(tmp_path / "run"))
-    if result.returncode == 0:
-        pytest.skip("this machine has can0")
     assert result.returncode == 4
     assert "cannot open CAN bus socketcan can0" in result.stderr and "ip link show can0" in result.stderr
     assert not (tmp_path / "run").exists()

@@ -28,8 +28,17 @@ FOREIGN_ID = 0x7F1
 CONTRACT_IDS = {0x100, 0x101, 0x110, 0x111, 0x112}
 
 
+def _is_vcan(name: str) -> bool:
+    """The interface is a virtual CAN device here: the suite passes --arm on can0, and on a lab
+    PC a real can0 may have the rig behind it."""
+    if os.path.exists(f"/sys/class/net/{name}/device") or not shutil.which("ip"):
+        return False
+    shown = subprocess.run(["ip", "-details", "link", "show", name], capture_output=True, text=True).stdout
+    return any(line.split()[:1] == ["vcan"] for line in shown.splitlines()[1:])
+
+
 def _where() -> str:
-    if all(os.path.exists(f"/sys/class/net/{i}") for i in INTERFACES) and shutil.which("candump"):
+    if all(os.path.exists(f"/sys/class/net/{i}") and _is_vcan(i) for i in INTERFACES) and shutil.which("candump"):
         return "host"
     kernel = (ROOT / ".venv" / "uml" / "linux.uml").exists() or shutil.which("linux.uml")
     missing = [t for t in ("modprobe", "ip", "candump", "cansend", "cangen") if not shutil.which(t)]
