@@ -26,8 +26,9 @@ import numpy as np
 
 from . import hil
 from .exitcodes import EXIT_INTERRUPTED
-from .logs import quiet
+from .arming import Clearance
 from .config import HilConfig
+from .logs import quiet
 from .summary import percentiles_us
 from .trace import read_csv
 
@@ -106,16 +107,16 @@ def host_steal_s() -> float:
         return 0.0
 
 
-def run_bench(runs: int, out: Path, cfg: HilConfig, hog: bool, floor_cycles: int, rerun: dict) -> dict:
+def run_bench(runs: int, out: Path, clearance: Clearance, hog: bool, floor_cycles: int, rerun: dict) -> dict:
     out.mkdir(parents=True, exist_ok=True)
-    fifo = cfg.realtime.sched_fifo_priority
+    fifo = clearance.config.realtime.sched_fifo_priority
     results, interrupted = [], False
     with CpuHog() if hog else contextlib.nullcontext():
         for i in range(runs):
             run_dir = out / f"run-{i + 1:02d}"
             steal0 = host_steal_s()
             with quiet(hil.LOG):  # the bench prints one line per run instead
-                code = hil.run(cfg, run_dir, rerun=rerun)
+                code = hil.run(clearance, run_dir, rerun=rerun)
             summary = json.loads((run_dir / "summary.json").read_text())
             summary["host_steal_ms"] = round(1000 * (host_steal_s() - steal0), 1)
             results.append((code, summary, run_dir))

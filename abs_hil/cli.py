@@ -6,6 +6,7 @@ import argparse
 import logging
 import sys
 
+from firmware_protocol.contract import OVERSPEED_TRIP_RPM, RIG_DUTY_CLAMP
 from firmware_protocol.realtime import RealtimeConfig
 
 from . import plugins
@@ -20,6 +21,16 @@ def _add_rerun(p: argparse.ArgumentParser) -> None:
                         "Every mode but off also writes run.rrd")
     p.add_argument("--rerun-url", default="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
                    help="viewer to connect to with --rerun connect")
+
+
+def _add_arm(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--arm", action="store_true",
+                   help="required by a config that can drive a real rig: one whose bus can reach a CAN adapter "
+                        "(anything but the host-local udp_multicast bus with hop_limit 0, python-can's virtual "
+                        "or a vcan device) or that sets safety.require_arm. Without it nothing is started or "
+                        "sent (exit 2); with it the run must be realtime and within the rig's limits (brake "
+                        f"duty clamp at most {RIG_DUTY_CLAMP:g}, overspeed below its {OVERSPEED_TRIP_RPM:g} rpm "
+                        "trip)")
 
 
 def _whole(least: int):
@@ -77,8 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "not wait, so the run is deterministic")
     run.add_argument("--controller", choices=CONTROLLER_MODES, default=None, help="override the controller (as for simulate)")
     run.add_argument("--out", default=None, metavar="DIR", help="run folder (default: new folder under runs/)")
-    run.add_argument("--arm", action="store_true",
-                     help="required by configs that drive a real rig: nothing is sent before it")
+    _add_arm(run)
     run.add_argument("--quiet", action="store_true", help="no live status line")
     _add_rerun(run)
 
@@ -165,6 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     soak.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
                       help="realtime (default) or lockstep: the same processes without the timing")
     soak.add_argument("--config", default=None, help="HIL config (default: the built-in one)")
+    _add_arm(soak)
     soak.add_argument("--out", default=None, metavar="DIR", help="soak folder (default: new folder under runs/)")
     _add_rerun(soak)
     return parser

@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from firmware_protocol.bus import BusUnavailable
@@ -13,6 +14,7 @@ from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError
 
 from . import hil
+from .arming import ArmRefused, Clearance, clear
 from .config import HilConfig, load
 from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
 from firmware_protocol.realtime import RealtimeSetupError
@@ -20,40 +22,55 @@ from .runs import default_run_dir, with_controller_mode
 from .telemetry import TelemetryUnavailable
 
 
-def _config(args: argparse.Namespace) -> HilConfig:
-    cfg = load(args.config) if args.config else HilConfig()
+def resolve(args: argparse.Namespace, adjust: Callable[[HilConfig], HilConfig] | None = None) -> Clearance:
+    """The command's effective config through the arm gate: the file (or the built-in
+    config), --clock and --controller where the command has them, then the command's own
+    `adjust`ments. Raises ConfigError or ArmRefused; nothing has started yet."""
+    config_file = getattr(args, "config", None)
+    cfg = load(config_file) if config_file else HilConfig()
     if getattr(args, "clock", None):
         cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, clock=args.clock))
-    return with_controller_mode(cfg, getattr(args, "controller", None))
+    cfg = with_controller_mode(cfg, getattr(args, "controller", None))
+    if adjust is not None:
+        cfg = adjust(cfg)
+    return clear(cfg, getattr(args, "arm", False), config_file or "the built-in config")
+
+
+def _resolved(command: str, args: argparse.Namespace,
+              adjust: Callable[[HilConfig], HilConfig] | None = None) -> Clearance | int:
+    """resolve(), or the exit code after its one-line refusal."""
+    try:
+        return resolve(args, adjust)
+    except (ConfigError, ArmRefused) as exc:
+        print(f"abs-hil {command}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        cfg = _config(args)
-    except ConfigError as exc:
-        print(f"abs-hil run: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    if cfg.safety.require_arm and not args.arm:
-        print(f"abs-hil run: {args.config or 'this config'} drives a real rig; nothing was sent. "
-              "Check the rig, then run again with --arm", file=sys.stderr)
-        return EXIT_USAGE
-    if args.quiet:
-        cfg = dataclasses.replace(cfg, status_line=False)
-    return _run(cfg, Path(args.out) if args.out else default_run_dir("run"), rerun_options(args))
+    clearance = _resolved("run", args, _quiet if args.quiet else None)
+    if isinstance(clearance, int):
+        return clearance
+    return _run(clearance, Path(args.out) if args.out else default_run_dir("run"), rerun_options(args))
+
+
+def _quiet(cfg: HilConfig) -> HilConfig:
+    return dataclasses.replace(cfg, status_line=False)
 
 
 def rerun_options(args: argparse.Namespace) -> dict:
     return {"mode": args.rerun, "url": args.rerun_url}
 
 
-def _run(cfg: HilConfig, out: Path, rerun: dict) -> int:
+def _run(clearance: Clearance, out: Path, rerun: dict) -> int:
     try:
-        code = hil.run(cfg, out, rerun=rerun)
+        code = hil.run(clearance, out, rerun=rerun)
     except START_FAILURES as exc:
         return _start_failed("run", exc)
     summary = json.loads((out / "summary.json").read_text())
     print(format_hil_summary(summary))
     print(f"run folder: {out}")
+    if "trace_missing" in summary:  # the run itself went on, but its record did not: never silent
+        print(f"abs-hil run: {summary['trace_missing']}", file=sys.stderr)
     if code:
         print(f"abs-hil run: {summary['result']}", file=sys.stderr)
     return code
@@ -116,10 +133,13 @@ def replay(args: argparse.Namespace) -> int:
 def bench(args: argparse.Namespace) -> int:
     """The default experiment --runs times in a row; its report is the benchmark."""
     from .bench import bench_config, format_report, run_bench
-    cfg = bench_config(HilConfig(), args.fifo, args.cpu, args.emulator_cpu, args.emulator_fifo)
+    clearance = _resolved("bench", args, lambda cfg: bench_config(cfg, args.fifo, args.cpu, args.emulator_cpu,
+                                                                  args.emulator_fifo))
+    if isinstance(clearance, int):
+        return clearance
     out = Path(args.out) if args.out else default_run_dir("bench")
     try:
-        report = run_bench(args.runs, out, cfg, args.hog, args.floor_cycles, rerun_options(args))
+        report = run_bench(args.runs, out, clearance, args.hog, args.floor_cycles, rerun_options(args))
     except START_FAILURES as exc:
         return _start_failed("bench", exc)
     return _series_result("bench", out, report, format_report(report))
@@ -141,15 +161,12 @@ def soak(args: argparse.Namespace) -> int:
     if not args.minutes > 0:
         print(f"abs-hil soak: --minutes {args.minutes:g}: must be more than 0", file=sys.stderr)
         return EXIT_USAGE
-    try:
-        cfg = load(args.config) if args.config else HilConfig()
-    except ConfigError as exc:
-        print(f"abs-hil soak: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    cfg = dataclasses.replace(cfg, status_line=False, emulator=dataclasses.replace(cfg.emulator, clock=args.clock))
+    clearance = _resolved("soak", args, _quiet)  # before the sampler or any run starts
+    if isinstance(clearance, int):
+        return clearance
     out = Path(args.out) if args.out else default_run_dir("soak")
     try:
-        report = run_soak(args.minutes, out, cfg, rerun_options(args))
+        report = run_soak(args.minutes, out, clearance, rerun_options(args))
     except START_FAILURES as exc:
         return _start_failed("soak", exc)
     return _series_result("soak", out, report, format_report(report))

@@ -1,20 +1,41 @@
-"""What the loop computes each cycle, from the frames it read to the next command.
+"""What the loop computes each cycle, from the frames it read to the next command, and
+every decision of the run: the supervisor's, and those on the loop's own inputs (a stop
+signal, the deadlines an overrun skipped, the time limit) and the safe-command countdown.
 
 Deterministic and free of I/O and wall-clock time: the HIL loop drives it over the bus,
-`abs-hil replay` drives it from a recorded can.log and must get the same commands.
+`abs-hil replay` drives it from a recorded can.log (and the stop signals that trace.csv
+records) and must get the same commands, whatever ended the run.
+
+One cycle k: `begin(k, stop_signal)` returns the command to send (the safe one from the
+cycle that decides a fault on), `on_frame` takes each frame read, `compute()` the next
+command; the run is over once `finished`.
 """
 
 from __future__ import annotations
 
+import signal
+
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, KMH, SAMPLE_TIME_MODULO_US
-from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
+from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigThresholds
 from firmware_protocol.receiver import StreamReceiver
 
 from .config import HilConfig
 from .controller import SlipController
 from .estimator import SlipEstimator
 from .supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
+
+# Drive off, brake released. Sent in every cycle after a fault or STOPPED, then the run ends.
+SAFE_COMMAND = BrakeCommand(Request.RELEASE, 0, 0.0, 0.0)
+SAFE_COMMAND_CYCLES = 5    # the safe command is repeated so that a lost frame cannot hide it
+_ENDED = (Phase.STOPPED, Phase.FAULT)
+
+
+def signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 class ControlCycle:
@@ -42,21 +63,60 @@ class ControlCycle:
         self.late_frames = 0
         self.foreign_frames = 0
         self.k = 0
+        self.max_cycles = round(ex.max_duration_s / period)  # cycle k >= this: TIMEOUT
+        self.stop_signal = 0      # the first stop signal the loop passed in (0: none)
+        self.fault_cycle: int | None = None  # the cycle in which the run's fault was decided
+        self.safe_commands_sent = 0
         self.reply = None
         self._status_fresh = False
         self._k_sample: int | None = None
+        self._k_begun = -1      # the cycle last begun: a step of more than one is an overrun
         self._k_computed = -1   # the cycle of the last compute: a late loop skips some
         self._sample_time_us = 0
         self._threshold_mismatch: str | None = None
+        self._thresholds_checked = False  # the rig's limits, reported in RigThresholds, judged
         # Outputs of the last compute, for the trace.
         self.slip_ref = 0.0
         self.slip = 0.0
         self.command = BrakeCommand(Request.RESET, 0, 0.0, 0.0)  # the supervisor starts in RESTART
 
-    def begin(self, k: int) -> None:
-        self.k = k
+    def begin(self, k: int, stop_signal: int = 0) -> BrakeCommand:
+        """Open cycle k and return the command to send in it (its cycle counter is the
+        sender's to set).
+
+        The loop's own inputs are judged here, before anything goes out: `stop_signal`
+        (a signal's number, 0 for none), the deadlines skipped since the cycle last begun
+        (k's step, an overrun) and the time limit. A fault decided here, as any fault,
+        replaces the command by the safe one in this same cycle.
+        """
+        sup = self.supervisor
+        sup.note_overruns(max(k - self._k_begun - 1, 0))
+        if stop_signal and not self.stop_signal:
+            self.stop_signal = stop_signal
+            if sup.phase not in _ENDED:  # a run already ending safely ends as it was
+                sup.fail(FaultKind.INTERRUPTED, f"interrupted by {signal_name(stop_signal)}")
+        if k >= self.max_cycles and sup.phase not in _ENDED:
+            sup.fail(FaultKind.TIMEOUT, f"the run did not reach STOPPED within {self.config.experiment.max_duration_s:g} s")
+        if sup.phase is Phase.FAULT:
+            self.command = SAFE_COMMAND
+            if self.fault_cycle is None:
+                self.fault_cycle = k
+        if sup.phase in _ENDED:
+            self.safe_commands_sent += 1
+        self.k = self._k_begun = k
         self.reply = None
         self._status_fresh = False
+        return self.command
+
+    @property
+    def finished(self) -> bool:
+        """True once STOPPED or a fault has sent the safe command SAFE_COMMAND_CYCLES times."""
+        return self.safe_commands_sent >= SAFE_COMMAND_CYCLES
+
+    def fail_internal(self, detail: str) -> None:
+        """An error outside the cycle's decisions (the bus, the codec, the controller,
+        telemetry) ends the run: FAULT, and the safe command from now on."""
+        self.force_safe(FaultKind.INTERNAL, detail)
 
     def on_frame(self, frame_id: int, data: bytes) -> bool:
         """Take one frame read from the bus; True when it is this cycle's reply."""
@@ -75,6 +135,7 @@ class ControlCycle:
             reported = self.thresholds.accept(data)
             if reported is not None and self._threshold_mismatch is None:
                 self._threshold_mismatch = self._check_thresholds(reported)
+                self._thresholds_checked = True
         elif frame_id == RIG_TIMING.frame_id:
             timing = self.timing.accept(data)
             if timing is not None:
@@ -109,7 +170,7 @@ class ControlCycle:
         sup.note_reply(reply is not None)
         if self._threshold_mismatch:
             sup.fail(FaultKind.THRESHOLDS, self._threshold_mismatch)
-        request = sup.step(self.k, est.road_speed_mps, self.fw_state, self._status_fresh)
+        request = sup.step(self.k, est.road_speed_mps, self.fw_state, self._status_fresh, self._thresholds_checked)
         ex = self.config.experiment
         braking_s = sup.seconds_braking(self.k, self.period_s)
         self.slip_ref = ex.slip_ref if braking_s < ex.step_after_s else ex.slip_ref_stepped
@@ -130,10 +191,19 @@ class ControlCycle:
         if not 0.0 <= brake <= self.brake_clamp:  # NaN included: never sent to the brake
             self.force_safe(FaultKind.BAD_DUTY,
                             f"controller produced brake duty {brake!r}, outside [0, {self.brake_clamp:g}]")
+        elif phase is Phase.FAULT and self.fault_cycle is None:
+            self.fault_cycle = self.k
         return self.command
 
-    def _check_thresholds(self, reported) -> str:
-        """'' when the firmware's thresholds are the experiment's, else what differs."""
+    def _check_thresholds(self, reported: RigThresholds) -> str:
+        """'' when the firmware's thresholds are the experiment's and its own limits are at
+        least as safe as the controller's, else what is wrong.
+
+        The limits are judged one-sided, within one step of their signal (the DBC's
+        resolution, which the reported value is rounded to): a rig whose brake clamp is
+        above the controller's, or whose overspeed trip is at or below the controller's
+        overspeed limit, could do what the controller means never to happen.
+        """
         ex, r2 = self.config.experiment, self.config.estimator.road_radius_m
         for name, fw_radps, kmh in (("spin-up", reported.spin_up_speed_radps, ex.spin_up_speed_kmh),
                                     ("minimum", reported.min_speed_radps, ex.min_speed_kmh)):
@@ -141,6 +211,15 @@ class ControlCycle:
             if abs(fw_radps - expected) > 0.01 * expected + 0.1:
                 return (f"the firmware's {name} speed threshold is {fw_radps * r2 / KMH:.1f} km/h, "
                         f"the experiment expects {kmh:g} km/h")
+        step = RIG_THRESHOLDS.resolution
+        if reported.brake_duty_clamp > self.brake_clamp + step["brake_duty_clamp"]:
+            return (f"the rig's brake duty clamp is {reported.brake_duty_clamp:.3f}, above the controller's "
+                    f"{self.brake_clamp:g} (controller.brake.duty_clamp): a rig must clamp at least as hard")
+        overspeed_radps = ex.overspeed_kmh * KMH / r2
+        if reported.overspeed_limit_radps < overspeed_radps + step["overspeed_limit_radps"]:
+            return (f"the rig's overspeed trip is {reported.overspeed_limit_radps * r2 / KMH:.1f} km/h, at or below the "
+                    f"controller's overspeed limit {ex.overspeed_kmh:g} km/h (experiment.overspeed_kmh): the rig "
+                    "must trip above it")
         return ""
 
     def _sample_interval_s(self, sample_time_us: int) -> float:
@@ -157,14 +236,12 @@ class ControlCycle:
     def force_safe(self, kind: FaultKind, detail: str) -> None:
         """Latch FAULT and replace the next command by the safe one (drive off, brake released)."""
         self.supervisor.fail(kind, detail)
-        self.command = BrakeCommand(Request.RELEASE, 0, 0.0, 0.0)
+        self.command = SAFE_COMMAND
+        if self.fault_cycle is None:
+            self.fault_cycle = self.k
 
     @property
     def bad_frames(self) -> int:
         """Frames rejected by the receivers (length, CRC, value, sequence, stale)."""
         return self.replies.rejected + self.statuses.rejected + self.thresholds.rejected + self.timing.rejected
-
-    @property
-    def done(self) -> bool:
-        return self.supervisor.phase in (Phase.STOPPED, Phase.FAULT)
 

@@ -10,6 +10,7 @@ controller rebuilt from the run's config.yaml must then send the same bytes.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,8 +22,9 @@ from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 from firmware_protocol.yamlconfig import build
 
 from .config import HilConfig
-from .cycle import ControlCycle
+from .cycle import SAFE_COMMAND, ControlCycle
 from .rings import EXTENDED_ID_FLAG
+from .supervisor import FaultKind
 from .trace import read_csv
 
 
@@ -39,26 +41,67 @@ def replay_run(run_dir: Path) -> ReplayReport:
     if not cycles:
         return ReplayReport(False, f"{run_dir / 'can.log'}: no BrakeCommand frames to replay")
     trace = read_csv(run_dir / "trace.csv")
-    late_frame = dict(zip(trace["k"].astype(int), trace["late_frame"].astype(int)))
+    ks = trace["k"].astype(int)
+    late_frame = dict(zip(ks, trace["late_frame"].astype(int)))
+    # The loop's own inputs, as each cycle began with them (no column: a run from before they were recorded).
+    stop_signal = dict(zip(ks, trace["stop_signal"].astype(int))) if "stop_signal" in trace else {}
+    recorded_fault = _recorded_fault(run_dir)
+    internal_at = recorded_fault.get("cycle") if recorded_fault.get("kind") == FaultKind.INTERNAL.value else None
     control = ControlCycle(cfg)
     sender = E2ESender(BRAKE_COMMAND)
     k = None
+    after_error = 0
     for n, (recorded, frames) in enumerate(cycles):
         counter = BRAKE_COMMAND.decode(recorded).cycle_counter
         k = counter if k is None else k + (counter - k) % CYCLE_COUNTER_MODULO
-        ours = sender.encode(control.command._replace(cycle_counter=counter))
+        if internal_at is not None and k > internal_at:
+            # After an error in the loop, safe_stop's frames: the safe command with valid counters
+            # (its E2E counter goes on from wherever the error left the loop's sender).
+            control.fail_internal("the run's internal error")
+            if not BRAKE_COMMAND.crc_ok(recorded) or BRAKE_COMMAND.decode(recorded)[:4] != \
+                    SAFE_COMMAND._replace(cycle_counter=counter)[:4]:
+                return ReplayReport(False, f"command {n} (cycle {k}), after the internal error in cycle {internal_at}, "
+                                           f"is not the safe command: {BRAKE_COMMAND.decode(recorded)}")
+            after_error += 1
+            continue
+        ours = sender.encode(control.begin(k, stop_signal.get(k, 0))._replace(cycle_counter=counter))
         if ours != recorded:
             return ReplayReport(False, f"command {n} (cycle {k}) differs: recorded {recorded.hex()}, "
                                        f"replayed {ours.hex()} ({BRAKE_COMMAND.decode(recorded)} vs "
                                        f"{BRAKE_COMMAND.decode(ours)})")
-        control.begin(k)
         in_time = frames[:-1] if late_frame.get(k, 0) else frames
         for frame_id, data in in_time:
             control.on_frame(frame_id, data)
         if len(in_time) < len(frames):
             control.on_late_frame()
-        control.compute()
-    return ReplayReport(True, f"replayed {len(cycles)} cycles: every BrakeCommand identical to the recording")
+        if k == internal_at:
+            control.fail_internal("the run's internal error")  # the loop raised in this cycle, before or in compute
+        else:
+            control.compute()
+    if internal_at is not None and control.supervisor.fault is None:
+        control.fail_internal("the run's internal error")  # raised after the last command that went out
+    fault = control.supervisor.fault
+    replayed_kind = None if fault is None else fault.kind.value
+    if recorded_fault and replayed_kind != recorded_fault.get("kind"):
+        return ReplayReport(False, f"replayed {len(cycles)} cycles with identical commands, but the replay ended "
+                                   f"{replayed_kind or 'without a fault'} where the run ended "
+                                   f"{recorded_fault.get('kind')} (summary.json)")
+    ending = "STOPPED" if replayed_kind is None else f"the fault {replayed_kind}"
+    if internal_at is not None:
+        return ReplayReport(True, f"replayed {len(cycles) - after_error} cycles: every BrakeCommand identical to the "
+                                  f"recording up to the internal error in cycle {internal_at}; the {after_error} "
+                                  "commands after it are the safe command")
+    return ReplayReport(True, f"replayed {len(cycles)} cycles: every BrakeCommand identical to the recording, "
+                              f"ending in {ending} as the run did")
+
+
+def _recorded_fault(run_dir: Path) -> dict:
+    """summary.json's fault ({} for a run that stopped, or without a summary)."""
+    path = run_dir / "summary.json"
+    if not path.exists():
+        return {}
+    summary = json.loads(path.read_text())
+    return summary.get("fault") or ({"kind": None} if summary.get("result") == "STOPPED" else {})
 
 
 def _cycles(log_path: Path) -> list[tuple[bytes, list[tuple[int, bytes]]]]:

@@ -50,6 +50,7 @@ class _HilHead(NamedTuple):
     missed_cycles: int
     bad_frames: int
     late_frame: bool             # the cycle's last frame, a reply, was read after the deadline and not used
+    stop_signal: int             # the stop signal this cycle began with (0: none), as ControlCycle.begin had it
     cpu_s: float                 # the loop process's user+system CPU time so far
 
 

@@ -20,14 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from . import hil
-from .config import HilConfig
+from .arming import Clearance
 from .exitcodes import EXIT_INTERRUPTED
 from .logs import quiet
 
 from .sampler import SAMPLE_EVERY_S
 
 
-def run_soak(minutes: float, out: Path, cfg: HilConfig, rerun: dict) -> dict:
+def run_soak(minutes: float, out: Path, clearance: Clearance, rerun: dict) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     samples = out / "samples.csv"
     marker = out / "current_run"
@@ -41,7 +41,7 @@ def run_soak(minutes: float, out: Path, cfg: HilConfig, rerun: dict) -> dict:
             marker.write_text(f"{n}\n")
             run_dir = out / f"run-{n:03d}"
             with quiet(hil.LOG):
-                code = hil.run(cfg, run_dir, rerun=rerun)
+                code = hil.run(clearance, run_dir, rerun=rerun)
             summary = json.loads((run_dir / "summary.json").read_text())
             results.append(summary)
             print(f"run {n}: {summary['result'][:70]}  missed {summary['missed_cycles']} of {summary['cycles']}",

@@ -13,7 +13,7 @@ from . import plugins
 from .config import HilConfig
 from .controller import departures_from_paper
 from .cpu import cpu_shares
-from .cycle import ControlCycle
+from .cycle import ControlCycle, signal_name
 from .metrics import segment_metrics
 from .trace import read_csv
 
@@ -26,15 +26,14 @@ def percentiles_us(values: np.ndarray) -> dict:
             "max": round(float(values.max()), 1), "n": int(len(values))}
 
 
-def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, telemetry: dict,
-                result: str, emulator_rc: int | None) -> dict:
-    trace = read_csv(run_dir / "trace.csv")
-    truth_path = run_dir / "truth.csv"
-    truth = read_csv(truth_path) if truth_path.exists() else None
-    summary = {
+def loop_summary(cfg: HilConfig, cycle: ControlCycle, loop: dict, telemetry: dict, result: str,
+                 emulator_rc: int | None) -> dict:
+    """What summary.json says from the loop's own state, with no file read."""
+    fault = cycle.supervisor.fault
+    return {
         "result": result,
-        "fault": None if cycle.supervisor.fault is None else {"kind": cycle.supervisor.fault.kind.value,
-                                                              "detail": cycle.supervisor.fault.detail},
+        "fault": None if fault is None else {"kind": fault.kind.value, "detail": fault.detail,
+                                             "cycle": cycle.fault_cycle},
         "controller": cfg.controller.mode,
         "learning_law": cfg.controller.nffc.learning.law,
         "controller_departures_from_paper": departures_from_paper(cfg.controller),
@@ -45,6 +44,8 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
         "missed_cycles": loop["missed_cycles"],
         "late_cycles": loop["late_cycles"],
         "runs_completed": cycle.supervisor.runs_completed,
+        "safe_commands_sent": cycle.safe_commands_sent,
+        "stop_signal": signal_name(cycle.stop_signal) if cycle.stop_signal else None,
         "frames": {"wheel_encoders": cycle.replies.summary(), "rig_status": cycle.statuses.summary(),
                    "rig_timing": cycle.timing.summary(), "rig_thresholds": cycle.thresholds.summary(),
                    "firmware_reply_delay_max_us": cycle.firmware_reply_delay_max_us,
@@ -53,6 +54,27 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
         "telemetry": telemetry,
         "emulator_exit_code": emulator_rc,
     }
+
+
+def fallback_summary(cfg: HilConfig, cycle: ControlCycle, loop: dict, telemetry: dict, result: str,
+                     emulator_rc: int | None, error: Exception) -> dict:
+    """The summary of a run whose files could not be read back (a corrupt trace, say)."""
+    return {**loop_summary(cfg, cycle, loop, telemetry, result, emulator_rc),
+            "summary_error": f"the run's files could not be summarised: {type(error).__name__}: {error}"}
+
+
+def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, telemetry: dict,
+                result: str, emulator_rc: int | None) -> dict:
+    summary = loop_summary(cfg, cycle, loop, telemetry, result, emulator_rc)
+    trace_path = run_dir / "trace.csv"
+    if not trace_path.exists():
+        # The logger died or was killed: the loop's own account above is all there is.
+        summary["trace_missing"] = ("trace.csv was not written (the telemetry logger did not finish it: "
+                                    f"{telemetry.get('error', 'see telemetry')}); figures from the loop's counts only")
+        return summary
+    trace = read_csv(trace_path)
+    truth_path = run_dir / "truth.csv"
+    truth = read_csv(truth_path) if truth_path.exists() else None
     summary["cpu_share"] = _cpu(trace, truth, telemetry)
     if truth is not None and "reply_latency_us" in truth:
         summary["emulator_reply_latency_us"] = _by_state(truth, "reply_latency_us")

@@ -34,6 +34,7 @@ class FaultKind(Enum):
     BAD_DUTY = "bad_duty"              # the controller computed a duty outside [0, clamp]
     TIMEOUT = "timeout"                # no STOPPED within the experiment's max duration
     INTERRUPTED = "interrupted"        # a signal (Ctrl-C, SIGTERM, SIGHUP)
+    INTERNAL = "internal"              # an error in the loop: the bus, the codec, the controller, telemetry
 
 
 # What a stalled machine (rather than the product) can cause: the link's faults, and the
@@ -87,6 +88,7 @@ class Supervisor:
         self.overrun_streak = 0
         self.cycles_since_status = 0
         self.brake_start_cycle: int | None = None
+        self.connected_cycle: int | None = None
 
     def fail(self, kind: FaultKind, detail: str) -> None:
         """Latch FAULT; the first fault is the one reported."""
@@ -116,13 +118,17 @@ class Supervisor:
         if self.overrun_streak > self.limits.max_overruns:
             self.fail(FaultKind.OVERRUN, f"the 1 ms loop overran {self.overrun_streak} cycles in a row")
 
-    def step(self, k: int, road_speed_mps: float, fw_state: FirmwareState | None, status_fresh: bool) -> Request:
-        """Advance the phase for cycle k; return the request to send."""
+    def step(self, k: int, road_speed_mps: float, fw_state: FirmwareState | None, status_fresh: bool,
+             limits_checked: bool) -> Request:
+        """Advance the phase for cycle k; return the request to send. `limits_checked`: the
+        rig has reported its thresholds and limits and they were found safe (a rig that
+        reports unsafe ones is failed by the caller); until then no run starts."""
         lim = self.limits
         self.cycles_since_status = 0 if status_fresh else self.cycles_since_status + 1
         if not self.connected:
             if fw_state is not None and self.last_reply_ok:
                 self.connected = True
+                self.connected_cycle = k
             elif k > lim.connect_timeout_cycles:
                 self.fail(FaultKind.NO_ANSWER,
                           f"nobody answered within {lim.connect_timeout_cycles} ms of the first command: check "
@@ -152,8 +158,13 @@ class Supervisor:
             self.runs_completed += 1
             self.phase = phase = Phase.RESTART if self.repeat else Phase.STOPPED
         if phase is Phase.RESTART and self.connected and fw_state is FirmwareState.IDLE:
-            self.phase = phase = Phase.SPIN_UP
-            self.brake_start_cycle = None
+            if limits_checked:
+                self.phase = phase = Phase.SPIN_UP
+                self.brake_start_cycle = None
+            elif k - self.connected_cycle > lim.connect_timeout_cycles:
+                self.fail(FaultKind.THRESHOLDS, f"the rig answers but did not report its limits (RigThresholds) "
+                          f"within {lim.connect_timeout_cycles} ms: nothing is driven before they are checked")
+                phase = self.phase
         return _REQUEST[phase]
 
     def seconds_braking(self, k: int, period_s: float) -> float:

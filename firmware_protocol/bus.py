@@ -15,15 +15,21 @@
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Collection
 from dataclasses import dataclass
-
-import socket
+from pathlib import Path
 
 import can
 
 UDP_DEFAULT_GROUP = "239.74.163.2"
 UDP_DEFAULT_PORT = 43113
+# The SIL harness's in-process bus (sil_harness/inline_bus.py), a python-can plugin by this name.
+INLINE_INTERFACE = "abs_hil_inline"
+# Interfaces that exist only on this host, whatever their channel: no frame sent on one
+# can reach a CAN adapter (udp_multicast: with hop_limit 0, which BusConfig enforces).
+HOST_LOCAL_INTERFACES = frozenset(("udp_multicast", "virtual", INLINE_INTERFACE))
+VIRTUAL_SOCKETCAN_PREFIX = "vcan"
 _IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # Linux; not in Python's socket module
 
 
@@ -51,6 +57,21 @@ class BusConfig:
         if self.interface == "udp_multicast":  # host-local, hop_limit 0
             return f"udp_multicast {self.channel} port {self.port} (host-local, hop_limit 0)"
         return f"{self.interface} {self.channel}"
+
+
+def hardware_reach(config: BusConfig, sysfs: Path = Path("/sys/class/net")) -> str | None:
+    """Why frames sent on this bus could reach a CAN adapter (and a rig behind it), or None
+    when they cannot: one of HOST_LOCAL_INTERFACES, or SocketCAN on a virtual device
+    (vcan*, and where it exists here it is no physical adapter: it has no `device` in sysfs)."""
+    if config.interface in HOST_LOCAL_INTERFACES:
+        if config.interface == "udp_multicast" and config.hop_limit != 0:
+            return f"udp_multicast with hop_limit {config.hop_limit} leaves this host"
+        return None
+    if config.interface == "socketcan" and config.channel.startswith(VIRTUAL_SOCKETCAN_PREFIX):
+        if (sysfs / config.channel / "device").exists():
+            return f"socketcan {config.channel} is a physical adapter on this machine, not a vcan"
+        return None
+    return f"{config.describe()} can reach a CAN adapter"
 
 
 def _receive_own_group_only(bus: can.BusABC) -> None:

@@ -58,6 +58,7 @@ class FrameCodec:
             raise ValueError(f"{message.name}: DBC signals {sorted(by_field)} differ from "
                              f"{frame_type.__name__} fields {sorted(frame_type._fields)}")
         self.signal_bits = {f: sig.length for f, sig in by_field.items()}
+        self.resolution = {f: sig.scale for f, sig in by_field.items()}  # one step of each signal, in its unit
         self.source = _generate(message.name, self.length, frame_type, by_field)
         namespace = {"T": CRC8_TABLE, "START": crc8_prefix(self.data_id), "FrameError": FrameError,
                      "make": frame_type._make, "out_of_range": out_of_range,

@@ -29,6 +29,7 @@ RPM = 2 * math.pi / 60           # rad/s per rpm
 SPIN_UP_SPEED_KMH = 70.0         # drive off, braking starts
 MIN_SPEED_KMH = 10.8             # 3 m/s: below it full brake, no ABS
 OVERSPEED_TRIP_RPM = 2344.0      # the real rig's hardware trip (road wheel, 87 km/h)
+RIG_DUTY_CLAMP = 0.7             # the real rig's brake driver: its power supply's current limit
 STOPPED_SPEED_RADPS = 0.01 * RPM # road wheel below 0.01 rpm ...
 STOPPED_HOLD_S = 0.5                             # ... for this long: STOPPED
 

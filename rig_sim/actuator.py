@@ -13,7 +13,6 @@ from firmware_protocol.pwm import quantise_duty
 
 from .params import RigParams
 
-REAL_RIG_DUTY_CLAMP = 0.7  # power-supply current limit of the real brake driver
 SIMULATION_DUTY_CLAMP = 1.0
 
 

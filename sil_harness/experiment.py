@@ -15,13 +15,13 @@ import os
 from pathlib import Path
 
 from abs_hil import hil
+from abs_hil.arming import clear
 from abs_hil.config import HilConfig
 from abs_hil.logs import quiet
-from firmware_protocol.bus import BusConfig
+from firmware_protocol.bus import INLINE_INTERFACE, BusConfig
 from rig_sim.config import EmulatorConfig
 from rig_sim.emulator import Emulator
 
-from .inline_bus import INTERFACE
 
 INLINE_REPLY_TIMEOUT_S = 0.002  # the reply is queued before send() returns, or it is lost
 
@@ -47,10 +47,13 @@ class InlineEmulator:
 
 
 def run_experiment(cfg: HilConfig, emulator_config: EmulatorConfig, run_dir: Path, rerun: dict | None = None) -> int:
-    bus = BusConfig(interface=INTERFACE, channel=f"sil-{os.getpid()}-{id(run_dir)}")
+    bus = BusConfig(interface=INLINE_INTERFACE, channel=f"sil-{os.getpid()}-{id(run_dir)}")
     cfg = dataclasses.replace(cfg, bus=bus, status_line=False,
                               emulator=dataclasses.replace(cfg.emulator, start=False, clock="lockstep",
                                                            lockstep_reply_timeout_s=INLINE_REPLY_TIMEOUT_S))
     emulator = InlineEmulator(dataclasses.replace(emulator_config, bus=bus, clock="lockstep"), run_dir)
     with quiet(hil.LOG):
-        return hil.run(cfg, run_dir, emulator=emulator, rerun=rerun, telemetry_in_process=True)
+        # The in-process bus reaches nothing: the gate clears it unarmed (and refuses a config
+        # that says it drives a real rig, require_arm).
+        return hil.run(clear(cfg, False, "the in-process experiment's config"), run_dir, emulator=emulator,
+                       rerun=rerun, telemetry_in_process=True)

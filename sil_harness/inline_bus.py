@@ -6,9 +6,10 @@ there and then), else into its queue for recv(). No thread, no copy, no wait: wh
 python-can's `virtual` bus pays a deep copy and a thread hand-over per frame, this pays a
 call. Receivers must treat a frame as read-only (both ends here only read msg.data).
 
-Registered as a python-can plugin (pyproject's `can.interface` entry points), so the HIL
-opens it by name like any other interface. One thread only: nothing else ever fills a
-queue, so recv() on an empty queue has nothing to wait for but its timeout.
+Registered as a python-can plugin (pyproject's `can.interface` entry points, by the name
+firmware_protocol.bus.INLINE_INTERFACE), so the HIL opens it by name like any other
+interface. One thread only: nothing else ever fills a queue, so recv() on an empty queue
+has nothing to wait for but its timeout.
 """
 
 from __future__ import annotations
@@ -18,8 +19,6 @@ from collections import deque
 from collections.abc import Callable
 
 import can
-
-INTERFACE = "abs_hil_inline"
 
 _channels: dict[str, list[InlineBus]] = {}
 

@@ -107,7 +107,7 @@ class RigSimProcess:
 
 
 FAULT_RESULTS = ROOT / "test-output" / "fault_matrix.json"
-FAULT_GROUPS = ("loss", "delay", "stall", "duplicate", "corrupt", "kill", "signal", "bus", "traffic", "input",
+FAULT_GROUPS = ("loss", "delay", "stall", "duplicate", "corrupt", "kill", "loop", "signal", "bus", "traffic", "input",
                 "rig", "config")
 FAULT_TABLE = ROOT / "docs" / "fault-matrix.md"
 _TABLE_HEAD = ("| group | fault | expected | measured in this run |", "|---|---|---|---|")

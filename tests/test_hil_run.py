@@ -141,7 +141,8 @@ def test_real_rig_config_sends_nothing_without_arm(tmp_path):
     start = time.monotonic()
     result = run_cli("abs-hil", "run", "--config", "configs/rig.yaml", "--out", str(out))
     assert result.returncode == 2
-    assert "drives a real rig; nothing was sent" in result.stderr and "--arm" in result.stderr
+    assert "drives a real rig (socketcan can0 can reach a CAN adapter); nothing was sent" in result.stderr
+    assert "--arm" in result.stderr and len(result.stderr.splitlines()) == 1
     assert not out.exists()
     took_s = time.monotonic() - start
     assert took_s < 5

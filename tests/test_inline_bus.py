@@ -29,3 +29,11 @@ def test_buses_on_other_channels_do_not_hear_each_other():
 def test_it_is_opened_by_name_as_a_python_can_interface():
     with can.Bus(interface="abs_hil_inline", channel="t-name") as bus:
         assert isinstance(bus, InlineBus)
+
+
+def test_the_plugins_entry_point_is_the_name_the_arm_gate_knows_as_host_local():
+    from importlib.metadata import entry_points
+
+    from firmware_protocol.bus import HOST_LOCAL_INTERFACES, INLINE_INTERFACE
+    names = {e.name for e in entry_points(group="can.interface") if e.value.startswith("sil_harness.")}
+    assert names == {INLINE_INTERFACE} and INLINE_INTERFACE in HOST_LOCAL_INTERFACES

@@ -18,8 +18,10 @@ import can
 import cantools
 import pytest
 
+from abs_hil.trace import read_csv
 from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS
-from helpers import ROOT, hil_config, run_cli
+from firmware_protocol.frames import Request
+from helpers import ROOT, hil_config, record_fault, run_cli
 
 pytestmark = [pytest.mark.socketcan, pytest.mark.slow]  # about 2 minutes, one guest boot
 SOCKETCAN = ROOT / "tests" / "socketcan"
@@ -106,22 +108,64 @@ def test_candump_records_the_run_frame_for_frame_as_the_projects_own_can_log(sce
     assert sum(abs(a - b) < 2e-6 for a, b in rx) > 0.99 * len(rx)
 
 
-def test_the_real_rig_config_on_can0_sends_nothing_unarmed_and_holds_its_clamp_armed(scenarios):
+def test_the_real_rig_config_on_can0_sends_nothing_unarmed_nor_in_lockstep(scenarios):
     d = scenarios / "rig"
-    assert _rc(d / "noarm.rc") == 2 and "--arm" in (d / "noarm.stderr.txt").read_text()
-    assert (d / "noarm.candump.log").read_text() == "" and not (d / "noarm").exists()
+    for name in ("noarm", "noarm-soak", "armed-lockstep"):
+        assert _rc(d / f"{name}.rc") == 2, (d / f"{name}.stderr.txt").read_text()
+        assert not (d / name).exists()
+    assert "--arm" in (d / "noarm.stderr.txt").read_text() and "--arm" in (d / "noarm-soak.stderr.txt").read_text()
+    assert "--clock lockstep is refused" in (d / "armed-lockstep.stderr.txt").read_text()
+    assert (d / "noarm.candump.log").read_text() == ""  # a second listener on can0 heard nothing at all
+    record_fault("rig", "configs/rig.yaml on a SocketCAN can0: run and soak unarmed, run armed in lockstep",
+                 "nothing on the bus (candump), exit 2", "exit 2 each; candump on can0 recorded 0 frames")
+
+
+def test_the_real_rig_config_armed_in_realtime_talks_on_can0_and_ends_with_the_safe_command(scenarios):
+    d = scenarios / "rig"
+    assert _rc(d / "armed.rc") in (0, 1), (d / "armed.stderr.txt").read_text()  # a 1 ms loop does not hold here
+    dumped = [BRAKE_COMMAND.decode(bytes(m.data)) for m in can.CanutilsLogReader(str(d / "armed.candump.log"))
+              if m.arbitration_id == BRAKE_COMMAND.frame_id]
+    assert len(dumped) > 10
+    assert all(c.request is Request.RELEASE and c.brake_duty == 0 and c.drive_duty == 0 for c in dumped[-5:])
+    assert all(c.brake_duty <= 0.7 + 1 / 4095 for c in dumped)
+    assert _summary(d / "armed")["bus"].startswith("socketcan can0")
+
+
+def test_the_rig_settings_on_vcan0_hold_the_clamp_on_both_sides(scenarios):
+    d = scenarios / "rig"
     assert _rc(d / "rc") == 0, (d / "stderr.txt").read_text()
     summary = _summary(d / "run")
-    assert summary["result"] == "STOPPED" and summary["bus"].startswith("socketcan can0")
+    assert summary["result"] == "STOPPED" and summary["bus"].startswith("socketcan vcan0")
     duties = [BRAKE_COMMAND.decode(data).brake_duty for data in _commands(d / "run" / "can.log")]
     lsb = 1 / 4095  # BrakeDuty's 12-bit step: 0.7 is sent as 2867 / 4095
     assert max(duties) == pytest.approx(0.7, abs=lsb) and all(0.0 <= u <= 0.7 + lsb for u in duties)
-    applied = [float(line.split(",")[8]) for line in (d / "emulator" / "truth.csv").read_text().splitlines()[1:]]
-    assert max(applied) <= 0.7 + lsb  # and the firmware applied no more
+    truth = read_csv(d / "emulator" / "truth.csv")
+    assert max(truth["brake_duty"]) <= 0.7 + lsb  # and the firmware applied no more
     config = (d / "run" / "config.yaml").read_text()
     assert "overspeed_kmh: 80.0" in config and "duty_clamp: 0.7" in config
-    speeds = [float(line.split(",")[10]) for line in (d / "emulator" / "truth.csv").read_text().splitlines()[1:]]
-    assert max(speeds) * 3.6 < 80.0  # the run never came near the controller's overspeed limit
+    assert max(truth["road_speed_mps"]) * 3.6 < 80.0  # the run never came near the controller's overspeed limit
+
+
+def test_a_send_error_mid_brake_puts_the_safe_command_on_the_bus_and_the_rig_takes_it(scenarios):
+    d = scenarios / "send-error"
+    assert _rc(d / "rc") == 1, (d / "stderr.txt").read_text()
+    summary = _summary(d / "run")
+    assert summary["fault"]["kind"] == "internal" and summary["safe_stop"]["safe_commands_sent"] == 5
+    dumped = [bytes(m.data) for m in can.CanutilsLogReader(str(d / "candump.log"))
+              if m.arbitration_id == BRAKE_COMMAND.frame_id]
+    decoded = [BRAKE_COMMAND.decode(data) for data in dumped]
+    last_brake = max(i for i, c in enumerate(decoded) if c.request is Request.BRAKE)
+    after = decoded[last_brake + 1:]
+    assert len(after) == 5 and all(c.request is Request.RELEASE and c.brake_duty == 0 for c in after)
+    assert all(BRAKE_COMMAND.crc_ok(data) for data in dumped[last_brake + 1:])
+    # The emulator, which judges CRC, E2E counter and cycle counter as the firmware does, took them.
+    emulator = json.loads((d / "emulator" / "emulator.json").read_text())
+    assert emulator["final_state"] == "IDLE"
+    states = list(read_csv(d / "emulator" / "truth.csv")["state"])
+    assert "SAFE" not in states
+    record_fault("loop", "send raises mid-brake, on a SocketCAN vcan0 (lockstep)", "the safe command reaches the "
+                 "bus and the rig takes it", f"candump: {len(after)} RELEASE after the last BRAKE, valid CRCs; the "
+                 "emulator went IDLE, never SAFE", order=13)
 
 
 def test_can_utils_traffic_is_counted_and_rejected_and_changes_no_command(scenarios):

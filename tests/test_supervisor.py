@@ -13,7 +13,7 @@ def run(pattern, cycles=2000):
     for k in range(cycles):
         ok = k < 5 or pattern(k)
         sup.note_reply(ok)
-        sup.step(k, 10.0, FirmwareState.SPIN_UP if k else FirmwareState.IDLE, k % 10 == 0)
+        sup.step(k, 10.0, FirmwareState.SPIN_UP if k else FirmwareState.IDLE, k % 10 == 0, True)
         if sup.phase is Phase.FAULT:
             return sup, k
     return sup, None
@@ -41,10 +41,10 @@ def test_abs_starts_when_the_estimate_reaches_the_spin_up_threshold_not_at_the_n
     import dataclasses
     sup = Supervisor(dataclasses.replace(LIMITS, spin_up_mps=19.444))
     sup.note_reply(True)
-    sup.step(0, 0.0, FirmwareState.IDLE, True)
+    sup.step(0, 0.0, FirmwareState.IDLE, True, True)
     for k, speed in enumerate((19.40, 19.43, 19.445), start=1):
         sup.note_reply(True)
-        sup.step(k, speed, FirmwareState.SPIN_UP, False)  # the firmware's status still says SPIN_UP
+        sup.step(k, speed, FirmwareState.SPIN_UP, False, True)  # the firmware's status still says SPIN_UP
     assert sup.phase is Phase.ABS and sup.brake_start_cycle == 3
 
 

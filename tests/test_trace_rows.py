@@ -17,13 +17,13 @@ def test_hil_row_fields_hold_the_cycle_values_they_are_named_for():
     cycle = ControlCycle(HilConfig())
     cycle.begin(7)
     cycle.compute()
-    row = _trace_row(cycle, 7, 0.000120, 0.000250, 15.5, 3, 2, True, 1.25)
+    row = _trace_row(cycle, 7, 0.000120, 0.000250, 15.5, 3, 2, True, 15, 1.25)
     assert isinstance(row, HilRow)
     assert (row.k, row.t_s, row.phase, row.fw_state) == (7, 0.007, Phase.RESTART, -1)
     assert row.request == cycle.command.request
     assert (row.reply, row.wheel_count, row.road_count) == (False, -1, -1)
     assert math.isclose(row.lateness_us, 120.0) and math.isclose(row.rtt_us, 250.0) and row.compute_us == 15.5
-    assert (row.late_cycles, row.missed_cycles, row.late_frame, row.cpu_s) == (3, 2, True, 1.25)
+    assert (row.late_cycles, row.missed_cycles, row.late_frame, row.stop_signal, row.cpu_s) == (3, 2, True, 15, 1.25)
     assert (row.slip_ref, row.brake_duty) == (cycle.slip_ref, cycle.command.brake_duty)
     assert all(getattr(row, f) == 0.0 for f in CONTROL_FIELDS)  # not braking: no control terms
     centres, widths = cycle.controller.net.mf_params()

@@ -31,23 +31,44 @@ kill -TERM "$emu1"; wait "$emu1"; echo $? > "$d/vcan1-emulator.rc"
 quietly_stop "$dump0" "$dump1"
 echo "$t0 $(stamp)" > "$d/wall"
 
-# 2. The real rig's config on a vcan called can0: without --arm nothing is sent; with it, a
-#    lockstep run against an emulator set up as the real rig (duty clamp 0.7, manual params).
+# 2. The real rig's config on a vcan called can0. Unarmed, neither `run` nor `soak` sends a
+#    frame (a second listener, candump, records nothing); armed with --clock lockstep it is
+#    refused (exit 2) and sends nothing either. Armed, in realtime, against an emulator set up
+#    as the real rig (duty clamp 0.7, manual params): the loop talks on can0 and, whatever
+#    ends it in this guest, ends with the safe command. Then the same controller settings on
+#    vcan0 (a vcan: no arming needed, so lockstep is allowed) against that emulator, braking
+#    to STOPPED, to show the 0.7 clamp held by both sides.
 d=$OUT/rig; mkdir -p "$d"
 t0=$(stamp)
 sed -e 's/^  params: maker /  params: manual /' -e 's/^  duty_clamp: 1.0 /  duty_clamp: 0.7 /' \
   configs/emulator.yaml > "$d/emulator.yaml"
+sed -e 's/^  channel: can0$/  channel: vcan0/' -e 's/^  require_arm: true$/  require_arm: false/' \
+  configs/rig.yaml > "$d/rig-on-vcan0.yaml"
 nice -n -10 candump -L -r 8388608 can0 > "$d/noarm.candump.log" & dump=$!
 sleep 0.3
 "$BIN/abs-hil" run --config configs/rig.yaml --out "$d/noarm" > "$d/noarm.stdout.txt" 2> "$d/noarm.stderr.txt"
 echo $? > "$d/noarm.rc"
+"$BIN/abs-hil" soak --minutes 0.2 --config configs/rig.yaml --out "$d/noarm-soak" \
+  > "$d/noarm-soak.stdout.txt" 2> "$d/noarm-soak.stderr.txt"; echo $? > "$d/noarm-soak.rc"
+"$BIN/abs-hil" run --config configs/rig.yaml --arm --clock lockstep --out "$d/armed-lockstep" \
+  > "$d/armed-lockstep.stdout.txt" 2> "$d/armed-lockstep.stderr.txt"; echo $? > "$d/armed-lockstep.rc"
 sleep 0.3
 quietly_stop "$dump"
-nice -n -10 candump -L -r 8388608 can0 > "$d/candump.log" & dump=$!
-"$BIN/rig-sim" --config "$d/emulator.yaml" --interface socketcan --channel can0 --clock lockstep --out "$d/emulator" \
+nice -n -10 candump -L -r 8388608 can0 > "$d/armed.candump.log" & dump=$!
+"$BIN/rig-sim" --config "$d/emulator.yaml" --interface socketcan --channel can0 --out "$d/armed-emulator" \
+  > "$d/armed-emulator.log" 2>&1 & emu=$!
+sleep 1
+sed -e 's/^  max_duration_s: 60.0$/  max_duration_s: 3.0/' configs/rig.yaml > "$d/rig-short.yaml"
+"$BIN/abs-hil" run --config "$d/rig-short.yaml" --arm --quiet --rerun off --out "$d/armed" \
+  > "$d/armed.stdout.txt" 2> "$d/armed.stderr.txt"; echo $? > "$d/armed.rc"
+sleep 0.2
+kill -TERM "$emu"; wait "$emu"
+quietly_stop "$dump"
+nice -n -10 candump -L -r 8388608 vcan0 > "$d/candump.log" & dump=$!
+"$BIN/rig-sim" --config "$d/emulator.yaml" --interface socketcan --channel vcan0 --clock lockstep --out "$d/emulator" \
   > "$d/emulator.log" 2>&1 & emu=$!
 sleep 1
-"$BIN/abs-hil" run --config configs/rig.yaml --arm --clock lockstep --quiet --rerun off --out "$d/run" \
+"$BIN/abs-hil" run --config "$d/rig-on-vcan0.yaml" --clock lockstep --quiet --rerun off --out "$d/run" \
   > "$d/stdout.txt" 2> "$d/stderr.txt"; echo $? > "$d/rc"
 kill -TERM "$emu"; wait "$emu"; echo $? > "$d/emulator.rc"
 quietly_stop "$dump"
@@ -83,4 +104,20 @@ sed -e 's/^  max_duration_s: 60.0$/  max_duration_s: 2.0/' configs/vcan0.yaml > 
 "$BIN/abs-hil" run --config "$d/vcan0-short.yaml" --quiet --rerun off --out "$d/run" \
   > "$d/stdout.txt" 2> "$d/stderr.txt"; echo $? > "$d/rc"
 pgrep -f "rig-sim.*$d/run" > "$d/left_running" || true
+echo "$t0 $(stamp)" > "$d/wall"
+
+# 5. An error inside the loop mid-brake: the bus's send raises once (ENOBUFS, injected into the
+#    controller's process by tests/inject.py) in a lockstep run on vcan0. candump, a second
+#    listener, records what reached the bus after it; the emulator records what it took.
+d=$OUT/send-error; mkdir -p "$d"
+t0=$(stamp)
+nice -n -10 candump -L -r 8388608 vcan0 > "$d/candump.log" & dump=$!
+"$BIN/rig-sim" --interface socketcan --channel vcan0 --clock lockstep --out "$d/emulator" \
+  > "$d/emulator.log" 2>&1 & emu=$!
+sleep 1
+"$BIN/python" tests/inject.py send-error:300 -- run --config configs/vcan0.yaml --clock lockstep --quiet \
+  --rerun off --out "$d/run" > "$d/stdout.txt" 2> "$d/stderr.txt"; echo $? > "$d/rc"
+sleep 0.2
+kill -TERM "$emu"; wait "$emu"; echo $? > "$d/emulator.rc"
+quietly_stop "$dump"
 echo "$t0 $(stamp)" > "$d/wall"

@@ -1,0 +1,98 @@
+"""Run `abs-hil` with one fault injected into its own process, for the tests of the ways out
+of the loop. Everything else is what a user runs: the real CLI, bus, emulator and logger.
+
+    python tests/inject.py FAULT -- ARGS...      (ARGS as for abs-hil: run --config ...)
+
+FAULT, counted in BrakeCommands with Request BRAKE handed to the bus (N of them: mid-brake):
+  send-error:N[:COUNT]  the next COUNT sends (default 1) after the N-th raise CanOperationError
+                        ENOBUFS, as SocketCAN's send does when its queue is full
+  send-dead:N           every send after the N-th raises (bus-off, the adapter gone): not even
+                        the safe command can go out
+  recv-error:N          the next recv after the N-th raises CanOperationError
+  controller-error:N    the slip controller raises on its N-th update
+  slow-controller:N:MS  from its N-th update on, each takes MS ms more (the loop overruns)
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import can
+
+import abs_hil.controller
+import abs_hil.hil
+from abs_hil.cli import main
+from firmware_protocol.codec import BRAKE_COMMAND
+from firmware_protocol.frames import Request
+
+ENOBUFS = "Failed to transmit: [Errno 105] No buffer space available"
+
+
+def _brakes_sent(data: bytes) -> bool:
+    return len(data) == BRAKE_COMMAND.length and (data[1] >> 4) == Request.BRAKE
+
+
+def wrap_bus(kind: str, after: int, count: int):
+    real_open = abs_hil.hil.open_bus
+    state = {"brakes": 0, "left": count}
+
+    def open_bus(config, *args, **kwargs):
+        bus = real_open(config, *args, **kwargs)
+        send, recv = bus.send, bus.recv
+
+        def faulty_send(msg, timeout=None):
+            if state["brakes"] >= after and kind in ("send-error", "send-dead") and state["left"]:
+                if kind == "send-error":
+                    state["left"] -= 1
+                raise can.CanOperationError(ENOBUFS)
+            if msg.arbitration_id == BRAKE_COMMAND.frame_id and _brakes_sent(bytes(msg.data)):
+                state["brakes"] += 1
+            return send(msg, timeout)
+
+        def faulty_recv(timeout=None):
+            if kind == "recv-error" and state["brakes"] >= after and state["left"]:
+                state["left"] -= 1
+                raise can.CanOperationError("Error receiving: [Errno 100] Network is down")
+            return recv(timeout)
+
+        bus.send, bus.recv = faulty_send, faulty_recv
+        return bus
+
+    abs_hil.hil.open_bus = open_bus
+
+
+def wrap_controller(kind: str, after: int, extra_ms: float) -> None:
+    real_update = abs_hil.controller.SlipController.update
+    calls = {"n": 0}
+
+    def update(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] >= after:
+            if kind == "controller-error":
+                raise ZeroDivisionError("float division by zero (injected)")
+            end = time.perf_counter() + extra_ms / 1000
+            while time.perf_counter() < end:
+                pass
+        return real_update(self, *args, **kwargs)
+
+    abs_hil.controller.SlipController.update = update
+
+
+def inject(spec: str) -> None:
+    kind, *numbers = spec.split(":")
+    after = int(numbers[0])
+    if kind in ("send-error", "recv-error"):
+        wrap_bus(kind, after, int(numbers[1]) if len(numbers) > 1 else 1)
+    elif kind == "send-dead":
+        wrap_bus(kind, after, 1)
+    elif kind in ("controller-error", "slow-controller"):
+        wrap_controller(kind, after, float(numbers[1]) if len(numbers) > 1 else 0.0)
+    else:
+        raise SystemExit(f"inject.py: unknown fault {kind!r}")
+
+
+if __name__ == "__main__":
+    split = sys.argv.index("--")
+    inject(sys.argv[1])
+    sys.exit(main(sys.argv[split + 1:]))

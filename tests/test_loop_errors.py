@@ -1,0 +1,131 @@
+"""No path leaves the brake on: an error inside the loop (the bus's send or recv, the
+controller) mid-brake ends the run with the safe command, as a fault does, and the rig
+takes it; where even the safe command cannot go out, the summary says that the firmware's
+watchdog stops the rig, and it does. A summary is written when the logger dies too.
+
+Each run is the real `abs-hil run` against a real rig-sim process on the host-local bus
+(hop_limit 0); tests/inject.py injects the one fault into the controller's process."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import can
+import pytest
+
+from abs_hil.cycle import SAFE_COMMAND_CYCLES
+from abs_hil.supervisor import FaultKind
+from abs_hil.trace import read_csv
+from firmware_protocol.codec import BRAKE_COMMAND
+from firmware_protocol.contract import PERIOD_S, WATCHDOG_TIMEOUT_S
+from firmware_protocol.frames import Request
+from helpers import BIN, ROOT, hil_config, record_fault, run_cli
+
+pytestmark = pytest.mark.realtime
+BRAKES_BEFORE = 300  # the fault comes 300 brake commands into ABS, mid-brake
+
+
+def run_injected(tmp_path, fault: str):
+    out = tmp_path / "run"
+    result = subprocess.run([sys.executable, str(ROOT / "tests/inject.py"), fault, "--", "run", "--config",
+                             str(hil_config(tmp_path)), "--quiet", "--rerun", "off", "--out", str(out)],
+                            cwd=ROOT, capture_output=True, text=True, timeout=120)
+    return result, json.loads((out / "summary.json").read_text()), out
+
+
+def commands(out):
+    """The BrakeCommands the controller sent, with their receive-side stamps (can.log)."""
+    return [(m.timestamp, bytes(m.data)) for m in can.CanutilsLogReader(str(out / "can.log"))
+            if m.arbitration_id == BRAKE_COMMAND.frame_id and not m.is_rx]
+
+
+def after_last_brake(out):
+    sent = commands(out)
+    last = max(i for i, (_, d) in enumerate(sent) if BRAKE_COMMAND.decode(d).request is Request.BRAKE)
+    return sent[last], sent[last + 1:]
+
+
+@pytest.mark.parametrize("fault", ["send-error", "recv-error", "controller-error"])
+def test_an_error_in_the_loop_mid_brake_ends_with_the_safe_command_the_rig_takes(tmp_path, fault):
+    result, summary, out = run_injected(tmp_path, f"{fault}:{BRAKES_BEFORE}")
+    assert result.returncode == 1, result.stderr[-2000:]
+    last_line = result.stderr.splitlines()[-1]
+    assert last_line == f"abs-hil run: {summary['result']}" and "Traceback" not in result.stderr
+    assert last_line.startswith("abs-hil run: FAULT: internal error in cycle") and last_line.endswith(
+        "; safe command sent")
+    assert summary["fault"]["kind"] == FaultKind.INTERNAL.value
+    assert summary["safe_stop"]["safe_commands_sent"] == SAFE_COMMAND_CYCLES
+    assert "Traceback" in (out / "internal_error.txt").read_text()
+    # can.log: after the last brake command, only the safe command, five times, counters going on.
+    (t_brake, brake), safe = after_last_brake(out)
+    assert len(safe) == SAFE_COMMAND_CYCLES
+    decoded = [BRAKE_COMMAND.decode(d) for _, d in safe]
+    assert all(c.request is Request.RELEASE and c.brake_duty == 0 and c.drive_duty == 0 for c in decoded)
+    assert all(BRAKE_COMMAND.crc_ok(d) for _, d in safe)
+    cycles = [c.cycle_counter for c in decoded]
+    assert cycles == [(cycles[0] + i) % 4096 for i in range(SAFE_COMMAND_CYCLES)]
+    safe_ms = (safe[0][0] - t_brake) * 1000
+    # The first safe command leaves in the cycle after the last brake command: one period,
+    # plus the wake-up's lateness (p99.9 about 0.2 ms here), plus the error's own cycle.
+    assert safe_ms < 3 * PERIOD_S * 1000, safe_ms
+    # The rig took them: its firmware went from BRAKING to IDLE on the RELEASE (the watchdog,
+    # 50 ms on, never had to act), and its last state is IDLE.
+    truth = read_csv(out / "truth.csv")
+    states = list(truth["state"])
+    assert "SAFE" not in states and states[-1] == "IDLE"
+    assert states[max(i for i, s in enumerate(states) if s == "BRAKING") + 1] == "IDLE"
+    assert json.loads((out / "emulator.json").read_text())["final_state"] == "IDLE"
+    replay = run_cli("abs-hil", "replay", str(out))
+    assert replay.returncode == 0 and "up to the internal error" in replay.stdout, replay.stdout
+    names = {"send-error": "send raises ENOBUFS", "recv-error": "recv raises", "controller-error": "controller raises"}
+    record_fault("loop", f"{names[fault]} mid-brake", "safe command at once, the rig takes it; summary INTERNAL, "
+                 "exit 1, one line", f"first of {SAFE_COMMAND_CYCLES} RELEASE {safe_ms:.1f} ms after the last BRAKE; "
+                 "rig BRAKING -> IDLE, never SAFE; replay identical up to the error", order=10, safe_ms=safe_ms)
+
+
+def test_a_bus_that_takes_nothing_more_leaves_the_rig_to_its_watchdog_and_says_so(tmp_path):
+    result, summary, out = run_injected(tmp_path, f"send-dead:{BRAKES_BEFORE}")
+    assert result.returncode == 1
+    assert summary["safe_stop"]["safe_commands_sent"] == 0 and summary["safe_stop"]["first_send_error"]
+    assert summary["result"].endswith(f"the rig's firmware watchdog stops it {WATCHDOG_TIMEOUT_S * 1000:.0f} ms after "
+                                      "the last command it took")
+    assert result.stderr.splitlines()[-1] == f"abs-hil run: {summary['result']}"
+    # And the rig's watchdog did: SAFE within 50 ms of the last command it took, plus a tick.
+    truth = read_csv(out / "truth.csv")
+    cycle = truth["cycle"]
+    took = len(cycle) - 1
+    while cycle[took - 1] == cycle[-1]:  # the tick that took the last command (its counter wraps at 4096)
+        took -= 1
+    took_last = truth["t_s"][took]
+    safe_at = truth["t_s"][list(truth["state"]).index("SAFE")]
+    watchdog_ms = (safe_at - took_last) * 1000
+    # Truth rows are 1 ms ticks: the command came in the tick before the one that shows it.
+    assert WATCHDOG_TIMEOUT_S * 1000 - 1 <= watchdog_ms <= WATCHDOG_TIMEOUT_S * 1000 + 2, watchdog_ms
+    assert json.loads((out / "emulator.json").read_text())["final_state"] == "SAFE"
+    record_fault("loop", "bus takes no frame any more (bus-off) mid-brake", "summary says the watchdog stops the "
+                 "rig; it does within 50 ms", f"no safe command could go out; rig SAFE (watchdog) {watchdog_ms:.0f} ms "
+                 "after the last command it took; exit 1", order=11)
+
+
+def test_a_run_whose_logger_dies_still_ends_in_order_and_writes_its_summary(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(hil_config(tmp_path)), "--quiet",
+                             "--rerun", "off", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)  # spinning up
+    found = subprocess.run(["pgrep", "-f", f"abs_hil.logger .*{out}"], capture_output=True, text=True).stdout.split()
+    assert found, "no logger process found"
+    os.kill(int(found[0]), signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    summary = json.loads((out / "summary.json").read_text())
+    assert proc.returncode == 0 and summary["result"] == "STOPPED", err
+    assert not (out / "trace.csv").exists() and "trace.csv was not written" in summary["trace_missing"]
+    assert summary["telemetry"] == {"error": "the logger wrote no statistics"}
+    assert f"abs-hil run: {summary['trace_missing']}" in err.splitlines()
+    assert summary["safe_commands_sent"] == SAFE_COMMAND_CYCLES and summary["cycles"] > 8000
+    record_fault("loop", "telemetry logger killed (SIGKILL) mid-run", "the run ends in order, summary written, "
+                 "the loss said", "STOPPED; summary.json from the loop's own counts, 'trace.csv was not written' "
+                 "on stderr and in the summary", order=12)
