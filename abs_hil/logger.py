@@ -22,9 +22,10 @@ import numpy as np
 
 from firmware_protocol.files import AtomicFile, write_text_atomic
 from firmware_protocol.recording import BATCH_S
+from firmware_protocol.rings import DONE, READY, Ring, RingReader
 
 from .cpu import cpu_shares
-from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS, Ring, RingReader
+from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS
 from .rows import ENUMS, HilRow, status_text
 
 LOG = logging.getLogger(__name__)
@@ -254,9 +255,9 @@ def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line
         print(f"cannot write {exc.filename}: {exc.strerror}", flush=True)
         sys.exit(1)
     os.dup2(2, 1)  # started: anything printed from now on goes where the status line goes
-    trace.header[2] = 1.0  # ready
+    trace.header[READY] = 1.0
     while True:
-        finishing = trace.header[1] == 1.0
+        finishing = trace.header[DONE] == 1.0
         orphaned = os.getppid() != parent_pid
         drain.step()
         if finishing or orphaned:

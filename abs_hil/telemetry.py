@@ -20,7 +20,9 @@ import time
 from pathlib import Path
 
 from .logger import DRAIN_EVERY_S, Drain
-from .rings import FRAME_COLUMNS, Ring, frame_row
+from firmware_protocol.rings import DONE, READY, Ring
+
+from .rings import FRAME_COLUMNS, frame_row
 from .rows import HilRow
 
 START_TIMEOUT_S = 15.0
@@ -75,7 +77,7 @@ class Telemetry:
                                        f"{exc.strerror or exc}") from None
         # Its start-up (imports) takes a core for a moment: let it finish before the loop runs.
         deadline = time.monotonic() + START_TIMEOUT_S
-        while self.trace.header[2] != 1.0:
+        while self.trace.header[READY] != 1.0:
             if self.process.poll() is not None or time.monotonic() > deadline:
                 self.close(timeout_s=1.0)
                 reason = self.process.stdout.read().strip() or f"exit code {self.process.returncode}"
@@ -120,7 +122,7 @@ class Telemetry:
         Closing again returns the same counts."""
         if self._stats is not None:
             return self._stats
-        self.trace.header[1] = 1.0
+        self.trace.header[DONE] = 1.0
         if self._thread is not None:
             self._finished.set()
             self._thread.join()

@@ -232,15 +232,21 @@ def _run_emulator(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     live = None
     if args.rerun_recording_id:
-        from .live_truth import LiveTruth
+        from .live_truth import LiveTruth, LiveTruthUnavailable
         from .params import param_set
-        live = LiveTruth(args.rerun_recording_id, Path(args.out) / "truth.rrd", args.rerun_url,
-                         param_set(cfg.rig.params).wheel_radius_m)
+        try:
+            live = LiveTruth(args.rerun_recording_id, Path(args.out) / "truth.rrd", args.rerun_url,
+                             param_set(cfg.rig.params).wheel_radius_m)
+        except LiveTruthUnavailable as exc:
+            print(f"rig-sim: {exc}", file=sys.stderr)
+            return EXIT_FAILURE
     try:
         return Emulator(cfg, Path(args.out) if args.out else None, args.duration,
                         parent_pid=os.getppid() if args.stop_with_parent else None, live=live,
                         realtime=rt).run()
     except BusUnavailable as exc:
+        if live is not None:
+            live.close()
         print(f"rig-sim: {exc}", file=sys.stderr)
         return EXIT_FAILURE
 

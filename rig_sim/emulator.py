@@ -57,6 +57,7 @@ class Emulator:
         self.config = config
         self.realtime = realtime  # set for the firmware's loop alone, after every start-up cost
         self.live = live  # the truth streamed into the controller's recording as it is made
+        self.live_stats: dict | None = None
         self.parent_pid = parent_pid
         self.out_dir = out_dir
         self.duration_s = duration_s
@@ -142,8 +143,7 @@ class Emulator:
         cpu1 = resource.getrusage(resource.RUSAGE_SELF)
         self.cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (self._cpu0.ru_utime + self._cpu0.ru_stime)
         self.wall_s = time.monotonic() - self._wall0
-        if self.live is not None:
-            self.live.close(self.truth)
+        self.live_stats = self.live.close() if self.live is not None else None
         self._write_outputs()
 
     # -- realtime -----------------------------------------------------------------------
@@ -317,14 +317,15 @@ class Emulator:
             self._check_parent()
         fw = self.fw
         st = fw.physics.state
-        self.truth.append(TruthRow(
+        row = TruthRow(
             t, -1 if self.last_cycle is None else self.last_cycle, fw.state, ROAD_INDEX[fw.road], st.wheel_omega_radps,
             st.road_omega_radps, fw.physics.slip, st.brake_torque_nm, fw.actuator.applied_duty,
             fw.applied_drive_duty, fw.physics.road_speed_mps, fw.physics.road_distance_m, self._reply_latency_us,
-            self._cpu_s()))
+            self._cpu_s())
+        self.truth.append(row)
         self._reply_latency_us = math.nan
         if self.live is not None:
-            self.live.on_tick(self.truth)
+            self.live.push(row)  # into a ring: the live-truth process does the Rerun work
         if self.faults.stalled(t):
             return
         if self.ticks % STATUS_EVERY == 0:
@@ -374,7 +375,7 @@ class Emulator:
             "late_ticks": self.late_ticks, "replies": self.replies, "final_state": self.fw.state.name,
             "bad_frames": self.fw.bad_frames, "brake_command_rx": self.rx.summary(),
             "other_frames": self.other_frames, "frames_read": self.frames_read, "send_failures": self.send_failures,
-            "faults_injected": self.faults.injected,
+            "faults_injected": self.faults.injected, "live_truth": self.live_stats,
             "cpu_s": round(self.cpu_s, 3), "wall_s": round(self.wall_s, 3),
         }
         write_text_atomic(self.out_dir / "emulator.json", json.dumps(summary, indent=2) + "\n")

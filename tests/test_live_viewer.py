@@ -58,12 +58,14 @@ def assert_whole(out):
 @pytest.mark.realtime
 @pytest.mark.slow
 def test_a_viewer_that_is_not_there_or_goes_away_mid_run_costs_the_run_nothing(tmp_path):
-    _, saved, saved_out, _ = realtime_run("save", lambda: run(tmp_path, "save", "--rerun", "save"))
-    assert saved["result"] == "STOPPED"
+    # The emulator's live truth is sent by a process of its own (rig_sim/live_truth.py), so no
+    # viewer can hold up a reply: each run must stop, and that is asserted first.
+    _, saved, saved_out, _ = run(tmp_path, "save", "--rerun", "save")
+    assert saved["result"] == "STOPPED", saved["result"]
     baseline_mb = assert_whole(saved_out)["peak_rss_mb"]
     nowhere = f"rerun+http://127.0.0.1:{free_port()}/proxy"
-    _, absent, absent_out, _ = realtime_run("absent", lambda: run(
-        tmp_path, "absent", "--rerun", "connect", "--rerun-url", nowhere))
+    _, absent, absent_out, _ = run(tmp_path, "absent", "--rerun", "connect", "--rerun-url", nowhere)
+    assert absent["result"] == "STOPPED", absent["result"]
     port = free_port()
     viewer = subprocess.Popen([rerun_cli(), "--serve-grpc", "--port", str(port)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -73,6 +75,7 @@ def test_a_viewer_that_is_not_there_or_goes_away_mid_run_costs_the_run_nothing(t
         gone_at.start()
         _, gone, gone_out, _ = run(tmp_path, "gone", "--rerun", "connect", "--rerun-url",
                                    f"rerun+http://127.0.0.1:{port}/proxy")
+        assert gone["result"] == "STOPPED", gone["result"]
         assert viewer.poll() is not None, "the viewer was still there at the end of the run"
     finally:
         gone_at.cancel()
@@ -80,7 +83,6 @@ def test_a_viewer_that_is_not_there_or_goes_away_mid_run_costs_the_run_nothing(t
         viewer.wait()
     figures = {}
     for name, summary, out in (("absent", absent, absent_out), ("gone", gone, gone_out)):
-        assert summary["result"] == "STOPPED", (name, summary["result"])
         rss = assert_whole(out)["peak_rss_mb"]
         assert rss < baseline_mb + 40, (name, rss, baseline_mb)  # what an unreachable viewer costs: bounded
         figures[name] = (rss, summary["missed_cycles"], summary["cycles"])
@@ -130,3 +132,25 @@ def test_a_headless_browser_on_the_served_viewer_for_the_whole_run_does_not_star
                       "chromium_cpu_s": round(chromium_cpu_s[-1], 1), "run_s": wall_s}))
     assert missed_share < MAX_MISSED_SHARE
     assert_whole(out)
+
+
+@pytest.mark.realtime
+def test_the_emulators_firmware_process_never_loads_the_rerun_sdk_its_live_truth_process_does(tmp_path):
+    """No viewer can delay a reply: the Rerun SDK is not even in the process that answers."""
+    from pathlib import Path
+
+    from helpers import RigSimProcess
+    from test_dashboard import timed_series
+    with RigSimProcess("--rerun-recording-id", "0123456789abcdef", out=tmp_path) as rig:
+        time.sleep(1.5)
+        # Its children: the live-truth process, and Python's resource tracker of its ring.
+        senders = [c for c in psutil.Process(rig.proc.pid).children() if "rig_sim.live_truth" in c.cmdline()]
+        firmware_maps = Path(f"/proc/{rig.proc.pid}/maps").read_text()
+        sender_maps = [Path(f"/proc/{c.pid}/maps").read_text() for c in senders]
+        assert rig.stop() == 0
+    assert "rerun_bindings" not in firmware_maps
+    assert len(senders) == 1 and "rerun_bindings" in sender_maps[0]
+    emulator = json.loads((tmp_path / "emulator.json").read_text())
+    assert emulator["live_truth"] == {"rows": emulator["ticks"], "rows_lost": 0, "orphaned": False}
+    _, slips = timed_series(tmp_path / "truth.rrd", "/slip/true", timeline="firmware_time")
+    assert len(slips) == emulator["ticks"] == len(read_csv(tmp_path / "truth.csv")["t_s"])

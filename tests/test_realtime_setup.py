@@ -108,15 +108,21 @@ def is_fifo(tid: int) -> bool:
 def test_under_sched_fifo_only_the_firmware_loop_is_real_time_not_its_start_up_nor_reruns_threads(tmp_path):
     """An emulator at FIFO 1 that logs its truth to Rerun. Rerun's encoder and writer threads,
     had they inherited FIFO 1, and its start-up (imports, Rerun's sinks), had it run at FIFO 1,
-    would hold a normal-priority loop off its CPU; so would the writing of its files."""
+    would hold a normal-priority loop off its CPU; so would the writing of its files. They run
+    in the live-truth process, started before the firmware loop takes FIFO, and niced."""
+    import psutil
     with RigSimProcess("--fifo", "1", "--rerun-recording-id", "test", out=tmp_path) as rig:
-        tasks = Path(f"/proc/{rig.proc.pid}/task")
         end = time.monotonic() + 5.0
         while not is_fifo(rig.proc.pid) and time.monotonic() < end:  # the loop starts just after READY
             time.sleep(0.01)
-        names = {int(t.name): (t / "comm").read_text().strip() for t in tasks.iterdir()}
-        assert {"RecordingStream", "file_writer"} <= set(names.values()), names  # Rerun's threads run
-        assert [tid for tid in names if is_fifo(tid)] == [rig.proc.pid], names
+        threads = {}
+        for pid in (rig.proc.pid, *(c.pid for c in psutil.Process(rig.proc.pid).children())):
+            for t in Path(f"/proc/{pid}/task").iterdir():
+                threads[int(t.name)] = (pid, (t / "comm").read_text().strip())
+        sender = [pid for pid, name in threads.values() if name == "RecordingStream"]
+        assert sender and {"RecordingStream", "file_writer"} <= {n for _, n in threads.values()}, threads
+        assert sender[0] != rig.proc.pid and psutil.Process(sender[0]).nice() == 10  # Rerun: in its own process
+        assert [tid for tid in threads if is_fifo(tid)] == [rig.proc.pid], threads
         rig.stop()
 
 
