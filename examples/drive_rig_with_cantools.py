@@ -3,7 +3,8 @@
     python examples/drive_rig_with_cantools.py [--port 43113]
 
 Spins the road wheel up to the firmware's threshold, brakes with a constant duty, and
-watches the firmware go BRAKING -> FULL_BRAKE -> STOPPED. Everything about the frames,
+watches the firmware go BRAKING -> FULL_BRAKE -> STOPPED; then sends RELEASE, the safe
+command, however the loop ended. Everything about the frames,
 the E2E CRC and counter included, comes from firmware_protocol/abs_rig.dbc.
 """
 
@@ -64,6 +65,14 @@ def main() -> None:
                         seen.append(state)
                         print(f"firmware state {state}", flush=True)
     finally:
+        # Whatever ended the loop (STOPPED, the timeout, Ctrl-C), the last command is the safe
+        # one: RELEASE, drive off and brake released (a controller's duty, not the watchdog's).
+        for _ in range(5):
+            release = protect(command, {"Counter": counter, "Request": "RELEASE", "CycleCounter": cycle,
+                                        "BrakeDuty": 0.0, "DriveDuty": 0.0})
+            bus.send(can.Message(arbitration_id=command.frame_id, data=release, is_extended_id=False))
+            counter, cycle = (counter + 1) % 15, (cycle + 1) % 4096
+            time.sleep(0.001)
         bus.shutdown()
     print("states seen:", " -> ".join(seen))
 
