@@ -159,3 +159,12 @@ def test_a_lockstep_run_leaves_the_loop_and_the_emulator_at_normal_priority(tmp_
     log = (out / "emulator.log").read_text()
     assert "rig-sim realtime: scheduler slice" in log and "SCHED_FIFO" not in log, log
     assert "realtime: scheduler slice" in result.stderr and "SCHED_FIFO" not in result.stderr, result.stderr
+
+
+def test_a_stopped_run_ends_with_the_safe_command_too(lockstep_runs):
+    from firmware_protocol.codec import BRAKE_COMMAND
+    from firmware_protocol.frames import Request
+    commands = [BRAKE_COMMAND.decode(bytes.fromhex(x.split("#")[1])) for x in can_log_commands(lockstep_runs[0])]
+    last_full_brake = max(i for i, c in enumerate(commands) if c.request is Request.FULL_BRAKE)
+    assert [c.request for c in commands[last_full_brake + 1:]] == [Request.RELEASE] * 5
+    assert all(c.brake_duty == 0 and c.drive_duty == 0 for c in commands[last_full_brake + 1:])

@@ -1,0 +1,81 @@
+"""ControlCycle decides every ending from its inputs, and the cycle that decides a fault
+sends the safe command: a stop signal, overruns (the step of the cycle index), the time
+limit, then the countdown of safe commands, after which the run is finished."""
+
+import dataclasses
+import signal
+
+from abs_hil.config import HilConfig
+from abs_hil.cycle import SAFE_COMMAND, SAFE_COMMAND_CYCLES, ControlCycle
+from abs_hil.supervisor import FaultKind, Phase
+from firmware_protocol.frames import Request
+
+
+def cycle_of(**experiment) -> ControlCycle:
+    cfg = HilConfig()
+    return ControlCycle(dataclasses.replace(cfg, experiment=dataclasses.replace(cfg.experiment, **experiment)))
+
+
+def run_until_finished(cycle: ControlCycle, ks, stop_signal=lambda k: 0) -> list:
+    sent = []
+    for k in ks:
+        sent.append(cycle.begin(k, stop_signal(k)))
+        cycle.compute()
+        if cycle.finished:
+            return sent
+    raise AssertionError("never finished")
+
+
+def test_a_stop_signal_makes_the_same_cycles_command_the_safe_one():
+    cycle = ControlCycle(HilConfig())
+    for k in range(10):
+        assert cycle.begin(k).request is Request.RESET
+        cycle.compute()
+    assert cycle.begin(10, signal.SIGTERM) == SAFE_COMMAND
+    fault = cycle.supervisor.fault
+    assert (fault.kind, fault.detail, cycle.fault_cycle) == (FaultKind.INTERRUPTED, "interrupted by SIGTERM", 10)
+
+
+def test_a_signal_before_the_first_cycle_sends_only_the_safe_command():
+    cycle = ControlCycle(HilConfig())
+    sent = run_until_finished(cycle, range(100), lambda k: signal.SIGINT)
+    assert sent == [SAFE_COMMAND] * SAFE_COMMAND_CYCLES
+
+
+def test_the_time_limit_is_decided_at_the_start_of_the_first_cycle_past_it():
+    cycle = cycle_of(max_duration_s=0.05)  # 50 cycles
+    sent = run_until_finished(cycle, range(1000))
+    assert cycle.supervisor.fault.kind is FaultKind.TIMEOUT and cycle.fault_cycle == 50
+    assert [c.request for c in sent[:50]] == [Request.RESET] * 50
+    assert sent[50:] == [SAFE_COMMAND] * SAFE_COMMAND_CYCLES
+
+
+def test_overruns_are_read_from_the_cycle_index_and_the_26th_in_a_row_is_the_fault():
+    cycle = ControlCycle(HilConfig())
+    limit = cycle.config.safety.max_overruns
+    ks = [0, *range(2, 2 * (limit + 1) + 1, 2), *range(2 * (limit + 1) + 1, 2000)]  # every step skips one
+    sent = run_until_finished(cycle, ks)
+    assert cycle.supervisor.fault.kind is FaultKind.OVERRUN
+    assert cycle.fault_cycle == ks[limit + 1]  # the (limit + 1)-th overrun in a row
+    assert sent[limit + 1:] == [SAFE_COMMAND] * SAFE_COMMAND_CYCLES
+    # One cycle on time between them starts the count again.
+    fresh = ControlCycle(HilConfig())
+    for k in [0, 2, 4, 5, 7, 9]:
+        fresh.begin(k)
+        fresh.compute()
+    assert fresh.supervisor.overrun_streak == 2 and fresh.supervisor.fault is None
+
+
+def test_a_signal_after_a_fault_does_not_change_the_fault_and_the_countdown_goes_on():
+    cycle = cycle_of(max_duration_s=0.01)
+    sent = run_until_finished(cycle, range(100), lambda k: signal.SIGTERM if k == 12 else 0)
+    assert cycle.supervisor.fault.kind is FaultKind.TIMEOUT and cycle.stop_signal == signal.SIGTERM
+    assert sent[10:] == [SAFE_COMMAND] * SAFE_COMMAND_CYCLES
+
+
+def test_an_internal_error_latches_the_fault_and_the_next_command_is_safe():
+    cycle = ControlCycle(HilConfig())
+    cycle.begin(0)
+    cycle.fail_internal("internal error in cycle 0: ValueError: x")
+    assert cycle.supervisor.phase is Phase.FAULT and cycle.command == SAFE_COMMAND
+    assert cycle.begin(1) == SAFE_COMMAND and cycle.supervisor.fault.kind is FaultKind.INTERNAL
