@@ -170,7 +170,7 @@ def _run(clearance: Clearance, run_dir: Path, emulator, rerun: dict | None, stop
         telemetry_stats = telemetry.close()
     except Exception as exc:  # noqa: BLE001 - the summary is written whatever the logger left
         telemetry_stats = {"error": f"the logger's statistics cannot be read: {exc}"}
-    result, code = _result(cycle, loop.safe_stop)
+    result, code = _result(cycle, loop.safe_stop, bool(cycle.stop_signal or stop["signal"]))
     try:
         summary = hil_summary(cfg, run_dir, cycle, loop.stats(), telemetry_stats, result, emulator_rc)
     except Exception as exc:  # noqa: BLE001 - a run always leaves its summary
@@ -184,18 +184,20 @@ def _run(clearance: Clearance, run_dir: Path, emulator, rerun: dict | None, stop
     return code
 
 
-def _result(cycle: ControlCycle, safe_stop: SafeStop | None) -> tuple[str, int]:
-    """The run's one-line result and its exit code."""
+def _result(cycle: ControlCycle, safe_stop: SafeStop | None, signalled: bool) -> tuple[str, int]:
+    """The run's one-line result and its exit code: 3 whenever a stop signal came (also
+    while a fault's or STOPPED's safe commands went out), so that a bench or a soak stops."""
     fault = cycle.supervisor.fault
+    interrupted = EXIT_INTERRUPTED if signalled else None
     if fault is None:
-        return "STOPPED", EXIT_OK
+        return "STOPPED", interrupted or EXIT_OK
     safe = "safe command sent"
     if safe_stop is not None and safe_stop.sent == 0:
         safe = (f"the safe command could not be sent ({safe_stop.first_error}): the rig's firmware watchdog "
                 f"stops it {WATCHDOG_TIMEOUT_S * 1000:.0f} ms after the last command it took")
     if fault.kind is FaultKind.INTERRUPTED:
         return f"{fault}; {safe}", EXIT_INTERRUPTED
-    return f"FAULT: {fault}; {safe}", EXIT_FAULT
+    return f"FAULT: {fault}; {safe}", interrupted or EXIT_FAULT
 
 
 def _remove_unstarted(run_dir: Path, existed: frozenset[str] | None) -> None:

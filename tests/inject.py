@@ -8,6 +8,8 @@ FAULT, counted in BrakeCommands with Request BRAKE handed to the bus (N of them:
                         ENOBUFS, as SocketCAN's send does when its queue is full
   send-dead:N           every send after the N-th raises (bus-off, the adapter gone): not even
                         the safe command can go out
+  send-error-ctrl-c:N:COUNT  as send-error, and at the second refused send (inside the safe
+                        stop) a Ctrl-C as a terminal sends it: SIGINT to the process group
   recv-error:N          the next recv after the N-th raises CanOperationError
   controller-error:N    the slip controller raises on its N-th update
   slow-controller:N:MS  from its N-th update on, each takes MS ms more (the loop overruns)
@@ -15,6 +17,8 @@ FAULT, counted in BrakeCommands with Request BRAKE handed to the bus (N of them:
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 import time
 
@@ -42,9 +46,11 @@ def wrap_bus(kind: str, after: int, count: int):
         send, recv = bus.send, bus.recv
 
         def faulty_send(msg, timeout=None):
-            if state["brakes"] >= after and kind in ("send-error", "send-dead") and state["left"]:
-                if kind == "send-error":
+            if state["brakes"] >= after and kind in ("send-error", "send-error-ctrl-c", "send-dead") and state["left"]:
+                if kind != "send-dead":
                     state["left"] -= 1
+                if kind == "send-error-ctrl-c" and state["left"] == count - 2:
+                    os.killpg(0, signal.SIGINT)
                 raise can.CanOperationError(ENOBUFS)
             if msg.arbitration_id == BRAKE_COMMAND.frame_id and _brakes_sent(bytes(msg.data)):
                 state["brakes"] += 1
@@ -82,7 +88,7 @@ def wrap_controller(kind: str, after: int, extra_ms: float) -> None:
 def inject(spec: str) -> None:
     kind, *numbers = spec.split(":")
     after = int(numbers[0])
-    if kind in ("send-error", "recv-error"):
+    if kind in ("send-error", "send-error-ctrl-c", "recv-error"):
         wrap_bus(kind, after, int(numbers[1]) if len(numbers) > 1 else 1)
     elif kind == "send-dead":
         wrap_bus(kind, after, 1)

@@ -110,6 +110,28 @@ def test_a_bus_that_takes_nothing_more_leaves_the_rig_to_its_watchdog_and_says_s
                  "after the last command it took; exit 1", order=11)
 
 
+def test_a_ctrl_c_during_the_safe_stop_lets_it_finish_and_the_run_end_in_order(tmp_path):
+    out = tmp_path / "run"
+    # Its own process group, as a shell gives a foreground job: the Ctrl-C reaches it alone.
+    proc = subprocess.Popen([sys.executable, str(ROOT / "tests/inject.py"), f"send-error-ctrl-c:{BRAKES_BEFORE}:10",
+                             "--", "run", "--config", str(hil_config(tmp_path)), "--quiet", "--rerun", "off",
+                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    _, err = proc.communicate(timeout=120)
+    summary = json.loads((out / "summary.json").read_text())
+    assert proc.returncode == 3, err  # interrupted, after the safe stop had done its work
+    assert summary["fault"]["kind"] == FaultKind.INTERNAL.value
+    assert summary["safe_stop"]["safe_commands_sent"] == SAFE_COMMAND_CYCLES and summary["safe_stop"]["attempts"] > 5
+    _, safe = after_last_brake(out)
+    assert len(safe) == SAFE_COMMAND_CYCLES and all(BRAKE_COMMAND.decode(d).request is Request.RELEASE for _, d in safe)
+    assert summary["emulator_exit_code"] == 0 and json.loads((out / "emulator.json").read_text())["final_state"] == \
+        "IDLE"
+    assert (out / "trace.csv").exists() and not (out / "trace.csv.part").exists()
+    record_fault("loop", "Ctrl-C during the safe stop after a send error", "the safe stop finishes, the run ends in "
+                 "order, exit 3", f"{SAFE_COMMAND_CYCLES} RELEASE after {summary['safe_stop']['attempts'] - 5} refused "
+                 "sends; files complete, emulator stopped in order; exit 3", order=14)
+
+
 def test_a_run_whose_logger_dies_still_ends_in_order_and_writes_its_summary(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(hil_config(tmp_path)), "--quiet",
