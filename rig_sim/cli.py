@@ -10,9 +10,11 @@ import sys
 from pathlib import Path
 
 from firmware_protocol.bus import BusUnavailable
+from firmware_protocol.contract import RIG_DUTY_CLAMP
 from firmware_protocol.realtime import RealtimeConfig
 from firmware_protocol.yamlconfig import ConfigError
 
+from .actuator import SIMULATION_DUTY_CLAMP
 from .config import EmulatorConfig, load
 from .faults import FaultEvent
 from .friction import ROADS, peak, reference_table
@@ -109,8 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="brake PWM duty in [0, 1] (default 1.0)")
     brake.add_argument("--brake-torque", type=_non_negative, default=None, metavar="NM",
                        help="apply this brake torque [N m] directly, no actuator model")
-    ol.add_argument("--duty-clamp", type=_duty, default=1.0, metavar="U",
-                    help="driver duty clamp: 1.0 simulation (default), 0.7 the real rig")
+    ol.add_argument("--duty-clamp", type=_duty, default=SIMULATION_DUTY_CLAMP, metavar="U",
+                    help=f"driver duty clamp: {SIMULATION_DUTY_CLAMP:.1f} simulation (default), {RIG_DUTY_CLAMP:.1f} the real "
+                         "rig")
     _add_duration(ol, "open_loop_duration", 2.0, "simulated time [s] (default 2.0)")
     ol.add_argument("--out", dest="csv", required=True, metavar="CSV", help="trace file to write")
 

@@ -10,6 +10,7 @@ from firmware_protocol.contract import (KMH, MIN_SPEED_KMH, OVERSPEED_TRIP_RPM, 
                                         check_speed_thresholds)
 from firmware_protocol.yamlconfig import build, check_range, load_yaml
 
+from .actuator import SIMULATION_DUTY_CLAMP
 from .faults import FaultConfig
 from .friction import ROADS
 from .params import PARAM_SETS, param_set
@@ -19,7 +20,7 @@ from .params import PARAM_SETS, param_set
 class RigConfig:
     params: str = "maker"
     road: str = "rig"
-    duty_clamp: float = 1.0          # brake driver clamp: 1.0 simulation, 0.7 the real rig
+    duty_clamp: float = SIMULATION_DUTY_CLAMP  # brake driver clamp; the real rig's: contract.RIG_DUTY_CLAMP
     quantise_duty: bool = True       # 12-bit PWM
     dead_time_ms: int = 0
     # A road change mid-brake: after the road wheel has covered this far in BRAKING, the

@@ -12,6 +12,8 @@ FAULT, counted in BrakeCommands with Request BRAKE handed to the bus (N of them:
                         stop) a Ctrl-C as a terminal sends it: SIGINT to the process group
   recv-error:N          the next recv after the N-th raises CanOperationError
   controller-error:N    the slip controller raises on its N-th update
+  telemetry-error:N     the telemetry ring's push of a trace row raises at the N-th controller
+                        update's row (a shared-memory segment gone, say)
   slow-controller:N:MS  from its N-th update on, each takes MS ms more (the loop overruns)
 """
 
@@ -85,6 +87,24 @@ def wrap_controller(kind: str, after: int, extra_ms: float) -> None:
     abs_hil.controller.SlipController.update = update
 
 
+def wrap_telemetry(after: int) -> None:
+    real_update = abs_hil.controller.SlipController.update
+    real_row = abs_hil.hil.Telemetry.row
+    calls = {"n": 0}
+
+    def update(self, *args, **kwargs):
+        calls["n"] += 1
+        return real_update(self, *args, **kwargs)
+
+    def row(self, values):
+        if calls["n"] >= after:
+            raise OSError(9, "Bad file descriptor (injected: the trace ring's segment is gone)")
+        return real_row(self, values)
+
+    abs_hil.controller.SlipController.update = update
+    abs_hil.hil.Telemetry.row = row
+
+
 def inject(spec: str) -> None:
     kind, *numbers = spec.split(":")
     after = int(numbers[0])
@@ -92,6 +112,8 @@ def inject(spec: str) -> None:
         wrap_bus(kind, after, int(numbers[1]) if len(numbers) > 1 else 1)
     elif kind == "send-dead":
         wrap_bus(kind, after, 1)
+    elif kind == "telemetry-error":
+        wrap_telemetry(after)
     elif kind in ("controller-error", "slow-controller"):
         wrap_controller(kind, after, float(numbers[1]) if len(numbers) > 1 else 0.0)
     else:

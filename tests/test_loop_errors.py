@@ -48,7 +48,7 @@ def after_last_brake(out):
     return sent[last], sent[last + 1:]
 
 
-@pytest.mark.parametrize("fault", ["send-error", "recv-error", "controller-error"])
+@pytest.mark.parametrize("fault", ["send-error", "recv-error", "controller-error", "telemetry-error"])
 def test_an_error_in_the_loop_mid_brake_ends_with_the_safe_command_the_rig_takes(tmp_path, fault):
     result, summary, out = run_injected(tmp_path, f"{fault}:{BRAKES_BEFORE}")
     assert result.returncode == 1, result.stderr[-2000:]
@@ -80,7 +80,8 @@ def test_an_error_in_the_loop_mid_brake_ends_with_the_safe_command_the_rig_takes
     assert json.loads((out / "emulator.json").read_text())["final_state"] == "IDLE"
     replay = run_cli("abs-hil", "replay", str(out))
     assert replay.returncode == 0 and "up to the internal error" in replay.stdout, replay.stdout
-    names = {"send-error": "send raises ENOBUFS", "recv-error": "recv raises", "controller-error": "controller raises"}
+    names = {"send-error": "send raises ENOBUFS", "recv-error": "recv raises", "controller-error": "controller raises",
+             "telemetry-error": "telemetry's ring raises"}
     record_fault("loop", f"{names[fault]} mid-brake", "safe command at once, the rig takes it; summary INTERNAL, "
                  "exit 1, one line", f"first of {SAFE_COMMAND_CYCLES} RELEASE {safe_ms:.1f} ms after the last BRAKE; "
                  "rig BRAKING -> IDLE, never SAFE; replay identical up to the error", order=10, safe_ms=safe_ms)
