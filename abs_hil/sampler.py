@@ -14,9 +14,10 @@ import sys
 import time
 from pathlib import Path
 
+from firmware_protocol.rings import SEGMENT_PREFIX  # every ring's name: the telemetry's and the live truth's
+
 SAMPLE_EVERY_S = 1.0
 SAMPLE_COLUMNS = ("t_s", "run", "role", "pid", "rss_mb", "fds", "shm_segments")
-SHM_PREFIX = "psm_"  # multiprocessing.shared_memory's names: the telemetry rings
 
 
 def _role(proc) -> str:
@@ -41,7 +42,7 @@ def sample_forever(parent_pid: int, out: str) -> None:
         while parent.is_running() and psutil.pid_exists(parent_pid):
             try:
                 run = marker.read_text().strip() if marker.exists() else ""
-                shm = len([n for n in os.listdir("/dev/shm") if n.startswith(SHM_PREFIX)])
+                shm = len([n for n in os.listdir("/dev/shm") if n.startswith(SEGMENT_PREFIX)])
                 for proc, role in ((parent, "loop"), *((c, None) for c in parent.children(recursive=True))):
                     try:
                         with proc.oneshot():

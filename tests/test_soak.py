@@ -28,7 +28,7 @@ def test_a_three_minute_soak_stops_every_run_and_grows_no_memory_files_or_shared
         p = r["processes"][role]
         assert p["fds_last_run"] <= p["fds_first_run"], (role, p)
         assert p["rss_mb_last_run"] < 1.10 * p["rss_mb_first_run"], (role, p)
-    assert r["shm_segments_at_end"] == 0
+    assert r["shm_segments_max"] >= 2 and r["shm_segments_at_end"] == 0  # each run's two rings, then none
     assert r["samples"] >= 3 * 60 * 2   # once a second, for the loop and at least one child
     assert "soak of 3 min: STOPPED" in result.stdout
 
@@ -46,3 +46,33 @@ def test_soak_refuses_a_duration_of_zero_in_one_line():
     result = run_cli("abs-hil", "soak", "--minutes", "0")
     assert result.returncode == 2
     assert result.stderr.strip() == "abs-hil soak: --minutes 0: must be more than 0"
+
+
+def test_the_sampler_counts_the_rings_of_a_live_run_and_one_left_behind(tmp_path):
+    """The soak's leak check watches the segments the rings really make (firmware_protocol.rings)."""
+    import csv
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from firmware_protocol.rings import Ring
+    samples = tmp_path / "samples.csv"
+    before = Ring(16, 4)  # a run's ring, then left behind by a run that did not clean up
+    sampler = subprocess.Popen([sys.executable, "-m", "abs_hil.sampler", str(os.getpid()), str(samples)])
+    try:
+        time.sleep(2.5)
+        live = Ring(16, 4)
+        time.sleep(2.5)
+        live.close()
+        live.unlink()
+        time.sleep(2.5)
+    finally:
+        sampler.terminate()
+        sampler.wait(5)
+        before.close()
+        before.unlink()
+    counts = [int(row["shm_segments"]) for row in csv.DictReader(samples.open()) if row["role"] == "loop"]
+    base = counts[0]
+    assert base >= 1  # the one left behind is seen
+    assert base + 1 in counts and counts[-1] == base  # the live one while it lived, and no longer after
