@@ -10,6 +10,7 @@ controller rebuilt from the run's config.yaml must then send the same bytes.
 
 from __future__ import annotations
 
+import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,15 +38,30 @@ class ReplayReport:
 def replay_run(run_dir: Path) -> ReplayReport:
     config_path = run_dir / "config.yaml"
     cfg = build(HilConfig, yaml.safe_load(config_path.read_text()), str(config_path))
-    cycles = _cycles(run_dir / "can.log")
+    log_path = run_dir / "can.log"
+    text = log_path.read_text()
+    whole_lines = text[:text.rfind("\n") + 1]  # a last line cut short is not read
+    cycles = _cycles(whole_lines)
     if not cycles:
-        return ReplayReport(False, f"{run_dir / 'can.log'}: no BrakeCommand frames to replay")
+        return ReplayReport(False, f"{log_path}: no BrakeCommand frames to replay")
+    summary = _summary(run_dir)
+    missing = _missing_frames(whole_lines.count("\n"), summary)
+    if whole_lines != text:
+        missing = f"it ends mid-line (line {whole_lines.count(chr(10)) + 1})" + (f", and {missing}" if missing else "")
+    report = _replay(run_dir, cfg, cycles, summary if not missing else {})  # a cut log's ending is not the run's
+    if missing and report.ok:
+        return ReplayReport(False, f"{report.text.split(':')[0]} of a run of {summary.get('cycles', '?')}, every "
+                                   f"BrakeCommand identical; but {log_path} is not the whole run: {missing}")
+    return report
+
+
+def _replay(run_dir: Path, cfg: HilConfig, cycles: list, summary: dict) -> ReplayReport:
     trace = read_csv(run_dir / "trace.csv")
     ks = trace["k"].astype(int)
     late_frame = dict(zip(ks, trace["late_frame"].astype(int)))
     # The loop's own inputs, as each cycle began with them (no column: a run from before they were recorded).
     stop_signal = dict(zip(ks, trace["stop_signal"].astype(int))) if "stop_signal" in trace else {}
-    recorded_fault = _recorded_fault(run_dir)
+    recorded_fault = _recorded_fault(summary)
     internal_at = recorded_fault.get("cycle") if recorded_fault.get("kind") == FaultKind.INTERNAL.value else None
     control = ControlCycle(cfg)
     sender = E2ESender(BRAKE_COMMAND)
@@ -91,22 +107,38 @@ def replay_run(run_dir: Path) -> ReplayReport:
         return ReplayReport(True, f"replayed {len(cycles) - after_error} cycles: every BrakeCommand identical to the "
                                   f"recording up to the internal error in cycle {internal_at}; the {after_error} "
                                   "commands after it are the safe command")
+    unchecked = "" if summary else " (no summary.json: neither the ending nor whether can.log is whole was checked)"
     return ReplayReport(True, f"replayed {len(cycles)} cycles: every BrakeCommand identical to the recording, "
-                              f"ending in {ending} as the run did")
+                              f"ending in {ending} as the run did{unchecked}")
 
 
-def _recorded_fault(run_dir: Path) -> dict:
-    """summary.json's fault ({} for a run that stopped, or without a summary)."""
+def _summary(run_dir: Path) -> dict:
     path = run_dir / "summary.json"
-    if not path.exists():
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def _missing_frames(lines: int, summary: dict) -> str:
+    """'' when can.log holds every frame the run's logger counted, else what is missing."""
+    telemetry = summary.get("telemetry") or {}
+    if "frames" not in telemetry:
+        return "" if not summary else "the run's summary has no frame count (its logger died): it cannot be told"
+    if telemetry.get("frames_lost"):
+        return f"its logger lost {telemetry['frames_lost']} frames"
+    if lines < telemetry["frames"]:
+        return f"{lines} of the {telemetry['frames']} frames the run logged"
+    return ""
+
+
+def _recorded_fault(summary: dict) -> dict:
+    """summary.json's fault ({} for a run that stopped, or without a summary)."""
+    if not summary:
         return {}
-    summary = json.loads(path.read_text())
     return summary.get("fault") or ({"kind": None} if summary.get("result") == "STOPPED" else {})
 
 
-def _cycles(log_path: Path) -> list[tuple[bytes, list[tuple[int, bytes]]]]:
+def _cycles(log_text: str) -> list[tuple[bytes, list[tuple[int, bytes]]]]:
     cycles: list[tuple[bytes, list[tuple[int, bytes]]]] = []
-    for msg in can.CanutilsLogReader(str(log_path)):
+    for msg in can.CanutilsLogReader(io.StringIO(log_text)):
         data = bytes(msg.data)
         if msg.arbitration_id == BRAKE_COMMAND.frame_id and not msg.is_rx:
             cycles.append((data, []))

@@ -168,3 +168,23 @@ def test_a_stopped_run_ends_with_the_safe_command_too(lockstep_runs):
     last_full_brake = max(i for i, c in enumerate(commands) if c.request is Request.FULL_BRAKE)
     assert [c.request for c in commands[last_full_brake + 1:]] == [Request.RELEASE] * 5
     assert all(c.brake_duty == 0 and c.drive_duty == 0 for c in commands[last_full_brake + 1:])
+
+
+@pytest.mark.parametrize("cut", ["half the lines", "mid-line"])
+def test_replay_of_a_log_cut_short_fails_and_says_how_much_it_checked(lockstep_runs, tmp_path, cut):
+    run = lockstep_runs[0]
+    copy = tmp_path / "run"
+    copy.mkdir()
+    for name in ("config.yaml", "trace.csv", "summary.json"):
+        (copy / name).write_text((run / name).read_text())
+    text = (run / "can.log").read_text()
+    lines = text.splitlines(keepends=True)
+    kept = "".join(lines[:len(lines) // 2])
+    (copy / "can.log").write_text(kept if cut == "half the lines" else kept + lines[len(lines) // 2][:17])
+    result = run_cli("abs-hil", "replay", str(copy))
+    summary = json.loads((run / "summary.json").read_text())
+    assert result.returncode == 1
+    said = result.stdout.strip()
+    assert said.startswith("replayed ") and f"cycles of a run of {summary['cycles']}, every BrakeCommand identical" \
+        in said and f"{len(lines) // 2} of the {summary['telemetry']['frames']} frames the run logged" in said
+    assert ("ends mid-line" in said) == (cut == "mid-line")
