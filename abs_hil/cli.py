@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 
 from firmware_protocol.contract import OVERSPEED_TRIP_RPM, RIG_DUTY_CLAMP
 from firmware_protocol.realtime import RealtimeConfig
+from firmware_protocol.diagnostics import show_project_logs
 
 from . import plugins
 from .controller import CONTROLLER_MODES
@@ -107,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--workers", type=_whole(1), default=None, metavar="N",
                       help="workers of the local cluster (default: one per core)")
     camp.add_argument("--report", default=None, metavar="DIR", help="only redraw DIR/report.png from its table")
+    camp.add_argument("--max-runs", type=_whole(1), default=None, metavar="N",
+                      help="refuse a campaign of more runs than this, counted before anything is built (default "
+                           "100000, the harness's MAX_RUNS)")
     camp.add_argument("--quiet", action="store_true", help="no progress bar")
 
     comp = sub.add_parser(
@@ -182,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    logging.basicConfig(format="%(message)s", level=logging.INFO)  # diagnostics on stderr
+    show_project_logs()  # diagnostics on stderr
     args = build_parser().parse_args(argv)
     if args.command in ("simulate", "campaign", "compare"):
         return _plugin("sil" if args.command == "simulate" else args.command)(args)

@@ -25,7 +25,7 @@ from firmware_protocol.yamlconfig import ConfigError
 
 from .campaign_report import write_report, write_table
 from .campaign_run import run_on_worker
-from .campaign_spec import Campaign, load_campaign
+from .campaign_spec import MAX_RUNS, Campaign, load_campaign
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -41,7 +41,7 @@ def run_from_args(args: argparse.Namespace) -> int:
         print("abs-hil campaign: give a campaign file, or --report DIR", file=sys.stderr)
         return EXIT_USAGE
     try:
-        campaign = load_campaign(args.campaign)
+        campaign = load_campaign(args.campaign, args.max_runs or MAX_RUNS)
     except ConfigError as exc:
         print(f"abs-hil campaign: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -21,6 +21,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,7 +53,10 @@ class Campaign:
     runs: tuple[CampaignRun, ...]
 
 
-def load_campaign(path: str) -> Campaign:
+MAX_RUNS = 100_000  # a grid above this is refused before anything is built (abs-hil campaign --max-runs)
+
+
+def load_campaign(path: str, max_runs: int = MAX_RUNS) -> Campaign:
     raw = load_yaml(path)
     source = str(path)
     unknown = sorted(set(raw) - set(_TOP_KEYS))
@@ -67,6 +71,11 @@ def load_campaign(path: str) -> Campaign:
         raise ConfigError(f"{source}: grid: expected a mapping of keys to non-empty lists of values")
     if not isinstance(listed, list) or not all(isinstance(r, dict) for r in listed):
         raise ConfigError(f"{source}: runs: expected a list of mappings of keys to values")
+    count = math.prod(len(v) for v in grid.values()) * len(listed)  # before any run is built or validated
+    if count > max_runs:
+        raise ConfigError(f"{source}: {count:,} runs ({' x '.join(str(len(v)) for v in grid.values())} grid values "
+                          f"x {len(listed)} listed runs), more than the limit {max_runs:,}: shrink the grid or "
+                          "raise --max-runs")
     base = _base(raw, kind, source)
     runs, seen = [], set()
     for n, (entry, combo) in enumerate(itertools.product(listed, itertools.product(*grid.values()))):

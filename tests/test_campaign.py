@@ -64,6 +64,27 @@ def test_campaign_with_a_bad_file_exits_2_in_one_line(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def test_a_grid_too_large_is_refused_in_one_line_naming_its_count_before_anything_is_built(tmp_path):
+    import time
+
+    from sil_harness.campaign_spec import MAX_RUNS
+    values = ", ".join(str(v) for v in range(2000))
+    path = tmp_path / "huge.yaml"
+    path.write_text(f"kind: sil\nbase: {ROOT / 'configs' / 'paper_sim.yaml'}\ngrid:\n  controller.kp_nm: [{values}]\n"
+                    f"  controller.kd_nms: [{values}]\n  controller.nffc.learning.delta: [{values}]\n")
+    start = time.monotonic()
+    result = run_cli("abs-hil", "campaign", str(path), "--out", str(tmp_path / "out"))
+    took_s = time.monotonic() - start
+    assert result.returncode == 2 and result.stderr.strip().splitlines() == [
+        f"abs-hil campaign: {path}: 8,000,000,000 runs (2000 x 2000 x 2000 grid values x 1 listed runs), more than "
+        f"the limit {MAX_RUNS:,}: shrink the grid or raise --max-runs"]
+    assert took_s < 10 and not (tmp_path / "out").exists()  # counted, not built: it once ran past 30 s silently
+    small = run_cli("abs-hil", "campaign", small_campaign(tmp_path), "--max-runs", "1", "--out", str(tmp_path / "o"))
+    assert small.returncode == 2 and "more than the limit 1:" in small.stderr
+    assert f"(default {MAX_RUNS}," in run_cli("abs-hil", "campaign", "--help").stdout.replace("\n", " ").replace(
+        "  ", " ")
+
+
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("campaign")
