@@ -23,6 +23,7 @@ import numpy as np
 from firmware_protocol.files import AtomicFile, write_text_atomic
 from firmware_protocol.recording import BATCH_S
 from firmware_protocol.rings import DONE, READY, Ring, RingReader
+from firmware_protocol.diagnostics import show_project_logs
 
 from .cpu import cpu_shares
 from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS
@@ -269,5 +270,5 @@ def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line
 
 
 if __name__ == "__main__":
-    logging.basicConfig(format="%(message)s", level=logging.INFO)  # diagnostics on stderr
+    show_project_logs()  # diagnostics on stderr
     main(**json.loads(sys.argv[1]))

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import logging
 import os
 import sys
 from pathlib import Path
@@ -13,6 +12,7 @@ from firmware_protocol.bus import BusUnavailable
 from firmware_protocol.contract import RIG_DUTY_CLAMP
 from firmware_protocol.realtime import RealtimeConfig
 from firmware_protocol.yamlconfig import ConfigError
+from firmware_protocol.diagnostics import show_project_logs
 
 from .actuator import SIMULATION_DUTY_CLAMP
 from .config import EmulatorConfig, load
@@ -165,7 +165,7 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    logging.basicConfig(format="%(message)s", level=logging.INFO)  # diagnostics on stderr
+    show_project_logs()  # diagnostics on stderr
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -38,6 +38,7 @@ from firmware_protocol.contract import PERIOD_S
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.recording import BATCH_S, Streams
 from firmware_protocol.rings import DONE, READY, Ring, RingReader
+from firmware_protocol.diagnostics import show_project_logs
 
 from .truth import TruthRow
 
@@ -193,5 +194,5 @@ def main(ring_name: str, rows: int, recording_id: str, path: str, url: str | Non
 
 
 if __name__ == "__main__":
-    logging.basicConfig(format="%(message)s", level=logging.INFO)  # diagnostics on stderr
+    show_project_logs()  # diagnostics on stderr
     main(**json.loads(sys.argv[1]))

@@ -119,3 +119,20 @@ def test_help_explains_the_commands():
     assert result.returncode == 0 and "--controller" in result.stdout
     result = run_cli("rig-sim", "open-loop", "--help")
     assert result.returncode == 0 and "--brake-torque" in result.stdout
+
+
+def test_a_librarys_info_messages_stay_off_stderr_and_the_projects_stay_on():
+    """numexpr (asammdf brings it in) says "NumExpr defaulting to 2 threads." at INFO on import,
+    before a command's one-line error: only the project's own loggers speak at INFO."""
+    import subprocess
+    import sys
+    code = ("import logging\n"
+            "from firmware_protocol.diagnostics import show_project_logs\n"
+            "show_project_logs()\n"
+            "logging.getLogger('numexpr.utils').info('NumExpr defaulting to 2 threads.')\n"
+            "logging.getLogger('distributed.scheduler').info('chatter')\n"
+            "logging.getLogger('abs_hil.hil').info('abs-hil: ours')\n"
+            "logging.getLogger('rig_sim.emulator').info('rig-sim: ours')\n"
+            "logging.getLogger('numexpr.utils').warning('a library warning')\n")
+    err = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stderr
+    assert err.splitlines() == ["abs-hil: ours", "rig-sim: ours", "a library warning"]
