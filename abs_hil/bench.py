@@ -24,12 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_protocol.contract import PERIOD_S
+
 from . import hil
-from .exitcodes import EXIT_INTERRUPTED
 from .arming import Clearance
 from .config import HilConfig
+from .exitcodes import EXIT_INTERRUPTED
 from .logs import quiet
-from .summary import percentiles_us
+from .summary import lateness_as_cyclictest_counts_it, percentiles_us
 from .trace import read_csv
 
 FLOOR_LATE_US = 1000.0   # a wake-up more than one period late: a missed cycle for the loop
@@ -136,7 +138,7 @@ def report(results: list, floor: dict, fifo: int, hog: bool) -> dict:
     summaries = [s for _, s, _ in results]
     cycles = sum(s["cycles"] for s in summaries)
     missed = sum(s["missed_cycles"] for s in summaries)
-    lateness = np.concatenate([read_csv(d / "trace.csv").get("lateness_us", np.empty(0)) for _, _, d in results])
+    lateness = np.concatenate([_lateness(d, s) for _, s, d in results]) if results else np.empty(0)
     cpu: dict = {}
     for s in summaries:
         for proc, phases in s.get("cpu_share", {}).items():
@@ -164,6 +166,14 @@ def report(results: list, floor: dict, fifo: int, hog: bool) -> dict:
         "control_worst_run": control_worst(summaries),
         "emulator_reply_latency_p99_us_worst_run": reply,
     }
+
+
+def _lateness(run_dir: Path, summary: dict) -> np.ndarray:
+    """A run's wake lateness with every skipped deadline a sample, as cyclictest counts its own."""
+    trace = read_csv(run_dir / "trace.csv")
+    if "lateness_us" not in trace:
+        return np.empty(0)
+    return lateness_as_cyclictest_counts_it(trace["lateness_us"], trace["k"], PERIOD_S)
 
 
 def control_worst(summaries: list[dict]) -> dict:
@@ -216,7 +226,8 @@ def format_report(r: dict) -> str:
         lines += [f"missed cycles: {r['missed_cycles']} of {r['cycles']} = {r['missed_per_1000']:.2f} per 1000; "
                   f"cyclictest floor {floor['late_over_1ms']} of {floor['n']} wake-ups over 1 ms late = "
                   f"{r['floor_late_per_1000']:.2f} per 1000; {ratio}",
-                  "wake lateness [us]   p50      p99    p99.9      max",
+                  "wake lateness [us]   p50      p99    p99.9      max   (each missed deadline a wake-up, as "
+                  "cyclictest counts)",
                   f"  loop          {lat['p50']:8.1f} {lat['p99']:8.1f} {lat['p99.9']:8.1f} {lat['max']:8.1f}",
                   f"  cyclictest    {floor['p50']:8.1f} {floor['p99']:8.1f} {floor['p99.9']:8.1f} {floor['max']:8.1f}"]
     else:

@@ -158,6 +158,25 @@ def stall_evidence(lateness_us: np.ndarray, k: np.ndarray | None = None, period_
     return evidence
 
 
+def lateness_as_cyclictest_counts_it(lateness_us: np.ndarray, k: np.ndarray, period_s: float) -> np.ndarray:
+    """The loop's wake lateness with every skipped deadline counted as cyclictest counts it.
+
+    After an overrun the loop skips the deadlines it missed and measures its lateness from
+    the next one; cyclictest, held up as long, wakes once for each missed deadline, late by
+    its distance from each. So a wake x late after s skipped deadlines is s + 1 samples:
+    x + s periods, x + (s - 1) periods, ..., x.
+    """
+    measured = np.asarray(lateness_us, dtype=float)
+    skipped = np.zeros(len(measured), dtype=np.int64)
+    if len(measured) > 1:
+        skipped[1:] = np.maximum(np.diff(np.asarray(k, dtype=np.int64)) - 1, 0)
+    if not skipped.any():
+        return measured
+    period_us = period_s * 1e6
+    extra = [measured[i] + period_us * np.arange(1, s + 1) for i, s in enumerate(skipped) if s]
+    return np.concatenate([measured, *extra])
+
+
 def _cpu(trace: dict, truth: dict | None, telemetry: dict) -> dict:
     """User+system CPU seconds per wall second of each process, per phase (abs_hil.cpu).
     The emulator's phases are its firmware states (BRAKING is the controller's ABS)."""

@@ -172,12 +172,13 @@ class Emulator:
                 # emulator, the frames queued meanwhile are read with their own times before
                 # the clock moves on, as a firmware that takes them by interrupt would, so
                 # its watchdog does not trip on commands that did arrive.
-                arrival = now
-                if msg.timestamp:
-                    arrival = min(max(msg.timestamp - wall_minus_mono - t0, self.fw.time_s), now)
+                received = min(msg.timestamp - wall_minus_mono - t0, now) if msg.timestamp else now
+                arrival = max(received, self.fw.time_s)  # the firmware cannot act before the time it has reached
                 catching_up = now - arrival > PERIOD_S
                 if msg.arbitration_id == cmd_id and not msg.is_extended_id:
-                    cmd = self._on_command(bytes(msg.data), arrival, now)
+                    # Its reply's latency counts from the kernel's stamp: this process's own
+                    # wake-up delay, after the frame had come, is part of it.
+                    cmd = self._on_command(bytes(msg.data), arrival, received)
                     if cmd is not None:
                         # The ticks before its arrival run with the outputs then in force.
                         if self._run_ticks_to(arrival, now):
@@ -227,11 +228,11 @@ class Emulator:
         return self.duration_s is not None and self.fw.time_s >= self.duration_s
 
     # -- shared -------------------------------------------------------------------------
-    def _on_command(self, data: bytes, t: float, read_s: float):
-        """A BrakeCommand that arrived at firmware time t and was read at read_s: answered
-        before anything else, with the encoders sampled at t (extrapolated from the last
-        integrated instant, normally at most about a period back). Returns it when usable,
-        to be applied once the ticks due before it have run."""
+    def _on_command(self, data: bytes, t: float, received_s: float):
+        """A BrakeCommand that arrived at firmware time t, received (the kernel's stamp) at
+        received_s: answered before anything else, with the encoders sampled at t
+        (extrapolated from the last integrated instant, normally at most about a period
+        back). Returns it when usable, to be applied once the ticks due before it have run."""
         faults = self.faults
         if faults.stalled(t) or faults.drop_incoming(t):
             return None
@@ -242,7 +243,7 @@ class Emulator:
         wheel, road = self.fw.encoder_counts(t, faults.glitch(t))
         self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
             WheelEncoders(cmd.cycle_counter, wheel, road, round(t * 1e6) % SAMPLE_TIME_MODULO_US)), t)
-        self._note_reply(self._reply_latency_us_since(read_s))
+        self._note_reply(self._reply_latency_us_since(received_s))
         return cmd
 
     def _apply(self, cmd, t: float) -> None:
@@ -254,9 +255,10 @@ class Emulator:
     def _no_catch_up(t: float) -> None:
         """Realtime: the due ticks run after the reply."""
 
-    def _reply_latency_us_since(self, read_s: float) -> int:
-        """Command read to reply sent, on the firmware's clock (0 in lockstep: no clock)."""
-        return min(round((time.monotonic() - self._t0 - read_s) * 1e6), 65535) if self._realtime else 0
+    def _reply_latency_us_since(self, received_s: float) -> int:
+        """Command received (the kernel's stamp) to reply sent, on the firmware's clock (0 in
+        lockstep: no clock)."""
+        return min(round((time.monotonic() - self._t0 - received_s) * 1e6), 65535) if self._realtime else 0
 
     def _periods_to(self, data: bytes) -> int:
         """Periods from the last accepted command to this one (0 if it cannot be read)."""

@@ -1,4 +1,7 @@
-"""The physical limit of a slip-controlled stop: an ideal controller on the plant model.
+"""The ideal stop: perfect tracking of the slip reference on the plant model.
+
+Not a physical limit: a controller that holds the slip elsewhere (above a reference below
+the friction peak, say) can stop shorter, which gives a ratio under 1.
 
 From brake start the ideal brakes at full torque (through the actuator's lag, unless the
 brake is direct) until the slip first reaches its reference, then holds the slip exactly

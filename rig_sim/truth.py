@@ -38,7 +38,7 @@ class TruthRow(NamedTuple):
     drive_duty: float
     road_speed_mps: float
     road_distance_m: float
-    reply_latency_us: float      # command read to reply sent, of the reply since the last row (nan: none)
+    reply_latency_us: float      # command received (kernel stamp) to reply sent, of the reply since the last row
     cpu_s: float                 # the emulator's user+system CPU time so far (realtime; else nan)
 
 

@@ -46,6 +46,16 @@ def test_the_report_gives_missed_cycles_over_the_floor_only_where_the_floor_saw_
     assert f"over 1 ms late = {report['floor_late_per_1000']:.2f} per 1000; {said}" in text and "inf" not in text
 
 
+def test_the_loops_lateness_counts_each_skipped_deadline_as_cyclictest_would():
+    from abs_hil.summary import lateness_as_cyclictest_counts_it
+    k = np.array([0, 1, 2, 6, 7])               # the wake-up of cycle 6 skipped deadlines 3, 4 and 5
+    lateness = np.array([10.0, 20.0, 30.0, 40.0, 15.0])
+    counted = lateness_as_cyclictest_counts_it(lateness, k, 0.001)
+    # cyclictest, held up as long, wakes for deadline 3 at 3.04 ms late, then at once for 4 and 5.
+    assert sorted(counted) == [10.0, 15.0, 20.0, 30.0, 40.0, 1040.0, 2040.0, 3040.0]
+    assert (lateness_as_cyclictest_counts_it(lateness, np.arange(5), 0.001) == lateness).all()
+
+
 @pytest.mark.realtime
 @pytest.mark.slow
 def test_bench_runs_the_default_experiment_and_reports_against_the_floor(tmp_path):
@@ -54,13 +64,13 @@ def test_bench_runs_the_default_experiment_and_reports_against_the_floor(tmp_pat
                      "--out", str(out), timeout=180)
     report = json.loads((out / "bench.json").read_text())
     assert report["runs"] == 1 and (out / "run-01" / "summary.json").exists()
-    assert result.returncode == (0 if report["stopped"] == 1 else 1), result.stdout + result.stderr
+    assert report["stopped"] == 1 and result.returncode == 0, result.stdout + result.stderr
     assert f"STOPPED: {report['stopped']} of 1 runs" in result.stdout
     assert {"loop", "emulator", "logger"} == set(report["cpu_share_worst_run"])
     assert len(report["host_steal_ms"]) == 1 and report["host_steal_ms"][0] >= 0
     assert "host steal per run" in result.stdout
-    # every cycle the loop ran has a wake-up; the skipped ones are the missed cycles
-    assert report["wake_lateness_us"]["n"] == report["cycles"] - report["missed_cycles"]
+    # every deadline is a wake-up sample, a skipped one counted as cyclictest counts its own
+    assert report["wake_lateness_us"]["n"] == report["cycles"]
     floor = report["floor"]
     assert ("n" in floor and floor["n"] == 2000) or "cyclictest" in floor["error"]
 

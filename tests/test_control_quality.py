@@ -24,7 +24,7 @@ def _experiment_ref(t_s, _road, _speed):
     return 0.10 if t_s < 0.6 else 0.1875
 
 
-def test_the_ideal_stop_counts_the_brake_lag_and_is_the_physical_limit_of_the_experiment():
+def test_the_ideal_stop_of_perfect_tracking_counts_the_brake_lag():
     p = param_set("maker")
     args = (p, road_curve("rig"), 70 / 3.6, _experiment_ref, 3.0, p.brake_torque_nm(1.0))
     lagged, direct = ideal_stop(*args), ideal_stop(*args, direct_brake=True)
