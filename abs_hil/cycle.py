@@ -60,6 +60,7 @@ class ControlCycle:
         self.firmware_reply_delay_max_us = 0
         self.brake_clamp = config.controller.brake.duty_clamp
         self.fw_state: FirmwareState | None = None
+        self.fw_watchdog = False
         self.late_frames = 0
         self.foreign_frames = 0
         self.k = 0
@@ -130,6 +131,7 @@ class ControlCycle:
             status = self.statuses.accept(data)
             if status is not None:
                 self.fw_state = status.state
+                self.fw_watchdog = status.fault_watchdog == 1  # why a SAFE firmware is SAFE (else the trip)
                 self._status_fresh = True
         elif frame_id == RIG_THRESHOLDS.frame_id:
             reported = self.thresholds.accept(data)

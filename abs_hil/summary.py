@@ -7,13 +7,15 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO
+from firmware_protocol.codec import RIG_STATUS
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO, WATCHDOG_TIMEOUT_S
 
 from . import plugins
 from .config import HilConfig
 from .controller import departures_from_paper
 from .cpu import cpu_shares
 from .cycle import ControlCycle, signal_name
+from .supervisor import REPLY_WINDOW_CYCLES, FaultKind
 from .metrics import segment_metrics
 from .trace import read_csv
 
@@ -88,6 +90,7 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
     }
     if cfg.emulator.clock == "realtime":
         summary.update(stall_evidence(trace["lateness_us"], trace["k"], cfg.period_s, loop["t0_unix_s"]))
+        summary["machine_stall"] = machine_stall(cfg, cycle, trace, loop["t0_unix_s"])
     abs_rows = trace["phase"] == "ABS"
     if abs_rows.any():
         t = trace["t_s"]
@@ -156,6 +159,53 @@ def stall_evidence(lateness_us: np.ndarray, k: np.ndarray | None = None, period_
     if t0_unix_s is not None and k is not None:
         evidence["max_wake_lateness_at_unix_s"] = round(t0_unix_s + float(k[i]) * period_s + measured[i] / 1e6, 3)
     return evidence
+
+
+# A stall lies "before the fault" when it ends at most this long after its give-up window
+# began: a fault is seen a cycle, or a RigStatus period (the firmware's SAFE), after its cause.
+STALL_WINDOW_SLACK_S = 2 * RIG_STATUS.cycle_time_s
+
+
+def give_up_s(cfg: HilConfig, kind: FaultKind, firmware_watchdog: bool) -> float | None:
+    """How long a stall must last to cause a fault of this kind: the cycles or the time after
+    which it is declared. None where no stall of the machine can: the loop's own overruns,
+    a firmware SAFE that its watchdog did not cause (the overspeed trip), every other kind."""
+    safety, period = cfg.safety, cfg.period_s
+    if kind is FaultKind.REPLIES_LOST:
+        return (safety.max_missed_replies + 1) * period
+    if kind is FaultKind.REPLY_SHARE:
+        return (REPLY_WINDOW_CYCLES - round(safety.min_reply_share * REPLY_WINDOW_CYCLES)) * period
+    if kind is FaultKind.STATUS_LOST:
+        return safety.status_timeout_s
+    if kind is FaultKind.FIRMWARE_SAFE and firmware_watchdog:
+        return WATCHDOG_TIMEOUT_S
+    return None
+
+
+def machine_stall(cfg: HilConfig, cycle: ControlCycle, trace: dict | None, t0_unix_s: float | None) -> dict | None:
+    """For a run that ended in a fault: whether a stall of the machine could have caused it,
+    the window it must lie in (its give-up before the fault, on the wall clock, to be matched
+    with what else saw a stall), and the loop's own longest hold-up inside it. None: no fault."""
+    fault = cycle.supervisor.fault
+    if fault is None:
+        return None
+    give_up = give_up_s(cfg, fault.kind, cycle.fw_watchdog)
+    if give_up is None or cycle.fault_cycle is None:
+        return {"fault": fault.kind.value, "a_stall_can_cause_it": False}
+    period = cfg.period_s
+    fault_s = cycle.fault_cycle * period
+    start_s = fault_s - give_up - STALL_WINDOW_SLACK_S
+    held_ms = 0.0
+    if trace is not None and len(trace.get("k", [])):
+        k = np.asarray(trace["k"], dtype=float)
+        late_s = np.asarray(trace["lateness_us"], dtype=float) * 1e-6
+        late_s[1:] += np.maximum(np.diff(k) - 1.0, 0.0) * period   # a wake-up that skipped cycles was late by them
+        woke_s = k * period + np.asarray(trace["lateness_us"], dtype=float) * 1e-6
+        inside = (woke_s - late_s >= start_s) & (woke_s <= fault_s + period)
+        held_ms = round(float(late_s[inside].max()) * 1000, 2) if inside.any() else 0.0
+    window = None if t0_unix_s is None else [round(t0_unix_s + start_s, 3), round(t0_unix_s + fault_s + period, 3)]
+    return {"fault": fault.kind.value, "a_stall_can_cause_it": True, "give_up_ms": round(give_up * 1000, 1),
+            "window_unix_s": window, "loop_held_up_ms": held_ms, "loop_held_up_long_enough": held_ms >= give_up * 1000}
 
 
 def lateness_as_cyclictest_counts_it(lateness_us: np.ndarray, k: np.ndarray, period_s: float) -> np.ndarray:

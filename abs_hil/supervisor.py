@@ -37,12 +37,6 @@ class FaultKind(Enum):
     INTERNAL = "internal"              # an error in the loop: the bus, the codec, the controller, telemetry
 
 
-# What a stalled machine (rather than the product) can cause: the link's faults, and the
-# firmware's watchdog tripping while the loop itself was held off its CPU for over 50 ms.
-STALL_FAULTS = frozenset((FaultKind.REPLIES_LOST, FaultKind.REPLY_SHARE, FaultKind.OVERRUN, FaultKind.STATUS_LOST,
-                          FaultKind.FIRMWARE_SAFE))
-
-
 @dataclass(frozen=True)
 class Fault:
     kind: FaultKind

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import can
 
-from abs_hil.supervisor import STALL_FAULTS
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
@@ -110,10 +109,12 @@ FAULT_RESULTS = ROOT / "test-output" / "fault_matrix.json"
 FAULT_GROUPS = ("loss", "delay", "stall", "duplicate", "corrupt", "kill", "loop", "signal", "bus", "traffic", "input",
                 "rig", "config")
 FAULT_TABLE = ROOT / "docs" / "fault-matrix.md"
-_TABLE_HEAD = ("| group | fault | expected | measured in this run |", "|---|---|---|---|")
+_TABLE_HEAD = ("| group | fault | expected | measured in this run | test |", "|---|---|---|---|---|")
+_TABLE_COLUMNS = ("group", "case", "expected", "measured", "test")
 _TABLE_INTRO = ("# The fault matrix, measured\n\n"
                 "Written by `make fault-table` from the figures of one `make test` run: {machine}, {date}, "
-                "commit {commit}.\nEach row is a test; [safety.md](safety.md) says how to read them.\n")
+                "commit {commit}.\nEach row is a test that passed, and says only what it asserted; "
+                "[safety.md](safety.md) says how to read them.\n")
 
 
 def run_facts() -> dict:
@@ -128,10 +129,15 @@ def run_facts() -> dict:
     return {"machine": machine, "date": datetime.date.today().isoformat(), "commit": commit}
 
 
-def render_fault_table(facts: dict, rows: list[dict]) -> str:
-    """docs/fault-matrix.md from the run's facts and its rows, in table order."""
+_EXCUSED_HEAD = "Runs this test run excused as ended by the machine, each run again once:"
+
+
+def render_fault_table(facts: dict, rows: list[dict], excused: list[str]) -> str:
+    """docs/fault-matrix.md from the run's facts, its rows in table order, and the runs it
+    excused as the machine's, with their evidence."""
     lines = [_TABLE_INTRO.format(**facts), *_TABLE_HEAD]
-    lines += [f"| {r['group']} | {r['case']} | {r['expected']} | {r['measured']} |" for r in rows]
+    lines += ["| " + " | ".join(r[c] for c in _TABLE_COLUMNS) + " |" for r in rows]
+    lines += ["", _EXCUSED_HEAD, *(f"- {e}" for e in excused)] if excused else ["", _EXCUSED_HEAD + " none."]
     return "\n".join(lines) + "\n"
 
 
@@ -141,40 +147,67 @@ def table_rows(results: dict) -> list[dict]:
     return sorted(rows, key=lambda r: (FAULT_GROUPS.index(r["group"]), r["figures"].get("order", 0), r["case"]))
 
 
-def parse_fault_table(text: str) -> tuple[dict, list[dict]]:
-    """The facts and rows of a fault-matrix.md, read back as render_fault_table wrote them."""
+def parse_fault_table(text: str) -> tuple[dict, list[dict], list[str]]:
+    """The facts, rows and excused runs of a fault-matrix.md, read back as render_fault_table
+    wrote them."""
     facts = re.search(r"one `make test` run: (?P<machine>.+), (?P<date>\d{4}-\d\d-\d\d), commit (?P<commit>\S+)\.$",
                       text, re.M)
     assert facts, "no line naming the machine, date and commit"
-    body = text.split(_TABLE_HEAD[1] + "\n", 1)[1]
+    body, excused_text = text.split(_TABLE_HEAD[1] + "\n", 1)[1].split("\n" + _EXCUSED_HEAD, 1)
+    excused = [line[2:] for line in excused_text.splitlines() if line.startswith("- ")]
     rows = []
     for line in body.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split(" | ")]
-        assert line.startswith("| ") and line.endswith(" |") and len(cells) == 4, line
-        rows.append(dict(zip(("group", "case", "expected", "measured"), cells)))
-    return facts.groupdict(), rows
+        assert line.startswith("| ") and line.endswith(" |") and len(cells) == len(_TABLE_COLUMNS), line
+        rows.append(dict(zip(_TABLE_COLUMNS, cells)))
+    return facts.groupdict(), rows, excused
+
+
+# Rows recorded by a test that has not passed yet, by its node id: conftest writes them to
+# FAULT_RESULTS once the test has passed, and drops them if it did not. So a row is called
+# where its figures are known, and still only a passed test's row reaches the table.
+PENDING_ROWS: dict[str, list[dict]] = {}
+
+
+def current_test() -> str:
+    """The node id of the test running (pytest sets PYTEST_CURRENT_TEST: 'nodeid (phase)')."""
+    return os.environ["PYTEST_CURRENT_TEST"].rsplit(" ", 1)[0]
 
 
 def record_fault(group: str, case: str, expected: str, measured: str, **figures) -> None:
-    """One row of docs/fault-matrix.md (`make fault-table` writes it), from this run."""
+    """One row of docs/fault-matrix.md (`make fault-table` writes it), kept for when this test
+    has passed: each row says only what the test's asserts checked."""
     assert group in FAULT_GROUPS, group
-    FAULT_RESULTS.parent.mkdir(exist_ok=True)
-    data = json.loads(FAULT_RESULTS.read_text()) if FAULT_RESULTS.exists() else {}
-    data[f"{group}: {case}"] = {"group": group, "case": case, "expected": expected, "measured": measured,
-                                "figures": figures}
-    FAULT_RESULTS.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    PENDING_ROWS.setdefault(current_test(), []).append(
+        {"group": group, "case": case, "expected": expected, "measured": measured, "figures": figures})
 
 
-# A run ended by the machine, not the product: a link fault after the loop itself woke more
-# than 20 ms late (summary.json 'external_stall'). Each is counted. One that the machine's
-# own witnesses saw too (a CPU stopped for 20 ms or more at the same time as the loop's
-# worst wake-up, tests/stall_witness.py) is the machine's; of the others, more than one in
-# a suite fails the suite (pytest_sessionfinish), so an overloaded product cannot hide.
-EXTERNAL_STALLS: list[str] = []
-WITNESSED_STALLS: list[str] = []
-MAX_EXTERNAL_STALLS = 1
+def settle_rows(report, results: Path = FAULT_RESULTS) -> None:
+    """pytest's report of a test phase: once its call has passed, the test's rows go into this
+    run's `results`, each with its test's name; a failed or skipped test's are dropped."""
+    if report.when == "call" and report.passed:
+        rows = PENDING_ROWS.pop(report.nodeid, [])
+        if not rows:
+            return
+        data = json.loads(results.read_text()) if results.exists() else {}
+        test = report.nodeid.removeprefix("tests/")
+        for row in rows:
+            data[f"{row['group']}: {row['case']}"] = {**row, "test": f"`{test}`"}
+        results.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    elif report.failed or (report.when == "call" and report.skipped):
+        PENDING_ROWS.pop(report.nodeid, None)
+
+
+# A run ended by the machine, not the product, only on evidence (summary.json's
+# machine_stall): its fault is one a stall can cause, and a stall at least as long as that
+# fault's give-up window lay in the window before it, seen by the loop itself (held off
+# its CPU) or by one of the machine's witnesses (tests/stall_witness.py, one FIFO-99 process
+# per CPU). Never for OVERRUN, nor for a firmware SAFE its watchdog did not cause. Each such
+# run is run again once and listed with its evidence, in the test output and in
+# docs/fault-matrix.md; more than one in a suite fails the suite (pytest_sessionfinish).
+EXCUSED_RUNS: list[str] = []
+MAX_EXCUSED_RUNS = 1
 WITNESS_DIR = ROOT / "test-output" / "stall-witness"
-WITNESSED_STALL_MS = 20.0
 WITNESS_SLACK_S = 0.005  # the witness's 2 ms period and both records' 1 ms rounding
 
 
@@ -196,37 +229,45 @@ def start_witnesses() -> list[subprocess.Popen]:
     return [p for p in procs if p.poll() is None]
 
 
-def witnessed_stall(stall: tuple[float, float], directory: Path = WITNESS_DIR) -> str | None:
-    """The longest stall of WITNESSED_STALL_MS or more that a witness saw overlapping `stall`
-    (wall-clock start and end of the loop's own)."""
-    start, end = stall
+def witnessed_stall(window: tuple[float, float], at_least_ms: float, directory: Path = WITNESS_DIR) -> str | None:
+    """The longest stall of at least `at_least_ms` that a witness saw lying inside `window`
+    (wall-clock start and end), as words; None if none did."""
+    start, end = window
     seen = []
     for path in directory.glob("cpu*.txt"):
         for line in path.read_text().splitlines():
             woke, late_ms, cpu = line.split()
             woke, late_ms = float(woke), float(late_ms)
-            if (late_ms >= WITNESSED_STALL_MS and woke - late_ms / 1000 <= end + WITNESS_SLACK_S
-                    and woke >= start - WITNESS_SLACK_S):
+            if (late_ms >= at_least_ms and woke - late_ms / 1000 >= start - WITNESS_SLACK_S
+                    and woke <= end + WITNESS_SLACK_S):
                 seen.append((late_ms, cpu))
     if not seen:
         return None
     late_ms, cpu = max(seen)
-    return f"the witness on CPU {cpu} woke {late_ms:.1f} ms late"
+    return f"the witness on CPU {cpu} was held off it {late_ms:.1f} ms"
 
 
-def ended_by_external_stall(summary: dict) -> bool:
-    fault = summary.get("fault") or {}
-    return bool(summary.get("external_stall")) and fault.get("kind") in {k.value for k in STALL_FAULTS}
+def machine_evidence(summary: dict) -> str | None:
+    """Why the machine, not the product, ended this run, or None when nothing shows it."""
+    stall = summary.get("machine_stall") or {}
+    if not stall.get("a_stall_can_cause_it"):
+        return None
+    give_up = stall["give_up_ms"]
+    if stall["loop_held_up_long_enough"]:
+        seen = f"the loop itself was held off its CPU {stall['loop_held_up_ms']} ms"
+    else:
+        seen = witnessed_stall(stall["window_unix_s"], give_up) if stall.get("window_unix_s") else None
+        if seen is None:
+            return None
+    return f"{seen}, in the {give_up:g} ms before the {stall['fault']} fault, its give-up"
 
 
 def counted_external_stall(what: str, summary: dict) -> bool:
-    """True, and counted, when `summary` is of a run that a proven external stall ended."""
-    if not ended_by_external_stall(summary):
+    """True, and listed with its evidence, when the machine is shown to have ended the run."""
+    evidence = machine_evidence(summary)
+    if evidence is None:
         return False
-    late_ms, at = summary["max_wake_lateness_ms"], summary.get("max_wake_lateness_at_unix_s")
-    line = f"{what}: {summary['result'][:90]} (the loop woke {late_ms} ms late"
-    witness = witnessed_stall((at - late_ms / 1000, at)) if at is not None else None
-    (WITNESSED_STALLS if witness else EXTERNAL_STALLS).append(f"{line}; {witness or 'no witness saw it'})")
+    EXCUSED_RUNS.append(f"{what}: {summary['result'][:90]}; {evidence}")
     return True
 
 

@@ -13,7 +13,7 @@ import pytest
 from helpers import ROOT, witnessed_stall
 
 
-def test_a_witness_held_off_its_cpu_reports_the_stall_only_for_a_loop_stall_at_the_same_time(tmp_path):
+def test_a_witness_held_off_its_cpu_excuses_only_a_fault_whose_window_holds_a_long_enough_stall(tmp_path):
     witness = subprocess.Popen([sys.executable, str(ROOT / "tests/stall_witness.py"), "0", str(tmp_path / "cpu0.txt")],
                                stderr=subprocess.PIPE, text=True)
     try:
@@ -26,11 +26,25 @@ def test_a_witness_held_off_its_cpu_reports_the_stall_only_for_a_loop_stall_at_t
         os.kill(witness.pid, signal.SIGCONT)
         resumed = time.time()
         time.sleep(0.1)
-        seen = witnessed_stall((stopped + 0.02, resumed - 0.02), tmp_path)  # the loop's stall, inside it
-        assert seen is not None and seen.startswith("the witness on CPU 0 woke")
-        assert 55.0 <= float(seen.split()[-3]) < 500.0, seen
-        assert witnessed_stall((stopped - 0.5, stopped - 0.1), tmp_path) is None  # one before it is not excused
-        assert witnessed_stall((resumed + 0.05, time.time()), tmp_path) is None  # nor one after it
+        window = (stopped - 0.03, resumed + 0.01)  # a fault's window, the stall inside it
+        seen = witnessed_stall(window, 41.0, tmp_path)
+        assert seen is not None and seen.startswith("the witness on CPU 0 was held off it")
+        assert 55.0 <= float(seen.split()[-2]) < 500.0, seen
+        assert witnessed_stall(window, 100.0, tmp_path) is None  # shorter than that fault's give-up
+        assert witnessed_stall((stopped + 0.02, resumed + 0.01), 41.0, tmp_path) is None  # began before the window
+        assert witnessed_stall((resumed + 0.05, time.time()), 41.0, tmp_path) is None  # a window after it
     finally:
         witness.terminate()
         witness.wait(5)
+
+
+def test_the_machine_is_blamed_only_for_a_fault_a_stall_can_cause_and_on_a_long_enough_stall():
+    from helpers import machine_evidence
+    held = {"a_stall_can_cause_it": True, "fault": "firmware_safe", "give_up_ms": 50.0, "window_unix_s": None,
+            "loop_held_up_ms": 63.0, "loop_held_up_long_enough": True}
+    assert "held off its CPU 63.0 ms, in the 50 ms before the firmware_safe fault" in machine_evidence(
+        {"machine_stall": held})
+    assert machine_evidence({"machine_stall": {**held, "loop_held_up_ms": 21.0, "loop_held_up_long_enough": False}}) \
+        is None  # 21 ms held up, no witness: a 50 ms watchdog is not the machine's
+    assert machine_evidence({"machine_stall": {"fault": "overrun", "a_stall_can_cause_it": False}}) is None
+    assert machine_evidence({"machine_stall": None}) is None and machine_evidence({}) is None

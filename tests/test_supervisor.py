@@ -59,3 +59,33 @@ def test_a_wake_up_that_skipped_cycles_counts_them_as_lateness_in_the_stall_evid
     assert not stall_evidence(lateness, np.arange(5), 0.001)["external_stall"]
     # When it woke, on the wall clock: cycle 103's deadline and its own 24 us.
     assert stall_evidence(lateness, k, 0.001, t0_unix_s=1000.0)["max_wake_lateness_at_unix_s"] == 1000.103
+
+
+def test_a_stall_is_looked_for_only_inside_the_give_up_window_before_the_fault_and_never_for_an_overrun():
+    import dataclasses
+
+    import numpy as np
+    from abs_hil.config import HilConfig
+    from abs_hil.cycle import ControlCycle
+    from abs_hil.summary import give_up_s, machine_stall
+    cfg = HilConfig()
+    assert give_up_s(cfg, FaultKind.REPLIES_LOST, False) == 0.041            # 40 missed + the 41st
+    assert give_up_s(cfg, FaultKind.REPLY_SHARE, False) == 0.4                 # 400 of 500 without a reply
+    assert give_up_s(cfg, FaultKind.STATUS_LOST, False) == cfg.safety.status_timeout_s
+    assert give_up_s(cfg, FaultKind.FIRMWARE_SAFE, True) == 0.05               # the watchdog
+    assert give_up_s(cfg, FaultKind.FIRMWARE_SAFE, False) is None              # the overspeed trip: not a stall
+    assert give_up_s(cfg, FaultKind.OVERRUN, False) is None                    # the loop's own slowness
+    cycle = ControlCycle(cfg)
+    cycle.fw_watchdog = True
+    cycle.supervisor.fail(FaultKind.FIRMWARE_SAFE, "SAFE")
+    cycle.fault_cycle = 5000
+    k = np.array([*range(0, 4000), *range(4060, 5001)])     # held off 60 ms from cycle 4000: long before the fault
+    trace = {"k": k, "lateness_us": np.full(len(k), 20.0)}
+    early = machine_stall(cfg, cycle, trace, 1000.0)
+    assert early["a_stall_can_cause_it"] and early["loop_held_up_ms"] < 1 and not early["loop_held_up_long_enough"]
+    k = np.array([*range(0, 4930), *range(4990, 5001)])     # held off 60 ms just before it
+    near = machine_stall(cfg, cycle, {"k": k, "lateness_us": np.full(len(k), 20.0)}, 1000.0)
+    assert near["loop_held_up_long_enough"] and near["loop_held_up_ms"] == 60.02
+    assert near["window_unix_s"] == [1004.93, 1005.001]  # 50 ms and two status periods before the fault
+    cycle.supervisor.fault = dataclasses.replace(cycle.supervisor.fault, kind=FaultKind.OVERRUN)
+    assert machine_stall(cfg, cycle, trace, 1000.0) == {"fault": "overrun", "a_stall_can_cause_it": False}
