@@ -47,6 +47,7 @@ PARENT_CHECK_TICKS = 500
 LOCKSTEP_SESSION_GAP_S = 1.0
 TICK_SLACK_S = 0.0009
 STATUS_EVERY = round(RIG_STATUS.cycle_time_s / PERIOD_S)
+WINDING_DOWN_S = WATCHDOG_TIMEOUT_S + 2 * RIG_STATUS.cycle_time_s
 THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
 
 
@@ -95,12 +96,21 @@ class Emulator:
         self._pending: list[tuple[float, int, int, bytes]] = []  # (due, seq, id, data)
         self._seq = 0
         self._stop = False
+        self._stop_at = 0.0
         self.send_failures = 0
         self._last_send_report = 0.0
 
     # -- process --------------------------------------------------------------------------
     def request_stop(self, *_args) -> None:
+        if not self._stop:
+            self._stop_at = time.monotonic()
         self._stop = True
+
+    def _winding_down(self) -> bool:
+        """Realtime, asked to stop while spinning up or braking: go on, as the rig would, until
+        the firmware is out of its active states (the last RELEASE taken, or its watchdog),
+        at most a watchdog and two status periods; so that its truth shows how the rig ended."""
+        return self.fw.active and time.monotonic() - self._stop_at < WINDING_DOWN_S
 
     def run(self) -> int:
         in_main = threading.current_thread() is threading.main_thread()
@@ -154,7 +164,7 @@ class Emulator:
         wall_minus_mono = time.time() - clock()  # to read the kernel's receive stamps on this clock
         cmd_id = BRAKE_COMMAND.frame_id
         catching_up = False  # a command read well after its arrival: others may be queued behind it
-        while not self._stop:
+        while not self._stop or self._winding_down():
             # A due tick waits up to TICK_SLACK_S for the next command, so that one wake-up
             # a period answers the command and then runs the tick: the reply comes first.
             wake = (self.ticks + 1) * PERIOD_S + TICK_SLACK_S

@@ -281,6 +281,24 @@ def realtime_run(what: str, start, rerun_if=lambda summary: True):
     return outcome
 
 
+def rig_ended_safe(run_dir: Path) -> str:
+    """Asserts that the rig, as the emulator recorded it (truth.csv), ended with drive and
+    brake off and its firmware out of every active state; says how it got there."""
+    from abs_hil.trace import read_csv
+    truth = read_csv(run_dir / "truth.csv")
+    last = str(truth["state"][-1])
+    assert last in ("IDLE", "SAFE", "STOPPED"), f"the rig ended in {last}"
+    assert truth["brake_duty"][-1] == 0.0 and truth["drive_duty"][-1] == 0.0, "the rig ended with an output on"
+    return {"IDLE": "the rig took the RELEASE (IDLE)", "SAFE": "the rig went SAFE by its watchdog, the RELEASE lost",
+            "STOPPED": "the rig STOPPED"}[last]
+
+
+def telemetry_lost_nothing(run_dir: Path) -> None:
+    """Asserts that the run's logger wrote every trace row and frame the loop handed it."""
+    telemetry = json.loads((run_dir / "telemetry.json").read_text())
+    assert telemetry["trace_rows_lost"] == 0 and telemetry["frames_lost"] == 0, telemetry
+
+
 REPLY_IDS = {WHEEL_ENCODERS.frame_id, RIG_STATUS.frame_id, RIG_THRESHOLDS.frame_id}
 
 

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from abs_hil.supervisor import FaultKind
-from helpers import ROOT, free_port, hil_config, realtime_run, record_fault, run_cli
+from helpers import ROOT, free_port, hil_config, realtime_run, record_fault, rig_ended_safe, run_cli
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
 
@@ -99,12 +99,15 @@ def test_braking_goes_on_through_frame_loss(tmp_path, direction, rate):
 
 
 def test_the_controller_gives_up_on_a_link_that_loses_nearly_everything(tmp_path):
-    result, s, _, _ = run_with_faults(tmp_path, {"seed": 1, "drop_tx": 0.9}, expect_fault=True)
+    result, s, _, out = run_with_faults(tmp_path, {"seed": 1, "drop_tx": 0.9}, expect_fault=True)
     assert result.returncode == 1
     assert s["fault"]["kind"] in GIVE_UP, s["result"]  # replies or status, whichever first
-    record_fault("loss", "drop_tx 90%", "the controller gives up: FAULT, safe command, exit 1",
-                 f"FAULT after {s['cycles']} cycles ({s['cycles']} ms), safe command sent", order=1.9)
     assert s["cycles"] < 5000  # it gives up long before the spin-up could finish
+    commands = [BRAKE_COMMAND.decode(data) for fid, data in sent_frames(out) if fid == BRAKE_COMMAND.frame_id]
+    assert all(c.request is Request.RELEASE and c.brake_duty == 0 for c in commands[-5:])
+    ended = rig_ended_safe(out)  # the safe command as the rig received it, from the emulator's record
+    record_fault("loss", "drop_tx 90%", "the controller gives up: FAULT, safe command, exit 1",
+                 f"FAULT after {s['cycles']} cycles ({s['cycles']} ms), 5 RELEASE sent; {ended}", order=1.9)
 
 
 @pytest.mark.parametrize("direction, rate", [("drop_tx", 0.35), ("drop_tx", 0.5), ("drop_rx", 0.5),
@@ -118,7 +121,8 @@ def test_heavy_loss_either_brakes_through_or_gives_up_safely(tmp_path, direction
         assert s["fault"]["kind"] in GIVE_UP, s["result"]
         commands = [BRAKE_COMMAND.decode(data) for fid, data in sent_frames(out)]
         assert all(c.request is Request.RELEASE and c.brake_duty == 0 for c in commands[-5:])
-        measured = f"{s['result'].split(';')[0].split(' (')[0]} after {s['cycles']} cycles; safe command sent"
+        measured = (f"{s['result'].split(';')[0].split(' (')[0]} after {s['cycles']} cycles; 5 RELEASE sent; "
+                    f"{rig_ended_safe(out)}")
     else:
         assert worst_slip_rms(s) < 0.05
         measured = f"STOPPED; {s['frames']['wheel_encoders']['NO_NEW_DATA']} of {s['cycles']} replies missing; " \

@@ -2,11 +2,15 @@
 (1 when the bus is there but nobody answers), and no run folder left half-written."""
 
 import json
+import threading
 import time
 
 import pytest
 
-from helpers import ROOT, hil_config, record_fault, run_cli, skip_unless_interface_absent
+from firmware_protocol.bus import BusConfig, open_bus
+from firmware_protocol.codec import BRAKE_COMMAND
+from firmware_protocol.frames import Request
+from helpers import ROOT, free_port, hil_config, record_fault, run_cli, skip_unless_interface_absent
 
 
 def timed_run(*args):
@@ -51,12 +55,31 @@ def test_a_bad_interface_name_lists_the_allowed_ones(tmp_path):
 
 @pytest.mark.realtime
 def test_nobody_answering_is_a_clear_error_within_a_second_of_the_first_command(tmp_path):
-    cfg = hil_config(tmp_path, **{"  start: true ": "  start: false "})
-    result, took_s = timed_run("--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(tmp_path / "run"))
+    port = free_port()
+    cfg = hil_config(tmp_path, port, **{"  start: true ": "  start: false "})
+    heard, done = [], threading.Event()
+
+    def listen():  # a second listener on the bus: what a rig there would have received
+        with open_bus(BusConfig(port=port)) as bus:
+            while not done.is_set():
+                msg = bus.recv(0.05)
+                if msg is not None and msg.arbitration_id == BRAKE_COMMAND.frame_id:
+                    heard.append(BRAKE_COMMAND.decode(bytes(msg.data)))
+
+    listener = threading.Thread(target=listen)
+    listener.start()
+    try:
+        result, took_s = timed_run("--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(tmp_path / "run"))
+    finally:
+        done.set()
+        listener.join()
     assert result.returncode == 1
     assert "nobody answered within 1000 ms" in result.stderr and "same channel" in result.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["cycles"] <= 1010
+    assert len(heard) > 900 and all(c.request is Request.RELEASE and c.brake_duty == 0 for c in heard[-5:])
+    assert {c.request for c in heard[:-5]} == {Request.RESET}  # nothing but RESET before: never driven
     record_fault("bus", "nobody answering", "fault within 1 s of the first command saying what to check, "
-                 "safe command, exit 1", f"fault after {summary['cycles']} cycles; exit 1 {took_s:.2f} s "
-                 "after start (process start-up included)", took_s=took_s)
+                 "safe command, exit 1", f"fault after {summary['cycles']} cycles; a second listener on the bus "
+                 f"heard RESET, then 5 RELEASE; exit 1 {took_s:.2f} s after start (process start-up included)",
+                 took_s=took_s)

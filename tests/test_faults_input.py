@@ -101,13 +101,17 @@ def test_nan_in_the_controller_never_reaches_the_brake():
     spin_up_to_braking(rig)
     for _ in range(300):
         brake_step(rig)
+    corrupted_at = len(rig.commands)
     rig.cycle.controller.net.f = [float("nan")] * 9  # corrupted weights
     for _ in range(20):
         brake_step(rig)
-    assert rig.cycle.supervisor.phase is Phase.FAULT
+    assert rig.cycle.supervisor.phase is Phase.FAULT and rig.cycle.fault_cycle == corrupted_at
     assert all(math.isfinite(cmd.brake_duty) for cmd in rig.commands)
+    # Sent from the cycle after the one that computed the NaN: only the safe command.
+    assert all(c.request is Request.RELEASE and c.brake_duty == 0 for c in rig.commands[corrupted_at + 1:])
     record_fault("input", "NaN weights in the network mid-brake", "never sent to the brake: fault, safe command",
-                 f"FAULT ({rig.cycle.supervisor.fault.detail.split(',')[0]}); every duty sent finite")
+                 f"FAULT ({rig.cycle.supervisor.fault.detail.split(',')[0]}) in the cycle that computed it; every "
+                 "duty sent finite, every command after it RELEASE")
 
 
 def first_safe(rig) -> int:

@@ -10,11 +10,12 @@ from pathlib import Path
 import can
 import pytest
 
-from helpers import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault
+from helpers import (BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault,
+                     telemetry_lost_nothing)
 from abs_hil.supervisor import FaultKind
 from firmware_protocol.bus import BusConfig, open_bus
-from firmware_protocol.codec import RIG_STATUS
-from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, WATCHDOG_TIMEOUT_S
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS
+from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, PERIOD_S, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import FirmwareState
 
 pytestmark = pytest.mark.realtime
@@ -28,14 +29,20 @@ def start_run(tmp_path, port):
     return proc, out
 
 
-def ended_before_the_kill(proc, out, what: str) -> bool:
-    """A run must still be braking when it is killed; only a proven external stall (counted)
-    excuses one that ended before."""
-    if proc.poll() is None:
-        return False
-    summary = json.loads((out / "summary.json").read_text())
-    assert counted_external_stall(what, summary), f"the run ended before the kill: {summary['result']}"
-    return True
+def braking_run(tmp_path, what: str):
+    """A run that is braking now (5.5 s in; the spin-up takes about 4.5 s). One that ended
+    before is run again once, and counted, only if a proven external stall ended it; else,
+    or a second time, the test fails: it never passes with nothing tested."""
+    for attempt in range(2):
+        port = free_port()
+        proc, out = start_run(tmp_path / f"a{attempt}", port)
+        time.sleep(5.5)
+        if proc.poll() is None:
+            return proc, out, port
+        summary = json.loads((out / "summary.json").read_text())
+        assert not attempt and counted_external_stall(what, summary), f"the run ended before the kill: " \
+            f"{summary['result']}"
+    raise AssertionError("unreachable")
 
 
 def emulator_pid(port):
@@ -45,11 +52,7 @@ def emulator_pid(port):
 
 
 def test_emulator_killed_mid_brake_is_detected_and_the_run_folder_is_complete(tmp_path):
-    port = free_port()
-    proc, out = start_run(tmp_path, port)
-    time.sleep(5.5)  # spin-up takes about 4.5 s: braking now
-    if ended_before_the_kill(proc, out, "emulator kill"):
-        return
+    proc, out, port = braking_run(tmp_path, "emulator kill")
     os.kill(emulator_pid(port), signal.SIGKILL)
     killed = time.monotonic()
     _, err = proc.communicate(timeout=30)
@@ -63,6 +66,7 @@ def test_emulator_killed_mid_brake_is_detected_and_the_run_folder_is_complete(tm
     assert safe and all(bytes(m.data)[1] >> 4 == 4 for m in safe[-5:])  # Request RELEASE
     trace = (out / "trace.csv").read_text().splitlines()
     assert len(trace) - 1 == summary["telemetry"]["trace_rows"]
+    telemetry_lost_nothing(out)
     exit_s = time.monotonic() - killed
     last_reply = max(i for i, m in enumerate(messages) if m.arbitration_id == 0x101)
     after = [m for m in messages[last_reply:] if m.arbitration_id == 0x100]
@@ -75,25 +79,32 @@ def test_emulator_killed_mid_brake_is_detected_and_the_run_folder_is_complete(tm
 
 
 def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tmp_path):
-    port = free_port()
-    proc, out = start_run(tmp_path, port)
+    proc, out, port = braking_run(tmp_path, "controller kill")
     rig = None
     try:
-        time.sleep(5.5)
-        if ended_before_the_kill(proc, out, "controller kill"):
-            return
         rig = emulator_pid(port)
         with open_bus(BusConfig(port=port)) as bus:
+            last_command = safe_at = None
+            listening = time.monotonic()
+            while time.monotonic() - listening < 0.05:  # hear the loop's commands before the kill
+                msg = bus.recv(0.01)
+                if msg is not None and msg.arbitration_id == BRAKE_COMMAND.frame_id:
+                    last_command = msg.timestamp
             proc.kill()
             killed = time.monotonic()
-            safe_at = None
             while time.monotonic() - killed < 2.0 and safe_at is None:
                 msg = bus.recv(0.1)
-                if msg is not None and msg.arbitration_id == RIG_STATUS.frame_id:
-                    if RIG_STATUS.decode(bytes(msg.data)).state is FirmwareState.SAFE:
-                        safe_at = time.monotonic()
+                if msg is None:
+                    continue
+                if msg.arbitration_id == BRAKE_COMMAND.frame_id:
+                    last_command = msg.timestamp  # this listener's kernel stamp, as the rig's would be
+                elif msg.arbitration_id == RIG_STATUS.frame_id and last_command is not None:
+                    status = RIG_STATUS.decode(bytes(msg.data))
+                    if status.state is FirmwareState.SAFE:
+                        assert status.fault_watchdog  # the watchdog, not the overspeed trip
+                        safe_at = msg.timestamp
         assert safe_at is not None, "the rig never reported SAFE"
-        latency = safe_at - killed
+        latency = safe_at - last_command  # from the frames' own stamps: the last command heard, the first SAFE
         # The orphaned logger finishes the files, and the orphaned emulator stops by itself.
         while time.monotonic() - killed < 5.0 and (not (out / "telemetry.json").exists() or alive(rig)):
             time.sleep(0.05)
@@ -101,11 +112,15 @@ def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tm
         assert json.loads((out / "telemetry.json").read_text())["orphaned"] is True
         assert (out / "trace.csv").exists() and len(list(can.CanutilsLogReader(str(out / "can.log")))) > 1000
         assert not alive(rig), "rig-sim outlived the controller that started it"
-        record_fault("kill", "controller killed (SIGKILL) mid-brake", f"rig SAFE within the watchdog "
-                     f"({WATCHDOG_TIMEOUT_S * 1000:.0f} ms) plus one status period; files finished",
-                     f"RigStatus SAFE {latency * 1000:.1f} ms after the kill; trace.csv and can.log finished "
-                     f"by the orphaned logger; rig-sim gone {gone_s:.1f} s after the kill", safe_ms=latency * 1000)
-        assert latency <= WATCHDOG_TIMEOUT_S + 0.010 + 0.030
+        telemetry_lost_nothing(out)
+        # The watchdog trips 50 ms after the last command, and RigStatus says so within a
+        # status period; one firmware tick on each, as the rig counts time in ticks.
+        assert latency <= WATCHDOG_TIMEOUT_S + RIG_STATUS.cycle_time_s + 2 * PERIOD_S, latency
+        record_fault("kill", "controller killed (SIGKILL) mid-brake", f"rig SAFE (its watchdog) within "
+                     f"{WATCHDOG_TIMEOUT_S * 1000:.0f} ms plus one status period of the last command; files "
+                     "finished, nothing lost", f"RigStatus SAFE {latency * 1000:.1f} ms after the last command "
+                     f"(frame stamps); trace.csv and can.log finished by the orphaned logger; rig-sim gone "
+                     f"{gone_s:.1f} s after the kill", safe_ms=latency * 1000)
     finally:
         proc.kill()
         proc.wait()

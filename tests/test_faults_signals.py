@@ -13,11 +13,13 @@ import time
 import can
 import pytest
 
-from helpers import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault
+from helpers import (BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault,
+                     telemetry_lost_nothing)
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.frames import Request
 
 pytestmark = pytest.mark.realtime
+SAFE_WITHIN_MS = 2.0  # docs/safety.md; measured 0.2-1.1 ms over the ten loop phases (2026-12-17)
 
 # phase: (what the run prints when it is there, seconds to wait after that)
 PHASES = {"start-up": (None, 0.0), "RESTART": ("abs-hil: ", 0.3), "SPIN_UP": ("phase SPIN_UP", 1.0),
@@ -98,8 +100,12 @@ def test_a_signal_in_any_phase_ends_the_run_in_order(tmp_path, phase, sig):
     if phase == "start-up":  # nothing but the safe command, not even the first RESET
         assert {c.request for c in commands} == {Request.RELEASE}
     safe_ms = max(0.0, (sent_frames[-5].timestamp - sent_wall) * 1000)  # 0: the signal came before the loop
+    if phase != "start-up":
+        # The signal is seen as the next cycle begins: one period, plus that wake-up's lateness.
+        assert safe_ms <= SAFE_WITHIN_MS, f"the safe command went out {safe_ms:.1f} ms after the signal"
     rows = (out / "trace.csv").read_text().splitlines()
     assert len(rows) - 1 == summary["telemetry"]["trace_rows"] and not (out / "trace.csv.part").exists()
+    telemetry_lost_nothing(out)
     if phase != "RESTART":  # rig-sim stopped in order: exit 0, its summary written
         ticks = json.loads((out / "emulator.json").read_text())["ticks"]
         # From start-up the loop's 5 safe cycles can end before the emulator's first tick.
@@ -107,6 +113,8 @@ def test_a_signal_in_any_phase_ends_the_run_in_order(tmp_path, phase, sig):
     assert not left_running(port, out)
     # the phase before the FAULT rows of the safe commands; none if the loop had not started
     phase_at_signal = rows[-7].split(",")[2] if len(rows) > 7 else "before the loop"
-    record_fault("signal", f"{sig.name} in {phase}", "safe command, files complete, summary, exit 3, "
+    expected = ("only the safe command once the start-up has finished" if phase == "start-up" else
+                f"safe command within {SAFE_WITHIN_MS:g} ms")
+    record_fault("signal", f"{sig.name} in {phase}", f"{expected}, files complete (nothing lost), summary, exit 3, "
                  "no child left", f"first of 5 safe commands {safe_ms:.1f} ms after the signal (in {phase_at_signal}); "
                  f"exit 3 after {exit_s:.2f} s", order=list(PHASES).index(phase), exit_s=exit_s, safe_ms=safe_ms)
