@@ -75,12 +75,13 @@ def experiment(tmp_path_factory):
     return json.loads((out / "summary.json").read_text()), result.stdout, out
 
 
-def test_the_lockstep_experiment_tracks_within_0_005_and_the_nffc_carries_the_brake(experiment):
+def test_the_lockstep_experiment_tracks_within_3_x_its_measured_error_and_the_nffc_carries_the_brake(experiment):
     summary = experiment[0]
     assert [s["road"] for s in summary["segments"]] == ["slip_ref", "slip_ref_stepped"]
+    # Deterministic: 3 x the worst phase's slip RMS, 0.00108, and PD share, 0.0264 (2026-12-17).
     for seg in summary["segments"]:
-        assert seg["slip_rms_error"] <= 0.005, seg
-        assert seg["pd_share"] <= 0.10, seg
+        assert seg["slip_rms_error"] <= 0.0032, seg
+        assert seg["pd_share"] <= 0.079, seg
 
 
 def test_the_lockstep_experiment_does_not_chatter(experiment):
@@ -118,6 +119,8 @@ def test_sil_at_rig_fidelity_stays_within_one_and_a_half_times_the_hil_bounds(tm
     summary = json.loads((out / "summary.json").read_text())
     assert 1.0 <= summary["stop_distance_ratio"] <= 1.015
     assert [s["road"] for s in summary["segments"]] == ["rough_ice", "compact_snow", "dry_asphalt"]
+    # Deterministic; within 3 x the worst road's figures of 2026-12-17: slip RMS 0.0065, PD share
+    # 0.068, chatter 0.36 N m.
     for seg in summary["segments"]:
         assert seg["slip_rms_error"] <= 0.0075, seg
         assert seg["pd_share"] <= 0.15, seg

@@ -87,6 +87,8 @@ def longest_gap(trace_csv, within_k: tuple[int, int]) -> tuple[int, str]:
 @pytest.mark.parametrize("rate", [0.01, 0.05, 0.20])
 def test_braking_goes_on_through_frame_loss(tmp_path, direction, rate):
     result, s, injected, _ = run_with_faults(tmp_path, {"seed": 1, direction: rate})
+    # slip RMS bound: 3 x the worst of these six rows over 5 runs each, 0.0056 (drop_rx 20 %),
+    # 2026-12-17, the 2-core Intel Xeon VM: 0.0168, taken as 0.015.
     missed = s["frames"]["wheel_encoders"]["NO_NEW_DATA"]
     where = "commands lost on the way to the rig" if direction == "drop_rx" else "the rig's frames lost"
     record_fault("loss", f"{direction} {rate:.0%} ({where})", "braking goes on; STOPPED",
@@ -95,7 +97,7 @@ def test_braking_goes_on_through_frame_loss(tmp_path, direction, rate):
                  order=(direction == "drop_tx") + rate, injected=injected[direction], missed=missed)
     assert result.returncode == 0, s["result"]
     assert missed >= 0.5 * rate * s["cycles"]   # the loss happened and was counted
-    assert worst_slip_rms(s) < 0.05
+    assert worst_slip_rms(s) < 0.015
 
 
 def test_the_controller_gives_up_on_a_link_that_loses_nearly_everything(tmp_path):
@@ -124,7 +126,7 @@ def test_heavy_loss_either_brakes_through_or_gives_up_safely(tmp_path, direction
         measured = (f"{s['result'].split(';')[0].split(' (')[0]} after {s['cycles']} cycles; 5 RELEASE sent; "
                     f"{rig_ended_safe(out)}")
     else:
-        assert worst_slip_rms(s) < 0.05
+        assert worst_slip_rms(s) < 0.033  # 3 x the worst of 5 runs each at drop_tx 35 %, 50 %, drop_rx 50 %: 0.0111
         measured = f"STOPPED; {s['frames']['wheel_encoders']['NO_NEW_DATA']} of {s['cycles']} replies missing; " \
                    f"slip RMS {worst_slip_rms(s):.4f}"
     record_fault("loss", f"{direction} {rate:.0%}", "brakes through, or gives up: FAULT, safe command, exit 1",
@@ -146,7 +148,7 @@ def test_late_replies_are_never_used_and_braking_goes_on(tmp_path):
     reply_share = (1 / WHEEL_ENCODERS.cycle_time_s) / sum(
         1 / codec.cycle_time_s for codec in (WHEEL_ENCODERS, RIG_STATUS, RIG_TIMING, RIG_THRESHOLDS))
     assert missed >= stale >= 0.9 * reply_share * injected["delay"]
-    assert worst_slip_rms(s) < 0.05
+    assert worst_slip_rms(s) < 0.0066  # 3 x the worst of 5 runs, 0.0022 (2026-12-17)
 
 
 def test_every_reply_delayed_within_the_deadline_is_still_used(tmp_path):
@@ -160,7 +162,7 @@ def test_every_reply_delayed_within_the_deadline_is_still_used(tmp_path):
     assert result.returncode == 0, s["result"]
     assert rtt["p50"] >= 300  # the delay happened ...
     assert used >= 0.5 * s["cycles"]  # ... and the replies within the deadline were taken
-    assert worst_slip_rms(s) < 0.05
+    assert worst_slip_rms(s) < 0.0039  # 3 x the worst of 5 runs, 0.0013 (2026-12-17)
 
 
 def test_a_30_ms_firmware_stall_mid_brake_is_ridden_out(tmp_path):
@@ -174,7 +176,7 @@ def test_a_30_ms_firmware_stall_mid_brake_is_ridden_out(tmp_path):
                  f"slip RMS {worst_slip_rms(s):.4f}", gap=gap)
     assert result.returncode == 0, s["result"]
     assert 29 <= gap <= 40 and phase in ("ABS", "FULL_BRAKE"), (gap, phase)
-    assert worst_slip_rms(s) < 0.05
+    assert worst_slip_rms(s) < 0.0048  # 3 x the worst of 5 runs, 0.0016 (2026-12-17)
 
 
 def test_duplicated_frames_are_rejected_and_counted(tmp_path):
@@ -215,4 +217,4 @@ def test_corrupted_frames_are_rejected_and_counted(tmp_path):
     assert injected["corrupt"] - 3 <= bad_crc <= injected["corrupt"]
     # CRC-8 catches every single-bit error; only frames read after a deadline skip the check.
     assert bad_crc - late <= wrong_crc <= bad_crc
-    assert worst_slip_rms(s) < 0.05
+    assert worst_slip_rms(s) < 0.0108  # 3 x the worst of 5 runs, 0.0036 (2026-12-17)

@@ -43,9 +43,11 @@ def test_default_run_reaches_stopped_with_the_nffc_taking_over(default_run):
     assert summary["slip_measured_against"] == "emulator truth"
     segs = {s["road"]: s for s in summary["segments"]}
     assert set(segs) == {"slip_ref", "slip_ref_stepped"}
+    # 3 x the worst of 5 default runs (2026-12-17, the 2-core Intel Xeon VM): slip RMS 0.00151,
+    # PD share 0.0259 (the NFFC carries nearly all of the torque).
     for seg in segs.values():
-        assert seg["slip_rms_error"] < 0.03, seg
-        assert seg["pd_share"] < 0.6, seg   # the NFFC carries most of the torque
+        assert seg["slip_rms_error"] < 0.0045, seg
+        assert seg["pd_share"] < 0.078, seg
     assert summary["stop_distance_m"] > 5 and summary["stop_time_s"] > 1
     assert "STOPPED" in result.stdout and "run folder" in result.stdout
 

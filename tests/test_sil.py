@@ -31,9 +31,11 @@ def rig_run(tmp_path_factory):
 def test_paper_fidelity_nffc_tracks_every_road_and_takes_over_from_pd(paper_runs):
     summary = paper_runs["nffc+pd"][1]
     assert [s["road"] for s in summary["segments"]] == ["rough_ice", "compact_snow", "dry_asphalt"]
+    # Deterministic (every run gives the same figures): 3 x the worst road's, slip RMS 3.7e-6
+    # (dry asphalt) and PD share 8.9e-5, 2026-12-17.
     for seg in summary["segments"]:
-        assert seg["slip_rms_error"] <= 0.005, seg
-        assert seg["pd_share"] <= 0.05, seg
+        assert seg["slip_rms_error"] <= 1e-5, seg
+        assert seg["pd_share"] <= 2.5e-4, seg
 
 
 def test_paper_fidelity_pd_alone_is_at_least_five_times_worse_on_every_road(paper_runs):
@@ -43,12 +45,14 @@ def test_paper_fidelity_pd_alone_is_at_least_five_times_worse_on_every_road(pape
         assert b["slip_rms_error"] >= 5 * a["slip_rms_error"], (a, b)
 
 
-def test_rig_fidelity_tracks_within_0_03_and_never_locks_the_wheel_above_min_speed(rig_run):
+def test_rig_fidelity_tracks_within_3_x_its_measured_error_and_never_locks_the_wheel_above_min_speed(rig_run):
     summary = rig_run[1]
+    # Deterministic: 3 x the worst road's slip RMS, 0.0065 (dry asphalt), and the estimator's
+    # 0.0012, 2026-12-17; the wheel never locks (the largest slip in ABS 0.30).
     for seg in summary["segments"]:
-        assert seg["slip_rms_error"] <= 0.03, seg
+        assert seg["slip_rms_error"] <= 0.019, seg
     assert summary["max_slip_while_abs"] < 0.9
-    assert summary["estimator"]["slip_rms_error"] < 0.01
+    assert summary["estimator"]["slip_rms_error"] < 0.0036
 
 
 def test_run_folder_has_summary_trace_and_the_papers_figures(paper_runs):
@@ -79,7 +83,7 @@ def test_variant_learning_law_is_selectable_and_recorded(tmp_path, root):
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["learning_law"] == "variant"
-    assert all(seg["slip_rms_error"] <= 0.005 for seg in summary["segments"])
+    assert all(seg["slip_rms_error"] <= 3.4e-5 for seg in summary["segments"])  # 3 x the worst road's 1.13e-5
 
 
 @pytest.mark.parametrize("config", ["configs/paper_sim.yaml", "configs/rig_sim.yaml"])
