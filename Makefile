@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test venv clean browser cyclictest bench fault-table socketcan-tools test-socketcan
+.PHONY: run test venv clean browser cyclictest bench fault-table socketcan-tools test-socketcan mutation
 
 venv: $(STAMP)
 
@@ -58,7 +58,13 @@ browser:
 	  echo "chromium not installed: the dashboard browser test will skip"; }
 
 clean:
-	rm -rf $(VENV) runs build *.egg-info
+	rm -rf $(VENV) runs build *.egg-info mutants
+
+# Mutation testing of the safety core with mutmut (tests/mutation_score.py has the scope);
+# not part of make test. About a minute on the 2-core VM; at least 90 % killed or exit 1.
+mutation: $(STAMP)
+	$(BIN)/pip install --quiet -e '.[test,mutation]'
+	$(BIN)/python tests/mutation_score.py run
 
 # SIL and in-process experiment speed, and a campaign of 200 SIL runs on 1 and on 2 workers.
 .PHONY: bench-sil

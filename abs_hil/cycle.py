@@ -190,12 +190,16 @@ class ControlCycle:
             brake = self.brake_clamp
         self.command = BrakeCommand(request, 0, brake, drive)
         self._k_computed = self.k
-        if not 0.0 <= brake <= self.brake_clamp:  # NaN included: never sent to the brake
+        if not self._duty_in_range(brake):
             self.force_safe(FaultKind.BAD_DUTY,
                             f"controller produced brake duty {brake!r}, outside [0, {self.brake_clamp:g}]")
         elif phase is Phase.FAULT and self.fault_cycle is None:
             self.fault_cycle = self.k
         return self.command
+
+    def _duty_in_range(self, brake: float) -> bool:
+        """The range check of every brake duty before it is encoded: [0, clamp]; NaN is not."""
+        return 0.0 <= brake <= self.brake_clamp
 
     def _check_thresholds(self, reported: RigThresholds) -> str:
         """'' when the firmware's thresholds are the experiment's and its own limits are at

@@ -46,6 +46,7 @@ def test_the_time_limit_is_decided_at_the_start_of_the_first_cycle_past_it():
     cycle = cycle_of(max_duration_s=0.05)  # 50 cycles
     sent = run_until_finished(cycle, range(1000))
     assert cycle.supervisor.fault.kind is FaultKind.TIMEOUT and cycle.fault_cycle == 50
+    assert cycle.supervisor.fault.detail == "the run did not reach STOPPED within 0.05 s"
     assert [c.request for c in sent[:50]] == [Request.RESET] * 50
     assert sent[50:] == [SAFE_COMMAND] * SAFE_COMMAND_CYCLES
 
@@ -78,4 +79,28 @@ def test_an_internal_error_latches_the_fault_and_the_next_command_is_safe():
     cycle.begin(0)
     cycle.fail_internal("internal error in cycle 0: ValueError: x")
     assert cycle.supervisor.phase is Phase.FAULT and cycle.command == SAFE_COMMAND
+    assert cycle.supervisor.fault.detail == "internal error in cycle 0: ValueError: x"
     assert cycle.begin(1) == SAFE_COMMAND and cycle.supervisor.fault.kind is FaultKind.INTERNAL
+
+
+def test_a_status_counts_as_fresh_only_in_the_cycle_it_came():
+    from firmware_protocol.codec import RIG_STATUS, E2ESender
+    from firmware_protocol.frames import FirmwareState, RigStatus
+    cycle = ControlCycle(HilConfig())
+    status = E2ESender(RIG_STATUS)
+    cycle.begin(0)
+    cycle.on_frame(RIG_STATUS.frame_id, status.encode(RigStatus(FirmwareState.IDLE, 0, 0, 0, 0, 0, 0.0, 0.0, 0)))
+    cycle.compute()
+    assert cycle.supervisor.cycles_since_status == 0
+    for k in (1, 2):
+        cycle.begin(k)
+        cycle.compute()
+    assert cycle.supervisor.cycles_since_status == 2
+
+
+def test_a_duty_out_of_range_is_a_bad_duty_fault_and_never_sent():
+    import math
+    cycle = ControlCycle(HilConfig())
+    clamp = cycle.brake_clamp
+    assert cycle._duty_in_range(0.0) and cycle._duty_in_range(clamp)
+    assert not any(cycle._duty_in_range(d) for d in (-1e-9, clamp + 1e-9, math.nan, math.inf))

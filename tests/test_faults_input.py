@@ -106,6 +106,7 @@ def test_nan_in_the_controller_never_reaches_the_brake():
     for _ in range(20):
         brake_step(rig)
     assert rig.cycle.supervisor.phase is Phase.FAULT and rig.cycle.fault_cycle == corrupted_at
+    assert rig.cycle.supervisor.fault.kind is FaultKind.BAD_DUTY
     assert all(math.isfinite(cmd.brake_duty) for cmd in rig.commands)
     # Sent from the cycle after the one that computed the NaN: only the safe command.
     assert all(c.request is Request.RELEASE and c.brake_duty == 0 for c in rig.commands[corrupted_at + 1:])

@@ -1,0 +1,546 @@
+"""The safety core's rules pinned exactly, at their boundaries: the E2E check and the frame
+receiver, the supervisor's every fault and phase, the controller's threshold and limit
+check, and the firmware's watchdog, trip, thresholds and state machine. All in-process and
+fast, so that mutation testing (make mutation) can judge them; docs/results.md has its score
+and every mutant that survives."""
+
+import dataclasses
+
+import pytest
+
+from abs_hil.config import HilConfig, load
+from abs_hil.cycle import SAFE_COMMAND, ControlCycle
+from abs_hil.supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, FreshnessRule
+from firmware_protocol.contract import KMH, OVERSPEED_TRIP_RPM, RPM, WATCHDOG_TIMEOUT_S
+from firmware_protocol.e2e import CRC8_TABLE, COUNTER_MODULO, E2EChecker, E2EStatus, _table, crc8_prefix
+from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigThresholds
+from firmware_protocol.receiver import Freshness, StreamReceiver
+from rig_sim.config import EmulatorConfig
+from rig_sim.firmware import RigFirmware
+from helpers import ROOT
+
+
+# -- E2E -----------------------------------------------------------------------------------
+
+def _crc_bitwise(data: bytes, state: int = 0xFF) -> int:
+    """CRC-8/SAE-J1850's register, bit by bit (polynomial 0x1D, MSB first): no table."""
+    for byte in data:
+        state ^= byte
+        for _ in range(8):
+            state = ((state << 1) ^ 0x1D) & 0xFF if state & 0x80 else (state << 1) & 0xFF
+    return state
+
+
+def test_the_crc_table_and_the_data_id_prefix_are_sae_j1850_computed_bit_by_bit():
+    assert _table() == CRC8_TABLE == tuple(_crc_bitwise(bytes([b]), 0) for b in range(256))
+    for data_id in (0x0000, 0x00FF, 0xFF00, 0x1A01, 0x1A02, 0xFFFF):
+        assert crc8_prefix(data_id) == _crc_bitwise(bytes([data_id & 0xFF, data_id >> 8]))
+
+
+def test_max_delta_must_be_1_to_14():
+    assert E2EChecker(1).max_delta == 1 and E2EChecker(14).max_delta == 14
+    for bad in (0, 15):
+        with pytest.raises(ValueError, match=rf"^max_delta={bad} out of range, allowed \[1, 14\]$"):
+            E2EChecker(bad)
+
+
+def test_a_jump_beyond_max_delta_is_wrong_sequence_unless_the_frame_was_proved_fresh():
+    e2e = E2EChecker(3)
+    assert e2e.check(0, True) is E2EStatus.OK
+    assert e2e.check(5, True) is E2EStatus.WRONG_SEQUENCE          # by default not fresh
+    fresh = E2EChecker(3)
+    fresh.check(0, True)
+    assert fresh.check(5, True, fresh=True) is E2EStatus.OK_SOME_LOST
+
+
+def test_counter_15_is_no_counter_value_and_moves_nothing():
+    e2e = E2EChecker(3)
+    e2e.check(14, True)
+    assert e2e.check(COUNTER_MODULO, True) is E2EStatus.WRONG_SEQUENCE   # though "1 after 14"
+    assert e2e.check(0, True) is E2EStatus.OK                       # still after 14
+    assert e2e.counts[E2EStatus.WRONG_SEQUENCE] == 1
+
+
+def test_the_stream_resynchronises_only_on_a_frame_that_follows_the_out_of_sequence_one():
+    e2e = E2EChecker(3)
+    e2e.check(0, True)
+    assert e2e.check(8, True) is E2EStatus.WRONG_SEQUENCE           # the candidate: 8
+    assert e2e.check(13, True) is E2EStatus.WRONG_SEQUENCE          # 5 after it: beyond max_delta
+    assert e2e.check(14, True) is E2EStatus.OK_SOME_LOST            # 1 after 13: a restarted sender
+    assert e2e.check(0, True) is E2EStatus.OK
+
+
+def test_no_new_data_counts_every_period_and_a_reset_starts_the_sequence_afresh():
+    e2e = E2EChecker(3)
+    assert e2e.no_new_data() is E2EStatus.NO_NEW_DATA and e2e.no_new_data() is E2EStatus.NO_NEW_DATA
+    assert e2e.counts[E2EStatus.NO_NEW_DATA] == 2
+    e2e.check(2, True)
+    e2e.reset()
+    assert e2e.check(9, True) is E2EStatus.OK                       # 7 ahead, yet the first after a reset
+
+
+# -- the receiver -------------------------------------------------------------------------
+
+def test_a_receiver_starts_with_no_data_and_calls_a_bad_length_or_value_a_wrong_crc():
+    rx = StreamReceiver(BRAKE_COMMAND)
+    assert rx.status is E2EStatus.NO_NEW_DATA
+    assert rx.accept(b"\x00" * 7) is None and rx.status is E2EStatus.WRONG_CRC
+    undefined = bytearray(BRAKE_COMMAND.encode(SAFE_COMMAND, 0))
+    undefined[1] = (undefined[1] & 0x0F) | (7 << 4)                  # Request 7: not defined
+    undefined[0] = BRAKE_COMMAND.encode(SAFE_COMMAND, 0)[0]          # the CRC, fixed below
+    from firmware_protocol.e2e import crc8_sae_j1850
+    undefined[0] = crc8_sae_j1850(bytes(undefined[1:]), crc8_prefix(BRAKE_COMMAND.data_id))
+    for _ in range(2):
+        assert rx.accept(bytes(undefined)) is None and rx.status is E2EStatus.WRONG_CRC
+    assert (rx.wrong_length, rx.undefined_value, rx.rejected) == (1, 2, 3)
+
+
+def test_freshness_refuses_a_repeat_and_a_replay_until_a_whole_window_has_passed():
+    rule = FreshnessRule("sequence", 4096, 3, 0.5)
+    now = [0.0]
+    fresh = Freshness(rule, ("sequence",), lambda: now[0])
+    assert fresh((10,))
+    now[0] = 0.5                                   # exactly the window: still judged
+    assert not fresh((10,))                        # the same value again: a repeat
+    assert not fresh((9,))                         # behind: a replay
+    assert fresh((13,))                            # 3 ahead of 10: fresh (then its time is 0.5)
+    now[0] = 1.0 + 1e-9                            # more than a window without a fresh frame
+    assert fresh((500,))                           # a new start
+
+
+# -- the supervisor -----------------------------------------------------------------------
+
+LIMITS = Limits(min_speed_mps=3.0, overspeed_mps=23.6, max_missed_replies=40, max_overruns=25,
+                status_timeout_cycles=100, min_replies_per_window=100, connect_timeout_cycles=1000,
+                spin_up_mps=19.444)
+
+
+def connected(repeat: bool = False, k: int = 0) -> Supervisor:
+    """A supervisor that has just connected (reply and status in cycle k) and left RESTART."""
+    sup = Supervisor(LIMITS, repeat=repeat) if repeat else Supervisor(LIMITS)
+    sup.note_reply(True)
+    sup.step(k, 0.0, FirmwareState.IDLE, True, True)
+    assert sup.connected and sup.phase is Phase.SPIN_UP
+    return sup
+
+
+def test_a_new_supervisor_is_in_restart_knowing_nothing():
+    sup = Supervisor(LIMITS)
+    assert (sup.phase, sup.connected, sup.last_reply_ok, sup.repeat, sup.fault) == (Phase.RESTART, False, False, False,
+                                                                                     None)
+    assert (sup.runs_completed, sup.missed_streak, sup.overrun_streak, sup.cycles_since_status) == (0, 0, 0, 0)
+    assert sup.brake_start_cycle is None and sup.connected_cycle is None
+
+
+def test_it_connects_only_on_a_reply_and_a_status_and_only_then_leaves_restart():
+    sup = Supervisor(LIMITS)
+    sup.note_reply(False)
+    sup.step(0, 0.0, FirmwareState.IDLE, True, True)          # a status, no reply
+    assert not sup.connected and sup.phase is Phase.RESTART
+    sup.note_reply(True)
+    sup.step(1, 0.0, None, False, True)                        # a reply, no status yet
+    assert not sup.connected and sup.phase is Phase.RESTART
+    sup.note_reply(True)
+    sup.step(2, 0.0, FirmwareState.IDLE, True, True)
+    assert sup.connected and sup.connected_cycle == 2 and sup.phase is Phase.SPIN_UP
+
+
+def test_nobody_answering_is_a_fault_in_the_cycle_after_the_connect_timeout_not_before():
+    sup = Supervisor(LIMITS)
+    for k in range(LIMITS.connect_timeout_cycles + 1):
+        sup.note_reply(False)
+        sup.step(k, 0.0, None, False, True)                    # no status for 1000 cycles: not STATUS_LOST
+    assert sup.fault is None
+    sup.note_reply(False)
+    assert sup.step(LIMITS.connect_timeout_cycles + 1, 0.0, None, False, True) is Request.RELEASE
+    assert sup.fault.kind is FaultKind.NO_ANSWER
+    assert sup.fault.detail == ("nobody answered within 1000 ms of the first command: check that the rig is powered "
+                                "and on this bus, or that rig-sim runs with the same channel and port")
+
+
+def test_the_rig_must_report_its_limits_within_the_connect_timeout_counted_from_the_connection():
+    sup = Supervisor(LIMITS)
+    sup.note_reply(True)
+    sup.step(500, 0.0, FirmwareState.IDLE, True, False)        # connected at cycle 500, no limits yet
+    for k in range(501, 500 + LIMITS.connect_timeout_cycles + 1):
+        sup.note_reply(True)
+        sup.step(k, 0.0, FirmwareState.IDLE, k % 10 == 0, False)
+    assert sup.phase is Phase.RESTART and sup.fault is None
+    sup.note_reply(True)
+    sup.step(500 + LIMITS.connect_timeout_cycles + 1, 0.0, FirmwareState.IDLE, False, False)
+    assert sup.fault.kind is FaultKind.THRESHOLDS and sup.phase is Phase.FAULT
+
+
+def test_the_41st_missed_reply_in_a_row_is_the_fault_counting_from_the_connection():
+    sup = connected()
+    for k in range(1, 41):
+        sup.note_reply(False)
+    assert sup.fault is None and sup.missed_streak == 40
+    sup.note_reply(False)
+    assert sup.fault.kind is FaultKind.REPLIES_LOST
+    assert sup.fault.detail.startswith("no usable WheelEncoders reply for 41 cycles in a row")
+
+
+def _share_fault_at(pattern) -> int | None:
+    """The reply noted (counting from 1) at which a connected supervisor's reply share fails."""
+    sup = connected()
+    for n in range(1, 3 * REPLY_WINDOW_CYCLES + 1):
+        sup.note_reply(pattern(n))
+        if sup.fault is not None:
+            assert sup.fault.kind is FaultKind.REPLY_SHARE, sup.fault
+            return n
+    return None
+
+
+def test_the_reply_share_is_judged_from_the_500th_reply_on_below_100_usable():
+    assert _share_fault_at(lambda n: n % 5 == 0) is None                   # 100 of every 500: enough
+    assert _share_fault_at(lambda n: n % 5 == 0 and n != 250) == REPLY_WINDOW_CYCLES  # 99 of the first 500
+    # The window slides: 500 good ones first, then one in six; it fails once the good ones have left it.
+    failed = _share_fault_at(lambda n: n <= REPLY_WINDOW_CYCLES or n % 6 == 0)
+    assert failed is not None and 2 * REPLY_WINDOW_CYCLES - 100 < failed <= 2 * REPLY_WINDOW_CYCLES
+
+
+def test_the_26th_overrun_in_a_row_is_the_fault_and_one_on_time_cycle_starts_the_count_again():
+    sup = connected()
+    for _ in range(25):
+        sup.note_overruns(1)
+    sup.note_overruns(0)
+    for _ in range(25):
+        sup.note_overruns(3)
+    assert sup.fault is None and sup.overrun_streak == 25
+    sup.note_overruns(1)
+    assert sup.fault.kind is FaultKind.OVERRUN and sup.fault.detail == "the 1 ms loop overran 26 cycles in a row"
+
+
+def test_status_lost_is_the_101st_cycle_without_a_fresh_status_and_a_fresh_one_resets_the_count():
+    sup = connected()
+    for k in range(1, 101):
+        sup.note_reply(True)
+        sup.step(k, 5.0, FirmwareState.SPIN_UP, False, True)
+    assert sup.fault is None and sup.cycles_since_status == 100
+    sup.note_reply(True)
+    sup.step(101, 5.0, FirmwareState.SPIN_UP, True, True)          # fresh: the count starts again
+    assert sup.cycles_since_status == 0
+    for k in range(102, 203):
+        sup.note_reply(True)
+        sup.step(k, 5.0, FirmwareState.SPIN_UP, False, True)
+    assert sup.fault.kind is FaultKind.STATUS_LOST and sup.fault.detail == "no RigStatus for 101 ms"
+
+
+def test_a_safe_firmware_is_a_fault_and_the_overspeed_limit_is_strictly_above():
+    sup = connected()
+    sup.note_reply(True)
+    sup.step(1, LIMITS.overspeed_mps, FirmwareState.SPIN_UP, True, True)   # at the limit: not above it
+    assert sup.fault is None
+    sup.note_reply(True)
+    sup.step(2, LIMITS.overspeed_mps + 0.01, FirmwareState.SPIN_UP, True, True)
+    assert sup.fault.kind is FaultKind.OVERSPEED
+    safe = connected()
+    safe.note_reply(True)
+    safe.step(1, 5.0, FirmwareState.SAFE, True, True)
+    assert safe.fault.kind is FaultKind.FIRMWARE_SAFE
+    assert safe.fault.detail == "the rig firmware went to SAFE (watchdog or overspeed trip)"
+
+
+def test_the_phases_change_at_their_thresholds_exactly():
+    sup = connected()
+    sup.note_reply(True)
+    sup.step(1, LIMITS.spin_up_mps - 1e-6, FirmwareState.SPIN_UP, True, True)
+    assert sup.phase is Phase.SPIN_UP
+    sup.step(2, LIMITS.spin_up_mps, FirmwareState.SPIN_UP, False, True)     # reached: ABS
+    assert sup.phase is Phase.ABS and sup.brake_start_cycle == 2
+    assert sup.seconds_braking(602, 0.001) == pytest.approx(0.6)
+    sup.step(3, LIMITS.min_speed_mps, FirmwareState.BRAKING, False, True)   # at the minimum: still ABS
+    assert sup.phase is Phase.ABS
+    sup.step(4, 10.0, FirmwareState.FULL_BRAKE, True, True)                 # the firmware's full brake
+    assert sup.phase is Phase.FULL_BRAKE
+    sup.step(5, 1.0, FirmwareState.FULL_BRAKE, False, True)
+    assert sup.phase is Phase.FULL_BRAKE and sup.runs_completed == 0
+    sup.step(6, 0.0, FirmwareState.STOPPED, True, True)
+    assert sup.phase is Phase.STOPPED and sup.runs_completed == 1
+
+
+def test_a_stopped_firmware_ends_only_a_full_brake_and_not_braking_never_counts_as_braking():
+    sup = connected()
+    assert sup.seconds_braking(1000, 0.001) == 0.0
+    sup.step(1, 10.0, FirmwareState.STOPPED, True, True)                   # STOPPED while spinning up: no run
+    assert sup.phase is Phase.SPIN_UP and sup.runs_completed == 0
+    sup.step(2, 19.5, FirmwareState.BRAKING, True, True)
+    sup.step(3, 10.0, FirmwareState.STOPPED, True, True)                   # nor while in ABS
+    assert sup.phase is Phase.ABS
+
+
+def test_repeated_runs_go_back_to_restart_and_count_one_each():
+    sup = connected(repeat=True)
+    for run in range(2):
+        k = 100 * run + 1
+        sup.step(k, 19.5, FirmwareState.BRAKING, True, True)
+        sup.step(k + 1, 1.0, FirmwareState.FULL_BRAKE, True, True)
+        sup.step(k + 2, 0.0, FirmwareState.STOPPED, True, True)
+        assert sup.phase is Phase.RESTART and sup.runs_completed == run + 1
+        sup.step(k + 3, 0.0, FirmwareState.IDLE, True, True)
+        assert sup.phase is Phase.SPIN_UP and sup.brake_start_cycle is None
+
+
+def test_restart_waits_for_an_idle_firmware():
+    sup = Supervisor(LIMITS)
+    sup.step(0, 0.0, FirmwareState.IDLE, True, True)                       # IDLE, but no reply: not connected
+    assert sup.phase is Phase.RESTART
+    sup.note_reply(True)
+    sup.step(1, 0.0, FirmwareState.STOPPED, True, True)                    # connected, the rig still STOPPED
+    assert sup.connected and sup.phase is Phase.RESTART
+
+
+# -- the controller's check of the rig's reported thresholds and limits --------------------
+
+def _reported(cfg: HilConfig, **changes) -> RigThresholds:
+    r2 = cfg.estimator.road_radius_m
+    ex = cfg.experiment
+    return RigThresholds(0, ex.spin_up_speed_kmh * KMH / r2, ex.min_speed_kmh * KMH / r2, OVERSPEED_TRIP_RPM * RPM,
+                         cfg.controller.brake.duty_clamp)._replace(**changes)
+
+
+def test_the_thresholds_must_match_within_1_percent_and_a_tenth_of_a_rad_per_s():
+    cfg = HilConfig()
+    cycle = ControlCycle(cfg)
+    r2 = cfg.estimator.road_radius_m
+    spin_up = cfg.experiment.spin_up_speed_kmh * KMH / r2
+    minimum = cfg.experiment.min_speed_kmh * KMH / r2
+    allowed = 0.01 * spin_up + 0.1
+    assert cycle._check_thresholds(_reported(cfg)) == ""
+    assert cycle._check_thresholds(_reported(cfg, spin_up_speed_radps=spin_up + allowed * 0.999)) == ""
+    assert cycle._check_thresholds(_reported(cfg, spin_up_speed_radps=spin_up - allowed * 0.999)) == ""
+    assert cycle._check_thresholds(_reported(cfg, spin_up_speed_radps=spin_up + allowed * 1.001)) == (
+        f"the firmware's spin-up speed threshold is {(spin_up + allowed * 1.001) * r2 / KMH:.1f} km/h, the "
+        "experiment expects 70 km/h")
+    low = minimum - (0.01 * minimum + 0.1) * 1.001
+    assert cycle._check_thresholds(_reported(cfg, min_speed_radps=low)) == (
+        f"the firmware's minimum speed threshold is {low * r2 / KMH:.1f} km/h, the experiment expects 10.8 km/h")
+
+
+def test_the_rigs_clamp_and_trip_are_judged_one_sided_within_one_dbc_step():
+    cfg = load(str(ROOT / "configs/rig.yaml"))   # clamp 0.7, overspeed 80 km/h
+    cycle = ControlCycle(cfg)
+    step = RIG_THRESHOLDS.resolution
+    assert cycle._check_thresholds(_reported(cfg, brake_duty_clamp=0.5)) == ""          # clamps harder: fine
+    assert cycle._check_thresholds(_reported(cfg, brake_duty_clamp=0.7 + step["brake_duty_clamp"])) == ""
+    assert cycle._check_thresholds(_reported(cfg, brake_duty_clamp=0.7 + 1.01 * step["brake_duty_clamp"])) \
+        .startswith("the rig's brake duty clamp is 0.701, above the controller's 0.7")
+    r2 = cfg.estimator.road_radius_m
+    limit = 80.0 * KMH / r2
+    assert cycle._check_thresholds(_reported(cfg, overspeed_limit_radps=limit + step["overspeed_limit_radps"])) == ""
+    assert cycle._check_thresholds(_reported(cfg, overspeed_limit_radps=limit + 0.99 * step["overspeed_limit_radps"])) \
+        == ("the rig's overspeed trip is 80.1 km/h, at or below the controller's overspeed limit 80 km/h "
+            "(experiment.overspeed_kmh): the rig must trip above it")
+    assert cycle._check_thresholds(_reported(cfg, overspeed_limit_radps=limit - 10.0)).startswith(
+        "the rig's overspeed trip is 76.4 km/h")
+
+
+def test_a_bad_report_is_a_thresholds_fault_in_the_cycle_it_comes_and_the_command_is_safe():
+    from firmware_protocol.codec import E2ESender
+    from firmware_protocol.frames import RigStatus, WheelEncoders
+    cfg = HilConfig()
+    cycle = ControlCycle(cfg)
+    status, replies, limits = E2ESender(RIG_STATUS), E2ESender(WHEEL_ENCODERS), E2ESender(RIG_THRESHOLDS)
+    cycle.begin(0)
+    cycle.on_frame(RIG_STATUS.frame_id, status.encode(RigStatus(FirmwareState.IDLE, 0, 0, 0, 0, 0, 0.0, 0.0, 0)))
+    cycle.on_frame(WHEEL_ENCODERS.frame_id, replies.encode(WheelEncoders(0, 0, 0, 0)))
+    cycle.on_frame(RIG_THRESHOLDS.frame_id, limits.encode(_reported(cfg, brake_duty_clamp=cfg.controller.brake
+                                                                          .duty_clamp - 0.5)._replace(
+        overspeed_limit_radps=1.0)))
+    assert cycle.compute() == SAFE_COMMAND
+    assert cycle.supervisor.fault.kind is FaultKind.THRESHOLDS and cycle.fault_cycle == 0
+
+
+# -- the firmware ---------------------------------------------------------------------------
+
+def firmware(**rig) -> RigFirmware:
+    cfg = EmulatorConfig()
+    return RigFirmware(dataclasses.replace(cfg, rig=dataclasses.replace(cfg.rig, **rig)) if rig else cfg)
+
+
+def command(request: Request, brake: float = 0.0, drive: float = 0.0) -> BrakeCommand:
+    return BrakeCommand(request, 0, brake, drive)
+
+
+def spun_up(fw: RigFirmware) -> RigFirmware:
+    """Firmware in SPIN_UP, then BRAKING at its threshold (commands every ms, drive 1.0)."""
+    fw.on_command(command(Request.RESET))
+    fw.on_command(command(Request.SPIN_UP, drive=1.0))
+    assert fw.state is FirmwareState.SPIN_UP
+    for _ in range(10_000):                  # the spin-up takes about 4.5 s
+        fw.advance_to(fw.time_s + 0.001)
+        fw.on_command(command(Request.SPIN_UP, drive=1.0))
+        if fw.state is not FirmwareState.SPIN_UP:
+            break
+    assert fw.state is FirmwareState.BRAKING and fw.applied_drive_duty == 0.0
+    return fw
+
+
+def test_the_watchdog_trips_more_than_50_ms_after_the_last_command_and_latches_safe():
+    fw = spun_up(firmware())
+    last = fw.time_s
+    fw.advance_to(last + WATCHDOG_TIMEOUT_S)                           # exactly 50 ms: not yet
+    assert fw.state is FirmwareState.BRAKING and not fw.fault_watchdog
+    fw.advance_to(last + WATCHDOG_TIMEOUT_S + 0.001)
+    assert fw.state is FirmwareState.SAFE and fw.fault_watchdog and fw.brake_target_nm == fw.actuator.command(0.0)
+    fw.on_command(command(Request.SPIN_UP, drive=1.0))                 # latched: only RESET leaves SAFE
+    assert fw.state is FirmwareState.SAFE and fw.applied_drive_duty == 0.0
+    fw.on_command(command(Request.RESET))
+    assert fw.state is FirmwareState.IDLE and not fw.fault_watchdog and fw.bad_frames == 0
+
+
+def test_an_idle_firmware_has_no_watchdog_to_trip():
+    fw = firmware()
+    fw.on_command(command(Request.RESET))
+    fw.advance_to(1.0)
+    assert fw.state is FirmwareState.IDLE and not fw.fault_watchdog
+
+
+def test_the_overspeed_trip_zeroes_the_outputs_and_refuses_reset_until_the_road_wheel_stops():
+    fw = firmware()
+    fw.on_command(command(Request.RESET))
+    fw.on_command(command(Request.SPIN_UP, drive=1.0))
+    fw.spin_up_radps = 1e9                                             # as if it had spun past every threshold
+    fw.physics.state.road_omega_radps = fw.physics.state.wheel_omega_radps = fw.overspeed_radps - 0.2
+    fw.advance_to(fw.time_s + 0.001)                                   # just below the trip: nothing
+    assert fw.state is FirmwareState.SPIN_UP and not fw.fault_overspeed
+    fw.physics.state.road_omega_radps = fw.physics.state.wheel_omega_radps = fw.overspeed_radps + 0.5
+    fw.advance_to(fw.time_s + 0.001)
+    assert fw.fault_overspeed and fw.state is FirmwareState.SAFE and fw.applied_drive_duty == 0.0
+    assert fw.brake_target_nm == fw.actuator.command(0.0)              # the brake released too
+    fw.on_command(command(Request.RESET))
+    assert fw.state is FirmwareState.SAFE                              # refused while it turns
+    fw.physics.state.road_omega_radps = fw.physics.state.wheel_omega_radps = 0.0
+    fw.advance_to(fw.time_s + 0.001)
+    assert not fw.fault_overspeed
+    fw.on_command(command(Request.RESET))
+    assert fw.state is FirmwareState.IDLE
+
+
+def test_braking_ends_in_full_brake_below_the_minimum_and_stopped_after_half_a_second_still():
+    fw = spun_up(firmware())
+    fw.physics.state.road_omega_radps = fw.min_speed_radps + 0.01
+    fw.physics.state.wheel_omega_radps = 0.9 * fw.physics.state.road_omega_radps
+    fw.on_command(command(Request.BRAKE, brake=0.3))
+    assert fw.brake_target_nm == fw.actuator.command(0.3)              # BRAKING applies the controller's duty
+    fw.physics.state.road_omega_radps = fw.min_speed_radps - 0.01
+    fw.advance_to(fw.time_s + 0.001)
+    assert fw.state is FirmwareState.FULL_BRAKE and fw.brake_target_nm == fw.actuator.command(fw.duty_clamp)
+    fw.on_command(command(Request.BRAKE, brake=0.1, drive=1.0))        # full brake, no drive, whatever is asked
+    assert fw.brake_target_nm == fw.actuator.command(fw.duty_clamp) and fw.applied_drive_duty == 0.0
+    fw.physics.state.road_omega_radps = fw.physics.state.wheel_omega_radps = 0.0
+    start = fw.time_s
+    for _ in range(1000):
+        fw.advance_to(fw.time_s + 0.001)
+        fw.on_command(command(Request.FULL_BRAKE))
+        if fw.state is not FirmwareState.FULL_BRAKE:
+            break
+    assert fw.state is FirmwareState.STOPPED and fw.time_s - start == pytest.approx(0.5, abs=0.0015)
+    assert fw.brake_target_nm == fw.actuator.command(0.0) and fw.applied_drive_duty == 0.0
+
+
+def test_requests_act_only_in_the_states_that_allow_them():
+    fw = firmware()
+    fw.on_command(command(Request.FULL_BRAKE, brake=1.0))             # IDLE: nothing to fully brake
+    assert fw.state is FirmwareState.IDLE and fw.brake_target_nm == fw.actuator.command(0.0)
+    fw.on_command(command(Request.RELEASE))
+    assert fw.state is FirmwareState.IDLE
+    fw.on_command(command(Request.SPIN_UP, drive=0.4))
+    assert fw.state is FirmwareState.SPIN_UP and fw.applied_drive_duty == 0.4
+    fw.on_command(command(Request.SPIN_UP, drive=0.6))                 # the duty follows the command
+    assert fw.applied_drive_duty == 0.6
+    fw.on_command(command(Request.FULL_BRAKE, brake=1.0))              # not while spinning up
+    assert fw.state is FirmwareState.SPIN_UP
+    fw.on_command(command(Request.RELEASE))                            # RELEASE ends every active state
+    assert fw.state is FirmwareState.IDLE and fw.applied_drive_duty == 0.0
+    braking = spun_up(firmware())
+    braking.on_command(command(Request.FULL_BRAKE))
+    assert braking.state is FirmwareState.FULL_BRAKE
+    braking.on_command(command(Request.RESET))                         # RESET from an active state: IDLE
+    assert braking.state is FirmwareState.IDLE and braking.brake_target_nm == braking.actuator.command(0.0)
+
+
+def test_bad_frames_are_counted_up_to_255_and_flagged_once_per_status():
+    fw = firmware()
+    for _ in range(300):
+        fw.on_bad_frame()
+    assert fw.bad_frames == 255 and fw.bad_frames_since_status
+    assert fw.status().fault_bad_frames == 1 and fw.status().fault_bad_frames == 0
+
+
+def test_each_limit_of_the_firmware_acts_at_its_value_exactly():
+    fw = spun_up(firmware())
+    st = fw.physics.state
+    st.road_omega_radps = fw.overspeed_radps                          # at the trip: not above it
+    fw._check_limits()
+    assert fw.fault_overspeed is False and fw.state is FirmwareState.BRAKING
+    st.road_omega_radps = fw.min_speed_radps                          # at the minimum: still BRAKING
+    fw._check_limits()
+    assert fw.state is FirmwareState.BRAKING
+    fw.last_command_s, fw.time_s = 0.0, WATCHDOG_TIMEOUT_S            # exactly 50 ms: no trip yet
+    fw._check_limits()
+    assert fw.state is FirmwareState.BRAKING and fw.fault_watchdog is False
+    up = firmware()
+    up.on_command(command(Request.SPIN_UP, drive=1.0))
+    up.physics.state.road_omega_radps = up.spin_up_radps              # the threshold reached exactly
+    up._check_limits()
+    assert up.state is FirmwareState.BRAKING and up.applied_drive_duty == 0.0
+
+
+def test_the_overspeed_trip_holds_until_the_road_wheel_is_below_the_stopped_speed():
+    from firmware_protocol.contract import STOPPED_SPEED_RADPS
+    fw = firmware()
+    fw.fault_overspeed, fw.state = True, FirmwareState.SAFE
+    fw.physics.state.road_omega_radps = STOPPED_SPEED_RADPS           # at the stopped speed: still turning
+    fw._check_limits()
+    assert fw.fault_overspeed is True
+    fw.physics.state.road_omega_radps = 0.0
+    fw._check_limits()
+    assert fw.fault_overspeed is False
+
+
+def test_a_full_brake_at_standstill_stops_after_exactly_the_hold_time():
+    from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS
+    fw = spun_up(firmware())
+    fw.physics.state.road_omega_radps = fw.physics.state.wheel_omega_radps = 0.0
+    fw.on_command(command(Request.FULL_BRAKE))                         # entered at a standstill
+    assert fw.state is FirmwareState.FULL_BRAKE
+    fw.time_s = 2.0
+    fw._check_limits()
+    assert fw._stopped_since == 2.0
+    fw.physics.state.road_omega_radps = STOPPED_SPEED_RADPS           # at the stopped speed: moving again
+    fw._check_limits()
+    assert fw._stopped_since is None
+    fw.physics.state.road_omega_radps = 0.0
+    fw._check_limits()
+    fw.time_s = 2.0 + STOPPED_HOLD_S
+    fw._check_limits()
+    assert fw.state is FirmwareState.STOPPED
+
+
+def test_a_road_change_comes_at_its_distance_into_braking():
+    fw = firmware(road="rig", road_after="compact_snow", road_change_after_m=4.0)
+    fw.on_command(command(Request.SPIN_UP, drive=1.0))
+    fw.physics.state.road_omega_radps = fw.spin_up_radps
+    fw.physics.state.road_angle_rad = 10.0 / fw.params.road_radius_m   # 10 m so far
+    fw._check_limits()
+    assert fw.state is FirmwareState.BRAKING and fw._road_change_at_m == pytest.approx(14.0)
+    fw.physics.state.road_angle_rad = 13.9 / fw.params.road_radius_m
+    fw._check_limits()
+    assert fw.road == "rig"
+    fw._road_change_at_m = fw.physics.road_distance_m                 # reached exactly
+    fw._check_limits()
+    assert fw.road == "compact_snow" and fw._road_change_at_m is None
+    assert fw.physics.road.mu(0.1, 10.0) == pytest.approx(
+        __import__("rig_sim.friction", fromlist=["road_curve"]).road_curve("compact_snow").mu(0.1, 10.0))
+
+
+def test_a_reset_clears_the_watchdog_flag_and_one_bad_frame_counts_one():
+    fw = firmware()
+    fw.fault_watchdog, fw.state = True, FirmwareState.SAFE
+    fw.on_command(command(Request.RESET))
+    assert fw.fault_watchdog is False and fw.state is FirmwareState.IDLE
+    fw.on_bad_frame()
+    assert fw.bad_frames == 1
