@@ -33,6 +33,60 @@ def test_the_ideal_stop_of_perfect_tracking_counts_the_brake_lag():
     assert lagged.distance_m > direct.distance_m
 
 
+def _independent_ideal_stop_m(p, curve, v0, ref_of_t, v_min, full_nm, h=1e-4) -> float:
+    """Perfect tracking computed from its definition, on its own: full torque through the
+    brake's lag until the slip reaches the reference; then the slip held exactly, the road
+    wheel's deceleration solved from both wheels' equations under r1 x1 = (1 - ref) r2 x2 and
+    integrated continuously (midpoint, 0.1 ms; rig_sim/ideal.py holds it step by step, 1 ms,
+    setting the upper wheel on it each step); below v_min full torque to the stop."""
+    from firmware_protocol.contract import STOPPED_SPEED_RADPS
+    from rig_sim.physics import RigPhysics
+    rig = RigPhysics(p, curve)
+    f, mu, r1, r2 = rig.derivatives, curve.mu, p.wheel_radius_m, p.road_radius_m
+    rig.reset(v0 / r1, v0 / r2)
+    st = rig.state
+
+    def held(x2: float, ref: float) -> tuple[float, float]:
+        x1 = (1 - ref) * r2 * x2 / r1
+        (a1, a2, _), (b1, b2, _) = f(x1, x2, 0.0, mu, 0.0, 0.0), f(x1, x2, 1.0, mu, 1.0, 0.0)  # affine in M1
+        m1 = ((1 - ref) * r2 * a2 - r1 * a1) / (r1 * (b1 - a1) - (1 - ref) * r2 * (b2 - a2))
+        m1 = min(max(m1, 0.0), full_nm)
+        return a2 + (b2 - a2) * m1, m1
+
+    t = distance = 0.0
+    holding = None
+    while st.road_omega_radps >= STOPPED_SPEED_RADPS:
+        above_min = r2 * st.road_omega_radps >= v_min
+        ref = ref_of_t(t)
+        if above_min and holding == ref:
+            x2 = st.road_omega_radps
+            mid = x2 + 0.5 * h * held(x2, ref)[0]
+            rate, m1 = held(mid, ref)
+            st.road_omega_radps = x2 + h * rate
+            st.wheel_omega_radps, st.brake_torque_nm = (1 - ref) * r2 * st.road_omega_radps / r1, m1
+            distance += h * r2 * mid
+        else:
+            before = rig.road_distance_m
+            rig.step(h, full_nm)
+            distance += rig.road_distance_m - before
+            if above_min and rig.slip >= ref:
+                holding = ref
+        t += h
+    return distance
+
+
+@pytest.mark.parametrize("road, speed_mps", [("rig", 70 / 3.6), ("rig", 15.0), ("compact_snow", 19.4)])
+def test_the_ideal_stop_is_within_half_a_percent_of_an_independent_calculation(road, speed_mps):
+    # Deterministic; 2026-12-17: -0.07 %, -0.05 %, -0.45 % (on compact snow the stepped reference 0.1875
+    # is past the curve's peak, where holding it step by step and continuously differ most).
+    p = param_set("maker")
+    args = (p, road_curve(road), speed_mps, _experiment_ref, 3.0, p.brake_torque_nm(1.0))
+    ideal = ideal_stop(*args).distance_m
+    independent = _independent_ideal_stop_m(p, road_curve(road), speed_mps, lambda t: _experiment_ref(t, road, 0),
+                                             3.0, p.brake_torque_nm(1.0))
+    assert abs(ideal / independent - 1) < 0.005, (ideal, independent)
+
+
 def test_the_ideal_stop_is_shorter_on_a_grippier_road():
     p = param_set("maker")
     on = {road: ideal_stop(p, road_curve(road), 19.4, _experiment_ref, 3.0, p.brake_torque_nm(1.0)).distance_m
