@@ -184,8 +184,9 @@ def give_up_s(cfg: HilConfig, kind: FaultKind, firmware_watchdog: bool) -> float
 
 def machine_stall(cfg: HilConfig, cycle: ControlCycle, trace: dict | None, t0_unix_s: float | None) -> dict | None:
     """For a run that ended in a fault: whether a stall of the machine could have caused it,
-    the window it must lie in (its give-up before the fault, on the wall clock, to be matched
-    with what else saw a stall), and the loop's own longest hold-up inside it. None: no fault."""
+    the window it must overlap (its give-up before the fault, on the wall clock, to be matched
+    with what else saw a stall), and the loop's own longest hold-up overlapping it. None: no
+    fault."""
     fault = cycle.supervisor.fault
     if fault is None:
         return None
@@ -201,8 +202,8 @@ def machine_stall(cfg: HilConfig, cycle: ControlCycle, trace: dict | None, t0_un
         late_s = np.asarray(trace["lateness_us"], dtype=float) * 1e-6
         late_s[1:] += np.maximum(np.diff(k) - 1.0, 0.0) * period   # a wake-up that skipped cycles was late by them
         woke_s = k * period + np.asarray(trace["lateness_us"], dtype=float) * 1e-6
-        inside = (woke_s - late_s >= start_s) & (woke_s <= fault_s + period)
-        held_ms = round(float(late_s[inside].max()) * 1000, 2) if inside.any() else 0.0
+        overlapping = (woke_s >= start_s) & (woke_s - late_s <= fault_s + period)
+        held_ms = round(float(late_s[overlapping].max()) * 1000, 2) if overlapping.any() else 0.0
     window = None if t0_unix_s is None else [round(t0_unix_s + start_s, 3), round(t0_unix_s + fault_s + period, 3)]
     return {"fault": fault.kind.value, "a_stall_can_cause_it": True, "give_up_ms": round(give_up * 1000, 1),
             "window_unix_s": window, "loop_held_up_ms": held_ms, "loop_held_up_long_enough": held_ms >= give_up * 1000}

@@ -230,16 +230,18 @@ def start_witnesses() -> list[subprocess.Popen]:
 
 
 def witnessed_stall(window: tuple[float, float], at_least_ms: float, directory: Path = WITNESS_DIR) -> str | None:
-    """The longest stall of at least `at_least_ms` that a witness saw lying inside `window`
-    (wall-clock start and end), as words; None if none did."""
+    """The longest stall of at least `at_least_ms` that a witness saw overlapping `window`
+    (wall-clock start and end: a fault's give-up window), as words; None if none did. A stall
+    longer than the window cannot lie inside it, and the wall clock that dates both can jump
+    when the whole VM stops: so a long enough stall that overlaps the window counts."""
     start, end = window
     seen = []
     for path in directory.glob("cpu*.txt"):
         for line in path.read_text().splitlines():
             woke, late_ms, cpu = line.split()
             woke, late_ms = float(woke), float(late_ms)
-            if (late_ms >= at_least_ms and woke - late_ms / 1000 >= start - WITNESS_SLACK_S
-                    and woke <= end + WITNESS_SLACK_S):
+            if (late_ms >= at_least_ms and woke - late_ms / 1000 <= end + WITNESS_SLACK_S
+                    and woke >= start - WITNESS_SLACK_S):
                 seen.append((late_ms, cpu))
     if not seen:
         return None

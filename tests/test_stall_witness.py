@@ -31,8 +31,9 @@ def test_a_witness_held_off_its_cpu_excuses_only_a_fault_whose_window_holds_a_lo
         assert seen is not None and seen.startswith("the witness on CPU 0 was held off it")
         assert 55.0 <= float(seen.split()[-2]) < 500.0, seen
         assert witnessed_stall(window, 100.0, tmp_path) is None  # shorter than that fault's give-up
-        assert witnessed_stall((stopped + 0.02, resumed + 0.01), 41.0, tmp_path) is None  # began before the window
+        assert witnessed_stall((stopped + 0.02, resumed + 0.01), 41.0, tmp_path) is not None  # overlapping it
         assert witnessed_stall((resumed + 0.05, time.time()), 41.0, tmp_path) is None  # a window after it
+        assert witnessed_stall((stopped - 0.5, stopped - 0.1), 41.0, tmp_path) is None  # one before it
     finally:
         witness.terminate()
         witness.wait(5)
