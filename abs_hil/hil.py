@@ -296,8 +296,12 @@ class HilLoop:
             clock.advance()
 
     def stop_on_error(self, exc: BaseException, run_dir: Path) -> None:
-        """The loop raised: FAULT (INTERNAL), and the safe command by safe_stop. Never raises."""
+        """The loop raised: the safe command first (safe_stop), then FAULT (INTERNAL) and the
+        account of it: describing the error reads source files, milliseconds. Never raises."""
         k = self.clock.k
+        frame = self.telemetry.frame
+        self.safe_stop = send_safe_commands(self.bus, k + 1, self.sender.counter,
+                                            lambda t, data: frame(t, BRAKE_COMMAND.frame_id, data, False))
         where = _innermost(exc)
         self.internal_error = {"cycle": k, "type": type(exc).__name__, "message": str(exc), "at": where,
                                "traceback_file": INTERNAL_ERROR_FILE}
@@ -306,9 +310,6 @@ class HilLoop:
                                      f"traceback in {INTERNAL_ERROR_FILE})")
         except Exception:  # noqa: BLE001
             pass
-        frame = self.telemetry.frame
-        self.safe_stop = send_safe_commands(self.bus, k + 1, self.sender.counter,
-                                            lambda t, data: frame(t, BRAKE_COMMAND.frame_id, data, False))
         try:
             (run_dir / INTERNAL_ERROR_FILE).write_text("".join(traceback.format_exception(exc)))
         except OSError:
