@@ -97,7 +97,8 @@ class ControlCycle:
             if sup.phase not in _ENDED:  # a run already ending safely ends as it was
                 sup.fail(FaultKind.INTERRUPTED, f"interrupted by {signal_name(stop_signal)}")
         if k >= self.max_cycles and sup.phase not in _ENDED:
-            sup.fail(FaultKind.TIMEOUT, f"the run did not reach STOPPED within {self.config.experiment.max_duration_s:g} s")
+            sup.fail(FaultKind.TIMEOUT,
+                     f"the run did not reach STOPPED within {self.config.experiment.max_duration_s:g} s")
         if sup.phase is Phase.FAULT:
             self.command = SAFE_COMMAND
             if self.fault_cycle is None:
@@ -223,8 +224,8 @@ class ControlCycle:
                     f"{self.brake_clamp:g} (controller.brake.duty_clamp): a rig must clamp at least as hard")
         overspeed_radps = ex.overspeed_kmh * KMH / r2
         if reported.overspeed_limit_radps < overspeed_radps + step["overspeed_limit_radps"]:
-            return (f"the rig's overspeed trip is {reported.overspeed_limit_radps * r2 / KMH:.1f} km/h, at or below the "
-                    f"controller's overspeed limit {ex.overspeed_kmh:g} km/h (experiment.overspeed_kmh): the rig "
+            return (f"the rig's overspeed trip is {reported.overspeed_limit_radps * r2 / KMH:.1f} km/h, at or below "
+                    f"the controller's overspeed limit {ex.overspeed_kmh:g} km/h (experiment.overspeed_kmh): the rig "
                     "must trip above it")
         return ""
 

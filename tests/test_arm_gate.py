@@ -110,5 +110,6 @@ def test_an_armed_real_rig_config_is_refused_in_lockstep_and_beyond_the_rigs_cla
     clamp = run_cli("abs-hil", "run", "--config", str(hot), "--arm", "--out", str(out))
     assert clamp.returncode == 2 and "duty_clamp=0.8 is above the rig's brake driver limit" in clamp.stderr
     assert not out.exists()
-    record_fault("rig", "configs/rig.yaml --arm in lockstep, or with a clamp above 0.7", "refused, nothing sent, exit 2",
+    record_fault("rig", "configs/rig.yaml --arm in lockstep, or with a clamp above 0.7",
+                 "refused, nothing sent, exit 2",
                  "exit 2, one line naming what is allowed; no folder")
