@@ -4,6 +4,8 @@
 /proc through psutil for the parent (the loop's process) and all its children (each run's
 rig-sim and logger), at nice 10 so that it takes no CPU from them, and stops when the
 parent is gone. A file `current_run` beside samples.csv names the run under way.
+It counts only the rings of the processes it has seen: a ring is named for the process that
+made it, and a ring left by some other program (or an earlier, killed one) is not the soak's.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from firmware_protocol.rings import SEGMENT_PREFIX  # every ring's name: the telemetry's and the live truth's
+from firmware_protocol.rings import ring_creator  # every ring: the telemetry's and the live truth's
 
 SAMPLE_EVERY_S = 1.0
 SAMPLE_COLUMNS = ("t_s", "run", "role", "pid", "rss_mb", "fds", "shm_segments")
@@ -36,14 +38,17 @@ def sample_forever(parent_pid: int, out: str) -> None:
     parent = psutil.Process(parent_pid)
     marker = Path(out).with_name("current_run")
     t0 = time.monotonic()
+    seen = {parent_pid}
     with open(out, "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(SAMPLE_COLUMNS)
         while parent.is_running() and psutil.pid_exists(parent_pid):
             try:
                 run = marker.read_text().strip() if marker.exists() else ""
-                shm = len([n for n in os.listdir("/dev/shm") if n.startswith(SEGMENT_PREFIX)])
-                for proc, role in ((parent, "loop"), *((c, None) for c in parent.children(recursive=True))):
+                children = parent.children(recursive=True)
+                seen.update(c.pid for c in children)
+                shm = sum(ring_creator(n) in seen for n in os.listdir("/dev/shm"))
+                for proc, role in ((parent, "loop"), *((c, None) for c in children)):
                     try:
                         with proc.oneshot():
                             writer.writerow((round(time.monotonic() - t0, 3), run, role or _role(proc), proc.pid,

@@ -66,12 +66,19 @@ def _create(size: int) -> shared_memory.SharedMemory:
     # Named here, so that it can be removed if SharedMemory fails after making it: it tells
     # the resource tracker last, and a tracker that could not start (an interpreter this
     # user may not run) raised BrokenPipeError with the segment made and its name lost.
-    name = f"{SEGMENT_PREFIX}{os.getpid()}_{secrets.token_hex(4)}"
+    name = f"{SEGMENT_PREFIX}{os.getpid()}_{secrets.token_hex(4)}"  # ring_creator reads the pid back
     try:
         return shared_memory.SharedMemory(name=name, create=True, size=size)
     except OSError:
         _remove(name)
         raise
+
+
+def ring_creator(name: str) -> int | None:
+    """The process id that made the ring of this /dev/shm name; None for any other name."""
+    prefix, _, rest = name.partition(SEGMENT_PREFIX)
+    pid = rest.split("_", 1)[0]
+    return int(pid) if not prefix and pid.isdigit() else None
 
 
 def _remove(name: str) -> None:

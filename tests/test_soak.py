@@ -5,6 +5,7 @@ realtime run, and resource growth is its point, not timing (the bench checks tim
 """
 
 import json
+import os
 
 import pytest
 
@@ -48,15 +49,20 @@ def test_soak_refuses_a_duration_of_zero_in_one_line():
     assert result.stderr.strip() == "abs-hil soak: --minutes 0: must be more than 0"
 
 
-def test_the_sampler_counts_the_rings_of_a_live_run_and_one_left_behind(tmp_path):
-    """The soak's leak check watches the segments the rings really make (firmware_protocol.rings)."""
+def test_the_sampler_counts_the_rings_of_a_live_run_and_one_left_behind_but_not_another_programs(tmp_path):
+    """The soak's leak check watches the segments the rings really make (firmware_protocol.rings),
+    and only those of its own processes: CI's soak failed at 2d55df2 counting two rings that a
+    process killed earlier in the same `make test` had left in /dev/shm."""
     import csv
-    import os
     import subprocess
     import sys
     import time
+    from pathlib import Path
 
-    from firmware_protocol.rings import Ring
+    from firmware_protocol.rings import SEGMENT_PREFIX, Ring, ring_creator
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    foreign = Path("/dev/shm", f"{SEGMENT_PREFIX}{int(gone.stdout)}_0badc0de")  # a ring of a process now gone
+    foreign.write_bytes(b"\0" * 64)
     samples = tmp_path / "samples.csv"
     before = Ring(16, 4)  # a run's ring, then left behind by a run that did not clean up
     sampler = subprocess.Popen([sys.executable, "-m", "abs_hil.sampler", str(os.getpid()), str(samples)])
@@ -72,7 +78,21 @@ def test_the_sampler_counts_the_rings_of_a_live_run_and_one_left_behind(tmp_path
         sampler.wait(5)
         before.close()
         before.unlink()
+        foreign.unlink()
     counts = [int(row["shm_segments"]) for row in csv.DictReader(samples.open()) if row["role"] == "loop"]
     base = counts[0]
-    assert base >= 1  # the one left behind is seen
+    ours_at_start = sum(ring_creator(n) == os.getpid() for n in os.listdir("/dev/shm")) + 1  # + before, now gone
+    assert base == ours_at_start  # the one left behind is seen; the other program's is not
     assert base + 1 in counts and counts[-1] == base  # the live one while it lived, and no longer after
+
+
+def test_a_ring_names_the_process_that_made_it_and_no_other_name_does():
+    from firmware_protocol.rings import Ring, ring_creator
+    ring = Ring(4, 2)
+    try:
+        assert ring_creator(ring.shm.name) == os.getpid()
+    finally:
+        ring.close()
+        ring.unlink()
+    assert ring_creator("abs_hil_x_1") is None and ring_creator("other_abs_hil_12_ab") is None
+    assert ring_creator("psm_12") is None
