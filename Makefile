@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test venv clean browser cyclictest bench fault-table socketcan-tools test-socketcan mutation
+.PHONY: run test lint venv clean browser cyclictest bench fault-table socketcan-tools test-socketcan mutation
 
 venv: $(STAMP)
 
@@ -17,8 +17,13 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/abs-hil run
 
-test: $(STAMP) browser cyclictest socketcan-tools
+test: $(STAMP) lint browser cyclictest socketcan-tools
 	$(BIN)/python -m pytest
+
+# Style and static checks, as python-can and cantools run them (rules in pyproject.toml).
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 # Only the SocketCAN tests (vcan0, vcan1, can0 in a user-mode Linux guest where the kernel has none).
 test-socketcan: $(STAMP) socketcan-tools

@@ -217,8 +217,8 @@ def format_report(r: dict) -> str:
             lines.append(f"  not stopped: run {n}: {res} (host steal during it {r['host_steal_ms'][n - 1]:g} ms)")
     steal = sorted(r["host_steal_ms"])
     if steal:
-        lines.append(f"host steal per run (CPU time the hypervisor took, both cores): median {steal[len(steal) // 2]:g} ms, "
-                     f"max {steal[-1]:g} ms")
+        lines.append(f"host steal per run (CPU time the hypervisor took, both cores): "
+                     f"median {steal[len(steal) // 2]:g} ms, max {steal[-1]:g} ms")
     if "n" in floor:
         # A floor that saw no late wake-up gives no ratio (it was not infinitely better).
         ratio = (f"ratio {r['missed_per_1000'] / r['floor_late_per_1000']:.2f}" if r["floor_late_per_1000"]

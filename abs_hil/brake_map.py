@@ -16,7 +16,7 @@ class BrakeMap:
     dead_zone_duty: float = 0.415
     duty_clamp: float = 1.0   # 0.7 on the real rig
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_range("gain_nm", self.gain_nm, 0.0, low_open=True)
         check_range("dead_zone_duty", self.dead_zone_duty, 0.0, 1.0)
         check_range("duty_clamp", self.duty_clamp, 0.0, 1.0)

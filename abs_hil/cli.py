@@ -6,8 +6,8 @@ import argparse
 import sys
 
 from firmware_protocol.contract import OVERSPEED_TRIP_RPM, RIG_DUTY_CLAMP
-from firmware_protocol.realtime import RealtimeConfig
 from firmware_protocol.diagnostics import show_project_logs
+from firmware_protocol.realtime import RealtimeConfig
 
 from . import plugins
 from .controller import CONTROLLER_MODES
@@ -86,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--clock", choices=("realtime", "lockstep"), default=None,
                      help="lockstep: the emulator advances one period per command and the loop does "
                           "not wait, so the run is deterministic")
-    run.add_argument("--controller", choices=CONTROLLER_MODES, default=None, help="override the controller (as for simulate)")
+    run.add_argument("--controller", choices=CONTROLLER_MODES, default=None,
+                     help="override the controller (as for simulate)")
     run.add_argument("--out", default=None, metavar="DIR", help="run folder (default: new folder under runs/)")
     _add_arm(run)
     run.add_argument("--quiet", action="store_true", help="no live status line")

@@ -11,13 +11,13 @@ from pathlib import Path
 
 from firmware_protocol.bus import BusUnavailable
 from firmware_protocol.files import write_text_atomic
+from firmware_protocol.realtime import RealtimeSetupError
 from firmware_protocol.yamlconfig import ConfigError
 
 from . import hil
 from .arming import ArmRefused, Clearance, clear
 from .config import HilConfig, load
 from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
-from firmware_protocol.realtime import RealtimeSetupError
 from .runs import default_run_dir, with_controller_mode
 from .telemetry import TelemetryUnavailable
 
@@ -105,7 +105,8 @@ def format_hil_summary(s: dict) -> str:
     if s.get("stop_distance_m") is not None:
         ideal = (f", {s['stop_distance_ratio']:.3f} x the ideal {s['ideal_stop_distance_m']:.2f} m"
                  if s.get("stop_distance_ratio") is not None else "")
-        lines.append(f"stop: {s['stop_distance_m']:.2f} m in {s['stop_time_s']:.2f} s ({s.get('stop_measured_by')}){ideal}")
+        lines.append(f"stop: {s['stop_distance_m']:.2f} m in {s['stop_time_s']:.2f} s "
+                     f"({s.get('stop_measured_by')}){ideal}")
     cpu = {proc: phases["run"] for proc, phases in s.get("cpu_share", {}).items() if "run" in phases}
     if cpu:
         lines.append("cpu, share of one core over the run: " + "  ".join(f"{p} {v:.3f}" for p, v in cpu.items())
@@ -178,8 +179,12 @@ def show(args: argparse.Namespace) -> int:
     if not rrd.exists():
         print(f"abs-hil show: {rrd} not found (runs record it unless --rerun off)", file=sys.stderr)
         return EXIT_USAGE
+    viewer_binary = rerun_cli()
+    if viewer_binary is None:
+        print("abs-hil show: no rerun viewer binary in this environment (rerun-sdk installs one)", file=sys.stderr)
+        return EXIT_UNAVAILABLE
     truth = rrd.with_name("truth.rrd")  # there only if the end-of-run merge failed: opened alongside
-    cmd = [rerun_cli(), str(rrd), *([str(truth)] if truth.exists() else [])]
+    cmd = [viewer_binary, str(rrd), *([str(truth)] if truth.exists() else [])]
     if args.web:
         cmd += ["--serve-web", "--bind", "127.0.0.1", "--port", str(args.grpc_port),
                 "--web-viewer-port", str(args.web_port)]

@@ -6,8 +6,17 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from firmware_protocol.bus import BusConfig
-from firmware_protocol.contract import (CONTROLLER_MAX_MISSED_REPLIES, KMH, MIN_SPEED_KMH, OVERSPEED_TRIP_RPM, PERIOD_S,
-                                        RPM, SPIN_UP_SPEED_KMH, STATUS_TIMEOUT_S, check_speed_thresholds)
+from firmware_protocol.contract import (
+    CONTROLLER_MAX_MISSED_REPLIES,
+    KMH,
+    MIN_SPEED_KMH,
+    OVERSPEED_TRIP_RPM,
+    PERIOD_S,
+    RPM,
+    SPIN_UP_SPEED_KMH,
+    STATUS_TIMEOUT_S,
+    check_speed_thresholds,
+)
 from firmware_protocol.realtime import RealtimeConfig
 from firmware_protocol.yamlconfig import build, check_range, load_yaml
 
@@ -15,8 +24,8 @@ from .brake_map import BrakeMap
 from .controller import ControllerConfig, NFFCConfig
 from .estimator import EstimatorConfig
 from .lag import LagCompensation
-from .realtime import LOCKSTEP_REPLY_TIMEOUT_S
 from .learning import LearningRates
+from .realtime import LOCKSTEP_REPLY_TIMEOUT_S
 
 
 @dataclass(frozen=True)

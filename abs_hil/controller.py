@@ -32,7 +32,7 @@ class NFFCConfig:
     rate_scale: float = 7.0       # x2 = (de/dt) / rate_scale  [1/s]
     learning: LearningRates = field(default_factory=LearningRates)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_range("error_scale", self.error_scale, 0.0, low_open=True)
         check_range("rate_scale", self.rate_scale, 0.0, low_open=True)
         for name in ("widths_error", "widths_rate"):
@@ -47,7 +47,7 @@ class PIDConfig:
     ki_nm_per_s: float = 1200.0    # [N m per unit slip error per s]
     kd_nms: float = 0.2
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("kp_nm", "ki_nm_per_s", "kd_nms"):
             check_range(name, getattr(self, name), 0.0)
 
@@ -80,7 +80,7 @@ class ControllerConfig:
         """w = kP / kD of the plant's sliding line Sp = de/dt + w e, eqs. (21), (30)."""
         return self.kp_nm / self.kd_nms if self.kd_nms > 0 else None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_range("kp_nm", self.kp_nm, 0.0)
         check_range("kd_nms", self.kd_nms, 0.0)
         check_range("derivative_filter_s", self.derivative_filter_s, 0.0)
@@ -132,7 +132,8 @@ class SlipController:
         if self.speed_scale_mps and road_speed_mps is not None:
             scale = min(max(road_speed_mps / self.speed_scale_mps, 0.0), 1.0)
         self.error = (slip_ref - slip) * scale
-        rate = -slip_rate * scale if self.rate_from_estimator and slip_rate is not None and math.isfinite(slip_rate) else None
+        rate = (-slip_rate * scale
+                if self.rate_from_estimator and slip_rate is not None and math.isfinite(slip_rate) else None)
         tau_c = self.pd.update(self.error, rate)
         self.error_rate = self.pd.error_rate
         if self.relay is not None:

@@ -163,7 +163,7 @@ class ControlCycle:
         est = self.estimator
         reply = self.reply
         if reply is not None:
-            dt = None if self._k_sample is None else self._sample_interval_s(reply.sample_time_us)
+            dt = None if self._k_sample is None else self._sample_interval_s(self._k_sample, reply.sample_time_us)
             slip = est.update(reply.wheel_count, reply.road_count, dt)
             self._k_sample, self._sample_time_us = self.k, reply.sample_time_us
         else:
@@ -229,13 +229,13 @@ class ControlCycle:
                     "must trip above it")
         return ""
 
-    def _sample_interval_s(self, sample_time_us: int) -> float:
+    def _sample_interval_s(self, k_sample: int, sample_time_us: int) -> float:
         """Time since the last sample: whole periods by cycle count, the rest from SampleTime.
 
         SampleTime wraps every SAMPLE_TIME_MODULO_US (4096 us); taking the interval nearest
         to n periods resolves the wrap for any transport jitter below half of that.
         """
-        nominal_us = (self.k - self._k_sample) * self.period_s * 1e6
+        nominal_us = (self.k - k_sample) * self.period_s * 1e6
         wrap = SAMPLE_TIME_MODULO_US
         delta = (sample_time_us - self._sample_time_us - nominal_us) % wrap
         return (nominal_us + (delta - wrap if delta >= wrap // 2 else delta)) * 1e-6

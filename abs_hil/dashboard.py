@@ -196,7 +196,7 @@ def rerun_cli() -> str | None:
     """The viewer binary itself: the `rerun` script in bin/ is a wrapper that starts it as
     a child, so stopping the wrapper would leave the viewer running."""
     try:
-        import rerun_cli
+        import rerun_cli  # rerun-sdk's viewer binary
         binary = Path(rerun_cli.__file__).with_name("rerun")
         if binary.exists():
             return str(binary)
@@ -212,7 +212,11 @@ def merge_truth(run_dir: Path) -> None:
     if not truth.exists() or not run.exists():
         return
     part = run_dir / "run.rrd.part"
-    result = subprocess.run([rerun_cli(), "rrd", "merge", str(run), str(truth), "-o", str(part)],
+    cli = rerun_cli()
+    if cli is None:
+        LOG.warning("dashboard: the emulator's truth stays in truth.rrd (no rerun binary to merge it)")
+        return
+    result = subprocess.run([cli, "rrd", "merge", str(run), str(truth), "-o", str(part)],
                             capture_output=True, text=True)
     if result.returncode != 0 or not part.exists():
         part.unlink(missing_ok=True)
@@ -226,6 +230,8 @@ def merge_truth(run_dir: Path) -> None:
 def _serve_web(grpc_port: int = 9876, web_port: int = 9090):
     """The viewer's own gRPC and web servers, bound to 127.0.0.1 only (VIEWER_GRPC_URL)."""
     cli = rerun_cli()
+    if cli is None:
+        raise FileNotFoundError("no rerun viewer binary in this environment (rerun-sdk installs one)")
     proc = subprocess.Popen([cli, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
                              "--web-viewer-port", str(web_port), "--expect-data-soon"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -31,7 +31,7 @@ class EstimatorConfig:
     jerk_noise: float = 1.0e6          # white-jerk spectral density q [rad^2/s^5], tuned on a braking trace
     min_road_speed_mps: float = 0.5    # slip is not defined below this; reported as 0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_range("wheel_radius_m", self.wheel_radius_m, 0.0, low_open=True)
         check_range("road_radius_m", self.road_radius_m, 0.0, low_open=True)
         check_range("jerk_noise", self.jerk_noise, 0.0, low_open=True)
@@ -69,6 +69,12 @@ RESYNC_AFTER_PERIODS = 1.5
 
 class WheelSpeedTracker:
     """Angle, speed [rad/s] and acceleration of one shaft from its wrapping counter."""
+
+    _last_count: int | None
+    _measured: float       # unwrapped angle since reset [rad]
+    angle_rad: float
+    omega_radps: float
+    accel_radps2: float
 
     def __init__(self, period_s: float, gains: tuple[float, float, float], counter_bits: int = COUNTER_BITS):
         self.period_s = period_s
@@ -120,8 +126,8 @@ class WheelSpeedTracker:
 
     def reset(self, omega_radps: float = 0.0) -> None:
         """Forget the counter history; start from a known speed (e.g. both wheels at rest)."""
-        self._last_count: int | None = None
-        self._measured = 0.0  # unwrapped angle since reset [rad]
+        self._last_count = None
+        self._measured = 0.0
         self.angle_rad = 0.0
         self.omega_radps = omega_radps
         self.accel_radps2 = 0.0

@@ -43,8 +43,8 @@ def write_figures(columns: dict[str, np.ndarray], out_dir: Path, summary: dict) 
     ax.plot(e, edot, lw=0.8, label="(e, de/dt)")
     w = summary.get("sliding_slope_per_s")
     if w:
-        span = np.linspace(min(e.min(), -0.01), max(e.max(), 0.01), 2)
-        ax.plot(span, -w * span, "k--", label=f"Sp = 0 (w = kP/kD = {w:g}/s)")
+        e_line = np.linspace(min(e.min(), -0.01), max(e.max(), 0.01), 2)
+        ax.plot(e_line, -w * e_line, "k--", label=f"Sp = 0 (w = kP/kD = {w:g}/s)")
     ax.set(xlabel="Error", ylabel="Time derivative of error", title=f"Error phase plane (Fig. 7) - {title}")
     ax.legend()
     paths.append(_save(fig, out_dir / "fig7_phase.png"))
@@ -53,7 +53,7 @@ def write_figures(columns: dict[str, np.ndarray], out_dir: Path, summary: dict) 
     first, last = np.argmax(abs_part), len(t) - 1 - np.argmax(abs_part[::-1])
     for ax, offset, span, label in ((axes[0], 0, (-0.02, 0.04), "Error"),
                                     (axes[1], 3, (-5, 10), "Time derivative of error")):
-        x = np.linspace(*span, 500)
+        x = np.linspace(span[0], span[1], 500)
         for idx, style, when in ((first, "--", "initial"), (last, "-", "final")):
             for i in range(3):
                 c = columns[f"mf_c{offset + i + 1}"][idx]

@@ -120,7 +120,7 @@ def _run(clearance: Clearance, run_dir: Path, emulator, rerun: dict | None, stop
     # stops (writing its truth), then the logger drains, then the bus closes.
     with contextlib.ExitStack() as stack:
         bus = stack.enter_context(open_bus(cfg.bus))  # first: a missing interface leaves no folder
-        stack.callback(lambda: started or _remove_unstarted(run_dir, existed))
+        stack.callback(lambda: None if started else _remove_unstarted(run_dir, existed))
         try:
             run_dir.mkdir(parents=True, exist_ok=True)
             (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
@@ -331,7 +331,7 @@ def _innermost(exc: BaseException) -> str:
 
 
 def _trace_row(cycle: ControlCycle, k: int, lateness_s: float, rtt_s: float, compute_us: float, late: int,
-               missed: int, late_frame: bool, stop_signal: int, cpu_s: float) -> HilRow:
+               missed: int, late_frame: bool, stop_signal: int, cpu_s: float) -> tuple[float, ...]:
     est, cmd, reply = cycle.estimator, cycle.command, cycle.reply
     return HilRow(k, k * cycle.period_s, cycle.supervisor.phase, -1 if cycle.fw_state is None else cycle.fw_state,
                   cmd.request, reply is not None, reply.wheel_count if reply else -1,
@@ -386,5 +386,6 @@ class EmulatorProcess:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        self.proc.stdout.close()
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
         return self.proc.returncode

@@ -20,7 +20,7 @@ class LagCompensation:
     closed_lag_s: float = 0.010    # Tc: the lag the compensated brake should show
     transport_periods: int = 1     # a command reaches the brake this many periods later
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_range("actuator_lag_s", self.actuator_lag_s, 0.0, 1.0)
         check_range("closed_lag_s", self.closed_lag_s, 0.0, 1.0, low_open=True)
         check_range("transport_periods", self.transport_periods, 0, 100)

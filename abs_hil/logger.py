@@ -17,13 +17,14 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 
+from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.files import AtomicFile, write_text_atomic
 from firmware_protocol.recording import BATCH_S
 from firmware_protocol.rings import DONE, READY, Ring, RingReader
-from firmware_protocol.diagnostics import show_project_logs
 
 from .cpu import cpu_shares
 from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS
@@ -39,6 +40,14 @@ _PHASE, _K, _T = _FIELDS.index("phase"), _FIELDS.index("k"), _FIELDS.index("t_s"
 def _named(value: float, names: dict[int, str]) -> str:
     name = names.get(int(value))
     return str(value) if name is None else name
+
+
+class TraceSink(Protocol):
+    """Where the trace's rows go: each sink is given every block drained, then closed."""
+
+    def write(self, block: np.ndarray) -> None: ...
+
+    def close(self) -> None: ...
 
 
 class TraceCsv:
@@ -140,7 +149,7 @@ class DashboardSink:
         self.last = time.monotonic()
         block = np.concatenate(self.pending)
         self.pending = []
-        cols = {name: block[:, i] for i, name in enumerate(_FIELDS)}
+        cols: dict[str, Any] = {name: block[:, i] for i, name in enumerate(_FIELDS)}
         for i, names in _ENUM_INDEX.items():
             cols[_FIELDS[i]] = [_named(v, names) for v in block[:, i]]
         self.dash.send(cols)
@@ -213,7 +222,7 @@ class Drain:
         trace_csv = TraceCsv(out)
         self.can_log = CanLog(out, can_channel, wall_minus_mono)
         self.cpu = CpuSamples(time.thread_time if in_process else time.process_time)
-        self.trace_sinks = [trace_csv, self.cpu]
+        self.trace_sinks: list[TraceSink] = [trace_csv, self.cpu]
         if status_line:
             tty = sys.stderr.isatty()
             self.trace_sinks += [PhaseLines(tty), StatusLine(tty)]

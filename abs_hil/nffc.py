@@ -8,11 +8,12 @@ Plain floats, not numpy: at 3 x 3 the interpreter beats array dispatch.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 
 class NeuroFuzzyNetwork:
-    def __init__(self, centres_a, widths_a, centres_b, widths_b, error_scale: float,
-                 rate_scale: float):
+    def __init__(self, centres_a: Sequence[float], widths_a: Sequence[float], centres_b: Sequence[float],
+                 widths_b: Sequence[float], error_scale: float, rate_scale: float):
         # A: MFs of x1 = e / error_scale; B: MFs of x2 = (de/dt) / rate_scale.
         self.error_scale = error_scale
         self.rate_scale = rate_scale
@@ -31,8 +32,8 @@ class NeuroFuzzyNetwork:
         x1 = error / self.error_scale
         x2 = error_rate / self.rate_scale
         self.x1, self.x2 = x1, x2
-        mu_a = [math.exp(-((x1 - c) / s) ** 2) for c, s in zip(self.ca, self.sa)]  # (9)
-        mu_b = [math.exp(-((x2 - c) / s) ** 2) for c, s in zip(self.cb, self.sb)]
+        mu_a = [math.exp(-((x1 - c) / s) ** 2) for c, s in zip(self.ca, self.sa, strict=True)]  # (9)
+        mu_b = [math.exp(-((x2 - c) / s) ** 2) for c, s in zip(self.cb, self.sb, strict=True)]
         w = [a * b for a in mu_a for b in mu_b]  # (8), (10)
         total = sum(w)
         wbar = self.wbar
@@ -44,7 +45,7 @@ class NeuroFuzzyNetwork:
             n = len(wbar)
             for k in range(n):
                 wbar[k] = 1.0 / n
-        return sum(wb * fk for wb, fk in zip(wbar, self.f))  # (12)
+        return sum(wb * fk for wb, fk in zip(wbar, self.f, strict=True))  # (12)
 
     def mf_params(self) -> tuple[list[float], list[float]]:
         """Unnormalised (centres, widths): e's three, then de/dt's three, as in Figs. 9-10."""

@@ -12,7 +12,7 @@ class ReferenceSlipTable:
         if not points:
             raise ValueError("a reference slip table needs at least one (speed_mps, slip) point")
         speeds = [p[0] for p in points]
-        if any(b <= a for a, b in zip(speeds, speeds[1:])):
+        if any(b <= a for a, b in zip(speeds, speeds[1:], strict=False)):
             raise ValueError("reference slip table speeds must be strictly increasing")
         if any(not 0.0 < p[1] < 1.0 for p in points):
             raise ValueError("reference slip values must lie in (0, 1)")

@@ -58,9 +58,9 @@ def replay_run(run_dir: Path) -> ReplayReport:
 def _replay(run_dir: Path, cfg: HilConfig, cycles: list, summary: dict) -> ReplayReport:
     trace = read_csv(run_dir / "trace.csv")
     ks = trace["k"].astype(int)
-    late_frame = dict(zip(ks, trace["late_frame"].astype(int)))
+    late_frame = dict(zip(ks, trace["late_frame"].astype(int), strict=True))
     # The loop's own inputs, as each cycle began with them (no column: a run from before they were recorded).
-    stop_signal = dict(zip(ks, trace["stop_signal"].astype(int))) if "stop_signal" in trace else {}
+    stop_signal = dict(zip(ks, trace["stop_signal"].astype(int), strict=True)) if "stop_signal" in trace else {}
     recorded_fault = _recorded_fault(summary)
     internal_at = recorded_fault.get("cycle") if recorded_fault.get("kind") == FaultKind.INTERNAL.value else None
     control = ControlCycle(cfg)

@@ -7,7 +7,7 @@ enum's value in memory and its name in the CSV (`ENUMS`).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from firmware_protocol.frames import FirmwareState, Request
 
@@ -24,7 +24,8 @@ _CONTROL_OFF = (0.0,) * len(CONTROL_FIELDS)
 def controller_fields(ctl: SlipController, active: bool) -> tuple:
     """CONTROL_FIELDS (0 while the controller is not braking), then NFFC_FIELDS."""
     centres, widths = ctl.net.mf_params()
-    control = (ctl.error, ctl.error_rate, ctl.tau_c, ctl.tau_n, ctl.tau, ctl.brake_torque_nm) if active else _CONTROL_OFF
+    control = ((ctl.error, ctl.error_rate, ctl.tau_c, ctl.tau_n, ctl.tau, ctl.brake_torque_nm) if active
+               else _CONTROL_OFF)
     return (*control, *centres, *widths, *ctl.net.f)
 
 
@@ -70,19 +71,20 @@ class _SilHead(NamedTuple):
     road_distance_m: float
 
 
-def _row_type(name: str, head: type) -> type:
+def _row_type(name: str, head: Any) -> Any:
+    # Built at import from the field lists (their one home), so a checker sees only Any.
     fields = (*head._fields, *CONTROL_FIELDS, *NFFC_FIELDS)
     return NamedTuple(name, [(f, head.__annotations__.get(f, float)) for f in fields])
 
 
-HilRow = _row_type("HilRow", _HilHead)
-SilRow = _row_type("SilRow", _SilHead)
+HilRow: Any = _row_type("HilRow", _HilHead)
+SilRow: Any = _row_type("SilRow", _SilHead)
 ENUMS = {"phase": {p.value: p.name for p in Phase},
          "fw_state": {-1: "NONE", **{s.value: s.name for s in FirmwareState}},
          "request": {r.value: r.name for r in Request}}
 
 
-def status_text(row: HilRow) -> str:
+def status_text(row: Any) -> str:  # a HilRow
     """The live status line of a HIL run."""
     phase = ENUMS["phase"].get(int(row.phase), "?")
     fw = ENUMS["fw_state"].get(int(row.fw_state), "?")

@@ -23,7 +23,6 @@ from . import hil
 from .arming import Clearance
 from .exitcodes import EXIT_INTERRUPTED
 from .logs import quiet
-
 from .sampler import SAMPLE_EVERY_S
 
 

@@ -15,8 +15,8 @@ from .config import HilConfig
 from .controller import departures_from_paper
 from .cpu import cpu_shares
 from .cycle import ControlCycle, signal_name
-from .supervisor import REPLY_WINDOW_CYCLES, FaultKind
 from .metrics import segment_metrics
+from .supervisor import REPLY_WINDOW_CYCLES, FaultKind
 from .trace import read_csv
 
 
@@ -115,8 +115,8 @@ def _ideal(cfg: HilConfig, run_dir: Path, trace: dict, truth: dict | None, stop_
     """The lag-aware ideal stop from the same speed on the plant model, and the run's
     stop distance over it (the SIL harness computes it: abs_hil has no plant model)."""
     ideal_stop = plugins.find("ideal")
-    braking = np.flatnonzero(truth["state"] == "BRAKING") if truth is not None else []
-    if len(braking):
+    braking = np.flatnonzero(truth["state"] == "BRAKING") if truth is not None else np.empty(0, dtype=int)
+    if truth is not None and len(braking):
         initial_speed = float(truth["road_speed_mps"][braking[0]])
     else:
         abs_rows = np.flatnonzero(trace["phase"] == "ABS")

@@ -155,7 +155,7 @@ class Supervisor:
             if limits_checked:
                 self.phase = phase = Phase.SPIN_UP
                 self.brake_start_cycle = None
-            elif k - self.connected_cycle > lim.connect_timeout_cycles:
+            elif k - self.connected_cycle > lim.connect_timeout_cycles:  # type: ignore[operator]  # set: connected
                 self.fail(FaultKind.THRESHOLDS, f"the rig answers but did not report its limits (RigThresholds) "
                           f"within {lim.connect_timeout_cycles} ms: nothing is driven before they are checked")
                 phase = self.phase

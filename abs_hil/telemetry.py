@@ -19,9 +19,9 @@ import threading
 import time
 from pathlib import Path
 
-from .logger import DRAIN_EVERY_S, Drain
 from firmware_protocol.rings import DONE, READY, Ring
 
+from .logger import DRAIN_EVERY_S, Drain
 from .rings import FRAME_COLUMNS, frame_row
 from .rows import HilRow
 
@@ -56,7 +56,8 @@ class Telemetry:
         self.run_dir = run_dir
         self.trace, self.frames = _rings(rows)
         self._stats: dict | None = None
-        self.process = self._thread = None
+        self.process: subprocess.Popen[str] | None = None
+        self._thread: threading.Thread | None = None
         if in_process:
             self._start_thread(status_line, can_channel, rerun or {"mode": "off"})
             return
@@ -76,15 +77,17 @@ class Telemetry:
             raise TelemetryUnavailable(f"the telemetry logger did not start: cannot run {sys.executable}: "
                                        f"{exc.strerror or exc}") from None
         # Its start-up (imports) takes a core for a moment: let it finish before the loop runs.
+        proc, out = self.process, self.process.stdout
+        assert out is not None  # stdout=PIPE
         deadline = time.monotonic() + START_TIMEOUT_S
         while self.trace.header[READY] != 1.0:
-            if self.process.poll() is not None or time.monotonic() > deadline:
+            if proc.poll() is not None or time.monotonic() > deadline:
                 self.close(timeout_s=1.0)
-                reason = self.process.stdout.read().strip() or f"exit code {self.process.returncode}"
-                self.process.stdout.close()
+                reason = out.read().strip() or f"exit code {proc.returncode}"
+                out.close()
                 raise TelemetryUnavailable(f"the telemetry logger did not start: {reason}")
             time.sleep(0.01)
-        self.process.stdout.close()
+        out.close()
 
     def _start_thread(self, status_line: bool, can_channel: str, rerun: dict) -> None:
         try:
@@ -134,15 +137,18 @@ class Telemetry:
         return self._stats
 
     def _stop_process(self, timeout_s: float) -> None:
+        proc = self.process
+        if proc is None:
+            return
         try:
-            self.process.wait(timeout_s)
+            proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
-            self.process.terminate()
+            proc.terminate()
             try:
-                self.process.wait(2.0)
+                proc.wait(2.0)
             except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+                proc.kill()
+                proc.wait()
 
     def _release_rings(self) -> None:
         for ring in (self.trace, self.frames):

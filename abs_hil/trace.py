@@ -53,7 +53,7 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
                            convert_options=pacsv.ConvertOptions(strings_can_be_null=False),
                            memory_pool=pa.system_memory_pool())
     out = {}
-    for name, column in zip(table.column_names, table.columns):
+    for name, column in zip(table.column_names, table.columns, strict=True):
         kind = column.type
         if pa.types.is_null(kind):  # every value nan
             out[name] = np.full(len(column), np.nan)

@@ -11,6 +11,7 @@ import itertools
 import platform
 import statistics
 import time
+from collections.abc import Callable
 
 import cantools
 
@@ -24,7 +25,7 @@ BATCH = 1000
 BATCHES = 300
 
 
-def per_call_us(fn) -> tuple[float, float]:
+def per_call_us(fn: Callable[[], object]) -> tuple[float, float]:
     samples = []
     for _ in range(BATCHES):
         t0 = time.perf_counter_ns()
@@ -44,15 +45,16 @@ def main() -> None:
     reply = next(replies)
     receiver = StreamReceiver(WHEEL_ENCODERS)
 
-    def accept():
+    def accept() -> object:
         return receiver.accept(next(replies))
 
     encoded = sender.encode(command)
 
-    def encode_decode():
-        BRAKE_COMMAND.decode(sender.encode(command))
+    def encode_decode() -> object:
+        return BRAKE_COMMAND.decode(sender.encode(command))
 
     db = cantools.database.load_file(str(DBC_PATH))
+    assert isinstance(db, cantools.database.can.Database)  # a .dbc file loads as a CAN database
     values = {"CRC": 0, "Counter": 1, "Request": 2, "CycleCounter": 1234, "BrakeDuty": 0.5432, "DriveDuty": 0.0}
     gc.disable()
     rows = [

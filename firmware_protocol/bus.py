@@ -41,7 +41,7 @@ class BusConfig:
     hop_limit: int = 0                 # udp_multicast only; must stay 0 (host-local)
     bitrate: int = 1_000_000           # real adapters; the contract's bus load assumes 1 Mbit/s
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.interface not in can.interfaces.VALID_INTERFACES:
             raise ValueError(f"interface={self.interface!r} is not a python-can interface; allowed: "
                              f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
@@ -124,5 +124,6 @@ def open_bus(config: BusConfig, receive_ids: Collection[int] | None = None) -> c
         hint = ""
         if config.interface == "socketcan":
             hint = (f"; check that '{config.channel}' exists ('ip link show {config.channel}'; for vcan: "
-                    f"'modprobe vcan && ip link add dev {config.channel} type vcan && ip link set up {config.channel}')")
+                    f"'modprobe vcan && ip link add dev {config.channel} type vcan && "
+                    f"ip link set up {config.channel}')")
         raise BusUnavailable(f"cannot open CAN bus {config.describe()}: {exc}{hint}") from None

@@ -9,8 +9,9 @@ than cantools' own encode. A property test keeps the bytes identical to cantools
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import cantools
 
@@ -36,15 +37,17 @@ def field_name(signal: cantools.database.Signal) -> str:
 class FrameCodec:
     """One frame type: typed value <-> 8 bytes, CRC computed on encode and checked on decode.
 
-    `encode(frame, counter_override=None)` and `decode(data)` are straight-line functions generated from the DBC's signal
-    layout when the codec is built (as collections.namedtuple does); `source` holds them.
+    `encode(frame, counter_override=None)` and `decode(data)` are straight-line functions
+    generated from the DBC's signal layout when the codec is built (as collections.namedtuple
+    does); `source` holds them.
     """
 
     def __init__(self, message: cantools.database.Message, frame_type: type[NamedTuple]):
         self.name = message.name
         self.frame_id = message.frame_id
         self.length = message.length
-        attrs = {k: v.value for k, v in message.dbc.attributes.items()}
+        assert message.dbc is not None  # a message loaded from a DBC file has its attributes
+        attrs: dict[str, Any] = {k: v.value for k, v in message.dbc.attributes.items()}
         self.cycle_time_s = attrs["GenMsgCycleTime"] / 1000.0
         self.data_id = attrs["E2EDataID"]
         self.max_delta_counter = attrs["E2EMaxDeltaCounter"]
@@ -60,14 +63,14 @@ class FrameCodec:
         self.signal_bits = {f: sig.length for f, sig in by_field.items()}
         self.resolution = {f: sig.scale for f, sig in by_field.items()}  # one step of each signal, in its unit
         self.source = _generate(message.name, self.length, frame_type, by_field)
-        namespace = {"T": CRC8_TABLE, "START": crc8_prefix(self.data_id), "FrameError": FrameError,
+        namespace: dict[str, Any] = {"T": CRC8_TABLE, "START": crc8_prefix(self.data_id), "FrameError": FrameError,
                      "make": frame_type._make, "out_of_range": out_of_range,
                      **{f"E_{sig.name}": tuple(_ENUMS[(message.name, sig.name)])
                         for sig in message.signals if (message.name, sig.name) in _ENUMS}}
         exec(compile(self.source, f"<codec {message.name}>", "exec"), namespace)
-        self.encode = namespace["encode"]
-        self.decode = namespace["decode"]
-        self.crc_ok = namespace["crc_ok"]
+        self.encode: Callable[..., bytes] = namespace["encode"]   # (frame, counter_override=None)
+        self.decode: Callable[[bytes | bytearray], Any] = namespace["decode"]  # a frame_type
+        self.crc_ok: Callable[[bytes | bytearray], bool] = namespace["crc_ok"]
 
 
 class FreshnessRule(NamedTuple):
@@ -79,7 +82,7 @@ class FreshnessRule(NamedTuple):
     window_s: float
 
 
-def _freshness(message: cantools.database.Message, attrs: dict) -> FreshnessRule | None:
+def _freshness(message: cantools.database.Message, attrs: dict[str, Any]) -> FreshnessRule | None:
     name = attrs.get("FreshnessSignal")
     if not name:
         return None
@@ -89,7 +92,8 @@ def _freshness(message: cantools.database.Message, attrs: dict) -> FreshnessRule
     return FreshnessRule(field_name(signal), 1 << signal.length, window_ms // step_ms, window_ms / 1000.0)
 
 
-def _generate(name: str, length: int, frame_type, by_field) -> str:
+def _generate(name: str, length: int, frame_type: type[NamedTuple],
+              by_field: dict[str, cantools.database.Signal]) -> str:
     """Python source of encode, crc_ok and decode for one frame type.
 
     On the hot path each is one expression per step; the slow path (an out-of-range
@@ -145,7 +149,7 @@ def _generate(name: str, length: int, frame_type, by_field) -> str:
     )
 
 
-def out_of_range(name: str, frame, limits: dict) -> str:
+def out_of_range(name: str, frame: NamedTuple, limits: dict[str, tuple[float, float]]) -> str:
     for field, (lo, hi) in limits.items():
         value = getattr(frame, field)
         if not lo <= value <= hi:
@@ -155,6 +159,7 @@ def out_of_range(name: str, frame, limits: dict) -> str:
 
 def load_codecs(path: Path = DBC_PATH) -> dict[str, FrameCodec]:
     db = cantools.database.load_file(str(path))
+    assert isinstance(db, cantools.database.can.Database)  # a .dbc file loads as a CAN database
     return {m.name: FrameCodec(m, FRAME_TYPES[m.name]) for m in db.messages}
 
 
@@ -174,7 +179,7 @@ class E2ESender:
         self.codec = codec
         self.counter = 0
 
-    def encode(self, frame) -> bytes:
+    def encode(self, frame: NamedTuple) -> bytes:
         data = self.codec.encode(frame, self.counter)
         self.counter = (self.counter + 1) % COUNTER_MODULO
         return data

@@ -69,4 +69,4 @@ def frame_bits_worst_case(data_bytes: int) -> int:
 def bus_load(bitrate_bps: int) -> float:
     """Worst-case fraction of the bus used by all cyclic frames of the contract."""
     bits_per_s = sum(frame_bits_worst_case(c.length) / c.cycle_time_s for c in CODECS.values())
-    return bits_per_s / bitrate_bps
+    return float(bits_per_s / bitrate_bps)

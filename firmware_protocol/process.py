@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+from typing import Any
 
 READY = "ready"  # in rig-sim's first stdout line: "rig-sim ready: <bus>, clock ..., params ..."
 
@@ -20,7 +21,8 @@ class NotReady(RuntimeError):
         self.returncode = returncode
 
 
-def start_ready(cmd: list[str], stderr=subprocess.PIPE, new_session: bool = False, cwd=None) -> subprocess.Popen:
+def start_ready(cmd: list[str], stderr: Any = subprocess.PIPE, new_session: bool = False,
+                cwd: str | None = None) -> subprocess.Popen[str]:
     """Start `cmd` and return it once it has said READY; else stop it and raise NotReady.
 
     new_session: setsid in the child (preexec_fn, not start_new_session, which may vfork:
@@ -28,6 +30,7 @@ def start_ready(cmd: list[str], stderr=subprocess.PIPE, new_session: bool = Fals
     """
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=stderr, text=True, cwd=cwd,
                             preexec_fn=os.setsid if new_session else None)
+    assert proc.stdout is not None  # stdout=PIPE
     line = proc.stdout.readline()
     if READY in line:
         return proc

@@ -10,6 +10,7 @@ import gc
 import os
 import platform
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from .yamlconfig import check_range
@@ -45,7 +46,7 @@ class RealtimeConfig:
     spin_s: float = 0.0
     require: bool = False             # fail instead of running without what was asked
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_range("sched_fifo_priority", self.sched_fifo_priority, 0, 99)
         if self.cpu is not None:
             check_range("cpu", self.cpu, 0, 1023)
@@ -66,7 +67,7 @@ def apply(config: RealtimeConfig) -> list[str]:
     """Set what the config asks for; return one line per item saying what happened."""
     report, failed = [], []
 
-    def attempt(what: str, action) -> None:
+    def attempt(what: str, action: Callable[[], object]) -> None:
         try:
             action()
             report.append(f"{what}: set")
@@ -79,16 +80,16 @@ def apply(config: RealtimeConfig) -> list[str]:
         attempt(f"SCHED_FIFO priority {config.sched_fifo_priority}",
                 lambda: os.sched_setscheduler(0, os.SCHED_FIFO | _RESET_ON_FORK,
                                               os.sched_param(config.sched_fifo_priority)))
-    if config.cpu is not None:
-        attempt(f"CPU affinity {{{config.cpu}}}", lambda: os.sched_setaffinity(0, {config.cpu}))
+    if (cpu := config.cpu) is not None:
+        attempt(f"CPU affinity {{{cpu}}}", lambda: os.sched_setaffinity(0, {cpu}))
     if config.mlockall:
         attempt("mlockall", _mlockall)
-    if config.timer_slack_ns is not None:
-        attempt(f"timer slack {config.timer_slack_ns} ns", lambda: _prctl(_PR_SET_TIMERSLACK, config.timer_slack_ns))
-    if config.slice_us is not None and not under_fifo():  # SCHED_FIFO has no slice
-        attempt(f"scheduler slice {config.slice_us} us", lambda: _set_slice(config.slice_us))
-    if config.cpu_dma_latency_us is not None:
-        attempt(f"cpu_dma_latency {config.cpu_dma_latency_us} us", lambda: _hold_dma_latency(config.cpu_dma_latency_us))
+    if (slack_ns := config.timer_slack_ns) is not None:
+        attempt(f"timer slack {slack_ns} ns", lambda: _prctl(_PR_SET_TIMERSLACK, slack_ns))
+    if (slice_us := config.slice_us) is not None and not under_fifo():  # SCHED_FIFO has no slice
+        attempt(f"scheduler slice {slice_us} us", lambda: _set_slice(slice_us))
+    if (latency_us := config.cpu_dma_latency_us) is not None:
+        attempt(f"cpu_dma_latency {latency_us} us", lambda: _hold_dma_latency(latency_us))
     if config.freeze_gc:
         gc.collect()
         gc.freeze()
@@ -158,7 +159,7 @@ def _set_slice(us: int) -> None:
         raise OSError(errno.ENOTSUP, "this kernel has no slice requests (Linux 6.12 or later)")
 
 
-def _libc():
+def _libc() -> ctypes.CDLL:
     return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 from .codec import FrameCodec, FrameError, FreshnessRule
 from .e2e import E2EChecker, E2EStatus
@@ -22,7 +22,7 @@ class Freshness:
         self._last: int | None = None
         self._last_s = 0.0
 
-    def __call__(self, frame) -> bool:
+    def __call__(self, frame: NamedTuple) -> bool:
         value, now, rule = frame[self.index], self.clock(), self.rule
         if (self._last is not None and now - self._last_s <= rule.window_s
                 and not 0 < (value - self._last) % rule.modulo <= rule.max_step):
@@ -62,7 +62,7 @@ class StreamReceiver:
         self.rejected = 0
         self.status = E2EStatus.NO_NEW_DATA
 
-    def accept(self, data: bytes):
+    def accept(self, data: bytes) -> Any:  # the codec's frame type, or None
         codec = self.codec
         if len(data) != codec.length:
             self.wrong_length += 1

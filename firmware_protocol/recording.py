@@ -16,7 +16,9 @@ it could not deliver is said once and dropped (the .rrd on disk has it all).
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 LIVE_FLUSH_S = 1.0
 LIVE_EVERY = 10   # rows: the live viewer gets 100 a second of the 1 ms loop's
@@ -26,7 +28,7 @@ BATCH_S = 1.0
 class Streams:
     """(stream, step) pairs: the file's at step 1, then the live viewer's, if any."""
 
-    def __init__(self, rr, recording_id: str | None, path: Path, url: str | None, blueprint=None):
+    def __init__(self, rr: Any, recording_id: str | None, path: Path, url: str | None, blueprint: Any = None):
         sinks = {"default_blueprint": blueprint} if blueprint is not None else {}
         file = rr.RecordingStream("abs-hil", recording_id=recording_id)
         file.set_sinks(rr.FileSink(str(path)), **sinks)
@@ -36,7 +38,7 @@ class Streams:
             live.set_sinks(rr.GrpcSink(url), **sinks)
             self.pairs.append((live, LIVE_EVERY))
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[tuple[Any, int]]:
         return iter(self.pairs)
 
     @staticmethod
@@ -49,7 +51,7 @@ class Streams:
             close_stream(rec, live=step > 1, log=log, who=who)
 
 
-def close_stream(rec, live: bool, log: logging.Logger, who: str) -> None:
+def close_stream(rec: Any, live: bool, log: logging.Logger, who: str) -> None:
     try:
         rec.flush(**({"timeout_sec": LIVE_FLUSH_S} if live else {}))
     except RuntimeError as exc:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import secrets
 import struct
+from collections.abc import Sequence
 from multiprocessing import resource_tracker, shared_memory
 from pathlib import Path
 
@@ -31,7 +32,7 @@ class Ring:
         if name is not None:
             # Attaching registers the segment with this process's resource tracker, which
             # would unlink it when the reader exits (Python < 3.13 has no track=False).
-            resource_tracker.unregister(self.shm._name, "shared_memory")
+            resource_tracker.unregister(self.shm._name, "shared_memory")  # type: ignore[attr-defined]  # its /name
         buf = np.ndarray((3 + rows * columns,), dtype=np.float64, buffer=self.shm.buf)
         self.header = buf[:3]          # [ROWS_WRITTEN, DONE, READY]
         self.data = buf[3:].reshape(rows, columns)
@@ -41,17 +42,18 @@ class Ring:
         # which was a twentieth of a lockstep run's CPU (a trace row and two or three frames a cycle).
         self._pack_into = struct.Struct(f"={columns}d").pack_into
         self._row_bytes = 8 * columns
-        self._buf = self.shm.buf
+        self._buf: memoryview = self.shm.buf  # type: ignore[assignment]  # None only once closed
         if name is None:
             self.header[:] = 0.0
 
-    def push(self, row) -> None:
+    def push(self, row: Sequence[float]) -> None:
         self._pack_into(self._buf, 24 + self._row_bytes * (self._count % self.rows), *row)
         self._count += 1
         self.header[ROWS_WRITTEN] = self._count   # after the data: x86 keeps stores in order
 
     def close(self) -> None:
-        self.header = self.data = self._buf = None
+        for view in ("header", "data", "_buf"):  # no view of the segment may outlive it (closing twice: a no-op)
+            self.__dict__.pop(view, None)
         self.shm.close()
 
     def unlink(self) -> None:

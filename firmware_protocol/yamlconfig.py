@@ -87,7 +87,7 @@ def build(cls: type, data: Any, source: str, where: str = "", base: Any = None) 
 def _convert(hint: Any, value: Any, source: str, key: str, base: Any = None) -> Any:
     origin = typing.get_origin(hint)
     args = typing.get_args(hint)
-    if dataclasses.is_dataclass(hint):
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         return build(hint, value, source, key, base)
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
@@ -106,7 +106,7 @@ def _convert(hint: Any, value: Any, source: str, key: str, base: Any = None) -> 
             return tuple(_convert(args[0], v, source, f"{key}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{source}: {key}: expected a list of {len(args)} items, got {len(value)}")
-        return tuple(_convert(a, v, source, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(_convert(a, v, source, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{source}: {key}: expected a mapping, got {_kind(value)}")

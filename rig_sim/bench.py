@@ -3,8 +3,9 @@
 Starts `rig-sim` as a child process on a bus of its own, drives it through repeated
 spin-up / brake / stop runs with commands on an absolute 1 ms schedule, and prints the
 firmware's reply latency (RigTiming: command received -> reply queued, by the
-firmware's clock; the last reply of every 10 ms window, and the window's maximum), the client's round trip, the emulator's clock drift against the host clock
-(from RigStatus.FirmwareTime) and its CPU use.
+firmware's clock; the last reply of every 10 ms window, and the window's maximum), the
+client's round trip, the emulator's clock drift against the host clock (from
+RigStatus.FirmwareTime) and its CPU use.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_TIMING, WHEEL
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, FIRMWARE_TIME_MODULO_MS, PERIOD_S, REPLY_DEADLINE_S
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 from firmware_protocol.process import start_ready
+
 SPIN_S = 150e-6  # the client sleeps until this long before a deadline, then spins: on time, to time the emulator
 
 
@@ -52,7 +54,8 @@ def run(duration_s: float, port: int) -> dict:
                 if remaining > SPIN_S:
                     time.sleep(remaining - SPIN_S)
             request = {FirmwareState.IDLE: Request.SPIN_UP, FirmwareState.SPIN_UP: Request.SPIN_UP,
-                       FirmwareState.STOPPED: Request.RESET, FirmwareState.SAFE: Request.RESET}.get(state, Request.BRAKE)
+                       FirmwareState.STOPPED: Request.RESET,
+                       FirmwareState.SAFE: Request.RESET}.get(state, Request.BRAKE)
             brake = 0.6 if request is Request.BRAKE else 0.0
             drive = 1.0 if request is Request.SPIN_UP else 0.0
             data = sender.encode(BrakeCommand(request, k % CYCLE_COUNTER_MODULO, brake, drive))
@@ -113,7 +116,8 @@ def _drift_ms(samples: list[tuple[float, int]]) -> float:
 def main(duration_s: float) -> int:
     port = 45000 + os.getpid() % 1000
     r = run(duration_s, port)
-    print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}")
     print(f"realtime emulator, {duration_s:g} s, {r['commands']} commands, {r['replies']} replies in time")
     d, rt = r["reply_delay_us"], r["round_trip_us"]
     print(f"firmware reply latency (RigTiming): p50 {d['p50']} us, p99 {d['p99']} us, max {d['max']} us")

@@ -10,9 +10,9 @@ from pathlib import Path
 
 from firmware_protocol.bus import BusUnavailable
 from firmware_protocol.contract import RIG_DUTY_CLAMP
+from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.realtime import RealtimeConfig
 from firmware_protocol.yamlconfig import ConfigError
-from firmware_protocol.diagnostics import show_project_logs
 
 from .actuator import SIMULATION_DUTY_CLAMP
 from .config import EmulatorConfig, load
@@ -61,8 +61,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", metavar="YAML", help="emulator config (default: built-in "
                         "defaults, the same as configs/emulator.yaml)")
     parser.add_argument("--interface", help="python-can interface, overrides the config's bus")
-    parser.add_argument("--channel", help="bus channel (host-local bus, hop_limit 0: group address; socketcan: vcan0, can0)")
-    parser.add_argument("--port", type=int, help="port of the host-local bus, hop_limit 0 (buses on one host differ by channel or port)")
+    parser.add_argument("--channel",
+                        help="bus channel (host-local bus, hop_limit 0: group address; socketcan: vcan0, can0)")
+    parser.add_argument("--port", type=int,
+                        help="port of the host-local bus, hop_limit 0 (buses on one host differ by channel or port)")
     parser.add_argument("--clock", choices=("realtime", "lockstep"),
                         help="realtime: physics on the host clock; lockstep: one period per command")
     parser.add_argument("--out", metavar="DIR", help="write the truth trace (truth.csv) and "
@@ -112,8 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     brake.add_argument("--brake-torque", type=_non_negative, default=None, metavar="NM",
                        help="apply this brake torque [N m] directly, no actuator model")
     ol.add_argument("--duty-clamp", type=_duty, default=SIMULATION_DUTY_CLAMP, metavar="U",
-                    help=f"driver duty clamp: {SIMULATION_DUTY_CLAMP:.1f} simulation (default), {RIG_DUTY_CLAMP:.1f} the real "
-                         "rig")
+                    help=f"driver duty clamp: {SIMULATION_DUTY_CLAMP:.1f} simulation (default), "
+                         f"{RIG_DUTY_CLAMP:.1f} the real rig")
     _add_duration(ol, "open_loop_duration", 2.0, "simulated time [s] (default 2.0)")
     ol.add_argument("--out", dest="csv", required=True, metavar="CSV", help="trace file to write")
 

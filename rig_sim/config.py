@@ -6,8 +6,14 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from firmware_protocol.bus import BusConfig
-from firmware_protocol.contract import (KMH, MIN_SPEED_KMH, OVERSPEED_TRIP_RPM, RPM, SPIN_UP_SPEED_KMH,
-                                        check_speed_thresholds)
+from firmware_protocol.contract import (
+    KMH,
+    MIN_SPEED_KMH,
+    OVERSPEED_TRIP_RPM,
+    RPM,
+    SPIN_UP_SPEED_KMH,
+    check_speed_thresholds,
+)
 from firmware_protocol.yamlconfig import build, check_range, load_yaml
 
 from .actuator import SIMULATION_DUTY_CLAMP

@@ -24,10 +24,24 @@ from pathlib import Path
 import can
 
 from firmware_protocol.bus import open_bus
-from firmware_protocol.codec import (BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS, E2ESender,
-                                     FrameError)
-from firmware_protocol.contract import (CYCLE_COUNTER_MODULO, PERIOD_S, REPLIES_MODULO, REPLY_DELAY_MAX_US,
-                                        SAMPLE_TIME_MODULO_US, WATCHDOG_TIMEOUT_S, cycle_is_newer)
+from firmware_protocol.codec import (
+    BRAKE_COMMAND,
+    RIG_STATUS,
+    RIG_THRESHOLDS,
+    RIG_TIMING,
+    WHEEL_ENCODERS,
+    E2ESender,
+    FrameError,
+)
+from firmware_protocol.contract import (
+    CYCLE_COUNTER_MODULO,
+    PERIOD_S,
+    REPLIES_MODULO,
+    REPLY_DELAY_MAX_US,
+    SAMPLE_TIME_MODULO_US,
+    WATCHDOG_TIMEOUT_S,
+    cycle_is_newer,
+)
 from firmware_protocol.e2e import E2EStatus
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.frames import RigTiming, WheelEncoders
@@ -56,7 +70,7 @@ class Emulator:
                  duration_s: float | None = None, on_ready=None, parent_pid: int | None = None,
                  live: LiveTruth | None = None, realtime: RealtimeConfig | None = None):
         self.config = config
-        self.realtime = realtime  # set for the firmware's loop alone, after every start-up cost
+        self.scheduling = realtime  # set for the firmware's loop alone, after every start-up cost
         self.live = live  # the truth streamed into the controller's recording as it is made
         self.live_stats: dict | None = None
         self.parent_pid = parent_pid
@@ -80,10 +94,10 @@ class Emulator:
         # a silence longer than the watchdog starts a new session. Lockstep: the physics
         # reaches the command's instant before the reply, nothing waits or reads the wall
         # clock, so a run repeats byte for byte (CPU time, a realtime figure, is nan).
-        self._realtime = realtime = config.clock == "realtime"
-        self._catch_up = self._no_catch_up if realtime else self._run_ticks_to
-        self._cpu_s = time.process_time if realtime else (lambda: math.nan)
-        self._session_gap_s = WATCHDOG_TIMEOUT_S if realtime else LOCKSTEP_SESSION_GAP_S
+        self._wall_clock = wall_clock = config.clock == "realtime"
+        self._catch_up = self._no_catch_up if wall_clock else self._run_ticks_to
+        self._cpu_s = time.process_time if wall_clock else (lambda: math.nan)
+        self._session_gap_s = WATCHDOG_TIMEOUT_S if wall_clock else LOCKSTEP_SESSION_GAP_S
         self._t0 = 0.0
         self.last_cycle: int | None = None
         self._new_session = True          # the next good command starts the sequence afresh
@@ -123,15 +137,15 @@ class Emulator:
                 gc.disable()  # no collector pauses while answering commands
             # Not before: imports and start-up at FIFO priority held a normal-priority loop
             # off its CPU for 30-70 ms in every run's first second.
-            for line in apply(self.realtime) if self.realtime else ():
+            for line in apply(self.scheduling) if self.scheduling else ():
                 LOG.info("rig-sim realtime: %s", line)
-            if self._realtime:
+            if self._wall_clock:
                 self._run_realtime()
             else:
                 self._run_lockstep()
         finally:
-            if self.realtime:
-                release(self.realtime)
+            if self.scheduling:
+                release(self.scheduling)
             gc.enable()
             self.close()
             for s, handler in previous.items():
@@ -268,7 +282,7 @@ class Emulator:
     def _reply_latency_us_since(self, received_s: float) -> int:
         """Command received (the kernel's stamp) to reply sent, on the firmware's clock (0 in
         lockstep: no clock)."""
-        return min(round((time.monotonic() - self._t0 - received_s) * 1e6), 65535) if self._realtime else 0
+        return min(round((time.monotonic() - self._t0 - received_s) * 1e6), 65535) if self._wall_clock else 0
 
     def _periods_to(self, data: bytes) -> int:
         """Periods from the last accepted command to this one (0 if it cannot be read)."""
@@ -317,7 +331,7 @@ class Emulator:
         mid-brake must still find the rig SAFE, as a real rig would be)."""
         if self.parent_pid is None or os.getppid() == self.parent_pid:
             return
-        if self._realtime and self.fw.active:
+        if self._wall_clock and self.fw.active:
             return  # the watchdog trips within 50 ms; a later check stops it
         LOG.warning("rig-sim: the process that started it is gone; stopping")
         self._stop = True
@@ -352,7 +366,7 @@ class Emulator:
 
     def _send(self, frame_id: int, data: bytes, t: float) -> None:
         for delay, payload in self.faults.outgoing(t, data):
-            if delay and self._realtime:
+            if delay and self._wall_clock:
                 self._seq += 1
                 heapq.heappush(self._pending, (t + delay, self._seq, frame_id, payload))
             else:

@@ -8,8 +8,13 @@ from __future__ import annotations
 import math
 
 from firmware_protocol.codec import WHEEL_ENCODERS
-from firmware_protocol.contract import (FIRMWARE_TIME_MODULO_MS, STOPPED_HOLD_S, STOPPED_SPEED_RADPS,
-                                        THRESHOLDS_SEQUENCE_MODULO, WATCHDOG_TIMEOUT_S)
+from firmware_protocol.contract import (
+    FIRMWARE_TIME_MODULO_MS,
+    STOPPED_HOLD_S,
+    STOPPED_SPEED_RADPS,
+    THRESHOLDS_SEQUENCE_MODULO,
+    WATCHDOG_TIMEOUT_S,
+)
 from firmware_protocol.encoder import COUNTER_BITS, RAD_PER_COUNT
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds
 
@@ -76,7 +81,7 @@ class RigFirmware:
             if self._road_after is not None:
                 self._road_change_at_m = self.physics.road_distance_m + self._road_change_after_m
         if self._road_change_at_m is not None and self.physics.road_distance_m >= self._road_change_at_m:
-            self.road, self._road_change_at_m = self._road_after, None
+            self.road, self._road_change_at_m = self._road_after, None  # type: ignore[assignment]  # set with it
             self.physics.road = road_curve(self.road)
         if self.state is FirmwareState.BRAKING and road < self.min_speed_radps:
             self._enter_full_brake()

@@ -43,7 +43,7 @@ class BurckhardtCurve:
 # Coefficients were chosen so the peaks sit near the paper's Fig. 5 references (0.1, 0.2,
 # 0.3) with peak mu 0.15 / 0.28 / 0.42; the speed term makes the peak slip drift slightly
 # with speed, which is what the speed-indexed reference table follows.
-ROADS = {
+ROADS: dict[str, RigCurve | BurckhardtCurve] = {
     "rig": RigCurve(),
     "rough_ice": BurckhardtCurve(c1=0.16, c2=45.0, c3=0.08, c4=0.005),
     "compact_snow": BurckhardtCurve(c1=0.30, c2=22.0, c3=0.081, c4=0.005),

@@ -38,8 +38,8 @@ class IdealStop:
 def ideal_stop(params: RigParams, roads: RoadSchedule | RigCurve | BurckhardtCurve, initial_speed_mps: float,
                slip_ref: SlipReference, abs_min_speed_mps: float, full_torque_nm: float,
                direct_brake: bool = False, period_s: float = 0.001, max_time_s: float = 60.0) -> IdealStop:
-    schedule = roads if isinstance(roads, RoadSchedule) else None
-    rig = RigPhysics(params, roads if schedule is None else schedule.curve)
+    schedule, curve = (roads, roads.curve) if isinstance(roads, RoadSchedule) else (None, roads)
+    rig = RigPhysics(params, curve)
     rig.reset(initial_speed_mps / params.wheel_radius_m, initial_speed_mps / params.road_radius_m)
     f = rig.derivatives
     r1, r2 = params.wheel_radius_m, params.road_radius_m
@@ -61,7 +61,7 @@ def ideal_stop(params: RigParams, roads: RoadSchedule | RigCurve | BurckhardtCur
             if holding:
                 # The torque at which the upper wheel decelerates with the road wheel at
                 # constant slip, r1 dx1 = (1 - ref) r2 dx2; both sides are affine in M1.
-                def gap(m1: float) -> float:
+                def gap(m1: float, st=st, ref=ref) -> float:  # bound now: called at once, here
                     dx1, dx2, _ = f(st.wheel_omega_radps, st.road_omega_radps, m1, rig.road.mu, m1, 0.0)
                     return r1 * dx1 - (1.0 - ref) * r2 * dx2
                 g0, g1 = gap(0.0), gap(1.0)

@@ -35,10 +35,10 @@ from pathlib import Path
 import numpy as np
 
 from firmware_protocol.contract import PERIOD_S
+from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.recording import BATCH_S, Streams
 from firmware_protocol.rings import DONE, READY, Ring, RingReader
-from firmware_protocol.diagnostics import show_project_logs
 
 from .truth import TruthRow
 
@@ -79,16 +79,18 @@ class LiveTruth:
             self._release()
             raise LiveTruthUnavailable(f"cannot run {sys.executable}: {exc.strerror or exc}") from None
         # Its start-up (the Rerun SDK's import) takes a core for a moment: before the firmware runs.
+        proc, out = self.process, self.process.stdout
+        assert out is not None  # stdout=PIPE
         deadline = time.monotonic() + START_TIMEOUT_S
         while self.ring.header[READY] != 1.0:
-            if self.process.poll() is not None or time.monotonic() > deadline:
-                self.process.kill()
-                reason = self.process.stdout.read().strip() or f"exit code {self.process.wait()}"
-                self.process.stdout.close()
+            if proc.poll() is not None or time.monotonic() > deadline:
+                proc.kill()
+                reason = out.read().strip() or f"exit code {proc.wait()}"
+                out.close()
                 self._release()
                 raise LiveTruthUnavailable(f"the live-truth process did not start: {reason}")
             time.sleep(0.01)
-        self.process.stdout.close()
+        out.close()
         self.push = self.ring.push  # one row per firmware tick, straight into the segment
 
     def close(self) -> dict:

@@ -38,9 +38,10 @@ def simulate(run: OpenLoopRun) -> list[tuple[float, ...]]:
     rig.reset(run.omega0_radps, run.omega0_radps)
     actuator = BrakeActuator(params, BrakeActuatorConfig(duty_clamp=run.duty_clamp))
     steps = round(run.duration_s / PERIOD_S)
+    duty = 0.0 if run.brake_duty is None else run.brake_duty  # unused when a torque is given
     rows = [_row(0.0, rig, 0.0)]
     for k in range(1, steps + 1):
-        target = run.brake_torque_nm if direct else actuator.command(run.brake_duty)
+        target = run.brake_torque_nm if run.brake_torque_nm is not None else actuator.command(duty)
         rig.step(PERIOD_S, target)
         rows.append(_row(k * PERIOD_S, rig, 0.0 if direct else actuator.applied_duty))
     return rows

@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 from .drive import DriveMotor
-from .friction import RigCurve, BurckhardtCurve
+from .friction import BurckhardtCurve, RigCurve
 from .params import RigParams
 
 _MIN_SPEED_MPS = 1e-9  # only guards the slip division at exact standstill

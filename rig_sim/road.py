@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from firmware_protocol.yamlconfig import check_range
 
-from .friction import ROADS, road_curve
+from .friction import ROADS, BurckhardtCurve, RigCurve, road_curve
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ class RoadSchedule:
         return self.index
 
     @property
-    def curve(self):
+    def curve(self) -> RigCurve | BurckhardtCurve:
         return self._curves[self.index]
 
     @property

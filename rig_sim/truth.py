@@ -49,14 +49,14 @@ class TruthTrace:
 
     def __init__(self):
         self._blocks: list[np.ndarray] = []
-        self._block_bytes: memoryview | None = None  # the last block's
+        self._block_bytes = memoryview(b"")  # the last block's
         self._n = 0
 
     def append(self, row: TruthRow) -> None:
         i = self._n % self.BLOCK
         if i == 0:
             self._blocks.append(np.empty((self.BLOCK, len(TruthRow._fields))))
-            self._block_bytes = memoryview(self._blocks[-1]).cast("B")
+            self._block_bytes = memoryview(self._blocks[-1].data).cast("B")
         self._ROW.pack_into(self._block_bytes, i * self._ROW.size, *row)
         self._n += 1
 

@@ -17,7 +17,6 @@ throughput in simulated seconds per wall second per core.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import resource
 import statistics
@@ -25,6 +24,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -63,7 +63,7 @@ def _experiment(folder: Path) -> tuple[float, float]:
 
 
 def speed(repeat: int) -> list[dict]:
-    rows = []
+    rows: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="bench-sil-") as tmp:
         for name, once in (("paper scenario, SIL paper fidelity", _sil("configs/paper_sim.yaml")),
                            ("paper scenario, SIL rig fidelity", _sil("configs/rig_sim.yaml")),
@@ -85,10 +85,11 @@ def speed(repeat: int) -> list[dict]:
 
 def campaign(runs: int) -> dict:
     speeds = [round(19.8 + 0.4 * i / max(runs - 1, 1), 6) for i in range(runs)]
-    result = {}
+    result: dict[int | str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
         spec = Path(tmp) / "bench.yaml"
-        spec.write_text(yaml.safe_dump({"name": "bench", "kind": "sil", "base": str(Path("configs/paper_sim.yaml").resolve()),
+        base = str(Path("configs/paper_sim.yaml").resolve())
+        spec.write_text(yaml.safe_dump({"name": "bench", "kind": "sil", "base": base,
                                         "grid": {"scenario.initial_speed_mps": speeds}}))
         plan = load_campaign(str(spec))
         for workers in (1, 2):
@@ -129,9 +130,11 @@ def format_campaign(c: dict, runs: int) -> str:
         w = c[workers]
         rss = "; ".join(f"{first:.0f} -> {last:.0f} MB ({100 * (last - first) / first:+.1f} %)"
                         for first, last in w["rss_mb_first_last"].values())
-        lines.append(f"  {workers} worker{'s' if workers > 1 else ' '}: {w['wall_s']:7.2f} s, run {w['run_wall_s_mean'] * 1000:.0f} ms "
+        lines.append(f"  {workers} worker{'s' if workers > 1 else ' '}: {w['wall_s']:7.2f} s, "
+                     f"run {w['run_wall_s_mean'] * 1000:.0f} ms "
                      f"each, engine overhead {w['overhead_per_run_s'] * 1000:.1f} ms per run = "
-                     f"{100 * w['overhead_share']:.1f} % of the run, {w['simulated_s_per_wall_s_per_core']:.0f} simulated s "
+                     f"{100 * w['overhead_share']:.1f} % of the run, "
+                     f"{w['simulated_s_per_wall_s_per_core']:.0f} simulated s "
                      f"per wall s per core; worker RSS first -> last run: {rss}")
     lines.append(f"  speed-up 2 workers over 1: {c['speedup']:.2f}x")
     return "\n".join(lines)

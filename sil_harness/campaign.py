@@ -118,7 +118,7 @@ def run_campaign(campaign: Campaign, out: Path, cluster: str | None = None, work
             "wall_s": time.monotonic() - start, "runs_wall_s": runs_wall_s, "workers": n_workers}
 
 
-def _retried(client, ids_by_key: dict[str, str]) -> list[str]:
+def _retried(client, ids_by_key: dict) -> list[str]:  # Dask key -> run id
     """The runs the scheduler gave to another worker because theirs died: the tasks it
     was processing when the scheduler logged its unexpected removal."""
     lost: set[str] = set()

@@ -38,8 +38,9 @@ def table_rows(out: Path) -> list[dict]:
                "run_wall_s": record.get("worker", {}).get("wall_s"), "run_cpu_s": record.get("worker", {}).get("cpu_s"),
                "retried": record["id"] in retried}
         for seg in segments:
-            row.update({f"slip_rms_{seg['road']}": seg["slip_rms_error"], f"pd_share_{seg['road']}": seg.get("pd_share"),
-                        f"chatter_{seg['road']}": seg.get("chatter_nm")})
+            road = seg["road"]
+            row.update({f"slip_rms_{road}": seg["slip_rms_error"], f"pd_share_{road}": seg.get("pd_share"),
+                        f"chatter_{road}": seg.get("chatter_nm")})
         row.update({key: value for key, value in record["overrides"].items()})
         rows.append(row)
     return rows

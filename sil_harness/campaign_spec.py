@@ -79,7 +79,7 @@ def load_campaign(path: str, max_runs: int = MAX_RUNS) -> Campaign:
     base = _base(raw, kind, source)
     runs, seen = [], set()
     for n, (entry, combo) in enumerate(itertools.product(listed, itertools.product(*grid.values()))):
-        overrides = {k: v for k, v in entry.items() if k != "label"} | dict(zip(grid, combo))
+        overrides = {k: v for k, v in entry.items() if k != "label"} | dict(zip(grid, combo, strict=True))
         where = f"{source}: run {n + 1} ({', '.join(f'{k}={v}' for k, v in overrides.items()) or 'base'})"
         run = make_run(kind, base, overrides, str(entry.get("label", "")), where)
         if run.id not in seen:

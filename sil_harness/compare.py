@@ -98,7 +98,8 @@ def verdicts(rows: list[dict]) -> list[str]:
 def format_table(rows: list[dict]) -> str:
     def cell(v, fmt):
         return "-" if v is None else format(v, fmt)
-    lines = ["| scenario | controller | slip RMS | PD share | chatter [N m] | stop / ideal |", "|---|---|---|---|---|---|"]
+    lines = ["| scenario | controller | slip RMS | PD share | chatter [N m] | stop / ideal |",
+             "|---|---|---|---|---|---|"]
     for r in rows:
         result = "" if r["result"] in ("STOPPED", "done") else f" ({r['result'].split(';')[0]})"
         lines.append(f"| {r['scenario']} | {LABELS[r['controller']]}{result} | {cell(r['slip_rms'], '.4f')} | "
@@ -117,9 +118,10 @@ def plot(rows: list[dict], path: Path) -> None:
     names = [s.name for s in SCENARIOS]
     fig, axes = plt.subplots(1, len(panels), figsize=(16, 4.5))
     width = 0.8 / len(CONTROLLER_MODES)
-    for ax, (key, title) in zip(axes, panels):
+    for ax, (key, title) in zip(axes, panels, strict=True):
         for i, mode in enumerate(CONTROLLER_MODES):
-            values = [next((r[key] for r in rows if r["scenario"] == n and r["controller"] == mode), None) for n in names]
+            values = [next((r[key] for r in rows if r["scenario"] == n and r["controller"] == mode), None)
+                      for n in names]
             ax.bar(np.arange(len(names)) + i * width, [np.nan if v is None else v for v in values], width,
                    label=LABELS[mode])
         if key in ("slip_rms", "chatter_nm"):

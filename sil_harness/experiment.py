@@ -14,6 +14,8 @@ import dataclasses
 import os
 from pathlib import Path
 
+import can
+
 from abs_hil import hil
 from abs_hil.arming import clear
 from abs_hil.config import HilConfig
@@ -22,6 +24,7 @@ from firmware_protocol.bus import INLINE_INTERFACE, BusConfig
 from rig_sim.config import EmulatorConfig
 from rig_sim.emulator import Emulator
 
+from .inline_bus import InlineBus
 
 INLINE_REPLY_TIMEOUT_S = 0.002  # the reply is queued before send() returns, or it is lost
 
@@ -32,12 +35,15 @@ class InlineEmulator:
     def __init__(self, config: EmulatorConfig, run_dir: Path):
         self.emulator = Emulator(config, run_dir, on_ready=lambda _line: None)
         self.emulator.open()
-        self.emulator.bus.on_message = self._on_message
+        bus = self.emulator.bus
+        assert isinstance(bus, InlineBus)  # the config's interface is INLINE_INTERFACE
+        self.bus = bus
+        bus.on_message = self._on_message
         self._open = True
 
-    def _on_message(self, msg) -> None:
+    def _on_message(self, msg: can.Message) -> None:
         if self.emulator.on_lockstep_frame(msg):
-            self.emulator.bus.on_message = None  # its run is over: later frames go unanswered
+            self.bus.on_message = None  # its run is over: later frames go unanswered
 
     def stop(self) -> int:
         if self._open:

@@ -19,15 +19,14 @@ from abs_hil.rows import SilRow, controller_fields
 from abs_hil.runs import default_run_dir, format_summary, with_controller_mode
 from abs_hil.supervisor import Phase
 from abs_hil.trace import Trace
+from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS
+from firmware_protocol.files import write_text_atomic
+from firmware_protocol.yamlconfig import ConfigError
 from rig_sim.actuator import BrakeActuator, BrakeActuatorConfig
 from rig_sim.encoder import encoder_count
 from rig_sim.params import param_set
 from rig_sim.physics import RigPhysics
 from rig_sim.road import RoadSchedule
-
-from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS
-from firmware_protocol.files import write_text_atomic
-from firmware_protocol.yamlconfig import ConfigError
 
 from .config import SilConfig, load
 from .ideal import sil_ideal_stop_m
@@ -140,7 +139,7 @@ def _summary(cfg: SilConfig, trace: Trace, stop_time, max_slip_abs, cpu_s) -> di
 def _mf_params(trace: Trace, t_s: float) -> dict:
     """Unnormalised MF centres and widths (e's three, then de/dt's), as Figs. 9-10 report them."""
     i = min(int(np.searchsorted(trace.column("t_s"), t_s)), len(trace.rows) - 1)
-    row = dict(zip(trace.columns, trace.rows[i]))
+    row = dict(zip(trace.columns, trace.rows[i], strict=True))
     return {"t_s": row["t_s"],
             "centres": [round(row[f"mf_c{k}"], 4) for k in range(1, 7)],
             "widths": [round(row[f"mf_sigma{k}"], 4) for k in range(1, 7)]}
@@ -197,8 +196,10 @@ def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -
 
 def _experiment_from_args(args: argparse.Namespace) -> int:
     from abs_hil.commands import format_hil_summary
-    from abs_hil.config import HilConfig, load as load_hil
-    from rig_sim.config import EmulatorConfig, load as load_emulator
+    from abs_hil.config import HilConfig
+    from abs_hil.config import load as load_hil
+    from rig_sim.config import EmulatorConfig
+    from rig_sim.config import load as load_emulator
 
     from .experiment import run_experiment
     try:

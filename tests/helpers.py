@@ -159,7 +159,7 @@ def parse_fault_table(text: str) -> tuple[dict, list[dict], list[str]]:
     for line in body.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split(" | ")]
         assert line.startswith("| ") and line.endswith(" |") and len(cells) == len(_TABLE_COLUMNS), line
-        rows.append(dict(zip(_TABLE_COLUMNS, cells)))
+        rows.append(dict(zip(_TABLE_COLUMNS, cells, strict=False)))
     return facts.groupdict(), rows, excused
 
 

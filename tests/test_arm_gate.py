@@ -12,6 +12,7 @@ from abs_hil.arming import ArmRefused, Clearance, arming_reason, clear, overspee
 from abs_hil.config import HilConfig, load
 from firmware_protocol.bus import BusConfig, hardware_reach
 from firmware_protocol.contract import RIG_DUTY_CLAMP
+
 from helpers import ROOT, record_fault, run_cli, skip_unless_interface_absent, yaml_config
 
 RIG = str(ROOT / "configs/rig.yaml")

@@ -9,6 +9,7 @@ import pytest
 
 from abs_hil.bench import format_report, parse_histogram
 from abs_hil.cpu import cpu_shares
+
 from helpers import ROOT, run_cli
 
 

@@ -6,6 +6,7 @@ import time
 import can
 
 from firmware_protocol.bus import BusConfig, discard_queued, open_bus
+
 from helpers import free_port
 
 

@@ -10,9 +10,10 @@ import time
 import pytest
 
 from firmware_protocol.yamlconfig import ConfigError
-from helpers import BIN, ROOT, run_cli
 from sil_harness.campaign_run import comparable, run_one
 from sil_harness.campaign_spec import load_campaign
+
+from helpers import BIN, ROOT, run_cli
 
 pytestmark = pytest.mark.slow
 

@@ -5,8 +5,9 @@ import csv
 import pytest
 
 from firmware_protocol.yamlconfig import ConfigError
-from helpers import free_port, run_cli
 from sil_harness.config import load as load_sil
+
+from helpers import free_port, run_cli
 
 
 @pytest.fixture

@@ -146,8 +146,8 @@ def test_the_lockstep_experiment_does_not_chatter(experiment):
 def test_the_lockstep_experiment_stops_within_1_percent_of_the_ideal(experiment):
     summary, stdout, _ = experiment
     assert summary["ideal_model"].startswith("maker parameters, road rig")
-    assert summary["stop_distance_ratio"] == pytest.approx(summary["stop_distance_m"] / summary["ideal_stop_distance_m"],
-                                                           rel=1e-3)
+    ratio = summary["stop_distance_m"] / summary["ideal_stop_distance_m"]
+    assert summary["stop_distance_ratio"] == pytest.approx(ratio, rel=1e-3)
     # The ideal holds the reference; a slip a little above a reference below the friction
     # peak brakes harder than that, so a ratio a little under 1 is no error.
     assert 0.99 <= summary["stop_distance_ratio"] <= 1.01
@@ -204,7 +204,7 @@ def test_the_lag_compensated_brake_reaches_a_step_in_its_closed_lag_not_its_own(
     comp = LagCompensator(LagCompensation(actuator_lag_s=0.048, closed_lag_s=0.012, transport_periods=0), period,
                           max_torque_nm=100.0)
     brake = 0.0  # the real first-order lag, 48 ms
-    for k in range(1, 200):
+    for k in range(1, 200):  # noqa: B007 (k is read after the loop)
         cmd = comp.command(5.0)
         brake += period / (0.048 + period) * (cmd - brake)
         if brake >= 5.0 * (1 - 1 / 2.718281828):
@@ -240,8 +240,8 @@ def test_the_lag_model_follows_the_brake_through_cycles_a_late_loop_skipped():
 
 @pytest.mark.slow
 def test_compare_runs_every_controller_on_every_scenario_and_the_nffc_stops_within_1_percent_of_the_best(tmp_path):
-    from sil_harness.compare import SCENARIOS, table
     from abs_hil.controller import CONTROLLER_MODES
+    from sil_harness.compare import SCENARIOS, table
     out = tmp_path / "compare"
     result = run_cli("abs-hil", "compare", "--out", str(out), "--quiet", timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]

@@ -6,6 +6,7 @@ from rerun.chunk import RrdReader
 
 from abs_hil.trace import read_csv
 from firmware_protocol.frames import FirmwareState
+
 from helpers import ROOT, RigSimProcess, free_port, hil_config, run_cli
 
 STATE_INDEX = {state.name: int(state) for state in FirmwareState}

@@ -13,6 +13,7 @@ from firmware_protocol.codec import RIG_STATUS, WHEEL_ENCODERS
 from firmware_protocol.contract import WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import FirmwareState, Request
 from firmware_protocol.receiver import StreamReceiver
+
 from helpers import ROOT, Client, RigSimProcess, free_port, run_cli, skip_unless_interface_absent
 
 
@@ -140,7 +141,7 @@ def test_two_emulators_on_different_channels_do_not_mix_traffic(tmp_path, separa
     # Only a's status stream reached a's bus: one unbroken E2E sequence.
     received_s = 0.0
     status_rx = StreamReceiver(RIG_STATUS, clock=lambda: received_s)
-    for received_s, i, d in client.frames:
+    for _received_s, i, d in client.frames:
         if i == RIG_STATUS.frame_id:
             status_rx.accept(d)
     assert status_rx.summary()["OK"] >= 15 and status_rx.rejected == 0
@@ -180,7 +181,7 @@ def test_encoder_glitches_offset_the_wheel_count_of_single_samples():
     clean = [WHEEL_ENCODERS.decode(d) for i, d in lockstep_run() if i == WHEEL_ENCODERS.frame_id]
     glitched = [WHEEL_ENCODERS.decode(d) for i, d in lockstep_run(("--glitch", "0.02", "--seed", "3"))
                 if i == WHEEL_ENCODERS.frame_id]
-    offsets = [(g.wheel_count - c.wheel_count) % 65536 for c, g in zip(clean, glitched)]
+    offsets = [(g.wheel_count - c.wheel_count) % 65536 for c, g in zip(clean, glitched, strict=False)]
     hits = [o for o in offsets if o]
     assert 10 < len(hits) < 80 and set(hits) == {40}
     assert [c.road_count for c in clean] == [g.road_count for g in glitched]

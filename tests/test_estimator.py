@@ -4,8 +4,7 @@ import math
 
 import pytest
 
-from abs_hil.estimator import (EstimatorConfig, SlipEstimator, WheelSpeedTracker, slip_from_speeds,
-                               tracker_gains)
+from abs_hil.estimator import EstimatorConfig, SlipEstimator, WheelSpeedTracker, slip_from_speeds, tracker_gains
 from firmware_protocol.codec import WHEEL_ENCODERS
 from firmware_protocol.encoder import RAD_PER_COUNT, count_delta
 from rig_sim.encoder import encoder_count
@@ -39,7 +38,7 @@ def test_tracker_beats_one_sample_difference_by_far_on_a_braking_trace():
     tracker.reset(180.0)
     tracked = [tracker.update(count) - omega for omega, count in rows]
     diff = [count_delta(c1, c0) * RAD_PER_COUNT / PERIOD - w1
-            for (_, c0), (w1, c1) in zip(rows, rows[1:])]
+            for (_, c0), (w1, c1) in zip(rows, rows[1:], strict=False)]
     err_tracker, err_diff = rms(tracked[50:]), rms(diff[50:])
     print(f"speed error rms: tracker {err_tracker:.3f} rad/s, one-sample difference {err_diff:.3f} rad/s")
     assert err_tracker < 0.2
@@ -51,7 +50,7 @@ def test_tracker_is_unaffected_by_the_counter_wrap():
     plain, wrapped = braking_trace(), braking_trace(near_wrap)
     a = WheelSpeedTracker(PERIOD, tracker_gains(PERIOD, 1e6))
     b = WheelSpeedTracker(PERIOD, tracker_gains(PERIOD, 1e6))
-    for (_, ca), (_, cb) in zip(plain, wrapped):
+    for (_, ca), (_, cb) in zip(plain, wrapped, strict=False):
         assert a.update(ca) == pytest.approx(b.update(cb), abs=1e-6)
 
 

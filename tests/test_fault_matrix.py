@@ -9,9 +9,10 @@ import pytest
 import yaml
 
 from abs_hil.supervisor import FaultKind
-from helpers import ROOT, free_port, hil_config, realtime_run, record_fault, rig_ended_safe, run_cli
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
+
+from helpers import ROOT, free_port, hil_config, realtime_run, record_fault, rig_ended_safe, run_cli
 
 pytestmark = pytest.mark.realtime
 # How the controller gives up on a link that loses too much.
@@ -182,7 +183,7 @@ def test_a_30_ms_firmware_stall_mid_brake_is_ridden_out(tmp_path):
 def test_duplicated_frames_are_rejected_and_counted(tmp_path):
     result, s, injected, out = run_with_faults(tmp_path, {"seed": 3, "duplicate": 0.05})
     frames = received_frames(out)
-    repeats = [b for a, b in zip(frames, frames[1:]) if a == b]  # a genuine frame never repeats at once
+    repeats = [b for a, b in zip(frames, frames[1:], strict=False) if a == b]  # a genuine frame never repeats at once
     duplicates = len(repeats)
     genuine = {name: sum(i == c.frame_id for i, _ in frames) - sum(i == c.frame_id for i, _ in repeats)
                for name, c in STREAMS.items()}

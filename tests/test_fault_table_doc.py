@@ -6,8 +6,16 @@ import subprocess
 import sys
 from types import SimpleNamespace
 
-from helpers import (FAULT_GROUPS, FAULT_TABLE, PENDING_ROWS, ROOT, parse_fault_table, render_fault_table,
-                     settle_rows, table_rows)
+from helpers import (
+    FAULT_GROUPS,
+    FAULT_TABLE,
+    PENDING_ROWS,
+    ROOT,
+    parse_fault_table,
+    render_fault_table,
+    settle_rows,
+    table_rows,
+)
 
 
 def test_the_committed_fault_table_is_exactly_what_the_generator_writes():
@@ -24,8 +32,8 @@ def test_the_generator_orders_rows_by_group_then_order_and_reads_back_what_it_wr
         "_run": {"machine": "2-core x86_64 Linux 6.18, Python 3.11.7", "date": "2026-12-15", "commit": "abc1234"},
         "config: b": {"group": "config", "case": "b", "expected": "exit 2", "measured": "`x: y`", "figures": {},
                       "test": "`test_c.py::test_b`"},
-        "loss: late": {"group": "loss", "case": "late", "expected": "STOPPED", "measured": "ok", "figures": {"order": 2},
-                       "test": "`test_l.py::test_late`"},
+        "loss: late": {"group": "loss", "case": "late", "expected": "STOPPED", "measured": "ok",
+                       "figures": {"order": 2}, "test": "`test_l.py::test_late`"},
         "loss: early": {"group": "loss", "case": "early", "expected": "STOPPED", "measured": "ok",
                         "figures": {"order": 1}, "test": "`test_l.py::test_early`"},
     }

@@ -10,6 +10,7 @@ import pytest
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.frames import Request
+
 from helpers import ROOT, free_port, hil_config, record_fault, run_cli, skip_unless_interface_absent
 
 

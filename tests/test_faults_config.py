@@ -7,8 +7,9 @@ import pytest
 
 from abs_hil.config import load as load_hil
 from firmware_protocol.yamlconfig import ConfigError
-from helpers import ROOT, free_port, record_fault, run_cli
 from rig_sim.config import load as load_emulator
+
+from helpers import ROOT, free_port, record_fault, run_cli
 
 HIL_CASES = [
     ("unknown key", ("  port: ", "  prot: "), "bus.prot: unknown key, allowed:"),

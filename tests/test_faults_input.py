@@ -170,7 +170,8 @@ def test_a_rig_whose_clamp_is_above_the_controllers_is_a_fault_before_anything_i
     rig = ScriptedRig(cfg, rig_limits(cfg, brake_duty_clamp=0.7 + 2 * lsb))
     _until_braking_or_fault(rig)
     fault = rig.cycle.supervisor.fault
-    assert fault.kind is FaultKind.THRESHOLDS and "brake duty clamp is 0.702, above the controller's 0.7" in fault.detail
+    assert fault.kind is FaultKind.THRESHOLDS
+    assert "brake duty clamp is 0.702, above the controller's 0.7" in fault.detail
     assert {c.request for c in rig.commands} <= {Request.RESET, Request.RELEASE}  # never SPIN_UP, never a brake
     record_fault("rig", "rig's reported brake clamp above the controller's", "fault before anything is driven",
                  f"THRESHOLDS fault at cycle {rig.cycle.fault_cycle} (rig 0.702 against 0.7); only RESET, then "

@@ -10,13 +10,13 @@ from pathlib import Path
 import can
 import pytest
 
-from helpers import (BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault,
-                     telemetry_lost_nothing)
 from abs_hil.supervisor import FaultKind
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS
 from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, PERIOD_S, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import FirmwareState
+
+from helpers import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault, telemetry_lost_nothing
 
 pytestmark = pytest.mark.realtime
 

@@ -13,10 +13,10 @@ import time
 import can
 import pytest
 
-from helpers import (BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault,
-                     telemetry_lost_nothing)
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.frames import Request
+
+from helpers import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault, telemetry_lost_nothing
 
 pytestmark = pytest.mark.realtime
 SAFE_WITHIN_MS = 2.0  # docs/safety.md; measured 0.2-1.1 ms over the ten loop phases (2026-12-17)

@@ -16,10 +16,11 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from helpers import BIN, ROOT, free_port, hil_config, record_fault, run_cli
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, CODECS, RIG_STATUS, WHEEL_ENCODERS
 from firmware_protocol.frames import FirmwareState
+
+from helpers import BIN, ROOT, free_port, hil_config, record_fault, run_cli
 
 CONTRACT = {c.frame_id: c for c in CODECS.values()}
 RIG_IDS = sorted(set(CONTRACT) - {BRAKE_COMMAND.frame_id})

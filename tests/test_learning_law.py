@@ -29,8 +29,8 @@ def test_forward_is_the_normalised_weighted_sum_of_rule_outputs():
     net.f = [float(k) for k in range(9)]
     e, edot = 0.01, 2.5
     x1, x2 = e / 0.03, edot / 7.0
-    mu_a = [math.exp(-((x1 - c) / s) ** 2) for c, s in zip(net.ca, net.sa)]    # (9)
-    mu_b = [math.exp(-((x2 - c) / s) ** 2) for c, s in zip(net.cb, net.sb)]
+    mu_a = [math.exp(-((x1 - c) / s) ** 2) for c, s in zip(net.ca, net.sa, strict=True)]    # (9)
+    mu_b = [math.exp(-((x2 - c) / s) ** 2) for c, s in zip(net.cb, net.sb, strict=True)]
     w = [mu_a[i] * mu_b[j] for i in range(3) for j in range(3)]                 # (8)
     expected = sum(wk * k for k, wk in enumerate(w)) / sum(w)                   # (11)
     assert net.forward(e, edot) == pytest.approx(expected, rel=1e-12)

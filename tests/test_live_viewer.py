@@ -9,11 +9,12 @@ import time
 
 import psutil
 import pytest
+from test_dashboard import series
 
 from abs_hil.dashboard import rerun_cli, viewer_warning
 from abs_hil.trace import read_csv
+
 from helpers import BIN, fifo_allowed, free_port, hil_config, realtime_run
-from test_dashboard import series
 
 # A software-rendered web viewer on the run's two cores takes all the CPU it can get: the
 # default loop, at SCHED_FIFO 50, stays on time; at normal priority it missed 4-18 % of its
@@ -139,8 +140,9 @@ def test_the_emulators_firmware_process_never_loads_the_rerun_sdk_its_live_truth
     """No viewer can delay a reply: the Rerun SDK is not even in the process that answers."""
     from pathlib import Path
 
-    from helpers import RigSimProcess
     from test_dashboard import timed_series
+
+    from helpers import RigSimProcess
     with RigSimProcess("--rerun-recording-id", "0123456789abcdef", out=tmp_path) as rig:
         time.sleep(1.5)
         # Its children: the live-truth process, and Python's resource tracker of its ring.

@@ -22,6 +22,7 @@ from abs_hil.trace import read_csv
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.contract import PERIOD_S, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import Request
+
 from helpers import BIN, ROOT, hil_config, record_fault, run_cli
 
 pytestmark = pytest.mark.realtime

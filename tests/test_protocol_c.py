@@ -76,7 +76,7 @@ def test_c_and_python_pack_the_same_bytes(pack_frames):
                             capture_output=True, text=True, check=True)
     lines = result.stdout.split()
     assert len(lines) == len(cases)
-    for (line, frame), c_hex in zip(cases, lines):
+    for (line, frame), c_hex in zip(cases, lines, strict=False):
         codec = CODECS[type(frame).__name__]
         assert codec.encode(frame).hex() == c_hex, line
 

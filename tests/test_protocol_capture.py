@@ -11,8 +11,15 @@ import pytest
 
 from firmware_protocol.bus import BusConfig, BusUnavailable, open_bus
 from firmware_protocol.codec import CODECS, DBC_PATH, E2ESender, field_name
-from firmware_protocol.frames import (BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds, RigTiming,
-                                      WheelEncoders)
+from firmware_protocol.frames import (
+    BrakeCommand,
+    FirmwareState,
+    Request,
+    RigStatus,
+    RigThresholds,
+    RigTiming,
+    WheelEncoders,
+)
 
 TEST_PORT = 43200 + os.getpid() % 500  # a bus of this test's own
 
@@ -49,7 +56,7 @@ def test_cantools_decodes_a_capture_to_what_the_project_encoded(tmp_path):
                             stdin=log_path.open(), capture_output=True, text=True, check=True)
     decoded = [line for line in result.stdout.splitlines() if "::" in line]
     assert len(decoded) == len(sent)
-    for (frame_id, data), line in zip(sent, decoded):
+    for (frame_id, data), line in zip(sent, decoded, strict=False):
         name, body = re.search(r":: (\w+)\((.*)\)$", line).groups()
         codec = CODECS[name]
         assert codec.frame_id == frame_id

@@ -5,9 +5,16 @@ import re
 import cantools
 
 from firmware_protocol.codec import BRAKE_COMMAND, CODECS, DBC_PATH, RIG_STATUS, RIG_THRESHOLDS, field_name
-from firmware_protocol.contract import (COMMAND_MAX_STEP, CONTROLLER_MAX_MISSED_REPLIES, CYCLE_COUNTER_MODULO,
-                                        REPLY_DEADLINE_S, WATCHDOG_TIMEOUT_S, bus_load, cycle_is_newer,
-                                        frame_bits_worst_case)
+from firmware_protocol.contract import (
+    COMMAND_MAX_STEP,
+    CONTROLLER_MAX_MISSED_REPLIES,
+    CYCLE_COUNTER_MODULO,
+    REPLY_DEADLINE_S,
+    WATCHDOG_TIMEOUT_S,
+    bus_load,
+    cycle_is_newer,
+    frame_bits_worst_case,
+)
 from firmware_protocol.frames import BrakeCommand, Request
 
 DOC = (DBC_PATH.parent / "README.md").read_text()

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from firmware_protocol.realtime import RealtimeConfig
+
 from helpers import RigSimProcess, fifo_allowed
 
 
@@ -104,7 +105,8 @@ def is_fifo(tid: int) -> bool:
     return os.sched_getscheduler(tid) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
 
 
-@pytest.mark.skipif(not fifo_allowed(1), reason="SCHED_FIFO is not permitted to this user (root, CAP_SYS_NICE or rtprio)")
+@pytest.mark.skipif(not fifo_allowed(1),
+                    reason="SCHED_FIFO is not permitted to this user (root, CAP_SYS_NICE or rtprio)")
 def test_under_sched_fifo_only_the_firmware_loop_is_real_time_not_its_start_up_nor_reruns_threads(tmp_path):
     """An emulator at FIFO 1 that logs its truth to Rerun. Rerun's encoder and writer threads,
     had they inherited FIFO 1, and its start-up (imports, Rerun's sinks), had it run at FIFO 1,

@@ -13,6 +13,7 @@ import time
 import pytest
 
 from abs_hil.supervisor import FaultKind
+
 from helpers import BIN, ROOT, counted_external_stall, hil_config, record_fault, run_cli
 
 pytestmark = pytest.mark.realtime

@@ -40,7 +40,7 @@ def test_states_stay_finite_and_non_negative_through_spin_up_braking_and_standst
 def test_drive_spins_road_wheel_to_70_kmh_in_a_few_seconds():
     rig = RigPhysics(param_set("maker"), ROADS["rig"])
     threshold = 70 / 3.6 / rig.params.road_radius_m
-    for k in range(1, 10001):
+    for k in range(1, 10001):  # noqa: B007 (k is read after the loop)
         rig.step(0.001, 0.0, 1.0)
         if rig.state.road_omega_radps >= threshold:
             break
@@ -83,4 +83,4 @@ def test_one_rk4_step_per_period_matches_tenth_millisecond_sub_steps_in_open_loo
         coarse, fine = simulate(run), simulate(dataclasses.replace(run, substeps=10))
         for col in (1, 2, 3, 6):  # wheel and road speed, brake torque, road distance
             scale = max(abs(r[col]) for r in fine)
-            assert max(abs(a[col] - b[col]) for a, b in zip(coarse, fine)) <= 0.005 * scale, (run, col)
+            assert max(abs(a[col] - b[col]) for a, b in zip(coarse, fine, strict=False)) <= 0.005 * scale, (run, col)

@@ -13,13 +13,13 @@ from abs_hil.cycle import SAFE_COMMAND, ControlCycle
 from abs_hil.supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, FreshnessRule
 from firmware_protocol.contract import KMH, OVERSPEED_TRIP_RPM, RPM, WATCHDOG_TIMEOUT_S
-from firmware_protocol.e2e import CRC8_TABLE, COUNTER_MODULO, E2EChecker, E2EStatus, _table, crc8_prefix
+from firmware_protocol.e2e import COUNTER_MODULO, CRC8_TABLE, E2EChecker, E2EStatus, _table, crc8_prefix
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigThresholds
 from firmware_protocol.receiver import Freshness, StreamReceiver
 from rig_sim.config import EmulatorConfig
 from rig_sim.firmware import RigFirmware
-from helpers import ROOT
 
+from helpers import ROOT
 
 # -- E2E -----------------------------------------------------------------------------------
 
@@ -174,7 +174,7 @@ def test_the_rig_must_report_its_limits_within_the_connect_timeout_counted_from_
 
 def test_the_41st_missed_reply_in_a_row_is_the_fault_counting_from_the_connection():
     sup = connected()
-    for k in range(1, 41):
+    for _ in range(1, 41):
         sup.note_reply(False)
     assert sup.fault is None and sup.missed_streak == 40
     sup.note_reply(False)

@@ -41,7 +41,7 @@ def test_paper_fidelity_nffc_tracks_every_road_and_takes_over_from_pd(paper_runs
 def test_paper_fidelity_pd_alone_is_at_least_five_times_worse_on_every_road(paper_runs):
     nffc = paper_runs["nffc+pd"][1]["segments"]
     pd = paper_runs["pd"][1]["segments"]
-    for a, b in zip(nffc, pd):
+    for a, b in zip(nffc, pd, strict=False):
         assert b["slip_rms_error"] >= 5 * a["slip_rms_error"], (a, b)
 
 
@@ -99,6 +99,6 @@ def test_one_rk4_step_per_period_gives_the_figures_of_ten_sub_steps(config):
     ten = run(dataclasses.replace(cfg, plant=dataclasses.replace(cfg.plant, substeps=10)))[0]
     assert one["stop_distance_m"] == pytest.approx(ten["stop_distance_m"], rel=1e-6)
     assert one["stop_time_s"] == ten["stop_time_s"]
-    for a, b in zip(one["segments"], ten["segments"]):
+    for a, b in zip(one["segments"], ten["segments"], strict=False):
         assert a["slip_rms_error"] == pytest.approx(b["slip_rms_error"], rel=1e-4, abs=1e-9), a["road"]
         assert a["pd_share"] == pytest.approx(b["pd_share"], rel=1e-4, abs=1e-9), a["road"]

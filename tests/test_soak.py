@@ -10,6 +10,7 @@ import os
 import pytest
 
 from abs_hil.soak import report
+
 from helpers import run_cli
 
 

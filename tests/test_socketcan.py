@@ -21,6 +21,7 @@ import pytest
 from abs_hil.trace import read_csv
 from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
+
 from helpers import ROOT, hil_config, record_fault, run_cli
 
 pytestmark = [pytest.mark.socketcan, pytest.mark.slow]  # about 2 minutes, one guest boot
@@ -104,7 +105,8 @@ def test_candump_records_the_run_frame_for_frame_as_the_projects_own_can_log(sce
     decoded = [db.decode_message(m.arbitration_id, bytes(m.data)) for m in dumped]
     assert [db.decode_message(m.arbitration_id, bytes(m.data)) for m in logged] == decoded
     # Received frames carry the kernel's receive timestamp, the one candump prints too.
-    rx = [(a.timestamp, b.timestamp) for a, b in zip(dumped, logged) if a.arbitration_id != BRAKE_COMMAND.frame_id]
+    rx = [(a.timestamp, b.timestamp) for a, b in zip(dumped, logged, strict=False)
+          if a.arbitration_id != BRAKE_COMMAND.frame_id]
     assert sum(abs(a - b) < 2e-6 for a, b in rx) > 0.99 * len(rx)
 
 

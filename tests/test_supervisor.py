@@ -51,6 +51,7 @@ def test_abs_starts_when_the_estimate_reaches_the_spin_up_threshold_not_at_the_n
 
 def test_a_wake_up_that_skipped_cycles_counts_them_as_lateness_in_the_stall_evidence():
     import numpy as np
+
     from abs_hil.summary import stall_evidence
     k = np.array([0, 1, 2, 103, 104])            # the loop skipped 100 cycles
     lateness = np.array([10.0, 20.0, 30.0, 24.0, 15.0])
@@ -65,6 +66,7 @@ def test_a_stall_is_looked_for_only_inside_the_give_up_window_before_the_fault_a
     import dataclasses
 
     import numpy as np
+
     from abs_hil.config import HilConfig
     from abs_hil.cycle import ControlCycle
     from abs_hil.summary import give_up_s, machine_stall

@@ -60,5 +60,5 @@ def test_emulator_truth_row_is_the_truth_csv_header(tmp_path):
     emulator._write_outputs()
     header, first = (tmp_path / "truth.csv").read_text().splitlines()[:2]
     assert tuple(header.split(",")) == TruthRow._fields
-    values = dict(zip(TruthRow._fields, first.split(",")))
+    values = dict(zip(TruthRow._fields, first.split(","), strict=False))
     assert (values["state"], values["road"], values["cycle"]) == ("IDLE", EmulatorConfig().rig.road, "-1")
