@@ -31,6 +31,7 @@ from .arming import Clearance
 from .config import HilConfig
 from .exitcodes import EXIT_INTERRUPTED
 from .logs import quiet
+from .rerun_options import RerunOptions
 from .summary import lateness_as_cyclictest_counts_it, percentiles_us
 from .trace import read_csv
 
@@ -109,7 +110,8 @@ def host_steal_s() -> float:
         return 0.0
 
 
-def run_bench(runs: int, out: Path, clearance: Clearance, hog: bool, floor_cycles: int, rerun: dict) -> dict:
+def run_bench(runs: int, out: Path, clearance: Clearance, hog: bool, floor_cycles: int,
+              rerun: RerunOptions) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     fifo = clearance.config.realtime.sched_fifo_priority
     results, interrupted = [], False

@@ -10,16 +10,18 @@ from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.realtime import RealtimeConfig
 
 from . import plugins
+from .config import EmulatorLaunch
 from .controller import CONTROLLER_MODES
-from .exitcodes import EXIT_USAGE
+from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
+from .rerun_options import RERUN_MODES, VIEWER_GRPC_PORT, VIEWER_GRPC_URL, VIEWER_WEB_PORT, RerunOptions
 
 
 def _add_rerun(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--rerun", choices=("save", "spawn", "connect", "serve", "off"), default="save",
+    p.add_argument("--rerun", choices=RERUN_MODES, default=RerunOptions.mode,
                    help="live dashboard: save (default: run.rrd in the run folder), spawn (desktop viewer), "
                         "connect (to --rerun-url), serve (web viewer on 127.0.0.1, URL printed), off. "
                         "Every mode but off also writes run.rrd")
-    p.add_argument("--rerun-url", default="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
+    p.add_argument("--rerun-url", default=VIEWER_GRPC_URL, metavar="URL",
                    help="viewer to connect to with --rerun connect")
 
 
@@ -28,8 +30,8 @@ def _add_arm(p: argparse.ArgumentParser) -> None:
                    help="required by a config that can drive a real rig: one whose bus can reach a CAN adapter "
                         "(anything but the host-local udp_multicast bus with hop_limit 0, python-can's virtual "
                         "or a vcan device) or that sets safety.require_arm. Without it nothing is started or "
-                        "sent (exit 2); with it the run must be realtime and within the rig's limits (brake "
-                        f"duty clamp at most {RIG_DUTY_CLAMP:g}, overspeed below its {OVERSPEED_TRIP_RPM:g} rpm "
+                        f"sent (exit {EXIT_USAGE}); with it the run must be realtime and within the rig's limits "
+                        f"(brake duty clamp at most {RIG_DUTY_CLAMP:g}, overspeed below its {OVERSPEED_TRIP_RPM:g} rpm "
                         "trip)")
 
 
@@ -77,9 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Without arguments: starts rig-sim on the host-local bus, spins the road wheel "
                     "to 70 km/h, brakes with ABS (reference stepped up mid-brake, as in the paper's "
                     "§3.2), applies full brake below 3 m/s, waits for STOPPED, stops the emulator and "
-                    "prints a summary. Exit codes: 0 STOPPED, 1 fault (safe command sent), 2 bad "
-                    "config or arguments, 3 interrupted by SIGINT/SIGTERM/SIGHUP in any phase (safe "
-                    "command sent), 4 bus or real-time setup unavailable.")
+                    f"prints a summary. Exit codes: {EXIT_OK} STOPPED, {EXIT_FAULT} fault (safe command sent), "
+                    f"{EXIT_USAGE} bad config or arguments, {EXIT_INTERRUPTED} interrupted by "
+                    "SIGINT/SIGTERM/SIGHUP in any phase (safe command sent), "
+                    f"{EXIT_UNAVAILABLE} bus or real-time setup unavailable.")
     run.add_argument("--config", default=None, metavar="YAML",
                      help="HIL config (default: built-in = configs/hil.yaml; configs/vcan0.yaml for "
                           "SocketCAN vcan0, configs/rig.yaml for the real rig on can0)")
@@ -99,8 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "configs/campaigns/ has examples) on a local Dask cluster with one worker per core, or with "
                     "--cluster on a running scheduler. Writes each run's summary as it finishes to DIR/runs/, "
                     "then DIR/results.csv, results.parquet and report.png; run it again on the same DIR to "
-                    "finish an interrupted campaign. Exit 0 when every run succeeded, 1 if any failed, 2 for a "
-                    "bad campaign file, 3 when interrupted, 4 when the cluster cannot be reached.")
+                    f"finish an interrupted campaign. Exit {EXIT_OK} when every run succeeded, {EXIT_FAULT} if any "
+                    f"failed, {EXIT_USAGE} for a bad campaign file, {EXIT_INTERRUPTED} when interrupted, "
+                    f"{EXIT_UNAVAILABLE} when the cluster cannot be reached.")
     camp.add_argument("campaign", nargs="?", metavar="CAMPAIGN.yaml")
     camp.add_argument("--out", default=None, metavar="DIR", help="campaign folder (default: new folder under runs/)")
     camp.add_argument("--cluster", default=None, metavar="ADDRESS",
@@ -133,13 +137,15 @@ def build_parser() -> argparse.ArgumentParser:
                                       "viewer on 127.0.0.1 and prints its URL.")
     show.add_argument("run_dir", metavar="DIR")
     show.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1 instead")
-    show.add_argument("--web-port", type=int, default=9090, help="web viewer port (default 9090)")
-    show.add_argument("--grpc-port", type=int, default=9876, help="its gRPC port (default 9876)")
+    show.add_argument("--web-port", type=int, default=VIEWER_WEB_PORT,
+                      help=f"web viewer port (default {VIEWER_WEB_PORT})")
+    show.add_argument("--grpc-port", type=int, default=VIEWER_GRPC_PORT,
+                      help=f"its gRPC port (default {VIEWER_GRPC_PORT})")
 
     rep = sub.add_parser("replay", help="re-run a recorded run's controller offline and check its commands",
                          description="Feeds the sensor frames of DIR/can.log back through the controller "
                                      "built from DIR/config.yaml and checks that it produces the "
-                                     "recorded BrakeCommands bit for bit. Exit 0 when they all match.")
+                                     f"recorded BrakeCommands bit for bit. Exit {EXIT_OK} when they all match.")
     rep.add_argument("run_dir", metavar="DIR")
 
     bench = sub.add_parser(
@@ -149,7 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "lateness beside the machine's own floor (cyclictest from Debian rt-tests, 1 ms interval, "
                     "the same policy, in the same bench), each process's CPU per phase (the worst run) and "
                     "the emulator's reply latency per firmware state. Writes bench.json and one run folder "
-                    "per run. Exit 0 when every run reached STOPPED, 1 otherwise, 3 when interrupted "
+                    f"per run. Exit {EXIT_OK} when every run reached STOPPED, {EXIT_FAULT} otherwise, "
+                    f"{EXIT_INTERRUPTED} when interrupted "
                     "(the run under way ends in order and the bench stops).")
     bench.add_argument("--runs", type=_whole(1), default=10, metavar="N", help="experiments in a row (default 10)")
     bench.add_argument("--hog", action="store_true",
@@ -159,9 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
                             f"{RealtimeConfig().sched_fifo_priority}, as abs-hil run; 0: normal scheduling)")
     bench.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     bench.add_argument("--emulator-cpu", type=int, default=None, help="pin the emulator to this CPU")
-    bench.add_argument("--emulator-fifo", type=int, default=1, metavar="PRIO",
-                       help="SCHED_FIFO priority for the emulator, best effort (default 1, as abs-hil run; "
-                            "0: normal scheduling)")
+    bench.add_argument("--emulator-fifo", type=int, default=EmulatorLaunch().fifo_priority, metavar="PRIO",
+                       help="SCHED_FIFO priority for the emulator, best effort (default "
+                            f"{EmulatorLaunch().fifo_priority}, as abs-hil run; 0: normal scheduling)")
     bench.add_argument("--floor-cycles", type=_whole(0), default=30000, metavar="N",
                        help="cyclictest cycles for the floor (default 30000 = 30 s; 0: skip)")
     bench.add_argument("--out", default=None, metavar="DIR", help="bench folder (default: new folder under runs/)")
@@ -173,8 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "each in its own folder, while a sampler process records once a second the resident "
                     "memory and open file descriptors of this process and of each run's rig-sim and logger, "
                     "and the shared-memory segments (samples.csv). Prints how they grew, the telemetry rows "
-                    "and frames lost and how every run ended; writes soak.json. Exit 0 when every run reached "
-                    "STOPPED, 1 otherwise, 3 when interrupted.")
+                    f"and frames lost and how every run ended; writes soak.json. Exit {EXIT_OK} when every run "
+                    f"reached STOPPED, {EXIT_FAULT} otherwise, {EXIT_INTERRUPTED} when interrupted.")
     soak.add_argument("--minutes", type=float, default=30.0, help="how long (default 30); the last run finishes")
     soak.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
                       help="realtime (default) or lockstep: the same processes without the timing")

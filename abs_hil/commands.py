@@ -18,6 +18,7 @@ from . import hil
 from .arming import ArmRefused, Clearance, clear
 from .config import HilConfig, load
 from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
+from .rerun_options import RerunOptions, web_viewer_url
 from .runs import default_run_dir, with_controller_mode
 from .telemetry import TelemetryUnavailable
 
@@ -57,11 +58,11 @@ def _quiet(cfg: HilConfig) -> HilConfig:
     return dataclasses.replace(cfg, status_line=False)
 
 
-def rerun_options(args: argparse.Namespace) -> dict:
-    return {"mode": args.rerun, "url": args.rerun_url}
+def rerun_options(args: argparse.Namespace) -> RerunOptions:
+    return RerunOptions(mode=args.rerun, url=args.rerun_url)
 
 
-def _run(clearance: Clearance, out: Path, rerun: dict) -> int:
+def _run(clearance: Clearance, out: Path, rerun: RerunOptions) -> int:
     try:
         code = hil.run(clearance, out, rerun=rerun)
     except START_FAILURES as exc:
@@ -188,8 +189,7 @@ def show(args: argparse.Namespace) -> int:
     if args.web:
         cmd += ["--serve-web", "--bind", "127.0.0.1", "--port", str(args.grpc_port),
                 "--web-viewer-port", str(args.web_port)]
-        print(f"web viewer: http://127.0.0.1:{args.web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A"
-              f"{args.grpc_port}%2Fproxy (Ctrl-C to stop)", flush=True)
+        print(f"web viewer: {web_viewer_url(args.web_port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
     import signal
     import subprocess
     viewer = subprocess.Popen(cmd)

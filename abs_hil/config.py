@@ -60,7 +60,7 @@ class EmulatorLaunch:
     clock: Literal["realtime", "lockstep"] = "realtime"
     # SCHED_FIFO for the emulator, best effort (0: normal). At 1, the lowest real-time
     # priority, the loop's wake-up cannot preempt the emulator inside its reply's sendto:
-    # reply latency p99 145 us instead of 393 in a 10-run A/B, and both use less CPU (README).
+    # its reply latency p99 fell to well under half, and both use less CPU (docs/results.md).
     fifo_priority: int = 1
     cpu: int | None = None                # pin the emulator to this CPU
     # Lockstep: how long the loop waits for a reply before it counts as lost. The in-process

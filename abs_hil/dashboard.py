@@ -21,6 +21,7 @@ import numpy as np
 
 from firmware_protocol.recording import Streams
 
+from .rerun_options import VIEWER_GRPC_PORT, VIEWER_GRPC_URL, VIEWER_WEB_PORT, web_viewer_url
 from .rows import CONTROL_FIELDS, NFFC_FIELDS
 
 LOG = logging.getLogger(__name__)
@@ -47,8 +48,6 @@ SERIES = {
     **{f"nffc/width/{name[8:]}": (name, 1.0) for name in NFFC_FIELDS if name.startswith("mf_sigma")},
     **{f"nffc/weight/{name}": (name, 1.0) for name in NFFC_FIELDS if name.startswith("f")},
 }
-MODES = ("save", "spawn", "connect", "serve", "off")
-VIEWER_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"  # the viewer that spawn and serve start
 
 
 def live_url(mode: str, url: str | None) -> str | None:
@@ -227,7 +226,7 @@ def merge_truth(run_dir: Path) -> None:
     truth.unlink()
 
 
-def _serve_web(grpc_port: int = 9876, web_port: int = 9090):
+def _serve_web(grpc_port: int = VIEWER_GRPC_PORT, web_port: int = VIEWER_WEB_PORT):
     """The viewer's own gRPC and web servers, bound to 127.0.0.1 only (VIEWER_GRPC_URL)."""
     cli = rerun_cli()
     if cli is None:
@@ -236,8 +235,7 @@ def _serve_web(grpc_port: int = 9876, web_port: int = 9090):
                              "--web-viewer-port", str(web_port), "--expect-data-soon"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             preexec_fn=lambda: os.nice(10))  # yields to the loop, as the logger does
-    LOG.info("dashboard: http://127.0.0.1:%d/?url=rerun%%2Bhttp%%3A%%2F%%2F127.0.0.1%%3A%d%%2Fproxy",
-             web_port, grpc_port)
+    LOG.info("dashboard: %s", web_viewer_url(web_port, grpc_port))
     time.sleep(1.0)  # let it bind before the SDK connects (it waits otherwise)
     return proc
 
@@ -247,5 +245,5 @@ def _spawn_viewer():
         LOG.info("dashboard: no display for the desktop viewer; recording to run.rrd only "
             "(open it later with 'abs-hil show DIR')")
         return None
-    return subprocess.Popen([rerun_cli(), "--port", "9876", "--expect-data-soon"],
+    return subprocess.Popen([rerun_cli(), "--port", str(VIEWER_GRPC_PORT), "--expect-data-soon"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

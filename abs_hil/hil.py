@@ -42,6 +42,7 @@ from .cycle import ControlCycle
 from .dashboard import live_url, viewer_warning
 from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from .realtime import CycleClock, LockstepClock
+from .rerun_options import RerunOptions
 from .rings import EXTENDED_ID_FLAG
 from .rows import HilRow, controller_fields
 from .safe_stop import SafeStop, send_safe_commands
@@ -54,7 +55,7 @@ LATE_US = 100.0            # a wake-up this late counts as a late cycle
 # overshoots its timeout by 50-200 us here, which would eat the compute budget.
 REPLY_POLL_S = 150e-6
 MAX_READS_PAST_DEADLINE = 64  # lockstep: frames read from the queue once the wait is over
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # each ends the run in order: exit 3
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # each ends the run in order: EXIT_INTERRUPTED
 INTERNAL_ERROR_FILE = "internal_error.txt"  # the traceback of an error that ended the loop
 
 
@@ -70,7 +71,7 @@ LOG = logging.getLogger(__name__)
 RIG_SIM_EXIT_USAGE = 2  # rig-sim's exit code for a bad config or arguments (rig-sim --help)
 
 
-def run(clearance: Clearance, run_dir: Path, emulator=None, rerun: dict | None = None,
+def run(clearance: Clearance, run_dir: Path, emulator=None, rerun: RerunOptions | None = None,
         telemetry_in_process: bool = False) -> int:
     """One HIL run of the config the arm gate cleared (abs_hil.arming.clear), in `run_dir`;
     returns the process exit code (README: exit codes).
@@ -108,7 +109,7 @@ def _release_memory() -> None:
         pass
 
 
-def _run(clearance: Clearance, run_dir: Path, emulator, rerun: dict | None, stop: dict,
+def _run(clearance: Clearance, run_dir: Path, emulator, rerun: RerunOptions | None, stop: dict,
          telemetry_in_process: bool) -> int:
     if not isinstance(clearance, Clearance):
         raise TypeError("hil.run takes the arm gate's Clearance (abs_hil.arming.clear), not a bare config")
@@ -127,11 +128,9 @@ def _run(clearance: Clearance, run_dir: Path, emulator, rerun: dict | None, stop
         except OSError as exc:
             raise RunFolderError(f"cannot write the run folder {run_dir}: {exc.strerror}") from None
         ex = cfg.experiment
-        rerun = dict(rerun or {"mode": "save"},
-                     thresholds_kmh={"spin_up_threshold_kmh": ex.spin_up_speed_kmh,
-                                     "min_threshold_kmh": ex.min_speed_kmh},
-                     sliding_slope_per_s=cfg.controller.sliding_slope_per_s,
-                     recording_id=uuid.uuid4().hex)  # shared with the emulator, which logs its truth
+        rerun = (rerun or RerunOptions()).for_run(
+            uuid.uuid4().hex, {"spin_up_threshold_kmh": ex.spin_up_speed_kmh, "min_threshold_kmh": ex.min_speed_kmh},
+            cfg.controller.sliding_slope_per_s)
         telemetry = stack.enter_context(Telemetry(
             run_dir, cfg.status_line, cfg.bus.channel if cfg.bus.interface == "socketcan" else "can0", rerun=rerun,
             in_process=telemetry_in_process))
@@ -146,7 +145,7 @@ def _run(clearance: Clearance, run_dir: Path, emulator, rerun: dict | None, stop
             realtime = replace(realtime, sched_fifo_priority=0)
         for line in apply(realtime):
             LOG.info("realtime: %s", line)
-        warning = viewer_warning(rerun["mode"], cfg.emulator.clock, under_fifo())
+        warning = viewer_warning(rerun.mode, cfg.emulator.clock, under_fifo())
         if warning:
             LOG.warning(warning)
         LOG.info("abs-hil: %s, clock %s, controller %s, run folder %s", cfg.bus.describe(), cfg.emulator.clock,
@@ -234,7 +233,7 @@ class HilLoop:
         recv, send = bus.recv, bus.send
         frame, row = self.telemetry.frame, self.telemetry.row
         poll = REPLY_POLL_S
-        late_replies = clock.late_replies
+        discards_late = clock.discards_late_replies
         self.queued = discard_queued(bus)  # sent while this process started up: not this run's
         if self.queued:
             LOG.info("abs-hil: %d frames queued before the first cycle, read off and not used", self.queued)
@@ -261,7 +260,7 @@ class HilLoop:
                     # Realtime: the deadline ends the wait. Lockstep has no time to be late by:
                     # what is queued is read (the in-process emulator answers inside send(),
                     # and a slow moment must not lose that), up to a bound against a flood.
-                    if late_replies or reads_past_deadline >= MAX_READS_PAST_DEADLINE:
+                    if discards_late or reads_past_deadline >= MAX_READS_PAST_DEADLINE:
                         break
                     reads_past_deadline += 1
                 msg = recv(remaining - poll if remaining > poll else 0.0)
@@ -277,7 +276,7 @@ class HilLoop:
                 payload = bytes(msg.data)
                 t_rx = now()
                 frame(t_rx, fid, payload, True, msg.timestamp)
-                if late_replies and t_rx > deadline and fid == reply_id:
+                if discards_late and t_rx > deadline and fid == reply_id:
                     cycle.on_late_frame()  # a reply read after the deadline (the loop was held up): not used
                     late_frame = True
                     continue
@@ -289,7 +288,7 @@ class HilLoop:
             cycle.compute()
             compute_us = (now() - t_compute) * 1e6
             # publish
-            row(_trace_row(cycle, k, lateness, t_reply - t_sent if t_reply else -1e-6, compute_us, self.late,
+            row(trace_row(cycle, k, lateness, t_reply - t_sent if t_reply else -1e-6, compute_us, self.late,
                            clock.missed_total, late_frame, stop_signal, cpu()))
             if cycle.finished:
                 return
@@ -330,7 +329,7 @@ def _innermost(exc: BaseException) -> str:
     return f"{Path(last.filename).name}:{last.lineno} in {last.name}"
 
 
-def _trace_row(cycle: ControlCycle, k: int, lateness_s: float, rtt_s: float, compute_us: float, late: int,
+def trace_row(cycle: ControlCycle, k: int, lateness_s: float, rtt_s: float, compute_us: float, late: int,
                missed: int, late_frame: bool, stop_signal: int, cpu_s: float) -> tuple[float, ...]:
     est, cmd, reply = cycle.estimator, cycle.command, cycle.reply
     return HilRow(k, k * cycle.period_s, cycle.supervisor.phase, -1 if cycle.fw_state is None else cycle.fw_state,
@@ -344,7 +343,7 @@ def _trace_row(cycle: ControlCycle, k: int, lateness_s: float, rtt_s: float, com
 class EmulatorProcess:
     """rig-sim as a child process on the run's bus, writing its truth into the run folder."""
 
-    def __init__(self, cfg: HilConfig, run_dir: Path, rerun: dict):
+    def __init__(self, cfg: HilConfig, run_dir: Path, rerun: RerunOptions):
         exe = shutil.which("rig-sim", path=os.path.dirname(sys.executable)) or shutil.which("rig-sim")
         cmd = [exe] if exe else [sys.executable, "-m", "rig_sim.cli"]
         if cfg.emulator.config:
@@ -359,9 +358,9 @@ class EmulatorProcess:
             cmd += ["--fifo", str(cfg.emulator.fifo_priority)]
         if cfg.emulator.cpu is not None:
             cmd += ["--cpu", str(cfg.emulator.cpu)]
-        if rerun["mode"] != "off":
-            cmd += ["--rerun-recording-id", rerun["recording_id"]]
-            url = live_url(rerun["mode"], rerun.get("url"))
+        if rerun.mode != "off" and rerun.recording_id is not None:
+            cmd += ["--rerun-recording-id", rerun.recording_id]
+            url = live_url(rerun.mode, rerun.url)
             if url is not None:
                 cmd += ["--rerun-url", url]
         # Its messages go to a file: a pipe that nobody drains would block it mid-run. Its own

@@ -27,7 +27,8 @@ from firmware_protocol.recording import BATCH_S
 from firmware_protocol.rings import DONE, READY, Ring, RingReader
 
 from .cpu import cpu_shares
-from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS
+from .rerun_options import RerunOptions
+from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS, FRAMES_PER_TRACE_ROW
 from .rows import ENUMS, HilRow, status_text
 
 LOG = logging.getLogger(__name__)
@@ -196,13 +197,13 @@ class CanLog:
         self.fh.close()
 
 
-def _dashboard(rerun: dict, out: Path):
-    if rerun.get("mode", "off") == "off":
+def _dashboard(rerun: RerunOptions, out: Path):
+    if rerun.mode == "off":
         return None
     from .dashboard import Dashboard
     try:
-        return Dashboard(rerun["mode"], out, rerun.get("url"), rerun.get("thresholds_kmh"),
-                         rerun.get("sliding_slope_per_s"), rerun.get("recording_id"))
+        return Dashboard(rerun.mode, out, rerun.url, rerun.thresholds_kmh, rerun.sliding_slope_per_s,
+                         rerun.recording_id)
     except Exception as exc:  # the dashboard is never worth losing the run's files
         LOG.warning("dashboard: off (%s)", exc)
         return None
@@ -215,7 +216,7 @@ class Drain:
     own (its CPU is the thread's; its memory cannot be told from the process's)."""
 
     def __init__(self, out: Path, trace: Ring, frames: Ring, status_line: bool, can_channel: str,
-                 wall_minus_mono: float, rerun: dict, in_process: bool = False):
+                 wall_minus_mono: float, rerun: RerunOptions, in_process: bool = False):
         self.out = out
         self.in_process = in_process
         self.trace, self.frames = RingReader(trace), RingReader(frames)
@@ -240,7 +241,7 @@ class Drain:
         for sink in (self.can_log, *self.trace_sinks):
             sink.close()
         trace, frames = self.trace, self.frames
-        stats = {"trace_rows": trace.done, "frames": frames.done, "trace_rows_lost": trace.lost,
+        stats = {"trace_rows": trace.rows_read, "frames": frames.rows_read, "trace_rows_lost": trace.lost,
                  "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": self.cpu.shares()}
         peak_rss_mb = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
         stats["process_peak_rss_mb" if self.in_process else "peak_rss_mb"] = peak_rss_mb
@@ -248,7 +249,7 @@ class Drain:
 
 
 def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line: bool, can_channel: str,
-         wall_minus_mono: float, parent_pid: int, rerun: dict) -> None:
+         wall_minus_mono: float, parent_pid: int, rerun: dict[str, Any]) -> None:
     """Drain both rings until the loop says it is done, or its process is gone."""
     # The loop's process decides when the files are complete (it says so, or it is gone):
     # a Ctrl-C at the terminal, which reaches the whole process group, must not cut them short.
@@ -257,9 +258,10 @@ def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line
     # Files and dashboard yield to the loop and to the emulator, which share these cores.
     os.nice(10)
     trace = Ring(rows, len(_FIELDS), trace_name)
-    frames = Ring(4 * rows, len(FRAME_COLUMNS), frames_name)
+    frames = Ring(FRAMES_PER_TRACE_ROW * rows, len(FRAME_COLUMNS), frames_name)
     try:
-        drain = Drain(Path(run_dir), trace, frames, status_line, can_channel, wall_minus_mono, rerun)
+        drain = Drain(Path(run_dir), trace, frames, status_line, can_channel, wall_minus_mono,
+                      RerunOptions.from_json(rerun))
     except OSError as exc:
         # On stdout, which the parent reads only when the start fails: its one-line error.
         print(f"cannot write {exc.filename}: {exc.strerror}", flush=True)

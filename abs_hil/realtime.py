@@ -21,7 +21,7 @@ class CycleClock:
     missed deadlines are skipped and counted (as ros2_control does), not run back to back.
     """
 
-    late_replies = True   # a reply read after its deadline is not used
+    discards_late_replies = True   # a reply read after its deadline is not used
 
     def __init__(self, period_s: float, spin_s: float):
         self.period_s = period_s
@@ -59,7 +59,7 @@ class CycleClock:
 class LockstepClock:
     """CycleClock's interface without the wall clock: no wait, no deadline missed."""
 
-    late_replies = False  # no wall-clock time: a reply read at all is in time
+    discards_late_replies = False  # no wall-clock time: a reply read at all is in time
     t0_unix_s = None
 
     def __init__(self, period_s: float, reply_timeout_s: float = LOCKSTEP_REPLY_TIMEOUT_S):

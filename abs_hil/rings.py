@@ -10,6 +10,9 @@ from __future__ import annotations
 FRAME_COLUMNS = ("t_mono", "t_kernel", "frame_id", "is_rx", "dlc", *(f"b{i}" for i in range(8)))
 EXTENDED_ID_FLAG = 0x8000_0000  # frame_id | this: a 29-bit identifier (the contract uses 11-bit ones)
 _PAD = (0,) * 8
+# The frames ring's rows per trace row: a cycle logs its command and its reply, and now and
+# then a RigStatus, RigTiming or RigThresholds; 4 leaves the frames ring the roomier one.
+FRAMES_PER_TRACE_ROW = 4
 
 
 def frame_row(t_mono: float, frame_id: int, data: bytes, is_rx: bool, t_kernel: float = 0.0) -> tuple:

@@ -23,10 +23,11 @@ from . import hil
 from .arming import Clearance
 from .exitcodes import EXIT_INTERRUPTED
 from .logs import quiet
+from .rerun_options import RerunOptions
 from .sampler import SAMPLE_EVERY_S
 
 
-def run_soak(minutes: float, out: Path, clearance: Clearance, rerun: dict) -> dict:
+def run_soak(minutes: float, out: Path, clearance: Clearance, rerun: RerunOptions) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     samples = out / "samples.csv"
     marker = out / "current_run"

@@ -22,7 +22,8 @@ from pathlib import Path
 from firmware_protocol.rings import DONE, READY, Ring
 
 from .logger import DRAIN_EVERY_S, Drain
-from .rings import FRAME_COLUMNS, frame_row
+from .rerun_options import RERUN_OFF, RerunOptions
+from .rings import FRAME_COLUMNS, FRAMES_PER_TRACE_ROW, frame_row
 from .rows import HilRow
 
 START_TIMEOUT_S = 15.0
@@ -37,7 +38,7 @@ def _rings(rows: int) -> tuple[Ring, Ring]:
     trace = None
     try:
         trace = Ring(rows, len(HilRow._fields))
-        return trace, Ring(4 * rows, len(FRAME_COLUMNS))
+        return trace, Ring(FRAMES_PER_TRACE_ROW * rows, len(FRAME_COLUMNS))
     except OSError as exc:
         if trace is not None:
             trace.close()
@@ -52,14 +53,14 @@ class Telemetry:
     """The producer side, used by the loop."""
 
     def __init__(self, run_dir: Path, status_line: bool, can_channel: str, rows: int = 16384,
-                 rerun: dict | None = None, in_process: bool = False):
+                 rerun: RerunOptions | None = None, in_process: bool = False):
         self.run_dir = run_dir
         self.trace, self.frames = _rings(rows)
         self._stats: dict | None = None
         self.process: subprocess.Popen[str] | None = None
         self._thread: threading.Thread | None = None
         if in_process:
-            self._start_thread(status_line, can_channel, rerun or {"mode": "off"})
+            self._start_thread(status_line, can_channel, rerun or RERUN_OFF)
             return
         # A process of its own (not multiprocessing): it must not depend on how the
         # parent was started, and it outlives a parent killed mid-run to flush the files.
@@ -68,7 +69,7 @@ class Telemetry:
         spec = {"run_dir": str(run_dir), "trace_name": self.trace.shm.name, "frames_name": self.frames.shm.name,
                 "rows": rows, "status_line": status_line, "can_channel": can_channel,
                 "wall_minus_mono": time.time() - time.monotonic(), "parent_pid": os.getpid(),
-                "rerun": rerun or {"mode": "off"}}
+                "rerun": (rerun or RERUN_OFF).as_json()}
         try:
             self.process = subprocess.Popen([sys.executable, "-m", "abs_hil.logger", json.dumps(spec)],
                                             stdout=subprocess.PIPE, text=True, preexec_fn=os.setsid)
@@ -89,7 +90,7 @@ class Telemetry:
             time.sleep(0.01)
         out.close()
 
-    def _start_thread(self, status_line: bool, can_channel: str, rerun: dict) -> None:
+    def _start_thread(self, status_line: bool, can_channel: str, rerun: RerunOptions) -> None:
         try:
             drain = Drain(self.run_dir, self.trace, self.frames, status_line, can_channel,
                           time.time() - time.monotonic(), rerun, in_process=True)

@@ -38,14 +38,10 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     """Columns of a trace CSV by name: float where every value is a number (nan included),
     else str.
 
-    Parsed by Arrow's CSV reader (pyarrow comes with rerun-sdk): a run's trace is some
-    400 000 cells, and as Python strings each summary left the long-running process that
-    reads them (abs-hil soak, a campaign worker) megabytes of fragmented heap. Through the
-    system allocator, not Arrow's own pool: reading a run's two traces 40 times, mimalloc's
-    pool held 20-70 MB more from one read to the next, malloc (trimmed after each run)
-    stayed within 4 MB. On this thread alone: Arrow's pool threads each got an allocator
-    arena of their own, and over 30 realtime runs in one process its RSS went up and down by
-    2.7 MB; read on one thread, it was flat to 0.1 MB from the 14th run on.
+    Parsed by Arrow's CSV reader (pyarrow comes with rerun-sdk), through the system
+    allocator and on this thread alone: as Python strings, or through Arrow's own pool or
+    its threads, each summary left a long-running process (abs-hil soak, a campaign worker)
+    megabytes of heap it kept (docs/results.md, soak).
     """
     import pyarrow as pa
     import pyarrow.csv as pacsv

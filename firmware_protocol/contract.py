@@ -70,3 +70,22 @@ def bus_load(bitrate_bps: int) -> float:
     """Worst-case fraction of the bus used by all cyclic frames of the contract."""
     bits_per_s = sum(frame_bits_worst_case(c.length) / c.cycle_time_s for c in CODECS.values())
     return float(bits_per_s / bitrate_bps)
+
+
+class Standstill:
+    """The STOPPED criterion, one home for the firmware and the SIL harness: the road wheel
+    below STOPPED_SPEED_RADPS for STOPPED_HOLD_S without a break."""
+
+    def __init__(self) -> None:
+        self.since_s: float | None = None   # when the wheel came to rest; None while it turns
+
+    def reset(self) -> None:
+        self.since_s = None
+
+    def update(self, t_s: float, road_omega_radps: float) -> bool:
+        """True once the wheel has been at rest for the hold time, up to t_s."""
+        if road_omega_radps < STOPPED_SPEED_RADPS:
+            self.since_s = t_s if self.since_s is None else self.since_s
+            return t_s - self.since_s >= STOPPED_HOLD_S
+        self.since_s = None
+        return False

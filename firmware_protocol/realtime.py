@@ -22,27 +22,27 @@ _MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 @dataclass(frozen=True)
 class RealtimeConfig:
     """Each item best effort: what cannot be set is reported, and fatal only with `require`."""
-    # 1..99 for SCHED_FIFO; 0 leaves normal scheduling. At 50 (10-run benches, 2026-12-15,
-    # docs/results.md): missed cycles 1.95 per 1000 against 10.6 at normal priority, the loop's
-    # CPU 0.17 of a core against 0.14, and a software-rendered live viewer beside the run
-    # costs it 0.5 % of its cycles instead of 4-5 %. Without root, CAP_SYS_NICE or an rtprio
-    # limit it is reported NOT set and the run goes on at normal priority.
+    # 1..99 for SCHED_FIFO; 0 leaves normal scheduling. 50: a fifth of the missed cycles of
+    # normal priority, for a little CPU, and a live viewer beside the run no longer takes
+    # its cycles (docs/results.md, the loop's default priority). Without root, CAP_SYS_NICE
+    # or an rtprio limit it is reported NOT set and the run goes on at normal priority.
     sched_fifo_priority: int = 50
     cpu: int | None = None            # pin the loop to this CPU
     mlockall: bool = False            # lock all pages in RAM (no page faults in the loop)
     freeze_gc: bool = True            # gc.freeze() after start-up, no collection inside the loop
     timer_slack_ns: int | None = 1000 # PR_SET_TIMERSLACK for this thread (default is 50 us)
     # PM QoS: keep every CPU out of idle states slower to leave than this while the process
-    # runs (what cyclictest does by default). 0 here takes the 1 ms wake-up p99 from about
-    # 220 to 110 us and the wake-ups over 1 ms late from 1.5 to 0.4 per 1000. None: untouched.
+    # runs (what cyclictest does by default): 0 halves the wake-up p99 here (docs/results.md,
+    # abs-hil bench). None: untouched.
     cpu_dma_latency_us: int | None = 0
     # EEVDF slice request (Linux >= 6.12, any user): with a short slice a waking task
     # preempts the one running instead of waiting out its slice (the kernel's default,
-    # 0.75 ms x (1 + log2 CPUs)). It halved the loop's missed cycles here. None: untouched.
+    # 0.75 ms x (1 + log2 CPUs)); it halved the loop's missed cycles at normal priority
+    # (docs/results.md, abs-hil bench). None: untouched.
     slice_us: int | None = 100
-    # Sleep until this long before a deadline, then spin. Off: at SCHED_FIFO 50, spinning
-    # the last 150 us took the loop's wake-up p99 from 54 to 0.3 us and cost it 13 % of a
-    # core (10-run benches, 2026-12-15); its reply is due 0.8 ms after the wake-up anyway.
+    # Sleep until this long before a deadline, then spin. Off: the spin buys a wake-up p99
+    # the loop does not need (its reply is due 0.8 ms after the wake-up) for a large share
+    # of a core (docs/results.md, the loop's default priority).
     spin_s: float = 0.0
     require: bool = False             # fail instead of running without what was asked
 

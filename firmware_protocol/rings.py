@@ -92,18 +92,18 @@ class RingReader:
 
     def __init__(self, ring: Ring):
         self.ring = ring
-        self.done = 0
+        self.rows_read = 0
         self.lost = 0
 
     def drain(self) -> np.ndarray:
         """The new rows as one copied block, oldest first (overwritten ones are counted)."""
         ring = self.ring
         head = int(ring.header[ROWS_WRITTEN])
-        start = self.done
+        start = self.rows_read
         if head - start > ring.rows:
             self.lost += head - start - ring.rows
             start = head - ring.rows
-        self.done = head
+        self.rows_read = head
         a, b = start % ring.rows, head % ring.rows
         if head == start:
             return ring.data[:0].copy()

@@ -355,7 +355,7 @@ class Emulator:
         if self.faults.stalled(t):
             return
         if self.ticks % STATUS_EVERY == 0:
-            self._send(RIG_STATUS.frame_id, self.status_tx.encode(fw.status()), t)
+            self._send(RIG_STATUS.frame_id, self.status_tx.encode(fw.take_status()), t)
             self._send(RIG_TIMING.frame_id, self.timing_tx.encode(RigTiming(
                 min(self.reply_delay_last_us, REPLY_DELAY_MAX_US), min(self.reply_delay_max_us, REPLY_DELAY_MAX_US),
                 self.replies % REPLIES_MODULO, fw.firmware_time_ms)), t)

@@ -10,10 +10,11 @@ import math
 from firmware_protocol.codec import WHEEL_ENCODERS
 from firmware_protocol.contract import (
     FIRMWARE_TIME_MODULO_MS,
-    STOPPED_HOLD_S,
+    PERIOD_S,
     STOPPED_SPEED_RADPS,
     THRESHOLDS_SEQUENCE_MODULO,
     WATCHDOG_TIMEOUT_S,
+    Standstill,
 )
 from firmware_protocol.encoder import COUNTER_BITS, RAD_PER_COUNT
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds
@@ -49,7 +50,7 @@ class RigFirmware:
         self.commanded_drive_duty = 0.0
         self.brake_target_nm = 0.0
         self.applied_drive_duty = 0.0
-        self._stopped_since: float | None = None
+        self._standstill = Standstill()
         self.road = rig.road
         self._road_after = rig.road_after
         self._road_change_at_m: float | None = None   # road distance where it changes, set at BRAKING
@@ -59,7 +60,7 @@ class RigFirmware:
     def advance_to(self, t_s: float) -> None:
         """Integrate the physics to t_s with the outputs in force, checking limits each ms."""
         while self.time_s < t_s - 1e-12:
-            dt = min(t_s - self.time_s, 0.001)
+            dt = min(t_s - self.time_s, PERIOD_S)
             self.physics.step(dt, self.brake_target_nm, self.applied_drive_duty)
             self.time_s += dt
             self._check_limits()
@@ -85,14 +86,9 @@ class RigFirmware:
             self.physics.road = road_curve(self.road)
         if self.state is FirmwareState.BRAKING and road < self.min_speed_radps:
             self._enter_full_brake()
-        if self.state is FirmwareState.FULL_BRAKE:
-            if road < STOPPED_SPEED_RADPS:
-                self._stopped_since = self.time_s if self._stopped_since is None else self._stopped_since
-                if self.time_s - self._stopped_since >= STOPPED_HOLD_S:
-                    self.state = FirmwareState.STOPPED
-                    self._outputs_off()
-            else:
-                self._stopped_since = None
+        if self.state is FirmwareState.FULL_BRAKE and self._standstill.update(self.time_s, road):
+            self.state = FirmwareState.STOPPED
+            self._outputs_off()
 
     # -- commands -----------------------------------------------------------------------
     def on_command(self, cmd: BrakeCommand) -> None:
@@ -139,7 +135,7 @@ class RigFirmware:
 
     def _enter_full_brake(self) -> None:
         self.state = FirmwareState.FULL_BRAKE
-        self._stopped_since = None
+        self._standstill.reset()
         self._apply_outputs()
 
     def _enter_safe(self) -> None:
@@ -165,7 +161,8 @@ class RigFirmware:
         road = math.floor((st.road_angle_rad + st.road_omega_radps * dt) / RAD_PER_COUNT) % wrap
         return (wheel + glitch) & _COUNT_MASK, road & _COUNT_MASK
 
-    def status(self) -> RigStatus:
+    def take_status(self) -> RigStatus:
+        """The RigStatus to send now; it clears the bad-frames flag, which says "since the last status"."""
         bad = self.bad_frames_since_status
         self.bad_frames_since_status = False
         return RigStatus(self.state, int(self.fault_watchdog), int(self.fault_overspeed), int(bad), 0,

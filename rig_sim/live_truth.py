@@ -190,7 +190,7 @@ def main(ring_name: str, rows: int, recording_id: str, path: str, url: str | Non
         sender.take(block)
         time.sleep(DRAIN_EVERY_S)
     sender.close()
-    stats = {"rows": reader.done, "rows_lost": reader.lost, "orphaned": orphaned}
+    stats = {"rows": reader.rows_read, "rows_lost": reader.lost, "orphaned": orphaned}
     write_text_atomic(Path(stats_path), json.dumps(stats) + "\n")
     ring.close()
 

@@ -30,6 +30,7 @@ import yaml
 
 from abs_hil.bench import stamp
 from abs_hil.config import HilConfig
+from abs_hil.rerun_options import RERUN_OFF
 from rig_sim.config import EmulatorConfig
 
 from . import simulate
@@ -54,7 +55,7 @@ def _sil(config: str):
 
 
 def _experiment(folder: Path) -> tuple[float, float]:
-    run_experiment(HilConfig(), EmulatorConfig(), folder, rerun={"mode": "off"})
+    run_experiment(HilConfig(), EmulatorConfig(), folder, rerun=RERUN_OFF)
     summary = json.loads((folder / "summary.json").read_text())
     if summary["result"] != "STOPPED":
         raise RuntimeError(f"the experiment did not stop: {summary['result']}")

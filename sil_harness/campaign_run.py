@@ -14,6 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from abs_hil.rerun_options import RERUN_OFF
+
 from . import simulate
 from .campaign_spec import build_run_configs
 
@@ -30,7 +32,7 @@ def run_one(kind: str, data: dict) -> dict:
     hil_cfg, emulator_cfg = build_run_configs(kind, data)
     folder = Path(tempfile.mkdtemp(prefix="campaign-run-"))
     try:
-        run_experiment(hil_cfg, emulator_cfg, folder, rerun={"mode": "off"})
+        run_experiment(hil_cfg, emulator_cfg, folder, rerun=RERUN_OFF)
         return json.loads((folder / "summary.json").read_text())
     finally:
         shutil.rmtree(folder, ignore_errors=True)

@@ -20,6 +20,7 @@ from abs_hil import hil
 from abs_hil.arming import clear
 from abs_hil.config import HilConfig
 from abs_hil.logs import quiet
+from abs_hil.rerun_options import RerunOptions
 from firmware_protocol.bus import INLINE_INTERFACE, BusConfig
 from rig_sim.config import EmulatorConfig
 from rig_sim.emulator import Emulator
@@ -52,7 +53,8 @@ class InlineEmulator:
         return 0
 
 
-def run_experiment(cfg: HilConfig, emulator_config: EmulatorConfig, run_dir: Path, rerun: dict | None = None) -> int:
+def run_experiment(cfg: HilConfig, emulator_config: EmulatorConfig, run_dir: Path,
+                   rerun: RerunOptions | None = None) -> int:
     bus = BusConfig(interface=INLINE_INTERFACE, channel=f"sil-{os.getpid()}-{id(run_dir)}")
     cfg = dataclasses.replace(cfg, bus=bus, status_line=False,
                               emulator=dataclasses.replace(cfg.emulator, start=False, clock="lockstep",

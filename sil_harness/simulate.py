@@ -15,11 +15,12 @@ from abs_hil.estimator import SlipEstimator
 from abs_hil.exitcodes import EXIT_OK, EXIT_USAGE
 from abs_hil.figures import write_figures
 from abs_hil.metrics import segment_metrics
+from abs_hil.rerun_options import RerunOptions
 from abs_hil.rows import SilRow, controller_fields
 from abs_hil.runs import default_run_dir, format_summary, with_controller_mode
 from abs_hil.supervisor import Phase
 from abs_hil.trace import Trace
-from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS
+from firmware_protocol.contract import Standstill
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError
 from rig_sim.actuator import BrakeActuator, BrakeActuatorConfig
@@ -54,7 +55,7 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
 
     trace = Trace(SilRow._fields)
     pending_duty = 0.0
-    stopped_since = None
+    standstill = Standstill()
     stop_time = None
     max_slip_abs = 0.0
     cpu0 = time.process_time()
@@ -84,13 +85,9 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
                             st.wheel_omega_radps, st.road_omega_radps, road_speed, rig.road_speed_mps, rig.slip,
                             slip, slip_ref, duty, st.brake_torque_nm, rig.road_distance_m,
                             *controller_fields(controller, abs_on)))
-        if rig.state.road_omega_radps < STOPPED_SPEED_RADPS:  # the rig's STOPPED criterion
-            stopped_since = t if stopped_since is None else stopped_since
-            if t - stopped_since >= STOPPED_HOLD_S:
-                stop_time = stopped_since
-                break
-        else:
-            stopped_since = None
+        if standstill.update(t, rig.state.road_omega_radps):  # the rig's STOPPED criterion
+            stop_time = standstill.since_s
+            break
         if not sc.run_to_standstill and t + period > sc.duration_s + 1e-9:
             break
         if paper:
@@ -210,7 +207,7 @@ def _experiment_from_args(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     cfg = with_controller_mode(cfg, args.controller)
     out = Path(args.out) if args.out else default_run_dir("experiment")
-    code = run_experiment(cfg, emu, out, rerun={"mode": args.rerun, "url": args.rerun_url})
+    code = run_experiment(cfg, emu, out, rerun=RerunOptions(mode=args.rerun, url=args.rerun_url))
     print(format_hil_summary(json.loads((out / "summary.json").read_text())))
     print(f"run folder: {out}")
     return code

@@ -8,6 +8,7 @@ import time
 import psutil
 
 from abs_hil.config import HilConfig
+from abs_hil.rerun_options import RERUN_OFF
 from abs_hil.trace import read_csv
 from rig_sim.config import EmulatorConfig
 from sil_harness.experiment import run_experiment
@@ -29,7 +30,7 @@ def test_the_in_process_experiment_starts_no_logger_process_and_its_files_are_wh
     watcher = threading.Thread(target=watch)
     watcher.start()
     try:
-        code = run_experiment(HilConfig(), EmulatorConfig(), tmp_path / "run", rerun={"mode": "off"})
+        code = run_experiment(HilConfig(), EmulatorConfig(), tmp_path / "run", rerun=RERUN_OFF)
     finally:
         done.set()
         watcher.join()

@@ -467,7 +467,7 @@ def test_bad_frames_are_counted_up_to_255_and_flagged_once_per_status():
     for _ in range(300):
         fw.on_bad_frame()
     assert fw.bad_frames == 255 and fw.bad_frames_since_status
-    assert fw.status().fault_bad_frames == 1 and fw.status().fault_bad_frames == 0
+    assert fw.take_status().fault_bad_frames == 1 and fw.take_status().fault_bad_frames == 0
 
 
 def test_each_limit_of_the_firmware_acts_at_its_value_exactly():
@@ -509,10 +509,10 @@ def test_a_full_brake_at_standstill_stops_after_exactly_the_hold_time():
     assert fw.state is FirmwareState.FULL_BRAKE
     fw.time_s = 2.0
     fw._check_limits()
-    assert fw._stopped_since == 2.0
+    assert fw._standstill.since_s == 2.0
     fw.physics.state.road_omega_radps = STOPPED_SPEED_RADPS           # at the stopped speed: moving again
     fw._check_limits()
-    assert fw._stopped_since is None
+    assert fw._standstill.since_s is None
     fw.physics.state.road_omega_radps = 0.0
     fw._check_limits()
     fw.time_s = 2.0 + STOPPED_HOLD_S
@@ -544,3 +544,18 @@ def test_a_reset_clears_the_watchdog_flag_and_one_bad_frame_counts_one():
     assert fw.fault_watchdog is False and fw.state is FirmwareState.IDLE
     fw.on_bad_frame()
     assert fw.bad_frames == 1
+
+
+def test_standstill_is_the_wheel_below_the_stopped_speed_for_the_whole_hold_time():
+    from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS, Standstill
+    still = Standstill()
+    assert still.since_s is None
+    assert not still.update(1.0, STOPPED_SPEED_RADPS)               # at the stopped speed: still turning
+    assert still.since_s is None
+    assert not still.update(1.0, 0.0) and still.since_s == 1.0       # at rest from 1.0 s
+    assert not still.update(1.0 + STOPPED_HOLD_S * 0.999, 0.0)
+    assert still.update(1.0 + STOPPED_HOLD_S, 0.0) and still.since_s == 1.0  # exactly the hold time
+    assert not still.update(2.0, STOPPED_SPEED_RADPS) and still.since_s is None  # moving again: starts over
+    still.update(2.5, 0.0)
+    still.reset()
+    assert still.since_s is None

@@ -5,7 +5,7 @@ import math
 from abs_hil.config import HilConfig
 from abs_hil.cycle import ControlCycle
 from abs_hil.dashboard import SERIES
-from abs_hil.hil import _trace_row
+from abs_hil.hil import trace_row
 from abs_hil.rows import CONTROL_FIELDS, ENUMS, NFFC_FIELDS, HilRow, SilRow, controller_fields
 from abs_hil.supervisor import Phase
 from rig_sim.config import EmulatorConfig
@@ -17,7 +17,7 @@ def test_hil_row_fields_hold_the_cycle_values_they_are_named_for():
     cycle = ControlCycle(HilConfig())
     cycle.begin(7)
     cycle.compute()
-    row = _trace_row(cycle, 7, 0.000120, 0.000250, 15.5, 3, 2, True, 15, 1.25)
+    row = trace_row(cycle, 7, 0.000120, 0.000250, 15.5, 3, 2, True, 15, 1.25)
     assert isinstance(row, HilRow)
     assert (row.k, row.t_s, row.phase, row.fw_state) == (7, 0.007, Phase.RESTART, -1)
     assert row.request == cycle.command.request
@@ -29,6 +29,22 @@ def test_hil_row_fields_hold_the_cycle_values_they_are_named_for():
     centres, widths = cycle.controller.net.mf_params()
     assert [getattr(row, f"mf_c{i}") for i in range(1, 7)] == list(centres)
     assert [getattr(row, f"mf_sigma{i}") for i in range(1, 7)] == list(widths)
+
+
+def test_while_braking_each_control_field_holds_the_controller_term_of_its_name():
+    cycle = ControlCycle(HilConfig())
+    ctl = cycle.controller
+    for slip in (0.05, 0.12, 0.3):  # a few updates: every term and every consequent nonzero, and distinct
+        ctl.update(0.1, slip, road_speed_mps=15.0)
+    cycle.supervisor.phase = Phase.ABS
+    row = trace_row(cycle, 7, 0.0, 0.0, 0.0, 0, 0, False, 0, 0.0)
+    terms = {"e": ctl.error, "e_dot": ctl.error_rate, "tau_c": ctl.tau_c, "tau_n": ctl.tau_n, "tau": ctl.tau,
+             "tau_brake": ctl.brake_torque_nm}
+    assert set(terms) == set(CONTROL_FIELDS)
+    assert len(set(terms.values())) == len(terms)  # a swap of two fields would show
+    assert {name: getattr(row, name) for name in CONTROL_FIELDS} == terms
+    weights = [getattr(row, f"f{i}{j}") for i in range(1, 4) for j in range(1, 4)]
+    assert weights == list(ctl.net.f) and len(set(weights)) == 9
 
 
 def test_controller_fields_while_braking_are_the_controllers_terms_then_the_nffc():
