@@ -40,19 +40,14 @@ def free_port() -> int:
     return _next_port[0]
 
 
-def hil_config(tmp_path: Path, port: int | None = None, **changes: str) -> Path:
-    """configs/hil.yaml on a port of the test's own (hop_limit 0), with text replacements."""
-    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {port or free_port()}")
-    for old, new in changes.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    tmp_path.mkdir(parents=True, exist_ok=True)
-    path = tmp_path / "hil.yaml"
-    path.write_text(text)
-    return path
+def hil_config(tmp_path: Path, port: int | None = None, **changes: object) -> Path:
+    """configs/hil.yaml on a port of the test's own (hop_limit 0), with keys changed through
+    YAML as in yaml_config: `emulator__start=False` sets emulator.start."""
+    return yaml_config(tmp_path, "configs/hil.yaml", "hil.yaml", bus__port=port or free_port(), **changes)
 
 
-def yaml_config(tmp_path: Path, base: str = "configs/hil.yaml", name: str = "config.yaml", **changes) -> Path:
+def yaml_config(tmp_path: Path, base: str = "configs/hil.yaml", name: str = "config.yaml",
+                **changes: object) -> Path:
     """A copy of a shipped config with keys changed through YAML: `bus__channel="can0"` sets
     bus.channel. A config on the host-local bus gets a port of the test's own (hop_limit 0)."""
     import yaml

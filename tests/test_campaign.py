@@ -1,5 +1,6 @@
 """`abs-hil campaign` on a real Dask cluster: expansion, results, resume, retries, determinism."""
 
+import csv
 import json
 import os
 import signal
@@ -170,8 +171,8 @@ def test_a_separate_scheduler_and_worker_processes_survive_a_killed_worker(tmp_p
         assert "12 of 12 runs done" in stdout and "0 failed" in stdout, stdout
         retried = json.loads((out / "retried.json").read_text())["runs"]
         assert len(retried) >= 1, stdout
-        rows = (out / "results.csv").read_text().splitlines()
-        assert sum(line.split(",")[rows[0].split(",").index("retried")] == "True" for line in rows[1:]) == len(retried)
+        with open(out / "results.csv", newline="") as fh:
+            assert sum(row["retried"] == "True" for row in csv.DictReader(fh)) == len(retried)
     finally:
         for proc in reversed(procs):
             proc.send_signal(signal.SIGINT)

@@ -149,7 +149,7 @@ def test_the_sliding_line_of_fig_7_is_drawn_in_the_phase_plane(lockstep_run):
 def test_an_emulator_the_controller_did_not_start_logs_no_truth_and_the_run_is_whole(tmp_path):
     # As against the real rig, or a third-party emulator: nobody passes it the recording id.
     port = free_port()
-    cfg = hil_config(tmp_path, port, **{"  start: true ": "  start: false "})
+    cfg = hil_config(tmp_path, port, emulator__start=False)
     out = tmp_path / "run"
     with RigSimProcess("--clock", "lockstep", port=port, out=tmp_path / "rig") as rig:
         result = run_cli("abs-hil", "run", "--config", str(cfg), "--clock", "lockstep", "--quiet", "--out", str(out),

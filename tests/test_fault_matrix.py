@@ -6,13 +6,12 @@ import json
 
 import can
 import pytest
-import yaml
 
 from abs_hil.supervisor import FaultKind
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
 
-from helpers import ROOT, free_port, hil_config, realtime_run, record_fault, rig_ended_safe, run_cli
+from helpers import free_port, hil_config, realtime_run, record_fault, rig_ended_safe, run_cli, yaml_config
 
 pytestmark = pytest.mark.realtime
 # How the controller gives up on a link that loses too much.
@@ -33,10 +32,8 @@ def run_with_faults(tmp_path, faults: dict, expect_fault: bool = False):
     def start():
         run_dir = tmp_path / f"attempt{next(attempt)}"
         port = free_port()
-        emu_text = (ROOT / "configs/emulator.yaml").read_text().replace("port: 43113", f"port: {port}")
-        emu = run_dir / "emulator.yaml"
-        cfg = hil_config(run_dir, port, **{"  start: true ": f"  config: {emu}\n  start: true "})
-        emu.write_text(emu_text[:emu_text.index("faults:")] + yaml.safe_dump({"faults": faults}))
+        emu = yaml_config(run_dir, "configs/emulator.yaml", "emulator.yaml", bus__port=port, faults=faults)
+        cfg = hil_config(run_dir, port, emulator__config=str(emu))
         out = run_dir / "run"
         result = run_cli("abs-hil", "run", "--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(out),
                          timeout=120)

@@ -44,8 +44,7 @@ def test_real_rig_config_refuses_to_run_without_its_interface(tmp_path):
 
 
 def test_a_bad_interface_name_lists_the_allowed_ones(tmp_path):
-    typo = {"interface: udp_multicast ": "interface: sockcan "}  # the hop_limit 0 bus, misspelt: never opened
-    cfg = hil_config(tmp_path, **typo)
+    cfg = hil_config(tmp_path, bus__interface="sockcan")  # the hop_limit 0 bus, misspelt: never opened
     result, took_s = timed_run("--config", str(cfg), "--out", str(tmp_path / "run"))
     assert result.returncode == 2
     assert "interface='sockcan' is not a python-can interface; allowed:" in result.stderr
@@ -57,7 +56,7 @@ def test_a_bad_interface_name_lists_the_allowed_ones(tmp_path):
 @pytest.mark.realtime
 def test_nobody_answering_is_a_clear_error_within_a_second_of_the_first_command(tmp_path):
     port = free_port()
-    cfg = hil_config(tmp_path, port, **{"  start: true ": "  start: false "})
+    cfg = hil_config(tmp_path, port, emulator__start=False)
     heard, done = [], threading.Event()
 
     def listen():  # a second listener on the bus: what a rig there would have received

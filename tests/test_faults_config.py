@@ -9,7 +9,7 @@ from abs_hil.config import load as load_hil
 from firmware_protocol.yamlconfig import ConfigError
 from rig_sim.config import load as load_emulator
 
-from helpers import ROOT, free_port, record_fault, run_cli
+from helpers import ROOT, free_port, hil_config, record_fault, run_cli, yaml_config
 
 HIL_CASES = [
     ("unknown key", ("  port: ", "  prot: "), "bus.prot: unknown key, allowed:"),
@@ -123,10 +123,8 @@ def test_an_out_folder_that_cannot_be_written_is_one_line_exit_2(tmp_path):
 
 
 def test_a_bad_emulator_config_named_by_the_hil_config_is_one_line_exit_2(tmp_path):
-    emulator_cfg = tmp_path / "emulator.yaml"
-    emulator_cfg.write_text((ROOT / "configs/emulator.yaml").read_text().replace("duty_clamp: 1.0", "duty_clamp: 1.5"))
-    text = (ROOT / "configs/hil.yaml").read_text().replace("port: 43113", f"port: {free_port()}", 1)
-    text = text.replace("  start: true ", f"  config: {emulator_cfg}\n  start: true ", 1)
+    emulator_cfg = yaml_config(tmp_path, "configs/emulator.yaml", "emulator.yaml", rig__duty_clamp=1.5)
+    text = hil_config(tmp_path / "base", emulator__config=str(emulator_cfg)).read_text()
     result, took_s, cfg, out = run_bad(tmp_path, "abs-hil", text, "run")
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()

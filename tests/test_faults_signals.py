@@ -2,6 +2,7 @@
 the controller alone) in every phase of a run: the safe command is sent, the files are
 complete, the summary says why, the exit code is 3 and no child is left running."""
 
+import csv
 import json
 import os
 import queue
@@ -29,7 +30,7 @@ PHASES = {"start-up": (None, 0.0), "RESTART": ("abs-hil: ", 0.3), "SPIN_UP": ("p
 def start(tmp_path, phase):
     port = free_port()
     # RESTART: nobody answers, so the controller waits up to 1 s in it
-    cfg = hil_config(tmp_path, port, **({"  start: true ": "  start: false "} if phase == "RESTART" else {}))
+    cfg = hil_config(tmp_path, port, **({"emulator__start": False} if phase == "RESTART" else {}))
     out = tmp_path / "run"
     proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(cfg), "--rerun", "off", "--out", str(out)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -103,8 +104,9 @@ def test_a_signal_in_any_phase_ends_the_run_in_order(tmp_path, phase, sig):
     if phase != "start-up":
         # The signal is seen as the next cycle begins: one period, plus that wake-up's lateness.
         assert safe_ms <= SAFE_WITHIN_MS, f"the safe command went out {safe_ms:.1f} ms after the signal"
-    rows = (out / "trace.csv").read_text().splitlines()
-    assert len(rows) - 1 == summary["telemetry"]["trace_rows"] and not (out / "trace.csv.part").exists()
+    with open(out / "trace.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == summary["telemetry"]["trace_rows"] and not (out / "trace.csv.part").exists()
     telemetry_lost_nothing(out)
     if phase != "RESTART":  # rig-sim stopped in order: exit 0, its summary written
         ticks = json.loads((out / "emulator.json").read_text())["ticks"]
@@ -112,7 +114,7 @@ def test_a_signal_in_any_phase_ends_the_run_in_order(tmp_path, phase, sig):
         assert summary["emulator_exit_code"] == 0 and (ticks > 0 or phase == "start-up"), (summary, ticks)
     assert not left_running(port, out)
     # the phase before the FAULT rows of the safe commands; none if the loop had not started
-    phase_at_signal = rows[-7].split(",")[2] if len(rows) > 7 else "before the loop"
+    phase_at_signal = rows[-6]["phase"] if len(rows) > 6 else "before the loop"
     expected = ("only the safe command once the start-up has finished" if phase == "start-up" else
                 f"safe command within {SAFE_WITHIN_MS:g} ms")
     record_fault("signal", f"{sig.name} in {phase}", f"{expected}, files complete (nothing lost), summary, exit 3, "

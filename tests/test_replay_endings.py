@@ -20,7 +20,7 @@ pytestmark = pytest.mark.realtime
 BRAKING_AT_S = 5.5  # spin-up takes about 4.5 s
 
 
-def start(tmp_path, *prefix: str, **changes: str):
+def start(tmp_path, *prefix: str, **changes: object):
     out = tmp_path / "run"
     cmd = [*prefix, "run", "--config", str(hil_config(tmp_path, **changes)), "--quiet", "--rerun", "off",
            "--out", str(out)]
@@ -55,7 +55,7 @@ def overrun(tmp_path):
 
 
 def time_limit(tmp_path):
-    return start(tmp_path, str(BIN / "abs-hil"), **{"  max_duration_s: 60.0": "  max_duration_s: 2.0"})
+    return start(tmp_path, str(BIN / "abs-hil"), experiment__max_duration_s=2.0)
 
 
 ENDINGS = {"signal": (signal_mid_brake, FaultKind.INTERRUPTED, 3),

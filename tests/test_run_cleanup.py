@@ -48,7 +48,7 @@ def test_a_logger_that_cannot_start_leaves_no_bus_child_rings_or_files(tmp_path)
 
 
 def test_a_realtime_setup_that_fails_after_the_emulator_started_stops_it_and_cleans_up(tmp_path):
-    config = hil_config(tmp_path, **{"  cpu: null": "  cpu: 1000", "  require: false": "  require: true"})
+    config = hil_config(tmp_path, realtime__cpu=1000, realtime__require=True)
     out = tmp_path / "run"
     line = _run_that_fails_to_start(tmp_path, config, out)
     assert "CPU affinity" in line
