@@ -74,11 +74,11 @@ mutation: $(STAMP)
 # SIL and in-process experiment speed, and a campaign of 200 SIL runs on 1 and on 2 workers.
 .PHONY: bench-sil
 bench-sil: $(STAMP)
-	$(BIN)/python -m sil_harness.bench --runs 200
+	$(BIN)/python -m sil_harness.speed_bench --runs 200
 
 .PHONY: bench-codec c-code
 bench-codec: $(STAMP)
-	$(BIN)/python -m firmware_protocol.bench
+	$(BIN)/python -m firmware_protocol.codec_bench
 
 c-code: $(STAMP)
 	$(BIN)/python -m firmware_protocol.generate_c

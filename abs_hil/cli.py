@@ -148,6 +148,18 @@ def build_parser() -> argparse.ArgumentParser:
                                      f"recorded BrakeCommands bit for bit. Exit {EXIT_OK} when they all match.")
     rep.add_argument("run_dir", metavar="DIR")
 
+    summ = sub.add_parser("summarize", help="recompute a run's summary.json from its folder alone",
+                          description="Recomputes DIR/summary.json from DIR's config.yaml, run.json, trace.csv, "
+                                      "truth.csv (absent for a real rig), telemetry.json and emulator.json: byte "
+                                      "for byte what the run wrote, or what a newer abs-hil makes of an old run. "
+                                      "Prints the summary; --write replaces DIR/summary.json (atomically), "
+                                      f"--check only compares (exit {EXIT_FAULT} if it differs). Exit "
+                                      f"{EXIT_USAGE} for a folder that is not a run's.")
+    summ.add_argument("run_dir", metavar="DIR")
+    mode = summ.add_mutually_exclusive_group()
+    mode.add_argument("--write", action="store_true", help="replace DIR/summary.json")
+    mode.add_argument("--check", action="store_true", help="compare with DIR/summary.json, write nothing")
+
     bench = sub.add_parser(
         "bench", help="reliability and timing of the realtime HIL: the default experiment N times",
         description="Runs the default experiment (abs-hil run: rig-sim child, logger, realtime loop) --runs "
@@ -198,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command in ("simulate", "campaign", "compare"):
         return _plugin("sil" if args.command == "simulate" else args.command)(args)
     from . import commands  # the HIL stack only for the commands that use it
-    return {"run": commands.run, "replay": commands.replay, "bench": commands.bench,
+    return {"run": commands.run, "replay": commands.replay, "summarize": commands.summarize, "bench": commands.bench,
             "show": commands.show, "soak": commands.soak}[args.command](args)
 
 

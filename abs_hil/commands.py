@@ -17,9 +17,11 @@ from firmware_protocol.yamlconfig import ConfigError
 from . import hil
 from .arming import ArmRefused, Clearance, clear
 from .config import HilConfig, load
+from .emulator_child import EmulatorConfigError
 from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
 from .rerun_options import RerunOptions, web_viewer_url
 from .runs import default_run_dir, with_controller_mode
+from .summary import format_hil_summary
 from .telemetry import TelemetryUnavailable
 
 
@@ -78,7 +80,7 @@ def _run(clearance: Clearance, out: Path, rerun: RerunOptions) -> int:
 
 
 START_FAILURES = (BusUnavailable, RealtimeSetupError, TelemetryUnavailable, hil.RunFolderError,
-                  hil.EmulatorConfigError)
+                  EmulatorConfigError)
 
 
 def _start_failed(command: str, exc: Exception) -> int:
@@ -86,39 +88,11 @@ def _start_failed(command: str, exc: Exception) -> int:
     if isinstance(exc, hil.RunFolderError):
         print(f"abs-hil {command}: {exc}; check --out", file=sys.stderr)
         return EXIT_USAGE
-    if isinstance(exc, hil.EmulatorConfigError):
+    if isinstance(exc, EmulatorConfigError):
         print(f"abs-hil {command}: {exc}", file=sys.stderr)
         return EXIT_USAGE
     print(f"abs-hil {command}: {exc}", file=sys.stderr)
     return EXIT_UNAVAILABLE
-
-
-def format_hil_summary(s: dict) -> str:
-    lines = [f"result: {s['result']}",
-             f"controller {s['controller']}  clock {s['clock']}  cycles {s['cycles']}  "
-             f"missed {s['missed_cycles']}  late {s['late_cycles']}  rejected frames {s['frames']['bad_frames']}"
-             f" ({s['frames']['wheel_encoders']['STALE']} answers to earlier cycles)  read late "
-             f"{s['frames']['late_frames']}"]
-    for seg in s.get("segments", []):
-        share = "-" if seg["pd_share"] is None else f"{seg['pd_share']:.3f}"
-        lines.append(f"  {seg['road']:17s} slip_ref {seg['slip_ref']:.3f}  rms error {seg['slip_rms_error']:.4f}"
-                     f" ({s.get('slip_measured_against', '')})  PD share {share}  chatter {seg['chatter_nm']:.2f} N m")
-    if s.get("stop_distance_m") is not None:
-        ideal = (f", {s['stop_distance_ratio']:.3f} x the ideal {s['ideal_stop_distance_m']:.2f} m"
-                 if s.get("stop_distance_ratio") is not None else "")
-        lines.append(f"stop: {s['stop_distance_m']:.2f} m in {s['stop_time_s']:.2f} s "
-                     f"({s.get('stop_measured_by')}){ideal}")
-    cpu = {proc: phases["run"] for proc, phases in s.get("cpu_share", {}).items() if "run" in phases}
-    if cpu:
-        lines.append("cpu, share of one core over the run: " + "  ".join(f"{p} {v:.3f}" for p, v in cpu.items())
-                     + "  (summary.json cpu_share: per phase)")
-    timing = s.get("timing_us")
-    if timing:
-        for name, p in timing.items():
-            if p and p["n"]:
-                lines.append(f"  {name:14s} p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  p99.9 {p['p99.9']:8.1f}"
-                             f"  max {p['max']:8.1f} us")
-    return "\n".join(lines)
 
 
 def replay(args: argparse.Namespace) -> int:
@@ -132,9 +106,36 @@ def replay(args: argparse.Namespace) -> int:
     return EXIT_OK if report.ok else EXIT_FAULT
 
 
+def summarize(args: argparse.Namespace) -> int:
+    from firmware_protocol.files import write_text_atomic
+
+    from .summary import RUN_RECORD, SUMMARY, summary_text
+    from .summary import summarize as summarize_run
+    run_dir = Path(args.run_dir)
+    for name in ("config.yaml", RUN_RECORD):
+        if not (run_dir / name).is_file():
+            print(f"abs-hil summarize: {run_dir / name} not found: DIR must be the folder of an abs-hil run "
+                  f"(runs since this command was added write {RUN_RECORD})", file=sys.stderr)
+            return EXIT_USAGE
+    try:
+        text = summary_text(summarize_run(run_dir))
+    except (OSError, ConfigError, ValueError, KeyError) as exc:
+        print(f"abs-hil summarize: {run_dir}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.check:
+        old = run_dir / SUMMARY
+        same = old.is_file() and old.read_text() == text
+        print(f"{old}: {'the same' if same else 'differs from what the folder gives'}")
+        return EXIT_OK if same else EXIT_FAULT
+    if args.write:
+        write_text_atomic(run_dir / SUMMARY, text)
+    print(text, end="")
+    return EXIT_OK
+
+
 def bench(args: argparse.Namespace) -> int:
     """The default experiment --runs times in a row; its report is the benchmark."""
-    from .bench import bench_config, format_report, run_bench
+    from .loop_bench import bench_config, format_report, run_bench
     clearance = _resolved("bench", args, lambda cfg: bench_config(cfg, args.fifo, args.cpu, args.emulator_cpu,
                                                                   args.emulator_fifo))
     if isinstance(clearance, int):

@@ -1,10 +1,10 @@
-"""`abs-hil run`: the deterministic 1 ms HIL loop against the rig or its emulator.
+"""`abs-hil run`: one HIL run's resources, opened and closed in order around the loop.
 
-Each cycle k (HilLoop): wait for t_k, send the command ControlCycle.begin gives for k,
-collect frames until WheelEncoders(k) or the reply deadline, compute the next command,
-publish the cycle's record to the telemetry rings. Every decision is ControlCycle's; the
-loop does no other I/O. Whatever ends it, the safe command goes out last: ControlCycle's
-countdown after STOPPED or a fault, or, when the loop itself raises, safe_stop.
+The bus, the run folder, the telemetry rings and logger, rig-sim as a child
+(abs_hil/emulator_child.py), the real-time setup; then the 1 ms loop (abs_hil/loop.py);
+then run.json and the summary computed from the folder. Whatever ends the loop, the safe
+command goes out last: ControlCycle's countdown after STOPPED or a fault, or, when the
+loop itself raises, safe_stop.
 """
 
 from __future__ import annotations
@@ -14,61 +14,40 @@ import ctypes
 import gc
 import json
 import logging
-import os
-import shutil
 import signal
-import subprocess
-import sys
 import threading
-import time
-import traceback
 import uuid
 from dataclasses import asdict, replace
 from pathlib import Path
 
-import can
 import yaml
 
-from firmware_protocol.bus import BusUnavailable, discard_queued, open_bus
-from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO, WATCHDOG_TIMEOUT_S
+from firmware_protocol.bus import open_bus
+from firmware_protocol.contract import WATCHDOG_TIMEOUT_S
 from firmware_protocol.files import write_text_atomic
-from firmware_protocol.process import NotReady, start_ready
 from firmware_protocol.realtime import apply, release, under_fifo
 
 from .arming import Clearance
-from .config import HilConfig
 from .cycle import ControlCycle
-from .dashboard import live_url, viewer_warning
+from .dashboard import viewer_warning
+from .emulator_child import EmulatorProcess
 from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
+from .loop import HilLoop
 from .realtime import CycleClock, LockstepClock
 from .rerun_options import RerunOptions
-from .rings import EXTENDED_ID_FLAG
-from .rows import HilRow, controller_fields
-from .safe_stop import SafeStop, send_safe_commands
-from .summary import fallback_summary, hil_summary
-from .supervisor import FaultKind, Phase
+from .safe_stop import SafeStop
+from .summary import RUN_RECORD, SUMMARY, fallback_summary, run_record, summarize, summary_text
+from .supervisor import FaultKind
 from .telemetry import Telemetry
 
-LATE_US = 100.0            # a wake-up this late counts as a late cycle
-# The reply wait blocks until this long before its deadline, then polls: a blocking recv
-# overshoots its timeout by 50-200 us here, which would eat the compute budget.
-REPLY_POLL_S = 150e-6
-MAX_READS_PAST_DEADLINE = 64  # lockstep: frames read from the queue once the wait is over
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # each ends the run in order: EXIT_INTERRUPTED
-INTERNAL_ERROR_FILE = "internal_error.txt"  # the traceback of an error that ended the loop
 
 
 class RunFolderError(RuntimeError):
     """The run folder cannot be created or written (nothing was sent)."""
 
 
-class EmulatorConfigError(RuntimeError):
-    """rig-sim refused the config it was given (emulator.config), with its one-line reason."""
-
-
 LOG = logging.getLogger(__name__)
-RIG_SIM_EXIT_USAGE = 2  # rig-sim's exit code for a bad config or arguments (rig-sim --help)
 
 
 def run(clearance: Clearance, run_dir: Path, emulator=None, rerun: RerunOptions | None = None,
@@ -165,19 +144,22 @@ def _run(clearance: Clearance, run_dir: Path, emulator, rerun: RerunOptions | No
             release(realtime)
     # Closed above; both return what they returned then.
     emulator_rc = emulator.stop() if emulator is not None else None
+    telemetry_error = None
     try:
-        telemetry_stats = telemetry.close()
+        telemetry.close()
     except Exception as exc:  # noqa: BLE001 - the summary is written whatever the logger left
-        telemetry_stats = {"error": f"the logger's statistics cannot be read: {exc}"}
+        telemetry_error = f"the logger's statistics cannot be read: {exc}"
     result, code = _result(cycle, loop.safe_stop, bool(cycle.stop_signal or stop["signal"]))
+    safe_stop = loop.safe_stop.as_dict() if loop.safe_stop is not None else None
+    record = run_record(cycle, loop.stats(), result, emulator_rc, safe_stop,
+                        loop.internal_error if safe_stop is not None else None, telemetry_error)
+    write_text_atomic(run_dir / RUN_RECORD, json.dumps(record, indent=2) + "\n")
+    # From the folder alone, as `abs-hil summarize` computes it again.
     try:
-        summary = hil_summary(cfg, run_dir, cycle, loop.stats(), telemetry_stats, result, emulator_rc)
+        summary = summarize(run_dir)
     except Exception as exc:  # noqa: BLE001 - a run always leaves its summary
-        summary = fallback_summary(cfg, cycle, loop.stats(), telemetry_stats, result, emulator_rc, exc)
-    if loop.safe_stop is not None:
-        summary["safe_stop"] = loop.safe_stop.as_dict()
-        summary["internal_error"] = loop.internal_error
-    write_text_atomic(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+        summary = fallback_summary(cfg, run_dir, record, exc)
+    write_text_atomic(run_dir / SUMMARY, summary_text(summary))
     if raised is not None and not isinstance(raised, Exception):
         raise raised  # SystemExit and the like go on, once the rig is safe and the summary written
     return code
@@ -211,180 +193,3 @@ def _remove_unstarted(run_dir: Path, existed: frozenset[str] | None) -> None:
         run_dir.rmdir()
 
 
-class HilLoop:
-    """Wait, send, collect, compute, publish: one cycle a period until ControlCycle is
-    finished. The clock owns time (cf. openpilot's Ratekeeper), ControlCycle every
-    decision; the loop only moves frames and records."""
-
-    def __init__(self, bus: can.BusABC, clock: CycleClock | LockstepClock, cycle: ControlCycle,
-                 telemetry: Telemetry, stop: dict):
-        self.bus, self.clock, self.cycle, self.telemetry, self.stop = bus, clock, cycle, telemetry, stop
-        self.sender = E2ESender(BRAKE_COMMAND)
-        self.late = 0
-        self.queued = 0
-        self.safe_stop: SafeStop | None = None
-        self.internal_error: dict | None = None
-
-    def run(self) -> None:
-        bus, clock, cycle, stop = self.bus, self.clock, self.cycle, self.stop
-        sender = self.sender
-        cmd_id, reply_id = BRAKE_COMMAND.frame_id, WHEEL_ENCODERS.frame_id
-        now, cpu = time.monotonic, time.process_time
-        recv, send = bus.recv, bus.send
-        frame, row = self.telemetry.frame, self.telemetry.row
-        poll = REPLY_POLL_S
-        discards_late = clock.discards_late_replies
-        self.queued = discard_queued(bus)  # sent while this process started up: not this run's
-        if self.queued:
-            LOG.info("abs-hil: %d frames queued before the first cycle, read off and not used", self.queued)
-        while True:
-            # wait
-            k = clock.k
-            lateness = clock.wait()
-            if lateness * 1e6 > LATE_US:
-                self.late += 1
-            # send: a signal during start-up makes even the first command the safe one
-            stop_signal = stop["signal"] or 0
-            data = sender.encode(cycle.begin(k, stop_signal)._replace(cycle_counter=k % CYCLE_COUNTER_MODULO))
-            t_sent = now()
-            send(can.Message(arbitration_id=cmd_id, data=data, is_extended_id=False))
-            frame(t_sent, cmd_id, data, False)
-            # collect
-            deadline = clock.reply_deadline(t_sent)
-            t_reply = None
-            late_frame = False
-            reads_past_deadline = 0
-            while True:
-                remaining = deadline - now()
-                if remaining <= 0.0:
-                    # Realtime: the deadline ends the wait. Lockstep has no time to be late by:
-                    # what is queued is read (the in-process emulator answers inside send(),
-                    # and a slow moment must not lose that), up to a bound against a flood.
-                    if discards_late or reads_past_deadline >= MAX_READS_PAST_DEADLINE:
-                        break
-                    reads_past_deadline += 1
-                msg = recv(remaining - poll if remaining > poll else 0.0)
-                if msg is None:
-                    if remaining <= 0.0:
-                        break
-                    continue
-                fid = msg.arbitration_id
-                if msg.is_extended_id:
-                    fid |= EXTENDED_ID_FLAG  # never one of the contract's: counted as foreign
-                elif fid == cmd_id:
-                    continue  # our own frame, echoed back by the host-local bus
-                payload = bytes(msg.data)
-                t_rx = now()
-                frame(t_rx, fid, payload, True, msg.timestamp)
-                if discards_late and t_rx > deadline and fid == reply_id:
-                    cycle.on_late_frame()  # a reply read after the deadline (the loop was held up): not used
-                    late_frame = True
-                    continue
-                if cycle.on_frame(fid, payload):
-                    t_reply = t_rx
-                    break
-            # compute
-            t_compute = now()
-            cycle.compute()
-            compute_us = (now() - t_compute) * 1e6
-            # publish
-            row(trace_row(cycle, k, lateness, t_reply - t_sent if t_reply else -1e-6, compute_us, self.late,
-                           clock.missed_total, late_frame, stop_signal, cpu()))
-            if cycle.finished:
-                return
-            clock.advance()
-
-    def stop_on_error(self, exc: BaseException, run_dir: Path) -> None:
-        """The loop raised: the safe command first (safe_stop), then FAULT (INTERNAL) and the
-        account of it: describing the error reads source files, milliseconds. Never raises."""
-        k = self.clock.k
-        frame = self.telemetry.frame
-        self.safe_stop = send_safe_commands(self.bus, k + 1, self.sender.counter,
-                                            lambda t, data: frame(t, BRAKE_COMMAND.frame_id, data, False))
-        where = _innermost(exc)
-        self.internal_error = {"cycle": k, "type": type(exc).__name__, "message": str(exc), "at": where,
-                               "traceback_file": INTERNAL_ERROR_FILE}
-        try:
-            self.cycle.fail_internal(f"internal error in cycle {k}: {type(exc).__name__}: {exc} (at {where}; "
-                                     f"traceback in {INTERNAL_ERROR_FILE})")
-        except Exception:  # noqa: BLE001
-            pass
-        try:
-            (run_dir / INTERNAL_ERROR_FILE).write_text("".join(traceback.format_exception(exc)))
-        except OSError:
-            self.internal_error["traceback_file"] = None
-
-    def stats(self) -> dict:
-        clock = self.clock
-        return {"cycles": clock.k + 1, "missed_cycles": clock.missed_total, "late_cycles": self.late,
-                "queued_before_start": self.queued, "t0_unix_s": clock.t0_unix_s}
-
-
-def _innermost(exc: BaseException) -> str:
-    """Where an exception was raised: file:line in function, of its innermost frame."""
-    frames = traceback.extract_tb(exc.__traceback__)
-    if not frames:
-        return "unknown"
-    last = frames[-1]
-    return f"{Path(last.filename).name}:{last.lineno} in {last.name}"
-
-
-def trace_row(cycle: ControlCycle, k: int, lateness_s: float, rtt_s: float, compute_us: float, late: int,
-               missed: int, late_frame: bool, stop_signal: int, cpu_s: float) -> tuple[float, ...]:
-    est, cmd, reply = cycle.estimator, cycle.command, cycle.reply
-    return HilRow(k, k * cycle.period_s, cycle.supervisor.phase, -1 if cycle.fw_state is None else cycle.fw_state,
-                  cmd.request, reply is not None, reply.wheel_count if reply else -1,
-                  reply.road_count if reply else -1, est.road_speed_mps, est.wheel_speed_mps, cycle.slip,
-                  cycle.slip_ref, cmd.brake_duty, cmd.drive_duty, lateness_s * 1e6, rtt_s * 1e6, compute_us, late,
-                  missed, cycle.bad_frames + cycle.late_frames, late_frame, stop_signal, cpu_s,
-                  *controller_fields(cycle.controller, cycle.supervisor.phase is Phase.ABS))
-
-
-class EmulatorProcess:
-    """rig-sim as a child process on the run's bus, writing its truth into the run folder."""
-
-    def __init__(self, cfg: HilConfig, run_dir: Path, rerun: RerunOptions):
-        exe = shutil.which("rig-sim", path=os.path.dirname(sys.executable)) or shutil.which("rig-sim")
-        cmd = [exe] if exe else [sys.executable, "-m", "rig_sim.cli"]
-        if cfg.emulator.config:
-            cmd += ["--config", cfg.emulator.config]
-        cmd += ["--interface", cfg.bus.interface, "--channel", cfg.bus.channel, "--clock", cfg.emulator.clock,
-                "--out", str(run_dir), "--stop-with-parent"]
-        if cfg.bus.interface == "udp_multicast":  # host-local (hop_limit 0): buses differ by port too
-            cmd += ["--port", str(cfg.bus.port)]
-        # Lockstep has no deadlines: at FIFO, an emulator answering as fast as the loop asks
-        # only takes a core from everything else (a realtime run beside one overran).
-        if cfg.emulator.fifo_priority and cfg.emulator.clock == "realtime":
-            cmd += ["--fifo", str(cfg.emulator.fifo_priority)]
-        if cfg.emulator.cpu is not None:
-            cmd += ["--cpu", str(cfg.emulator.cpu)]
-        if rerun.mode != "off" and rerun.recording_id is not None:
-            cmd += ["--rerun-recording-id", rerun.recording_id]
-            url = live_url(rerun.mode, rerun.url)
-            if url is not None:
-                cmd += ["--rerun-url", url]
-        # Its messages go to a file: a pipe that nobody drains would block it mid-run. Its own
-        # session: a Ctrl-C at the terminal reaches the controller, which stops it after
-        # the safe command, as a real rig's firmware would see it.
-        self.log_path = run_dir / "emulator.log"
-        try:
-            with open(self.log_path, "w") as log:
-                self.proc = start_ready(cmd, stderr=log, new_session=True)
-        except NotReady as exc:
-            said = " ".join(f"{exc.output}\n{self.log_path.read_text()}".split())
-            if exc.returncode == RIG_SIM_EXIT_USAGE:
-                raise EmulatorConfigError(f"the emulator refused its config: {said}") from None
-            raise BusUnavailable(f"the emulator did not start: {said}") from None
-
-    def stop(self) -> int:
-        """Stop it (again: a no-op) and return its exit code."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
-        return self.proc.returncode

@@ -1,4 +1,10 @@
-"""summary.json of a HIL run: result, quality against the emulator's truth, timing."""
+"""summary.json of a HIL run: result, quality against the emulator's truth, timing.
+
+Computed from the run folder alone (`summarize`), which the run writes before it: what
+only the loop knew at the end is its run.json (`run_record`), beside config.yaml, the
+traces and the logger's telemetry.json. So `abs-hil summarize DIR` gives, byte for byte,
+the summary.json the run wrote, and a fix to this module can be applied to old runs.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +15,9 @@ import numpy as np
 
 from firmware_protocol.codec import RIG_STATUS
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, WATCHDOG_TIMEOUT_S
+from firmware_protocol.frames import FirmwareState
+from firmware_protocol.truth import TRUTH_COLUMN as T
+from firmware_protocol.truth import TRUTH_CSV
 
 from . import plugins
 from .config import HilConfig
@@ -28,14 +37,133 @@ def percentiles_us(values: np.ndarray) -> dict:
             "max": round(float(values.max()), 1), "n": int(len(values))}
 
 
-def loop_summary(cfg: HilConfig, cycle: ControlCycle, loop: dict, telemetry: dict, result: str,
-                 emulator_rc: int | None) -> dict:
-    """What summary.json says from the loop's own state, with no file read."""
+RUN_RECORD = "run.json"        # what only the loop knew at the end of the run
+SUMMARY = "summary.json"
+
+
+def run_record(cycle: ControlCycle, loop: dict, result: str, emulator_rc: int | None,
+               safe_stop: dict | None = None, internal_error: dict | None = None,
+               telemetry_error: str | None = None) -> dict:
+    """run.json: the loop's counts and ending, the receivers' counts, the emulator's exit
+    code, and the code and machine that ran (everything the summary needs that is not in
+    config.yaml, the traces or telemetry.json)."""
     fault = cycle.supervisor.fault
     return {
         "result": result,
         "fault": None if fault is None else {"kind": fault.kind.value, "detail": fault.detail,
                                              "cycle": cycle.fault_cycle},
+        "firmware_watchdog": cycle.fw_watchdog,   # why a SAFE firmware was SAFE (else its overspeed trip)
+        "loop": loop,
+        "runs_completed": cycle.supervisor.runs_completed,
+        "safe_commands_sent": cycle.safe_commands_sent,
+        "stop_signal": signal_name(cycle.stop_signal) if cycle.stop_signal else None,
+        "frames": {"wheel_encoders": cycle.replies.summary(), "rig_status": cycle.statuses.summary(),
+                   "rig_timing": cycle.timing.summary(), "rig_thresholds": cycle.thresholds.summary(),
+                   "firmware_reply_delay_max_us": cycle.firmware_reply_delay_max_us,
+                   "late_frames": cycle.late_frames, "foreign_frames": cycle.foreign_frames,
+                   "bad_frames": cycle.bad_frames, "queued_before_start": loop["queued_before_start"]},
+        "emulator_exit_code": emulator_rc,
+        "safe_stop": safe_stop,
+        "internal_error": internal_error,
+        "telemetry_error": telemetry_error,
+        "ran_on": provenance(),
+    }
+
+
+def provenance() -> dict:
+    """The code and the machine of a run: commit (None unless the code runs from a git
+    checkout of its own, as `make venv` installs it), Python, host."""
+    import platform
+    import subprocess
+    root = Path(__file__).resolve().parent.parent
+    commit = None
+    if (root / ".git").exists():  # not a checkout that merely encloses an installed copy
+        try:
+            commit = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
+                                    capture_output=True, text=True, timeout=5).stdout.strip() or None
+        except (OSError, subprocess.SubprocessError):
+            pass
+    return {"commit": commit, "python": platform.python_version(), "machine": platform.machine(),
+            "system": f"{platform.system()} {platform.release()}", "host": platform.node()}
+
+
+def summarize(run_dir: Path) -> dict:
+    """summary.json's content, from the run folder alone."""
+    from .config import load
+    cfg = load(str(run_dir / "config.yaml"))
+    record = json.loads((run_dir / RUN_RECORD).read_text())
+    try:
+        return _with_safe_stop(_summary(cfg, run_dir, record), record)
+    except Exception as exc:  # noqa: BLE001 - a run always has its summary: the loop's own account
+        return fallback_summary(cfg, run_dir, record, exc)
+
+
+def fallback_summary(cfg: HilConfig, run_dir: Path, record: dict, error: Exception) -> dict:
+    """The summary of a run whose files could not be read back (a corrupt trace, say)."""
+    try:
+        telemetry = _telemetry(run_dir, record)
+    except (OSError, ValueError) as exc:
+        telemetry = {"error": f"the logger's statistics cannot be read: {exc}"}
+    summary = {**_loop_summary(cfg, record, telemetry),
+               "summary_error": f"the run's files could not be summarised: {type(error).__name__}: {error}"}
+    return _with_safe_stop(summary, record)
+
+
+def _with_safe_stop(summary: dict, record: dict) -> dict:
+    if record["safe_stop"] is not None:
+        summary["safe_stop"] = record["safe_stop"]
+        summary["internal_error"] = record["internal_error"]
+    return summary
+
+
+def format_hil_summary(s: dict) -> str:
+    """The summary as `abs-hil run` prints it at the end."""
+    lines = [f"result: {s['result']}",
+             f"controller {s['controller']}  clock {s['clock']}  cycles {s['cycles']}  "
+             f"missed {s['missed_cycles']}  late {s['late_cycles']}  rejected frames {s['frames']['bad_frames']}"
+             f" ({s['frames']['wheel_encoders']['STALE']} answers to earlier cycles)  read late "
+             f"{s['frames']['late_frames']}"]
+    for seg in s.get("segments", []):
+        share = "-" if seg["pd_share"] is None else f"{seg['pd_share']:.3f}"
+        lines.append(f"  {seg['road']:17s} slip_ref {seg['slip_ref']:.3f}  rms error {seg['slip_rms_error']:.4f}"
+                     f" ({s.get('slip_measured_against', '')})  PD share {share}  chatter {seg['chatter_nm']:.2f} N m")
+    if s.get("stop_distance_m") is not None:
+        ideal = (f", {s['stop_distance_ratio']:.3f} x the ideal {s['ideal_stop_distance_m']:.2f} m"
+                 if s.get("stop_distance_ratio") is not None else "")
+        lines.append(f"stop: {s['stop_distance_m']:.2f} m in {s['stop_time_s']:.2f} s "
+                     f"({s.get('stop_measured_by')}){ideal}")
+    cpu = {proc: phases["run"] for proc, phases in s.get("cpu_share", {}).items() if "run" in phases}
+    if cpu:
+        lines.append("cpu, share of one core over the run: " + "  ".join(f"{p} {v:.3f}" for p, v in cpu.items())
+                     + "  (summary.json cpu_share: per phase)")
+    timing = s.get("timing_us")
+    if timing:
+        for name, p in timing.items():
+            if p and p["n"]:
+                lines.append(f"  {name:14s} p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  p99.9 {p['p99.9']:8.1f}"
+                             f"  max {p['max']:8.1f} us")
+    return "\n".join(lines)
+
+
+def summary_text(summary: dict) -> str:
+    """summary.json's bytes."""
+    return json.dumps(summary, indent=2) + "\n"
+
+
+def _telemetry(run_dir: Path, record: dict) -> dict:
+    """The logger's statistics as the loop got them (Telemetry.close)."""
+    if record.get("telemetry_error"):
+        return {"error": record["telemetry_error"]}
+    stats = run_dir / "telemetry.json"
+    return json.loads(stats.read_text()) if stats.exists() else {"error": "the logger wrote no statistics"}
+
+
+def _loop_summary(cfg: HilConfig, record: dict, telemetry: dict) -> dict:
+    """What summary.json says from the loop's own account, with no trace read."""
+    loop = record["loop"]
+    return {
+        "result": record["result"],
+        "fault": record["fault"],
         "controller": cfg.controller.mode,
         "learning_law": cfg.controller.nffc.learning.law,
         "controller_departures_from_paper": departures_from_paper(cfg.controller),
@@ -45,29 +173,19 @@ def loop_summary(cfg: HilConfig, cycle: ControlCycle, loop: dict, telemetry: dic
         "duration_s": round(loop["cycles"] * cfg.period_s, 3),
         "missed_cycles": loop["missed_cycles"],
         "late_cycles": loop["late_cycles"],
-        "runs_completed": cycle.supervisor.runs_completed,
-        "safe_commands_sent": cycle.safe_commands_sent,
-        "stop_signal": signal_name(cycle.stop_signal) if cycle.stop_signal else None,
-        "frames": {"wheel_encoders": cycle.replies.summary(), "rig_status": cycle.statuses.summary(),
-                   "rig_timing": cycle.timing.summary(), "rig_thresholds": cycle.thresholds.summary(),
-                   "firmware_reply_delay_max_us": cycle.firmware_reply_delay_max_us,
-                   "late_frames": cycle.late_frames, "foreign_frames": cycle.foreign_frames,
-                   "bad_frames": cycle.bad_frames, "queued_before_start": loop["queued_before_start"]},
+        "runs_completed": record["runs_completed"],
+        "safe_commands_sent": record["safe_commands_sent"],
+        "stop_signal": record["stop_signal"],
+        "frames": record["frames"],
         "telemetry": telemetry,
-        "emulator_exit_code": emulator_rc,
+        "emulator_exit_code": record["emulator_exit_code"],
     }
 
 
-def fallback_summary(cfg: HilConfig, cycle: ControlCycle, loop: dict, telemetry: dict, result: str,
-                     emulator_rc: int | None, error: Exception) -> dict:
-    """The summary of a run whose files could not be read back (a corrupt trace, say)."""
-    return {**loop_summary(cfg, cycle, loop, telemetry, result, emulator_rc),
-            "summary_error": f"the run's files could not be summarised: {type(error).__name__}: {error}"}
-
-
-def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, telemetry: dict,
-                result: str, emulator_rc: int | None) -> dict:
-    summary = loop_summary(cfg, cycle, loop, telemetry, result, emulator_rc)
+def _summary(cfg: HilConfig, run_dir: Path, record: dict) -> dict:
+    telemetry = _telemetry(run_dir, record)
+    loop = record["loop"]
+    summary = _loop_summary(cfg, record, telemetry)
     trace_path = run_dir / "trace.csv"
     if not trace_path.exists():
         # The logger died or was killed: the loop's own account above is all there is.
@@ -75,11 +193,14 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
                                     f"{telemetry.get('error', 'see telemetry')}); figures from the loop's counts only")
         return summary
     trace = read_csv(trace_path)
-    truth_path = run_dir / "truth.csv"
+    truth_path = run_dir / TRUTH_CSV
     truth = read_csv(truth_path) if truth_path.exists() else None
+    if truth is None:
+        summary["truth"] = ("none: no truth.csv (a real rig's run has none); slip and stop are the controller's "
+                            "own estimate")
     summary["cpu_share"] = _cpu(trace, truth, telemetry)
-    if truth is not None and "reply_latency_us" in truth:
-        summary["emulator_reply_latency_us"] = _by_state(truth, "reply_latency_us")
+    if truth is not None and T.reply_latency_us in truth:
+        summary["emulator_reply_latency_us"] = _by_state(truth, T.reply_latency_us)
     if len(trace.get("k", [])) == 0:
         return summary
     replied = trace["reply"] == 1
@@ -90,7 +211,8 @@ def hil_summary(cfg: HilConfig, run_dir: Path, cycle: ControlCycle, loop: dict, 
     }
     if cfg.emulator.clock == "realtime":
         summary.update(stall_evidence(trace["lateness_us"], trace["k"], cfg.period_s, loop["t0_unix_s"]))
-        summary["machine_stall"] = machine_stall(cfg, cycle, trace, loop["t0_unix_s"])
+        summary["machine_stall"] = machine_stall(cfg, record["fault"], record["firmware_watchdog"], trace,
+                                                 loop["t0_unix_s"])
     abs_rows = trace["phase"] == "ABS"
     if abs_rows.any():
         t = trace["t_s"]
@@ -115,9 +237,10 @@ def _ideal(cfg: HilConfig, run_dir: Path, trace: dict, truth: dict | None, stop_
     """The lag-aware ideal stop from the same speed on the plant model, and the run's
     stop distance over it (the SIL harness computes it: abs_hil has no plant model)."""
     ideal_stop = plugins.find("ideal")
-    braking = np.flatnonzero(truth["state"] == "BRAKING") if truth is not None else np.empty(0, dtype=int)
+    braking = (np.flatnonzero(truth[T.state] == FirmwareState.BRAKING.name) if truth is not None
+               else np.empty(0, dtype=int))
     if truth is not None and len(braking):
-        initial_speed = float(truth["road_speed_mps"][braking[0]])
+        initial_speed = float(truth[T.road_speed_mps][braking[0]])
     else:
         abs_rows = np.flatnonzero(trace["phase"] == "ABS")
         if not len(abs_rows):
@@ -182,19 +305,19 @@ def give_up_s(cfg: HilConfig, kind: FaultKind, firmware_watchdog: bool) -> float
     return None
 
 
-def machine_stall(cfg: HilConfig, cycle: ControlCycle, trace: dict | None, t0_unix_s: float | None) -> dict | None:
-    """For a run that ended in a fault: whether a stall of the machine could have caused it,
-    the window it must overlap (its give-up before the fault, on the wall clock, to be matched
-    with what else saw a stall), and the loop's own longest hold-up overlapping it. None: no
-    fault."""
-    fault = cycle.supervisor.fault
+def machine_stall(cfg: HilConfig, fault: dict | None, firmware_watchdog: bool, trace: dict | None,
+                  t0_unix_s: float | None) -> dict | None:
+    """For a run that ended in a fault (run.json's: kind, detail, cycle): whether a stall of
+    the machine could have caused it, the window it must overlap (its give-up before the
+    fault, on the wall clock, to be matched with what else saw a stall), and the loop's own
+    longest hold-up overlapping it. None: no fault."""
     if fault is None:
         return None
-    give_up = give_up_s(cfg, fault.kind, cycle.fw_watchdog)
-    if give_up is None or cycle.fault_cycle is None:
-        return {"fault": fault.kind.value, "a_stall_can_cause_it": False}
+    give_up = give_up_s(cfg, FaultKind(fault["kind"]), firmware_watchdog)
+    if give_up is None or fault["cycle"] is None:
+        return {"fault": fault["kind"], "a_stall_can_cause_it": False}
     period = cfg.period_s
-    fault_s = cycle.fault_cycle * period
+    fault_s = fault["cycle"] * period
     start_s = fault_s - give_up - STALL_WINDOW_SLACK_S
     held_ms = 0.0
     if trace is not None and len(trace.get("k", [])):
@@ -205,7 +328,7 @@ def machine_stall(cfg: HilConfig, cycle: ControlCycle, trace: dict | None, t0_un
         overlapping = (woke_s >= start_s) & (woke_s - late_s <= fault_s + period)
         held_ms = round(float(late_s[overlapping].max()) * 1000, 2) if overlapping.any() else 0.0
     window = None if t0_unix_s is None else [round(t0_unix_s + start_s, 3), round(t0_unix_s + fault_s + period, 3)]
-    return {"fault": fault.kind.value, "a_stall_can_cause_it": True, "give_up_ms": round(give_up * 1000, 1),
+    return {"fault": fault["kind"], "a_stall_can_cause_it": True, "give_up_ms": round(give_up * 1000, 1),
             "window_unix_s": window, "loop_held_up_ms": held_ms, "loop_held_up_long_enough": held_ms >= give_up * 1000}
 
 
@@ -232,8 +355,8 @@ def _cpu(trace: dict, truth: dict | None, telemetry: dict) -> dict:
     """User+system CPU seconds per wall second of each process, per phase (abs_hil.cpu).
     The emulator's phases are its firmware states (BRAKING is the controller's ABS)."""
     shares = {"loop": cpu_shares(trace["t_s"], trace["phase"], trace["cpu_s"]) if "cpu_s" in trace else {}}
-    if truth is not None and "cpu_s" in truth and not np.isnan(truth["cpu_s"]).all():
-        shares["emulator"] = cpu_shares(truth["t_s"], truth["state"], truth["cpu_s"])
+    if truth is not None and T.cpu_s in truth and not np.isnan(truth[T.cpu_s]).all():
+        shares["emulator"] = cpu_shares(truth[T.t_s], truth[T.state], truth[T.cpu_s])
     if "cpu_share" in telemetry:
         shares["logger"] = telemetry["cpu_share"]
     return shares
@@ -241,7 +364,7 @@ def _cpu(trace: dict, truth: dict | None, telemetry: dict) -> dict:
 
 def _by_state(truth: dict, column: str) -> dict:
     """Percentiles of a truth column per firmware state, over the rows that have a value."""
-    values, states = truth[column], truth["state"]
+    values, states = truth[column], truth[T.state]
     has = ~np.isnan(values)
     return {str(state): percentiles_us(values[has & (states == state)]) for state in dict.fromkeys(states[has])}
 
@@ -252,14 +375,14 @@ def truth_at_cycles(truth: dict, ks: np.ndarray) -> np.ndarray | None:
     Truth rows are the firmware's 1 ms ticks, each tagged with the last cycle counter it
     had accepted; the last tick tagged k - 1 is the state at t_k, when command k arrived.
     """
-    cyc = truth["cycle"].astype(np.int64)
+    cyc = truth[T.cycle].astype(np.int64)
     valid = cyc >= 0
     if not valid.any():
         return None
     c = cyc[valid]
     k0 = int(ks[0]) + (int(c[0]) - int(ks[0])) % CYCLE_COUNTER_MODULO
     absolute = k0 + np.concatenate([[0], np.cumsum(np.diff(c) % CYCLE_COUNTER_MODULO)])
-    slips = truth["slip"][valid]
+    slips = truth[T.slip][valid]
     idx = np.searchsorted(absolute, ks - 1, side="right") - 1
     return np.where(idx >= 0, slips[np.clip(idx, 0, len(slips) - 1)], np.nan)
 
@@ -275,13 +398,13 @@ def _stop(cfg: HilConfig, trace: dict, truth: dict | None) -> dict:
     stopped = phases == "STOPPED"
     t1 = float(t[stopped][0]) if stopped.any() else None
     if truth is not None and t1 is not None:
-        states = truth["state"]
-        start = np.flatnonzero(states == "BRAKING")
-        end = np.flatnonzero(states == "STOPPED")
+        states = truth[T.state]
+        start = np.flatnonzero(states == FirmwareState.BRAKING.name)
+        end = np.flatnonzero(states == FirmwareState.STOPPED.name)
         if len(start) and len(end):
-            d = truth["road_distance_m"]
+            d = truth[T.road_distance_m]
             return {"stop_distance_m": round(float(d[end[0]] - d[start[0]]), 3),
-                    "stop_time_s": round(float(truth["t_s"][end[0]] - truth["t_s"][start[0]]), 3),
+                    "stop_time_s": round(float(truth[T.t_s][end[0]] - truth[T.t_s][start[0]]), 3),
                     "stop_measured_by": "emulator truth (BRAKING to STOPPED)"}
     speed = trace["road_speed_mps"][braking]
     dist = float(np.sum(np.clip(speed, 0, None)) * cfg.period_s)

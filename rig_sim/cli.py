@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"{', '.join(given)}: options of the emulator (rig-sim without a command), "
                      f"not of '{args.command}'")
     if args.command == "bench":
-        from .bench import main as bench_main
+        from .reply_bench import main as bench_main
         return bench_main(args.bench_duration)
     if args.command == "open-loop":
         duty = 1.0 if args.brake_duty is None and args.brake_torque is None else args.brake_duty

@@ -48,6 +48,7 @@ from firmware_protocol.frames import RigTiming, WheelEncoders
 from firmware_protocol.process import READY
 from firmware_protocol.realtime import RealtimeConfig, apply, release
 from firmware_protocol.receiver import StreamReceiver
+from firmware_protocol.truth import TRUTH_CSV
 
 from .config import EmulatorConfig
 from .faults import FaultInjector
@@ -393,7 +394,7 @@ class Emulator:
         if self.out_dir is None:
             return
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.truth.write_csv(self.out_dir / "truth.csv")
+        self.truth.write_csv(self.out_dir / TRUTH_CSV)
         summary = {
             "clock": self.config.clock, "params": self.config.rig.params, "ticks": self.ticks,
             # The plant, for the ideal stop a run is measured against (rig_sim/ideal.py).

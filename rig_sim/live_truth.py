@@ -39,8 +39,7 @@ from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.recording import BATCH_S, Streams
 from firmware_protocol.rings import DONE, READY, Ring, RingReader
-
-from .truth import TruthRow
+from firmware_protocol.truth import TruthRow
 
 LOG = logging.getLogger(__name__)
 RING_ROWS = 32768                 # ticks the ring holds: 33 s of a sender that fell behind

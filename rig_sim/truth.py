@@ -1,6 +1,7 @@
 """The emulator's truth trace: one row per firmware tick, what the rig really did.
 
-`truth.csv`'s header is `TruthRow`'s fields. Rows are kept in numpy blocks (no per-row
+`truth.csv`'s header is `TruthRow`'s fields (firmware_protocol/truth.py, the schema the
+controller reads). Rows are kept in numpy blocks (no per-row
 objects for the collector to scan); the enum fields (`state`, `road`) are stored as
 numbers and written by name.
 """
@@ -10,12 +11,12 @@ from __future__ import annotations
 import csv
 import struct
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
 from firmware_protocol.files import AtomicFile
 from firmware_protocol.frames import FirmwareState
+from firmware_protocol.truth import TruthRow
 
 from .friction import ROADS
 
@@ -23,23 +24,6 @@ _ROAD_NAMES = tuple(ROADS)
 ROAD_INDEX = {name: i for i, name in enumerate(_ROAD_NAMES)}
 _STATE_NAMES = {int(s): s.name for s in FirmwareState}
 _WRITE_ROWS = 4096
-
-
-class TruthRow(NamedTuple):
-    t_s: float
-    cycle: int                   # CycleCounter of the command in force (-1: none yet)
-    state: FirmwareState
-    road: int                    # ROAD_INDEX of the friction curve
-    wheel_omega_radps: float
-    road_omega_radps: float
-    slip: float
-    brake_torque_nm: float
-    brake_duty: float
-    drive_duty: float
-    road_speed_mps: float
-    road_distance_m: float
-    reply_latency_us: float      # command received (kernel stamp) to reply sent, of the reply since the last row
-    cpu_s: float                 # the emulator's user+system CPU time so far (realtime; else nan)
 
 
 class TruthTrace:

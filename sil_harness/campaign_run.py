@@ -41,7 +41,7 @@ def run_one(kind: str, data: dict) -> dict:
 def run_on_worker(kind: str, data: dict) -> dict:
     """run_one's summary, and what running it cost on this worker: wall and CPU seconds
     (the logger child of an experiment included), the worker's pid and its resident
-    memory after the run, for the campaign's figures (sil_harness/bench.py)."""
+    memory after the run, for the campaign's figures (sil_harness/speed_bench.py)."""
     wall0, cpu0, children0 = time.monotonic(), time.process_time(), _children_cpu_s()
     summary = run_one(kind, data)
     return {"summary": summary, "worker": {

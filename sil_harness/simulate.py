@@ -192,9 +192,9 @@ def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -
 
 
 def _experiment_from_args(args: argparse.Namespace) -> int:
-    from abs_hil.commands import format_hil_summary
     from abs_hil.config import HilConfig
     from abs_hil.config import load as load_hil
+    from abs_hil.summary import format_hil_summary
     from rig_sim.config import EmulatorConfig
     from rig_sim.config import load as load_emulator
 

@@ -338,3 +338,9 @@ class Client:
 
     def close(self):
         self.bus.shutdown()
+
+
+def summarizes_as_it_ran(run_dir: Path) -> None:
+    """`abs-hil summarize DIR` gives, from the folder alone, the summary.json the run wrote."""
+    result = run_cli("abs-hil", "summarize", str(run_dir), "--check")
+    assert result.returncode == 0 and result.stdout.strip().endswith(": the same"), result.stdout + result.stderr

@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from abs_hil.bench import format_report, parse_histogram
 from abs_hil.cpu import cpu_shares
+from abs_hil.loop_bench import format_report, parse_histogram
 
 from helpers import ROOT, run_cli
 
@@ -86,7 +86,7 @@ def test_bench_rejects_a_bad_run_count_in_one_line():
 @pytest.mark.slow
 def test_sil_bench_prints_speed_and_campaign_scaling_figures(tmp_path):
     out = tmp_path / "bench.json"
-    result = subprocess.run([sys.executable, "-m", "sil_harness.bench", "--repeat", "1", "--runs", "6",
+    result = subprocess.run([sys.executable, "-m", "sil_harness.speed_bench", "--repeat", "1", "--runs", "6",
                              "--json", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert "speed-up 2 workers over 1" in result.stdout
@@ -100,7 +100,7 @@ def test_sil_bench_prints_speed_and_campaign_scaling_figures(tmp_path):
 
 
 def test_sil_bench_rejects_a_run_count_below_two_in_one_line():
-    result = subprocess.run([sys.executable, "-m", "sil_harness.bench", "--runs", "1"], cwd=ROOT,
+    result = subprocess.run([sys.executable, "-m", "sil_harness.speed_bench", "--runs", "1"], cwd=ROOT,
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert "--runs at least 2" in result.stderr.strip().splitlines()[-1]

@@ -1,13 +1,14 @@
 """The 1 ms HIL loop against a real rig-sim process over a real python-can bus."""
 
 import json
+import shutil
 import subprocess
 import sys
 import time
 
 import pytest
 
-from helpers import ROOT, hil_config, realtime_run, record_fault, run_cli
+from helpers import ROOT, hil_config, realtime_run, record_fault, run_cli, summarizes_as_it_ran
 
 
 def can_log_commands(run_dir):
@@ -190,3 +191,39 @@ def test_replay_of_a_log_cut_short_fails_and_says_how_much_it_checked(lockstep_r
     assert said.startswith("replayed ") and f"cycles of a run of {summary['cycles']}, every BrakeCommand identical" \
         in said and f"{len(lines) // 2} of the {summary['telemetry']['frames']} frames the run logged" in said
     assert ("ends mid-line" in said) == (cut == "mid-line")
+
+
+@pytest.mark.realtime
+def test_a_realtime_run_folder_gives_its_summary_again_byte_for_byte(default_run):
+    _, out = default_run
+    summarizes_as_it_ran(out)
+    record = json.loads((out / "run.json").read_text())
+    assert record["ran_on"]["python"] and record["loop"]["t0_unix_s"] > 0
+
+
+def test_a_lockstep_run_folder_gives_its_summary_again_and_write_restores_it(lockstep_runs, tmp_path):
+    summarizes_as_it_ran(lockstep_runs[0])
+    copy = tmp_path / "copy"
+    shutil.copytree(lockstep_runs[0], copy)
+    written = (copy / "summary.json").read_text()
+    (copy / "summary.json").unlink()
+    result = run_cli("abs-hil", "summarize", str(copy), "--write")
+    assert result.returncode == 0 and (copy / "summary.json").read_text() == written == result.stdout
+
+
+def test_a_real_rig_run_without_truth_is_summarized_from_the_controllers_estimate(lockstep_runs, tmp_path):
+    copy = tmp_path / "rig-run"
+    shutil.copytree(lockstep_runs[0], copy)
+    (copy / "truth.csv").unlink()  # what a real rig's run folder lacks
+    result = run_cli("abs-hil", "summarize", str(copy))
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["truth"].startswith("none: no truth.csv") and "summary_error" not in summary
+    assert summary["slip_measured_against"] == "controller estimate"
+    assert summary["stop_measured_by"] == "controller estimate"
+
+
+def test_summarize_refuses_a_folder_that_is_not_a_run_in_one_line(tmp_path):
+    result = run_cli("abs-hil", "summarize", str(tmp_path))
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+    assert f"{tmp_path / 'config.yaml'} not found: DIR must be the folder of an abs-hil run" in result.stderr

@@ -23,7 +23,7 @@ from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.contract import PERIOD_S, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import Request
 
-from helpers import BIN, ROOT, hil_config, record_fault, run_cli
+from helpers import BIN, ROOT, hil_config, record_fault, run_cli, summarizes_as_it_ran
 
 pytestmark = pytest.mark.realtime
 BRAKES_BEFORE = 300  # the fault comes 300 brake commands into ABS, mid-brake
@@ -60,6 +60,7 @@ def test_an_error_in_the_loop_mid_brake_ends_with_the_safe_command_the_rig_takes
     assert summary["fault"]["kind"] == FaultKind.INTERNAL.value
     assert summary["safe_stop"]["safe_commands_sent"] == SAFE_COMMAND_CYCLES
     assert "Traceback" in (out / "internal_error.txt").read_text()
+    summarizes_as_it_ran(out)
     # can.log: after the last brake command, only the safe command, five times, counters going on.
     (t_brake, brake), safe = after_last_brake(out)
     assert len(safe) == SAFE_COMMAND_CYCLES
@@ -150,6 +151,7 @@ def test_a_run_whose_logger_dies_still_ends_in_order_and_writes_its_summary(tmp_
     assert summary["telemetry"] == {"error": "the logger wrote no statistics"}
     assert f"abs-hil run: {summary['trace_missing']}" in err.splitlines()
     assert summary["safe_commands_sent"] == SAFE_COMMAND_CYCLES and summary["cycles"] > 8000
+    summarizes_as_it_ran(out)  # from the loop's run.json: there is no trace to read
     record_fault("loop", "telemetry logger killed (SIGKILL) mid-run", "the run ends in order, summary written, "
                  "the loss said", "STOPPED; summary.json from the loop's own counts, 'trace.csv was not written' "
                  "on stderr and in the summary", order=12)

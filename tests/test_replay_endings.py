@@ -14,7 +14,7 @@ import pytest
 
 from abs_hil.supervisor import FaultKind
 
-from helpers import BIN, ROOT, counted_external_stall, hil_config, record_fault, run_cli
+from helpers import BIN, ROOT, counted_external_stall, hil_config, record_fault, run_cli, summarizes_as_it_ran
 
 pytestmark = pytest.mark.realtime
 BRAKING_AT_S = 5.5  # spin-up takes about 4.5 s
@@ -76,6 +76,7 @@ def test_a_run_ended_by_a_signal_an_overrun_a_timeout_or_a_lost_link_replays_byt
         # Only a run that a proven external stall ended first earns a second one (counted).
         assert not attempt and counted_external_stall(f"replay: {ending}", summary), summary["result"]
     assert proc.returncode == exit_code
+    summarizes_as_it_ran(out)
     replay = run_cli("abs-hil", "replay", str(out))
     assert replay.returncode == 0, replay.stdout
     assert replay.stdout.strip().endswith(f"every BrakeCommand identical to the recording, ending in the fault "

@@ -63,12 +63,9 @@ def test_a_wake_up_that_skipped_cycles_counts_them_as_lateness_in_the_stall_evid
 
 
 def test_a_stall_is_looked_for_only_inside_the_give_up_window_before_the_fault_and_never_for_an_overrun():
-    import dataclasses
-
     import numpy as np
 
     from abs_hil.config import HilConfig
-    from abs_hil.cycle import ControlCycle
     from abs_hil.summary import give_up_s, machine_stall
     cfg = HilConfig()
     assert give_up_s(cfg, FaultKind.REPLIES_LOST, False) == 0.041            # 40 missed + the 41st
@@ -77,17 +74,16 @@ def test_a_stall_is_looked_for_only_inside_the_give_up_window_before_the_fault_a
     assert give_up_s(cfg, FaultKind.FIRMWARE_SAFE, True) == 0.05               # the watchdog
     assert give_up_s(cfg, FaultKind.FIRMWARE_SAFE, False) is None              # the overspeed trip: not a stall
     assert give_up_s(cfg, FaultKind.OVERRUN, False) is None                    # the loop's own slowness
-    cycle = ControlCycle(cfg)
-    cycle.fw_watchdog = True
-    cycle.supervisor.fail(FaultKind.FIRMWARE_SAFE, "SAFE")
-    cycle.fault_cycle = 5000
+    fault = {"kind": FaultKind.FIRMWARE_SAFE.value, "detail": "SAFE", "cycle": 5000}  # as run.json has it
     k = np.array([*range(0, 4000), *range(4060, 5001)])     # held off 60 ms from cycle 4000: long before the fault
     trace = {"k": k, "lateness_us": np.full(len(k), 20.0)}
-    early = machine_stall(cfg, cycle, trace, 1000.0)
+    early = machine_stall(cfg, fault, True, trace, 1000.0)
     assert early["a_stall_can_cause_it"] and early["loop_held_up_ms"] < 1 and not early["loop_held_up_long_enough"]
     k = np.array([*range(0, 4930), *range(4990, 5001)])     # held off 60 ms just before it
-    near = machine_stall(cfg, cycle, {"k": k, "lateness_us": np.full(len(k), 20.0)}, 1000.0)
+    near = machine_stall(cfg, fault, True, {"k": k, "lateness_us": np.full(len(k), 20.0)}, 1000.0)
     assert near["loop_held_up_long_enough"] and near["loop_held_up_ms"] == 60.02
     assert near["window_unix_s"] == [1004.93, 1005.001]  # 50 ms and two status periods before the fault
-    cycle.supervisor.fault = dataclasses.replace(cycle.supervisor.fault, kind=FaultKind.OVERRUN)
-    assert machine_stall(cfg, cycle, trace, 1000.0) == {"fault": "overrun", "a_stall_can_cause_it": False}
+    overrun = {**fault, "kind": FaultKind.OVERRUN.value}
+    assert machine_stall(cfg, overrun, False, trace, 1000.0) == {"fault": "overrun", "a_stall_can_cause_it": False}
+    assert machine_stall(cfg, {**fault, "kind": FaultKind.FIRMWARE_SAFE.value}, False, trace, 1000.0) == \
+        {"fault": "firmware_safe", "a_stall_can_cause_it": False}  # SAFE by the overspeed trip: no stall does that

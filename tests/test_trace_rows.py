@@ -5,12 +5,12 @@ import math
 from abs_hil.config import HilConfig
 from abs_hil.cycle import ControlCycle
 from abs_hil.dashboard import SERIES
-from abs_hil.hil import trace_row
+from abs_hil.loop import trace_row
 from abs_hil.rows import CONTROL_FIELDS, ENUMS, NFFC_FIELDS, HilRow, SilRow, controller_fields
 from abs_hil.supervisor import Phase
+from firmware_protocol.truth import TruthRow
 from rig_sim.config import EmulatorConfig
 from rig_sim.emulator import Emulator
-from rig_sim.truth import TruthRow
 
 
 def test_hil_row_fields_hold_the_cycle_values_they_are_named_for():

@@ -1,4 +1,4 @@
-"""Benchmark of the frame codec: `python -m firmware_protocol.bench` (or `make bench-codec`).
+"""Benchmark of the frame codec: `python -m firmware_protocol.codec_bench` (or `make bench-codec`).
 
 Prints the per-frame cost of the fast path (encode with E2E, and check + decode) and of
 cantools for comparison: median and p99 over batches of 1000 calls.

@@ -28,8 +28,8 @@ from typing import Any
 
 import yaml
 
-from abs_hil.bench import stamp
 from abs_hil.config import HilConfig
+from abs_hil.loop_bench import stamp
 from abs_hil.rerun_options import RERUN_OFF
 from rig_sim.config import EmulatorConfig
 
