@@ -52,6 +52,10 @@ class ExperimentConfig:
         check_range("step_after_s", self.step_after_s, 0.0)
         check_range("max_duration_s", self.max_duration_s, 0.0, 86400.0, low_open=True)
 
+    def slip_ref_at(self, braking_s: float) -> float:
+        """The reference slip braking_s into ABS: the paper's step (§3.2), its one home."""
+        return self.slip_ref if braking_s < self.step_after_s else self.slip_ref_stepped
+
 
 @dataclass(frozen=True)
 class EmulatorLaunch:

@@ -176,7 +176,7 @@ class ControlCycle:
         request = sup.step(self.k, est.road_speed_mps, self.fw_state, self._status_fresh, self._thresholds_checked)
         ex = self.config.experiment
         braking_s = sup.seconds_braking(self.k, self.period_s)
-        self.slip_ref = ex.slip_ref if braking_s < ex.step_after_s else ex.slip_ref_stepped
+        self.slip_ref = ex.slip_ref_at(braking_s)
         self.slip = slip
         phase = sup.phase
         brake = drive = 0.0

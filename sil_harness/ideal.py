@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 
+from abs_hil.config import ExperimentConfig
 from firmware_protocol.contract import KMH
 from rig_sim.config import RigConfig, ThresholdConfig
 from rig_sim.friction import road_curve
@@ -44,13 +45,11 @@ def hil_ideal_stop(cfg, plant: dict | None, initial_speed_mps: float) -> dict:
     # Cached as the SIL's is: a gain sweep of the experiment brakes from the same speed on
     # the same plant each run, and this stop (about 40 ms) was a tenth of a run's summary.
     ex = cfg.experiment
-    return dict(_hil_ideal_stop(tuple(sorted((plant or {}).items())), ex.slip_ref, ex.slip_ref_stepped,
-                                ex.step_after_s, initial_speed_mps))
+    return dict(_hil_ideal_stop(tuple(sorted((plant or {}).items())), ex, initial_speed_mps))
 
 
 @functools.lru_cache(maxsize=256)
-def _hil_ideal_stop(plant_items: tuple, slip_ref: float, slip_ref_stepped: float, step_after_s: float,
-                    initial_speed_mps: float) -> dict:
+def _hil_ideal_stop(plant_items: tuple, ex: ExperimentConfig, initial_speed_mps: float) -> dict:
     plant = dict(plant_items)
     min_speed_kmh = plant.pop("min_speed_kmh", ThresholdConfig().min_speed_kmh)
     rig = RigConfig(**plant) if plant else RigConfig()
@@ -58,7 +57,7 @@ def _hil_ideal_stop(plant_items: tuple, slip_ref: float, slip_ref_stepped: float
     roads = road_curve(rig.road) if rig.road_after is None else RoadSchedule(
         (RoadSegment(rig.road, until_m=rig.road_change_after_m or 1e-9), RoadSegment(rig.road_after)))
     stop = ideal_stop(params, roads, initial_speed_mps,
-                      lambda t, _road, _speed: slip_ref if t < step_after_s else slip_ref_stepped,
+                      lambda t, _road, _speed: ex.slip_ref_at(t),
                       min_speed_kmh * KMH, params.brake_torque_nm(rig.duty_clamp))
     return {"ideal_stop_distance_m": round(stop.distance_m, 3),
             "ideal_model": f"{rig.params} parameters, road {rig.road}"
