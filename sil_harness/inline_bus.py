@@ -41,15 +41,15 @@ class InlineBus(can.BusABC):
                 else:
                     peer._queue.append(msg)
 
-    def recv(self, timeout: float | None = None) -> can.Message | None:
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        # python-can's rule: a driver implements this, BusABC.recv does the filtering and the timeout.
         if self._queue:
-            return self._queue.popleft()
-        if timeout:
+            return self._queue.popleft(), False
+        if timeout is None:  # nothing can arrive while this thread waits: it would wait forever
+            raise can.CanOperationError("inline bus: nothing queued, and no peer can send while recv() blocks")
+        if timeout > 0:
             time.sleep(timeout)  # a peer that has stopped answering: the caller's timeout runs out
-        return None
-
-    def _recv_internal(self, timeout: float | None):
-        return self.recv(timeout), False
+        return None, False
 
     def shutdown(self) -> None:
         if self in self._peers:

@@ -37,3 +37,16 @@ def test_the_plugins_entry_point_is_the_name_the_arm_gate_knows_as_host_local():
     from firmware_protocol.bus import HOST_LOCAL_INTERFACES, INLINE_INTERFACE
     names = {e.name for e in entry_points(group="can.interface") if e.value.startswith("sil_harness.")}
     assert names == {INLINE_INTERFACE} and INLINE_INTERFACE in HOST_LOCAL_INTERFACES
+
+
+def test_it_receives_through_python_cans_recv_so_filters_apply_and_an_endless_wait_is_refused():
+    import pytest
+    a, b = InlineBus("t-filters"), InlineBus("t-filters")
+    b.set_filters([{"can_id": 0x101, "can_mask": 0x7FF, "extended": False}])
+    for frame_id in (0x100, 0x101):
+        a.send(can.Message(arbitration_id=frame_id, is_extended_id=False))
+    assert b.recv(0.01).arbitration_id == 0x101 and b.recv(0) is None  # 0x100 filtered out by BusABC.recv
+    with pytest.raises(can.CanOperationError, match="nothing queued"):
+        b.recv()  # no timeout, one thread: nothing could ever arrive
+    a.shutdown()
+    b.shutdown()
