@@ -16,7 +16,7 @@ from firmware_protocol.yamlconfig import ConfigError
 
 from . import hil
 from .arming import ArmRefused, Clearance, clear
-from .config import HilConfig, load
+from .config import RUN_CONFIG, HilConfig, load
 from .emulator_child import EmulatorConfigError
 from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
 from .rerun_options import RerunOptions, web_viewer_url
@@ -112,7 +112,7 @@ def summarize(args: argparse.Namespace) -> int:
     from .summary import RUN_RECORD, SUMMARY, summary_text
     from .summary import summarize as summarize_run
     run_dir = Path(args.run_dir)
-    for name in ("config.yaml", RUN_RECORD):
+    for name in (RUN_CONFIG, RUN_RECORD):
         if not (run_dir / name).is_file():
             print(f"abs-hil summarize: {run_dir / name} not found: DIR must be the folder of an abs-hil run "
                   f"(runs since this command was added write {RUN_RECORD})", file=sys.stderr)

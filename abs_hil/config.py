@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 from firmware_protocol.bus import BusConfig
@@ -129,3 +130,10 @@ class HilConfig:
 
 def load(path: str) -> HilConfig:
     return build(HilConfig, load_yaml(path), str(path))
+
+
+RUN_CONFIG = "config.yaml"  # a run's effective config, in its folder: what replay and summarize rebuild
+
+
+def load_run_config(run_dir: Path) -> HilConfig:
+    return load(str(run_dir / RUN_CONFIG))

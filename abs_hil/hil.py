@@ -28,6 +28,7 @@ from firmware_protocol.files import write_text_atomic
 from firmware_protocol.realtime import apply, release, under_fifo
 
 from .arming import Clearance
+from .config import RUN_CONFIG
 from .cycle import ControlCycle
 from .dashboard import viewer_warning
 from .emulator_child import EmulatorProcess
@@ -103,7 +104,7 @@ def _run(clearance: Clearance, run_dir: Path, emulator, rerun: RerunOptions | No
         stack.callback(lambda: None if started else _remove_unstarted(run_dir, existed))
         try:
             run_dir.mkdir(parents=True, exist_ok=True)
-            (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+            (run_dir / RUN_CONFIG).write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
         except OSError as exc:
             raise RunFolderError(f"cannot write the run folder {run_dir}: {exc.strerror}") from None
         ex = cfg.experiment

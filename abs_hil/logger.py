@@ -33,6 +33,7 @@ from .rows import ENUMS, HilRow, status_text
 
 LOG = logging.getLogger(__name__)
 DRAIN_EVERY_S = 0.05
+STATS_FILE = "telemetry.json"  # the logger's counts, written last
 _FIELDS = HilRow._fields
 _ENUM_INDEX = {_FIELDS.index(name): names for name, names in ENUMS.items()}
 _PHASE, _K, _T = _FIELDS.index("phase"), _FIELDS.index("k"), _FIELDS.index("t_s")
@@ -245,7 +246,7 @@ class Drain:
                  "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": self.cpu.shares()}
         peak_rss_mb = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
         stats["process_peak_rss_mb" if self.in_process else "peak_rss_mb"] = peak_rss_mb
-        write_text_atomic(self.out / "telemetry.json", json.dumps(stats) + "\n")
+        write_text_atomic(self.out / STATS_FILE, json.dumps(stats) + "\n")
 
 
 def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line: bool, can_channel: str,

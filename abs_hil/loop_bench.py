@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import platform
 import re
 import shutil
 import subprocess
@@ -31,6 +30,7 @@ from .arming import Clearance
 from .config import HilConfig
 from .exitcodes import EXIT_INTERRUPTED
 from .logs import quiet
+from .provenance import code_commit, machine_line
 from .rerun_options import RerunOptions
 from .summary import lateness_as_cyclictest_counts_it, percentiles_us
 from .trace import read_csv
@@ -195,17 +195,7 @@ def control_worst(summaries: list[dict]) -> dict:
 
 def stamp() -> dict:
     """Where and when a benchmark's figures come from: machine, date, commit."""
-    return {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores, Linux {platform.release()}, "
-                       f"Python {platform.python_version()}",
-            "date": time.strftime("%Y-%m-%d %H:%M"), "commit": _commit()}
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
-    except OSError:
-        return "unknown"
+    return {"machine": machine_line(), "date": time.strftime("%Y-%m-%d %H:%M"), "commit": code_commit() or "unknown"}
 
 
 def format_report(r: dict) -> str:

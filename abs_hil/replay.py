@@ -16,13 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import can
-import yaml
 
 from firmware_protocol.codec import BRAKE_COMMAND, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
-from firmware_protocol.yamlconfig import build
 
-from .config import HilConfig
+from .config import HilConfig, load_run_config
 from .cycle import SAFE_COMMAND, ControlCycle
 from .rings import EXTENDED_ID_FLAG
 from .supervisor import FaultKind
@@ -36,8 +34,7 @@ class ReplayReport:
 
 
 def replay_run(run_dir: Path) -> ReplayReport:
-    config_path = run_dir / "config.yaml"
-    cfg = build(HilConfig, yaml.safe_load(config_path.read_text()), str(config_path))
+    cfg = load_run_config(run_dir)
     log_path = run_dir / "can.log"
     text = log_path.read_text()
     whole_lines = text[:text.rfind("\n") + 1]  # a last line cut short is not read

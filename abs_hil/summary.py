@@ -20,12 +20,14 @@ from firmware_protocol.truth import TRUTH_COLUMN as T
 from firmware_protocol.truth import TRUTH_CSV
 
 from . import plugins
-from .config import HilConfig
+from .config import HilConfig, load_run_config
 from .controller import departures_from_paper
 from .cpu import cpu_shares
 from .cycle import ControlCycle, signal_name
 from .metrics import segment_metrics
+from .provenance import provenance
 from .supervisor import REPLY_WINDOW_CYCLES, FaultKind
+from .telemetry import read_stats
 from .trace import read_csv
 
 
@@ -61,7 +63,7 @@ def run_record(cycle: ControlCycle, loop: dict, result: str, emulator_rc: int | 
                    "rig_timing": cycle.timing.summary(), "rig_thresholds": cycle.thresholds.summary(),
                    "firmware_reply_delay_max_us": cycle.firmware_reply_delay_max_us,
                    "late_frames": cycle.late_frames, "foreign_frames": cycle.foreign_frames,
-                   "bad_frames": cycle.bad_frames, "queued_before_start": loop["queued_before_start"]},
+                   "bad_frames": cycle.bad_frames},
         "emulator_exit_code": emulator_rc,
         "safe_stop": safe_stop,
         "internal_error": internal_error,
@@ -70,27 +72,9 @@ def run_record(cycle: ControlCycle, loop: dict, result: str, emulator_rc: int | 
     }
 
 
-def provenance() -> dict:
-    """The code and the machine of a run: commit (None unless the code runs from a git
-    checkout of its own, as `make venv` installs it), Python, host."""
-    import platform
-    import subprocess
-    root = Path(__file__).resolve().parent.parent
-    commit = None
-    if (root / ".git").exists():  # not a checkout that merely encloses an installed copy
-        try:
-            commit = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
-                                    capture_output=True, text=True, timeout=5).stdout.strip() or None
-        except (OSError, subprocess.SubprocessError):
-            pass
-    return {"commit": commit, "python": platform.python_version(), "machine": platform.machine(),
-            "system": f"{platform.system()} {platform.release()}", "host": platform.node()}
-
-
 def summarize(run_dir: Path) -> dict:
     """summary.json's content, from the run folder alone."""
-    from .config import load
-    cfg = load(str(run_dir / "config.yaml"))
+    cfg = load_run_config(run_dir)
     record = json.loads((run_dir / RUN_RECORD).read_text())
     try:
         return _with_safe_stop(_summary(cfg, run_dir, record), record)
@@ -154,8 +138,7 @@ def _telemetry(run_dir: Path, record: dict) -> dict:
     """The logger's statistics as the loop got them (Telemetry.close)."""
     if record.get("telemetry_error"):
         return {"error": record["telemetry_error"]}
-    stats = run_dir / "telemetry.json"
-    return json.loads(stats.read_text()) if stats.exists() else {"error": "the logger wrote no statistics"}
+    return read_stats(run_dir)
 
 
 def _loop_summary(cfg: HilConfig, record: dict, telemetry: dict) -> dict:
@@ -176,7 +159,7 @@ def _loop_summary(cfg: HilConfig, record: dict, telemetry: dict) -> dict:
         "runs_completed": record["runs_completed"],
         "safe_commands_sent": record["safe_commands_sent"],
         "stop_signal": record["stop_signal"],
-        "frames": record["frames"],
+        "frames": {**record["frames"], "queued_before_start": loop["queued_before_start"]},
         "telemetry": telemetry,
         "emulator_exit_code": record["emulator_exit_code"],
     }

@@ -19,9 +19,9 @@ import threading
 import time
 from pathlib import Path
 
-from firmware_protocol.rings import DONE, READY, Ring
+from firmware_protocol.rings import DONE, Ring, reader_ready
 
-from .logger import DRAIN_EVERY_S, Drain
+from .logger import DRAIN_EVERY_S, STATS_FILE, Drain
 from .rerun_options import RERUN_OFF, RerunOptions
 from .rings import FRAME_COLUMNS, FRAMES_PER_TRACE_ROW, frame_row
 from .rows import HilRow
@@ -47,6 +47,12 @@ def _rings(rows: int) -> tuple[Ring, Ring]:
                   if isinstance(exc, BrokenPipeError) else exc.strerror or str(exc))
         raise TelemetryUnavailable(f"the telemetry rings cannot be made in shared memory (/dev/shm): "
                                    f"{reason}") from None
+
+
+def read_stats(run_dir: Path) -> dict:
+    """The logger's counts (telemetry.json), or why there are none."""
+    stats = run_dir / STATS_FILE
+    return json.loads(stats.read_text()) if stats.exists() else {"error": "the logger wrote no statistics"}
 
 
 class Telemetry:
@@ -80,14 +86,11 @@ class Telemetry:
         # Its start-up (imports) takes a core for a moment: let it finish before the loop runs.
         proc, out = self.process, self.process.stdout
         assert out is not None  # stdout=PIPE
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while self.trace.header[READY] != 1.0:
-            if proc.poll() is not None or time.monotonic() > deadline:
-                self.close(timeout_s=1.0)
-                reason = out.read().strip() or f"exit code {proc.returncode}"
-                out.close()
-                raise TelemetryUnavailable(f"the telemetry logger did not start: {reason}")
-            time.sleep(0.01)
+        if not reader_ready(self.trace, proc, START_TIMEOUT_S):
+            self.close(timeout_s=1.0)
+            reason = out.read().strip() or f"exit code {proc.returncode}"
+            out.close()
+            raise TelemetryUnavailable(f"the telemetry logger did not start: {reason}")
         out.close()
 
     def _start_thread(self, status_line: bool, can_channel: str, rerun: RerunOptions) -> None:
@@ -133,8 +136,7 @@ class Telemetry:
         else:
             self._stop_process(timeout_s)
         self._release_rings()
-        stats = self.run_dir / "telemetry.json"
-        self._stats = json.loads(stats.read_text()) if stats.exists() else {"error": "the logger wrote no statistics"}
+        self._stats = read_stats(self.run_dir)
         return self._stats
 
     def _stop_process(self, timeout_s: float) -> None:

@@ -13,6 +13,8 @@ from __future__ import annotations
 import os
 import secrets
 import struct
+import subprocess
+import time
 from collections.abc import Sequence
 from multiprocessing import resource_tracker, shared_memory
 from pathlib import Path
@@ -74,6 +76,17 @@ def _create(size: int) -> shared_memory.SharedMemory:
     except OSError:
         _remove(name)
         raise
+
+
+def reader_ready(ring: Ring, reader: subprocess.Popen[str], timeout_s: float) -> bool:
+    """Wait until the reader process has set the ring's READY flag: False if it exited or
+    the time ran out first (the caller stops it and says why)."""
+    deadline = time.monotonic() + timeout_s
+    while ring.header[READY] != 1.0:
+        if reader.poll() is not None or time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def ring_creator(name: str) -> int | None:

@@ -38,7 +38,7 @@ from firmware_protocol.contract import PERIOD_S
 from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.recording import BATCH_S, Streams
-from firmware_protocol.rings import DONE, READY, Ring, RingReader
+from firmware_protocol.rings import DONE, READY, Ring, RingReader, reader_ready
 from firmware_protocol.truth import TruthRow
 
 LOG = logging.getLogger(__name__)
@@ -80,15 +80,12 @@ class LiveTruth:
         # Its start-up (the Rerun SDK's import) takes a core for a moment: before the firmware runs.
         proc, out = self.process, self.process.stdout
         assert out is not None  # stdout=PIPE
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while self.ring.header[READY] != 1.0:
-            if proc.poll() is not None or time.monotonic() > deadline:
-                proc.kill()
-                reason = out.read().strip() or f"exit code {proc.wait()}"
-                out.close()
-                self._release()
-                raise LiveTruthUnavailable(f"the live-truth process did not start: {reason}")
-            time.sleep(0.01)
+        if not reader_ready(self.ring, proc, START_TIMEOUT_S):
+            proc.kill()
+            reason = out.read().strip() or f"exit code {proc.wait()}"
+            out.close()
+            self._release()
+            raise LiveTruthUnavailable(f"the live-truth process did not start: {reason}")
         out.close()
         self.push = self.ring.push  # one row per firmware tick, straight into the segment
 

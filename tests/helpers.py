@@ -52,6 +52,7 @@ def yaml_config(tmp_path: Path, base: str = "configs/hil.yaml", name: str = "con
     bus.channel. A config on the host-local bus gets a port of the test's own (hop_limit 0)."""
     import yaml
     data = yaml.safe_load((ROOT / base).read_text())
+    # Host-local: udp_multicast keeps hop_limit 0 (the file's, or BusConfig's default; it refuses any other).
     if data.get("bus", {}).get("interface", "udp_multicast") == "udp_multicast":
         data.setdefault("bus", {})["port"] = free_port()
     for dotted, value in changes.items():
