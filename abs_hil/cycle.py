@@ -16,7 +16,7 @@ from __future__ import annotations
 import signal
 
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO, KMH, SAMPLE_TIME_MODULO_US
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO, FIRMWARE_REPLY_BUDGET_US, KMH, SAMPLE_TIME_MODULO_US
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigThresholds
 from firmware_protocol.receiver import StreamReceiver
 
@@ -58,6 +58,7 @@ class ControlCycle:
         self.thresholds = StreamReceiver(RIG_THRESHOLDS, clock=self._time_s)
         self.timing = StreamReceiver(RIG_TIMING, clock=self._time_s)
         self.firmware_reply_delay_max_us = 0
+        self.firmware_windows_over_reply_budget = 0  # RigTiming windows with a reply later than its budget
         self.brake_clamp = config.controller.brake.duty_clamp
         self.fw_state: FirmwareState | None = None
         self.fw_watchdog = False
@@ -143,6 +144,7 @@ class ControlCycle:
             timing = self.timing.accept(data)
             if timing is not None:
                 self.firmware_reply_delay_max_us = max(self.firmware_reply_delay_max_us, timing.reply_delay_max_us)
+                self.firmware_windows_over_reply_budget += timing.reply_delay_max_us > FIRMWARE_REPLY_BUDGET_US
         elif frame_id != BRAKE_COMMAND.frame_id:  # our own frames come back on the host-local bus
             self.foreign_frames += 1
         return False

@@ -14,7 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from firmware_protocol.codec import RIG_STATUS
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO, WATCHDOG_TIMEOUT_S
+from firmware_protocol.contract import (
+    CYCLE_COUNTER_MODULO,
+    FIRMWARE_REPLY_BUDGET_US,
+    REPLY_DELAY_MAX_US,
+    WATCHDOG_TIMEOUT_S,
+)
 from firmware_protocol.frames import FirmwareState
 from firmware_protocol.truth import TRUTH_COLUMN as T
 from firmware_protocol.truth import TRUTH_CSV
@@ -62,6 +67,7 @@ def run_record(cycle: ControlCycle, loop: dict, result: str, emulator_rc: int | 
         "frames": {"wheel_encoders": cycle.replies.summary(), "rig_status": cycle.statuses.summary(),
                    "rig_timing": cycle.timing.summary(), "rig_thresholds": cycle.thresholds.summary(),
                    "firmware_reply_delay_max_us": cycle.firmware_reply_delay_max_us,
+                   "firmware_windows_over_reply_budget": cycle.firmware_windows_over_reply_budget,
                    "late_frames": cycle.late_frames, "foreign_frames": cycle.foreign_frames,
                    "bad_frames": cycle.bad_frames},
         "emulator_exit_code": emulator_rc,
@@ -116,6 +122,12 @@ def format_hil_summary(s: dict) -> str:
                  if s.get("stop_distance_ratio") is not None else "")
         lines.append(f"stop: {s['stop_distance_m']:.2f} m in {s['stop_time_s']:.2f} s "
                      f"({s.get('stop_measured_by')}){ideal}")
+    over = s["frames"].get("firmware_windows_over_reply_budget")
+    if over:
+        timing, worst = s["frames"]["rig_timing"], s["frames"]["firmware_reply_delay_max_us"]
+        lines.append(f"firmware: a reply later than its {FIRMWARE_REPLY_BUDGET_US} us budget in {over} of "
+                     f"{timing['OK'] + timing['OK_SOME_LOST']} RigTiming windows (worst "
+                     f"{'at least ' if worst >= REPLY_DELAY_MAX_US else ''}{worst} us)")
     cpu = {proc: phases["run"] for proc, phases in s.get("cpu_share", {}).items() if "run" in phases}
     if cpu:
         lines.append("cpu, share of one core over the run: " + "  ".join(f"{p} {v:.3f}" for p, v in cpu.items())

@@ -15,7 +15,9 @@ REPLIES_MODULO = 1 << RIG_TIMING.signal_bits["replies"]                       # 
 REPLY_DELAY_MAX_US = (1 << RIG_TIMING.signal_bits["reply_delay_max_us"]) - 1  # RigTiming's delays saturate here
 THRESHOLDS_SEQUENCE_MODULO = 1 << RIG_THRESHOLDS.signal_bits["sequence"]      # RigThresholds.Sequence
 REPLY_DEADLINE_S = 0.0008        # WheelEncoders(k) must reach the controller by t_k + this
-FIRMWARE_REPLY_BUDGET_S = 0.0002 # the firmware queues the reply within this of receiving
+FIRMWARE_REPLY_BUDGET_US = 200  # the firmware queues the reply within this of receiving
+# (RigTiming reports the worst delay of each window in whole us; the controller counts the
+# windows over budget, it does not fault on them: the deadline above is what it enforces.)
 # The two timeouts below leave room for the whole-machine stalls of 20-30 ms measured on
 # the project's VMs (both processes held up at once); a dedicated rig PC could halve them.
 WATCHDOG_TIMEOUT_S = 0.050       # no usable BrakeCommand for this long -> firmware SAFE

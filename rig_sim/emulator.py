@@ -35,6 +35,7 @@ from firmware_protocol.codec import (
 )
 from firmware_protocol.contract import (
     CYCLE_COUNTER_MODULO,
+    FIRMWARE_REPLY_BUDGET_US,
     PERIOD_S,
     REPLIES_MODULO,
     REPLY_DELAY_MAX_US,
@@ -106,6 +107,7 @@ class Emulator:
         self.ticks = 0
         self.late_ticks = 0
         self.replies = 0
+        self.replies_over_budget = 0  # queued later than FIRMWARE_REPLY_BUDGET_US after the command arrived
         self.other_frames = 0
         self.frames_read = 0   # everything the bus delivered (SocketCAN: only BrakeCommand, kernel-filtered)
         self._pending: list[tuple[float, int, int, bytes]] = []  # (due, seq, id, data)
@@ -298,6 +300,7 @@ class Emulator:
     # -- shared -------------------------------------------------------------------------
     def _note_reply(self, delay_us: int) -> None:
         self.replies += 1
+        self.replies_over_budget += delay_us > FIRMWARE_REPLY_BUDGET_US
         self._reply_latency_us = delay_us
         self.reply_delay_last_us = delay_us
         self.reply_delay_max_us = max(self.reply_delay_max_us, delay_us)
@@ -399,7 +402,8 @@ class Emulator:
             "clock": self.config.clock, "params": self.config.rig.params, "ticks": self.ticks,
             # The plant, for the ideal stop a run is measured against (rig_sim/ideal.py).
             "plant": {**dataclasses.asdict(self.config.rig), "min_speed_kmh": self.config.thresholds.min_speed_kmh},
-            "late_ticks": self.late_ticks, "replies": self.replies, "final_state": self.fw.state.name,
+            "late_ticks": self.late_ticks, "replies": self.replies,
+            "replies_over_budget": self.replies_over_budget, "final_state": self.fw.state.name,
             "bad_frames": self.fw.bad_frames, "brake_command_rx": self.rx.summary(),
             "other_frames": self.other_frames, "frames_read": self.frames_read, "send_failures": self.send_failures,
             "faults_injected": self.faults.injected, "live_truth": self.live_stats,

@@ -23,7 +23,13 @@ import can
 
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_TIMING, WHEEL_ENCODERS, E2ESender
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO, FIRMWARE_TIME_MODULO_MS, PERIOD_S, REPLY_DEADLINE_S
+from firmware_protocol.contract import (
+    CYCLE_COUNTER_MODULO,
+    FIRMWARE_REPLY_BUDGET_US,
+    FIRMWARE_TIME_MODULO_MS,
+    PERIOD_S,
+    REPLY_DEADLINE_S,
+)
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 from firmware_protocol.process import start_ready
 
@@ -92,6 +98,7 @@ def run(duration_s: float, port: int) -> dict:
         "round_trip_us": {"p50": 1e6 * percentile(round_trips, 0.5), "p99": 1e6 * percentile(round_trips, 0.99)},
         "drift_ms": drift_ms, "emulator_cpu_share": emulator["cpu_s"] / emulator["wall_s"],
         "late_ticks": emulator["late_ticks"], "ticks": emulator["ticks"],
+        "replies_sent": emulator["replies"], "replies_over_budget": emulator["replies_over_budget"],
     }
 
 
@@ -120,7 +127,8 @@ def main(duration_s: float) -> int:
           f"Python {platform.python_version()}")
     print(f"realtime emulator, {duration_s:g} s, {r['commands']} commands, {r['replies']} replies in time")
     d, rt = r["reply_delay_us"], r["round_trip_us"]
-    print(f"firmware reply latency (RigTiming): p50 {d['p50']} us, p99 {d['p99']} us, max {d['max']} us")
+    print(f"firmware reply latency (RigTiming): p50 {d['p50']} us, p99 {d['p99']} us, max {d['max']} us; "
+          f"{r['replies_over_budget']} of {r['replies_sent']} replies over the {FIRMWARE_REPLY_BUDGET_US} us budget")
     print(f"client round trip: p50 {rt['p50']:.0f} us, p99 {rt['p99']:.0f} us")
     print(f"emulator clock drift vs host over the run: {r['drift_ms']:+.1f} ms "
           f"(status frames carry whole ms); late ticks {r['late_ticks']} of {r['ticks']}")

@@ -104,3 +104,23 @@ def test_a_duty_out_of_range_is_a_bad_duty_fault_and_never_sent():
     clamp = cycle.brake_clamp
     assert cycle._duty_in_range(0.0) and cycle._duty_in_range(clamp)
     assert not any(cycle._duty_in_range(d) for d in (-1e-9, clamp + 1e-9, math.nan, math.inf))
+
+
+def test_rig_timing_windows_over_the_firmware_reply_budget_are_counted_not_faulted():
+    from firmware_protocol.codec import RIG_TIMING, E2ESender
+    from firmware_protocol.contract import FIRMWARE_REPLY_BUDGET_US
+    from firmware_protocol.frames import RigTiming
+    cycle = ControlCycle(HilConfig())
+    timing = E2ESender(RIG_TIMING)
+    period_cycles = round(RIG_TIMING.cycle_time_s * 1000)
+    worst = (FIRMWARE_REPLY_BUDGET_US - 1, FIRMWARE_REPLY_BUDGET_US, FIRMWARE_REPLY_BUDGET_US + 1, 4095, 12)
+    for window, delay_us in enumerate(worst):
+        for k in range(window * period_cycles, (window + 1) * period_cycles):
+            cycle.begin(k)
+            if k == window * period_cycles:
+                cycle.on_frame(RIG_TIMING.frame_id, timing.encode(RigTiming(delay_us, delay_us, k, k)))
+            cycle.compute()
+    assert cycle.timing.summary()["OK"] == len(worst)
+    assert cycle.firmware_windows_over_reply_budget == 2  # the budget itself is within it
+    assert cycle.firmware_reply_delay_max_us == 4095
+    assert cycle.supervisor.fault is None

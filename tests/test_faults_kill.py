@@ -8,13 +8,22 @@ import time
 from pathlib import Path
 
 import can
+import numpy as np
 import pytest
 
 from abs_hil.supervisor import FaultKind
+from abs_hil.trace import read_csv
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS
-from firmware_protocol.contract import CONTROLLER_MAX_MISSED_REPLIES, PERIOD_S, WATCHDOG_TIMEOUT_S
+from firmware_protocol.contract import (
+    CONTROLLER_MAX_MISSED_REPLIES,
+    FIRMWARE_REPLY_BUDGET_US,
+    PERIOD_S,
+    REPLY_DELAY_MAX_US,
+    WATCHDOG_TIMEOUT_S,
+)
 from firmware_protocol.frames import FirmwareState
+from firmware_protocol.truth import TRUTH_CSV
 
 from helpers import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault, telemetry_lost_nothing
 
@@ -134,3 +143,41 @@ def alive(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
     except (FileNotFoundError, IndexError):
         return False
+
+
+def test_an_emulator_held_off_its_cpu_mid_brake_is_counted_against_the_reply_budget(tmp_path):
+    """The firmware's 200 us reply budget (firmware_protocol/README.md) is checked from its own
+    RigTiming reports: a 10 ms SIGSTOP of the emulator (a machine stall seen by one process)
+    makes the commands that arrived meanwhile be answered late, and the run says so."""
+    for attempt in range(2):
+        proc, out, port = braking_run(tmp_path / f"b{attempt}", "emulator SIGSTOP")
+        rig = emulator_pid(port)
+        stopped_unix_s = time.time()
+        os.kill(rig, signal.SIGSTOP)
+        time.sleep(0.010)
+        os.kill(rig, signal.SIGCONT)
+        stdout, err = proc.communicate(timeout=60)
+        summary = json.loads((out / "summary.json").read_text())
+        if proc.returncode == 0 or attempt or not counted_external_stall("emulator SIGSTOP", summary):
+            break
+    frames, emulator = summary["frames"], json.loads((out / "emulator.json").read_text())
+    # The cycles sent during the stop, from the loop's t0; truth.csv has each one's reply delay.
+    k_stop = round((stopped_unix_s - json.loads((out / "run.json").read_text())["loop"]["t0_unix_s"]) / PERIOD_S)
+    truth = read_csv(out / TRUTH_CSV)
+    during = truth["reply_latency_us"][(truth["cycle"] >= k_stop) & (truth["cycle"] <= k_stop + 5)]
+    worst_during_us = float(np.nanmax(during))
+    over = frames["firmware_windows_over_reply_budget"]
+    record_fault("stall", "emulator process stopped (SIGSTOP) 10 ms mid-brake",
+                 f"ridden out; its late replies counted against the {FIRMWARE_REPLY_BUDGET_US} us budget by both "
+                 "sides; STOPPED", f"{summary['result'].split(';')[0]}; the commands sent in the stop answered up "
+                 f"to {worst_during_us / 1000:.1f} ms late; over the run rig-sim counted "
+                 f"{emulator['replies_over_budget']} of {emulator['replies']} replies over budget, the controller "
+                 f"{over} RigTiming windows", over=over)
+    assert proc.returncode == 0, err
+    # A command sent 1 ms into the stop waits about 9 ms (a bound at half that; truth.csv's
+    # delays do not saturate, RigTiming's do at 4095 us).
+    assert worst_during_us >= 5000, during
+    assert frames["firmware_reply_delay_max_us"] == REPLY_DELAY_MAX_US
+    assert emulator["replies_over_budget"] >= 5  # about 10 commands arrived during the stop
+    assert 1 <= over <= frames["rig_timing"]["OK"] + frames["rig_timing"]["OK_SOME_LOST"]
+    assert f"later than its {FIRMWARE_REPLY_BUDGET_US} us budget in {over} of" in stdout

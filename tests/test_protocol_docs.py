@@ -9,6 +9,7 @@ from firmware_protocol.contract import (
     COMMAND_MAX_STEP,
     CONTROLLER_MAX_MISSED_REPLIES,
     CYCLE_COUNTER_MODULO,
+    FIRMWARE_REPLY_BUDGET_US,
     REPLY_DEADLINE_S,
     WATCHDOG_TIMEOUT_S,
     bus_load,
@@ -65,6 +66,7 @@ def test_bus_load_is_under_40_percent_at_1_mbit_and_as_documented():
 
 def test_documented_timing_matches_the_contract_constants():
     assert f"t_k + {REPLY_DEADLINE_S * 1000:g} ms" in DOC
+    assert f"within {FIRMWARE_REPLY_BUDGET_US} µs" in DOC
     assert f"no usable `BrakeCommand` for {WATCHDOG_TIMEOUT_S * 1000:g} ms" in DOC
     assert f"{CONTROLLER_MAX_MISSED_REPLIES} consecutive cycles" in DOC
 
