@@ -1,7 +1,7 @@
 """The arm gate: the one check between a command's effective config and the bus.
 
 A config drives a real rig when its bus can reach hardware (firmware_protocol.bus.
-hardware_reach: anything but the host-local bus with hop_limit 0, python-can's `virtual`,
+hardware_reach: anything but the host-local bus, python-can's `virtual`,
 the SIL harness's in-process bus or a vcan device) or when it says so itself
 (`safety.require_arm`). Such a config runs only with --arm, in realtime (a real rig's
 firmware keeps its own 1 ms time; lockstep is the emulator's), and within the real rig's
@@ -38,7 +38,7 @@ class Clearance:
     armed: bool
     _issued_by: object = field(default=None, repr=False, compare=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self._issued_by is not _ISSUED:
             raise TypeError("a Clearance comes from abs_hil.arming.clear(), the arm gate")
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 
+from firmware_protocol.bus import HOST_LOCAL_BUS
 from firmware_protocol.contract import OVERSPEED_TRIP_RPM, RIG_DUTY_CLAMP
 from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.realtime import RealtimeConfig
@@ -28,14 +30,14 @@ def _add_rerun(p: argparse.ArgumentParser) -> None:
 def _add_arm(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arm", action="store_true",
                    help="required by a config that can drive a real rig: one whose bus can reach a CAN adapter "
-                        "(anything but the host-local udp_multicast bus with hop_limit 0, python-can's virtual "
+                        f"(anything but {HOST_LOCAL_BUS}, python-can's virtual "
                         "or a vcan device) or that sets safety.require_arm. Without it nothing is started or "
                         f"sent (exit {EXIT_USAGE}); with it the run must be realtime and within the rig's limits "
                         f"(brake duty clamp at most {RIG_DUTY_CLAMP:g}, overspeed below its {OVERSPEED_TRIP_RPM:g} rpm "
                         "trip)")
 
 
-def _whole(least: int):
+def _whole(least: int) -> Callable[[str], int]:
     """An argparse type: a whole number of at least `least`."""
     def parse(text: str) -> int:
         try:
@@ -214,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
             "show": commands.show, "soak": commands.soak}[args.command](args)
 
 
-def _plugin(name: str):
+def _plugin(name: str) -> Callable[[argparse.Namespace], int]:
     command = plugins.find(name)
     if command is None:
         print(f"abs-hil: the SIL harness is not installed (entry point abs_hil.simulators:{name}); "

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import can
 
+# How help texts name the default bus; the module docstring says why it is safe.
+HOST_LOCAL_BUS = "the host-local udp_multicast bus with hop_limit 0"
 UDP_DEFAULT_GROUP = "239.74.163.2"
 UDP_DEFAULT_PORT = 43113
 # The SIL harness's in-process bus (sil_harness/inline_bus.py), a python-can plugin by this name.
@@ -35,10 +37,10 @@ _IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # Linux; not in Pyt
 
 @dataclass(frozen=True)
 class BusConfig:
-    interface: str = "udp_multicast"   # host-local; hop_limit below must stay 0
+    interface: str = "udp_multicast"
     channel: str = UDP_DEFAULT_GROUP
-    port: int = UDP_DEFAULT_PORT       # the host-local bus only (with hop_limit 0)
-    hop_limit: int = 0                 # udp_multicast only; must stay 0 (host-local)
+    port: int = UDP_DEFAULT_PORT       # udp_multicast only
+    hop_limit: int = 0                 # udp_multicast only; must stay 0
     bitrate: int = 1_000_000           # real adapters; the contract's bus load assumes 1 Mbit/s
 
     def __post_init__(self) -> None:
@@ -54,7 +56,7 @@ class BusConfig:
             raise ValueError(f"bitrate={self.bitrate} not allowed, allowed: 125000, 250000, 500000, 1000000")
 
     def describe(self) -> str:
-        if self.interface == "udp_multicast":  # host-local, hop_limit 0
+        if self.interface == "udp_multicast":
             return f"udp_multicast {self.channel} port {self.port} (host-local, hop_limit 0)"
         return f"{self.interface} {self.channel}"
 

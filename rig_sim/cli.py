@@ -6,9 +6,10 @@ import argparse
 import dataclasses
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
-from firmware_protocol.bus import BusUnavailable
+from firmware_protocol.bus import HOST_LOCAL_BUS, BusUnavailable
 from firmware_protocol.contract import RIG_DUTY_CLAMP
 from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.realtime import RealtimeConfig
@@ -32,7 +33,7 @@ def _number(text: str) -> float:
     return value
 
 
-def _checked(test, problem: str):
+def _checked(test: Callable[[float], bool], problem: str) -> Callable[[str], float]:
     """An argparse type: a finite number for which test(value) holds, else `problem`."""
     def parse(text: str) -> float:
         value = _number(text)
@@ -62,9 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "defaults, the same as configs/emulator.yaml)")
     parser.add_argument("--interface", help="python-can interface, overrides the config's bus")
     parser.add_argument("--channel",
-                        help="bus channel (host-local bus, hop_limit 0: group address; socketcan: vcan0, can0)")
+                        help=f"bus channel: a group address on {HOST_LOCAL_BUS}; vcan0 or can0 on socketcan")
     parser.add_argument("--port", type=int,
-                        help="port of the host-local bus, hop_limit 0 (buses on one host differ by channel or port)")
+                        help=f"port on {HOST_LOCAL_BUS}; buses on one host differ by channel or port")
     parser.add_argument("--clock", choices=("realtime", "lockstep"),
                         help="realtime: physics on the host clock; lockstep: one period per command")
     parser.add_argument("--out", metavar="DIR", help="write the truth trace (truth.csv) and "

@@ -4,7 +4,7 @@ the telemetry logger's drain in a second thread (abs_hil/telemetry.py).
 
 Same code on both sides as a lockstep HIL run; only the transport differs: each
 BrakeCommand the loop sends is handed to the emulator, which answers it before send()
-returns, instead of crossing the host-local multicast bus (hop_limit 0) to another
+returns, instead of crossing the host-local bus to another
 process. Both must give the same trajectory and the same commands.
 """
 

@@ -1,5 +1,5 @@
 """What the tests share: the project's CLIs as a user runs them, a rig-sim process and a
-minimal client on a port of each test's own (the host-local bus, hop_limit 0), the fault
+minimal client on a port of each test's own on the host-local bus, the fault
 table's records, and the count of runs a machine stall ended."""
 
 import datetime
@@ -35,13 +35,13 @@ _next_port = [44000 + (os.getpid() % 400) * 20]
 
 
 def free_port() -> int:
-    """A port of this test's own on the host-local bus (hop_limit 0): buses differ by port."""
+    """A port of this test's own on the host-local bus: buses differ by port."""
     _next_port[0] += 1
     return _next_port[0]
 
 
 def hil_config(tmp_path: Path, port: int | None = None, **changes: object) -> Path:
-    """configs/hil.yaml on a port of the test's own (hop_limit 0), with keys changed through
+    """configs/hil.yaml on a port of the test's own, with keys changed through
     YAML as in yaml_config: `emulator__start=False` sets emulator.start."""
     return yaml_config(tmp_path, "configs/hil.yaml", "hil.yaml", bus__port=port or free_port(), **changes)
 
@@ -49,7 +49,7 @@ def hil_config(tmp_path: Path, port: int | None = None, **changes: object) -> Pa
 def yaml_config(tmp_path: Path, base: str = "configs/hil.yaml", name: str = "config.yaml",
                 **changes: object) -> Path:
     """A copy of a shipped config with keys changed through YAML: `bus__channel="can0"` sets
-    bus.channel. A config on the host-local bus gets a port of the test's own (hop_limit 0)."""
+    bus.channel. A config on the host-local bus gets a port of the test's own."""
     import yaml
     data = yaml.safe_load((ROOT / base).read_text())
     # Host-local: udp_multicast keeps hop_limit 0 (the file's, or BusConfig's default; it refuses any other).

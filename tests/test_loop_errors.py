@@ -3,8 +3,8 @@ controller) mid-brake ends the run with the safe command, as a fault does, and t
 takes it; where even the safe command cannot go out, the summary says that the firmware's
 watchdog stops the rig, and it does. A summary is written when the logger dies too.
 
-Each run is the real `abs-hil run` against a real rig-sim process on the host-local bus
-(hop_limit 0); tests/inject.py injects the one fault into the controller's process."""
+Each run is the real `abs-hil run` against a real rig-sim process on the host-local bus;
+tests/inject.py injects the one fault into the controller's process."""
 
 import json
 import os
