@@ -42,7 +42,7 @@ class ExperimentConfig:
     max_duration_s: float = 60.0          # a run that has not stopped by then is a fault
     repeat: bool = False                  # start over after STOPPED (benchmarks)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_speed_thresholds(self.spin_up_speed_kmh, self.min_speed_kmh)
         if self.overspeed_kmh <= self.spin_up_speed_kmh:
             raise ValueError(f"overspeed_kmh={self.overspeed_kmh:g} must be above "
@@ -72,7 +72,7 @@ class EmulatorLaunch:
     # experiment answers inside send(), so there a reply that is not back at once never comes.
     lockstep_reply_timeout_s: float = LOCKSTEP_REPLY_TIMEOUT_S
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_range("fifo_priority", self.fifo_priority, 0, 99)
         check_range("lockstep_reply_timeout_s", self.lockstep_reply_timeout_s, 0.0, 60.0, low_open=True)
 
@@ -85,7 +85,7 @@ class SafetyConfig:
     status_timeout_s: float = STATUS_TIMEOUT_S
     min_reply_share: float = 0.2          # of the last 500 cycles with a usable reply; below: fault
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_range("max_missed_replies", self.max_missed_replies, 1, 1000)
         check_range("min_reply_share", self.min_reply_share, 0.0, 1.0)
         check_range("max_overruns", self.max_overruns, 1, 1000)
@@ -115,7 +115,7 @@ class HilConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     status_line: bool = True
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         r2 = self.estimator.road_radius_m
         # The controller enforces the rig's limits too: its overspeed below the hardware trip.
         trip_radps = OVERSPEED_TRIP_RPM * RPM

@@ -9,12 +9,13 @@ three processes are measured alike.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 FINAL_WINDOW_S = 1.0   # the share over the last second before STOPPED is reported too
 MIN_PHASE_S = 0.25     # a phase shorter than this in all (RESTART: 2 ms) is too short to tell a share
 
 
-def cpu_shares(t_s, phase, cpu_s, stopped: str = "STOPPED") -> dict:
+def cpu_shares(t_s: ArrayLike, phase: ArrayLike, cpu_s: ArrayLike, stopped: str = "STOPPED") -> dict:
     """{phase: share, ..., 'last_1s_before_STOPPED': share, 'run': share}.
 
     Sample i closes the interval (t[i-1], t[i]], which belongs to phase[i]; phases that lasted

@@ -17,7 +17,7 @@ import signal
 
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, FIRMWARE_REPLY_BUDGET_US, KMH, SAMPLE_TIME_MODULO_US
-from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigThresholds
+from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigThresholds, WheelEncoders
 from firmware_protocol.receiver import StreamReceiver
 
 from .config import HilConfig
@@ -157,7 +157,7 @@ class ControlCycle:
     def _time_s(self) -> float:
         return self.k * self.period_s
 
-    def _answers_this_cycle(self, reply) -> bool:
+    def _answers_this_cycle(self, reply: WheelEncoders) -> bool:
         return reply.cycle_echo == self.k % CYCLE_COUNTER_MODULO
 
     def compute(self) -> BrakeCommand:

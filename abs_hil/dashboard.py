@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -74,13 +75,13 @@ def _display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def blueprint(window_s: float = 5.0):
+def blueprint(window_s: float = 5.0) -> Any:  # rerun.blueprint.Blueprint, imported when used
     import rerun.blueprint as rrb
 
     recent = rrb.VisibleTimeRange("time", start=rrb.TimeRangeBoundary.cursor_relative(seconds=-window_s),
                                   end=rrb.TimeRangeBoundary.cursor_relative())
 
-    def series(origin: str, name: str):
+    def series(origin: str, name: str) -> Any:
         return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=recent)
 
     return rrb.Blueprint(
@@ -148,7 +149,7 @@ class Dashboard:
         self.rows += n
         self._events(t, cols)
 
-    def _send(self, rec, t: np.ndarray, cols: dict) -> None:
+    def _send(self, rec: Any, t: np.ndarray, cols: dict) -> None:
         rr = self.rr
         if len(t) == 0:
             return
@@ -226,7 +227,7 @@ def merge_truth(run_dir: Path) -> None:
     truth.unlink()
 
 
-def _serve_web(grpc_port: int = VIEWER_GRPC_PORT, web_port: int = VIEWER_WEB_PORT):
+def _serve_web(grpc_port: int = VIEWER_GRPC_PORT, web_port: int = VIEWER_WEB_PORT) -> subprocess.Popen:
     """The viewer's own gRPC and web servers, bound to 127.0.0.1 only (VIEWER_GRPC_URL)."""
     cli = rerun_cli()
     if cli is None:
@@ -240,10 +241,14 @@ def _serve_web(grpc_port: int = VIEWER_GRPC_PORT, web_port: int = VIEWER_WEB_POR
     return proc
 
 
-def _spawn_viewer():
+def _spawn_viewer() -> subprocess.Popen | None:
     if not _display():
         LOG.info("dashboard: no display for the desktop viewer; recording to run.rrd only "
             "(open it later with 'abs-hil show DIR')")
         return None
-    return subprocess.Popen([rerun_cli(), "--port", str(VIEWER_GRPC_PORT), "--expect-data-soon"],
+    cli = rerun_cli()
+    if cli is None:  # the recording needs only the SDK: keep it
+        LOG.info("dashboard: no rerun viewer binary in this environment; recording to run.rrd only")
+        return None
+    return subprocess.Popen([cli, "--port", str(VIEWER_GRPC_PORT), "--expect-data-soon"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

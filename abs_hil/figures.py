@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .supervisor import Phase
+
+if TYPE_CHECKING:  # matplotlib loads only when a figure is drawn
+    from matplotlib.figure import Figure
 
 
 def write_figures(columns: dict[str, np.ndarray], out_dir: Path, summary: dict) -> list[Path]:
@@ -68,7 +72,7 @@ def write_figures(columns: dict[str, np.ndarray], out_dir: Path, summary: dict) 
     return paths
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     import matplotlib.pyplot as plt

@@ -19,6 +19,8 @@ import threading
 import uuid
 from dataclasses import asdict, replace
 from pathlib import Path
+from types import FrameType
+from typing import Protocol
 
 import yaml
 
@@ -51,7 +53,16 @@ class RunFolderError(RuntimeError):
 LOG = logging.getLogger(__name__)
 
 
-def run(clearance: Clearance, run_dir: Path, emulator=None, rerun: RerunOptions | None = None,
+class RigSide(Protocol):
+    """What runs the rig's side of a run: rig-sim as a child (emulator_child.py) or the SIL
+    harness's in-process emulator."""
+
+    def stop(self) -> int:
+        """Ends it; its exit code."""
+        ...
+
+
+def run(clearance: Clearance, run_dir: Path, emulator: RigSide | None = None, rerun: RerunOptions | None = None,
         telemetry_in_process: bool = False) -> int:
     """One HIL run of the config the arm gate cleared (abs_hil.arming.clear), in `run_dir`;
     returns the process exit code (README: exit codes).
@@ -61,9 +72,9 @@ def run(clearance: Clearance, run_dir: Path, emulator=None, rerun: RerunOptions 
     `telemetry_in_process`: the files are written by a thread of this process, not by a
     logger process (for a lockstep run in one process: abs_hil/telemetry.py).
     """
-    stop = {"signal": None}
+    stop: dict[str, int | None] = {"signal": None}
 
-    def on_signal(signum, _frame):
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
         stop["signal"] = signum
 
     # From the first moment: a signal during start-up still ends with the safe command,
@@ -89,7 +100,8 @@ def _release_memory() -> None:
         pass
 
 
-def _run(clearance: Clearance, run_dir: Path, emulator, rerun: RerunOptions | None, stop: dict,
+def _run(clearance: Clearance, run_dir: Path, emulator: RigSide | None, rerun: RerunOptions | None,
+         stop: dict[str, int | None],
          telemetry_in_process: bool) -> int:
     if not isinstance(clearance, Clearance):
         raise TypeError("hil.run takes the arm gate's Clearance (abs_hil.arming.clear), not a bare config")

@@ -16,8 +16,9 @@ import resource
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from .cpu import cpu_shares
 from .rerun_options import RerunOptions
 from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS, FRAMES_PER_TRACE_ROW
 from .rows import ENUMS, HilRow, status_text
+
+if TYPE_CHECKING:  # the Rerun SDK loads only when a dashboard is asked for
+    from .dashboard import Dashboard
 
 LOG = logging.getLogger(__name__)
 DRAIN_EVERY_S = 0.05
@@ -116,7 +120,7 @@ class CpuSamples:
     """The logger's own CPU time at each drain (`clock`: its process's, or in-process its
     thread's), against the loop's time and phase."""
 
-    def __init__(self, clock=time.process_time):
+    def __init__(self, clock: Callable[[], float] = time.process_time) -> None:
         self.clock = clock
         self.samples: list[tuple[float, float, float]] = []
 
@@ -136,7 +140,7 @@ class DashboardSink:
     """Batches of trace columns to the Rerun dashboard; at the end, the emulator's truth.rrd
     (written alongside, live, by rig-sim) folded into run.rrd."""
 
-    def __init__(self, dash, out: Path):
+    def __init__(self, dash: Dashboard, out: Path) -> None:
         self.dash, self.out = dash, out
         self.pending: list[np.ndarray] = []
         self.last = 0.0
@@ -198,7 +202,7 @@ class CanLog:
         self.fh.close()
 
 
-def _dashboard(rerun: RerunOptions, out: Path):
+def _dashboard(rerun: RerunOptions, out: Path) -> Dashboard | None:
     if rerun.mode == "off":
         return None
     from .dashboard import Dashboard

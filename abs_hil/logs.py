@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import contextlib
 import logging
+from collections.abc import Iterator
 
 
 @contextlib.contextmanager
-def quiet(logger: logging.Logger, level: int = logging.WARNING):
+def quiet(logger: logging.Logger, level: int = logging.WARNING) -> Iterator[None]:
     """Only warnings and errors from `logger` while the block runs (a bench's inner runs)."""
     before = logger.level
     logger.setLevel(level)

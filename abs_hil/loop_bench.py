@@ -49,11 +49,11 @@ def bench_config(base: HilConfig, fifo: int, cpu: int | None, emulator_cpu: int 
 class CpuHog:
     """A process that keeps one core busy at normal priority, as a browser tab or a build would."""
 
-    def __enter__(self):
+    def __enter__(self) -> CpuHog:
         self.proc = subprocess.Popen([sys.executable, "-c", "while True: pass"])
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.proc.kill()
         self.proc.wait()
 

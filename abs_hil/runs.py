@@ -5,6 +5,17 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 from pathlib import Path
+from typing import Any, Protocol, TypeVar, cast
+
+from .controller import ControllerConfig, ControllerMode
+
+
+class _HasController(Protocol):
+    @property
+    def controller(self) -> ControllerConfig: ...
+
+
+AnyConfig = TypeVar("AnyConfig", bound=_HasController)  # a HilConfig or sil_harness's SilConfig
 
 
 def default_run_dir(kind: str, root: str | Path = "runs") -> Path:
@@ -18,11 +29,12 @@ def default_run_dir(kind: str, root: str | Path = "runs") -> Path:
     return path
 
 
-def with_controller_mode(cfg, mode: str | None):
+def with_controller_mode(cfg: AnyConfig, mode: str | None) -> AnyConfig:
     """`cfg` (a HIL or SIL config) with `--controller MODE` applied, if given."""
     if not mode:
         return cfg
-    return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, mode=mode))
+    controller = dataclasses.replace(cfg.controller, mode=cast(ControllerMode, mode))  # which validates it
+    return cast(AnyConfig, dataclasses.replace(cast(Any, cfg), controller=controller))
 
 
 def format_summary(summary: dict) -> str:

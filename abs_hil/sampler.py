@@ -16,13 +16,15 @@ import sys
 import time
 from pathlib import Path
 
+import psutil
+
 from firmware_protocol.rings import ring_creator  # every ring: the telemetry's and the live truth's
 
 SAMPLE_EVERY_S = 1.0
 SAMPLE_COLUMNS = ("t_s", "run", "role", "pid", "rss_mb", "fds", "shm_segments")
 
 
-def _role(proc) -> str:
+def _role(proc: psutil.Process) -> str:
     cmd = " ".join(proc.cmdline())
     if "abs_hil.logger" in cmd:
         return "logger"

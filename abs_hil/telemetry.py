@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from firmware_protocol.rings import DONE, Ring, reader_ready
@@ -115,10 +116,10 @@ class Telemetry:
     def __enter__(self) -> Telemetry:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def row(self, values) -> None:
+    def row(self, values: Sequence[float]) -> None:
         self.trace.push(values)
 
     def frame(self, t_mono: float, frame_id: int, data: bytes, is_rx: bool, t_kernel: float = 0.0) -> None:

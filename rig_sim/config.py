@@ -34,7 +34,7 @@ class RigConfig:
     road_after: str | None = None
     road_change_after_m: float = 0.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.params not in PARAM_SETS:
             raise ValueError(f"params={self.params!r} unknown, allowed: {', '.join(PARAM_SETS)}")
         for name in ("road", "road_after"):
@@ -53,7 +53,7 @@ class ThresholdConfig:
     min_speed_kmh: float = MIN_SPEED_KMH
     overspeed_rpm: float = OVERSPEED_TRIP_RPM
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_speed_thresholds(self.spin_up_speed_kmh, self.min_speed_kmh)
         check_range("overspeed_rpm", self.overspeed_rpm, 0.0, 3900.0, low_open=True)
 
@@ -77,7 +77,7 @@ class EmulatorConfig:
     thresholds: ThresholdConfig = field(default_factory=ThresholdConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.thresholds.road_omegas_radps(param_set(self.rig.params).road_radius_m)
 
 

@@ -19,6 +19,7 @@ import resource
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -45,7 +46,7 @@ from firmware_protocol.contract import (
 )
 from firmware_protocol.e2e import E2EStatus
 from firmware_protocol.files import write_text_atomic
-from firmware_protocol.frames import RigTiming, WheelEncoders
+from firmware_protocol.frames import BrakeCommand, RigTiming, WheelEncoders
 from firmware_protocol.process import READY
 from firmware_protocol.realtime import RealtimeConfig, apply, release
 from firmware_protocol.receiver import StreamReceiver
@@ -68,9 +69,9 @@ THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
 
 
 class Emulator:
-    def __init__(self, config: EmulatorConfig, out_dir: Path | None = None,
-                 duration_s: float | None = None, on_ready=None, parent_pid: int | None = None,
-                 live: LiveTruth | None = None, realtime: RealtimeConfig | None = None):
+    def __init__(self, config: EmulatorConfig, out_dir: Path | None = None, duration_s: float | None = None,
+                 on_ready: Callable[[str], None] | None = None, parent_pid: int | None = None,
+                 live: LiveTruth | None = None, realtime: RealtimeConfig | None = None) -> None:
         self.config = config
         self.scheduling = realtime  # set for the firmware's loop alone, after every start-up cost
         self.live = live  # the truth streamed into the controller's recording as it is made
@@ -79,7 +80,7 @@ class Emulator:
         self.out_dir = out_dir
         self.duration_s = duration_s
         # The start handshake (firmware_protocol/process.py): its first stdout line.
-        self.on_ready = on_ready or (lambda line: print(line, flush=True))
+        self.on_ready: Callable[[str], None] = on_ready or (lambda line: print(line, flush=True))
         self.fw = RigFirmware(config)
         self.faults = FaultInjector(config.faults)
         self.rx = StreamReceiver(BRAKE_COMMAND, is_current=self._is_newer)
@@ -118,7 +119,7 @@ class Emulator:
         self._last_send_report = 0.0
 
     # -- process --------------------------------------------------------------------------
-    def request_stop(self, *_args) -> None:
+    def request_stop(self, *_args: object) -> None:
         if not self._stop:
             self._stop_at = time.monotonic()
         self._stop = True
@@ -255,7 +256,7 @@ class Emulator:
         return self.duration_s is not None and self.fw.time_s >= self.duration_s
 
     # -- shared -------------------------------------------------------------------------
-    def _on_command(self, data: bytes, t: float, received_s: float):
+    def _on_command(self, data: bytes, t: float, received_s: float) -> BrakeCommand | None:
         """A BrakeCommand that arrived at firmware time t, received (the kernel's stamp) at
         received_s: answered before anything else, with the encoders sampled at t
         (extrapolated from the last integrated instant, normally at most about a period
@@ -273,7 +274,7 @@ class Emulator:
         self._note_reply(self._reply_latency_us_since(received_s))
         return cmd
 
-    def _apply(self, cmd, t: float) -> None:
+    def _apply(self, cmd: BrakeCommand, t: float) -> None:
         self.fw.advance_to(t)
         self.fw.on_command(cmd)
         self.last_cycle = cmd.cycle_counter
@@ -305,7 +306,7 @@ class Emulator:
         self.reply_delay_last_us = delay_us
         self.reply_delay_max_us = max(self.reply_delay_max_us, delay_us)
 
-    def _accept(self, data: bytes):
+    def _accept(self, data: bytes) -> BrakeCommand | None:
         """The command if it is usable; bad ones are counted where the firmware reports them.
 
         A command must be newer than the last one accepted, so a stale replay (an old
@@ -326,7 +327,7 @@ class Emulator:
         self._last_accept_wall = wall
         return cmd
 
-    def _is_newer(self, cmd) -> bool:
+    def _is_newer(self, cmd: BrakeCommand) -> bool:
         return self._new_session or self.last_cycle is None or cycle_is_newer(cmd.cycle_counter, self.last_cycle)
 
     def _check_parent(self) -> None:

@@ -19,7 +19,7 @@ class FaultEvent:
     for_s: float = 0.0
     delay_s: float = 0.0      # for kind 'delay'
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_range("at_s", self.at_s, 0.0)
         check_range("for_s", self.for_s, 0.0, 3600.0)
         check_range("delay_s", self.delay_s, 0.0, 1.0)
@@ -38,7 +38,7 @@ class FaultConfig:
     glitch_counts: int = 40
     timeline: tuple[FaultEvent, ...] = ()
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("drop_rx", "drop_tx", "delay_fraction", "corrupt", "duplicate", "glitch"):
             check_range(name, getattr(self, name), 0.0, 1.0)
         check_range("delay_s", self.delay_s, 0.0, 1.0)

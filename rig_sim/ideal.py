@@ -21,7 +21,7 @@ from firmware_protocol.contract import STOPPED_SPEED_RADPS
 
 from .friction import BurckhardtCurve, RigCurve
 from .params import RigParams
-from .physics import RigPhysics
+from .physics import RigPhysics, RigState
 from .road import RoadSchedule
 
 # slip_ref(time since brake start [s], road name, road speed [m/s]) -> reference slip
@@ -61,7 +61,7 @@ def ideal_stop(params: RigParams, roads: RoadSchedule | RigCurve | BurckhardtCur
             if holding:
                 # The torque at which the upper wheel decelerates with the road wheel at
                 # constant slip, r1 dx1 = (1 - ref) r2 dx2; both sides are affine in M1.
-                def gap(m1: float, st=st, ref=ref) -> float:  # bound now: called at once, here
+                def gap(m1: float, st: RigState = st, ref: float = ref) -> float:  # bound now: called at once, here
                     dx1, dx2, _ = f(st.wheel_omega_radps, st.road_omega_radps, m1, rig.road.mu, m1, 0.0)
                     return r1 * dx1 - (1.0 - ref) * r2 * dx2
                 g0, g1 = gap(0.0), gap(1.0)

@@ -31,6 +31,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -113,7 +114,7 @@ class LiveTruth:
 class _Sender:
     """The process's side: rows from the ring to truth.rrd and a live viewer, in batches."""
 
-    def __init__(self, rr, recording_id: str, path: Path, url: str | None, wheel_radius_m: float):
+    def __init__(self, rr: Any, recording_id: str, path: Path, url: str | None, wheel_radius_m: float) -> None:
         self.rr = rr
         self.streams = Streams(rr, recording_id, path, url or None)
         self.series = {entity: (column, 3.6 * wheel_radius_m if scale is None else scale)

@@ -13,6 +13,7 @@ period when a command splits it): the parameters are bound once as plain floats.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from .drive import DriveMotor
@@ -31,7 +32,12 @@ class RigState:
     road_angle_rad: float = 0.0
 
 
-def rig_derivatives(params: RigParams, drive: DriveMotor, direct_brake: bool):
+# mu(slip, road_speed_mps), and the state's derivatives f(x1, x2, m1, mu, brake_target_nm, drive_duty).
+Friction = Callable[[float, float], float]
+Derivatives = Callable[[float, float, float, Friction, float, float], tuple[float, float, float]]
+
+
+def rig_derivatives(params: RigParams, drive: DriveMotor, direct_brake: bool) -> Derivatives:
     """f(x1, x2, m1, mu, brake_target_nm, drive_duty) -> (dx1, dx2, dm1), docs/model.md's equations."""
     p = params
     r1, r2 = p.wheel_radius_m, p.road_radius_m
@@ -44,7 +50,8 @@ def rig_derivatives(params: RigParams, drive: DriveMotor, direct_brake: bool):
     lag = 0.0 if direct_brake else p.brake_lag_per_s
     drive_torque, hypot, tanh = drive.torque_nm, math.hypot, math.tanh
 
-    def f(x1: float, x2: float, m1: float, mu, brake_target_nm: float, drive_duty: float):
+    def f(x1: float, x2: float, m1: float, mu: Friction, brake_target_nm: float,
+          drive_duty: float) -> tuple[float, float, float]:
         v1, v2 = r1 * x1, r2 * x2
         if v2 >= v1:   # mu(0) = 0, so the switch of s is continuous
             s, slip = 1.0, (v2 - v1) / (v2 if v2 > _MIN_SPEED_MPS else _MIN_SPEED_MPS)

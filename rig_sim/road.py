@@ -15,7 +15,7 @@ class RoadSegment:
     until_s: float | None = None   # the segment ends at this run time ...
     until_m: float | None = None   # ... or after this road distance since the run started
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.road not in ROADS:
             raise ValueError(f"road={self.road!r} unknown, allowed: {', '.join(ROADS)}")
         if self.until_s is not None and self.until_m is not None:

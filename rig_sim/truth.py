@@ -31,7 +31,7 @@ class TruthTrace:
     # Each row is packed into its block: numpy's row assignment cost twice as much, once a tick.
     _ROW = struct.Struct(f"={len(TruthRow._fields)}d")
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._blocks: list[np.ndarray] = []
         self._block_bytes = memoryview(b"")  # the last block's
         self._n = 0

@@ -17,6 +17,7 @@ import shutil
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from abs_hil.exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
 from abs_hil.runs import default_run_dir
@@ -26,6 +27,10 @@ from firmware_protocol.yamlconfig import ConfigError
 from .campaign_report import write_report, write_table
 from .campaign_run import run_on_worker
 from .campaign_spec import MAX_RUNS, Campaign, load_campaign
+
+if TYPE_CHECKING:  # Dask and tqdm load only when a campaign runs
+    from dask.distributed import Client
+    from tqdm import tqdm
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -118,7 +123,7 @@ def run_campaign(campaign: Campaign, out: Path, cluster: str | None = None, work
             "wall_s": time.monotonic() - start, "runs_wall_s": runs_wall_s, "workers": n_workers}
 
 
-def _retried(client, ids_by_key: dict) -> list[str]:  # Dask key -> run id
+def _retried(client: Client, ids_by_key: dict) -> list[str]:  # Dask key -> run id
     """The runs the scheduler gave to another worker because theirs died: the tasks it
     was processing when the scheduler logged its unexpected removal."""
     lost: set[str] = set()
@@ -136,7 +141,7 @@ def _note_retried(out: Path, retried: list[str]) -> None:
     write_text_atomic(path, json.dumps({"retried": len(runs), "runs": runs}) + "\n")
 
 
-def _progress(total: int, done: int):
+def _progress(total: int, done: int) -> tqdm:
     from tqdm import tqdm
     return tqdm(total=total, initial=done, unit="run", file=sys.stderr, smoothing=0.1,
                 bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} runs [{elapsed}<{remaining}{postfix}]")

@@ -17,7 +17,7 @@ from pathlib import Path
 from abs_hil.rerun_options import RERUN_OFF
 
 from . import simulate
-from .campaign_spec import build_run_configs
+from .campaign_spec import build_experiment_configs, build_sil_config
 
 TIMING_KEYS = ("cpu_s", "cpu_per_simulated_s", "cpu_share", "timing_us", "max_wake_lateness_ms", "external_stall",
                "emulator_reply_latency_us", "telemetry")
@@ -26,10 +26,10 @@ TIMING_KEYS = ("cpu_s", "cpu_per_simulated_s", "cpu_share", "timing_us", "max_wa
 def run_one(kind: str, data: dict) -> dict:
     """The run's summary (as `abs-hil simulate` or `simulate --experiment` writes it)."""
     if kind == "sil":
-        summary, _trace = simulate.run(build_run_configs(kind, data))
+        summary, _trace = simulate.run(build_sil_config(data))
         return summary
     from .experiment import run_experiment
-    hil_cfg, emulator_cfg = build_run_configs(kind, data)
+    hil_cfg, emulator_cfg = build_experiment_configs(data)
     folder = Path(tempfile.mkdtemp(prefix="campaign-run-"))
     try:
         run_experiment(hil_cfg, emulator_cfg, folder, rerun=RERUN_OFF)

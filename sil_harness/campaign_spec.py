@@ -98,10 +98,13 @@ def make_run(kind: str, base: dict, overrides: dict[str, Any], label: str, where
     return CampaignRun(run_id, label, overrides, kind, data)
 
 
-def build_run_configs(kind: str, data: dict, where: str = "campaign run"):
-    """The run's config objects: a SilConfig, or (HilConfig, EmulatorConfig)."""
-    if kind == "sil":
-        return build(SilConfig, data, where)
+def build_sil_config(data: dict, where: str = "campaign run") -> SilConfig:
+    """A `sil` run's config object."""
+    return build(SilConfig, data, where)
+
+
+def build_experiment_configs(data: dict, where: str = "campaign run") -> tuple[HilConfig, EmulatorConfig]:
+    """An `experiment` run's config objects."""
     return build(HilConfig, data["hil"], where + ": hil"), build(EmulatorConfig, data["emulator"], where + ": emulator")
 
 
@@ -135,5 +138,5 @@ def _set(data: dict, key: str, value: Any, where: str, kind: str) -> None:
 
 
 def _effective(kind: str, data: dict, where: str) -> Any:
-    built = build_run_configs(kind, data, where)
+    built = build_sil_config(data, where) if kind == "sil" else build_experiment_configs(data, where)
     return [dataclasses.asdict(c) for c in built] if isinstance(built, tuple) else dataclasses.asdict(built)

@@ -10,6 +10,7 @@ a bar plot, compare.png. Figures are over the second half of each reference phas
 
 from __future__ import annotations
 
+import argparse
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,7 +97,7 @@ def verdicts(rows: list[dict]) -> list[str]:
 
 
 def format_table(rows: list[dict]) -> str:
-    def cell(v, fmt):
+    def cell(v: float | None, fmt: str) -> str:
         return "-" if v is None else format(v, fmt)
     lines = ["| scenario | controller | slip RMS | PD share | chatter [N m] | stop / ideal |",
              "|---|---|---|---|---|---|"]
@@ -137,7 +138,7 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def run_from_args(args) -> int:
+def run_from_args(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_run_dir("compare")
     try:
         runs = plan()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -21,7 +22,7 @@ class PlantConfig:
     quantise_duty: bool = True
     dead_time_ms: int = 0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.params not in PARAM_SETS:
             raise ValueError(f"params={self.params!r} unknown, allowed: {', '.join(PARAM_SETS)}")
         check_range("substeps", self.substeps, 1, 1000)
@@ -38,7 +39,7 @@ class ScenarioConfig:
     abs_min_speed_mps: float = 3.0     # below it: no ABS, maximum brake (paper §3.2)
     max_time_s: float = 30.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not self.roads:
             raise ValueError("roads: at least one road segment is needed")
         check_range("initial_speed_mps", self.initial_speed_mps, 0.0, 100.0, low_open=True)
@@ -57,7 +58,7 @@ class SilConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_range("period_s", self.period_s, 1e-5, 0.1)
         missing = sorted({s.road for s in self.scenario.roads} - set(self.reference_slip))
         if missing:
@@ -73,7 +74,8 @@ class SilConfig:
         return reference_tables(self.reference_slip.items())
 
 
-def reference_tables(reference_slip) -> dict[str, ReferenceSlipTable]:
+def reference_tables(reference_slip: Iterable[tuple[str, tuple[tuple[float, float], ...]]],
+                     ) -> dict[str, ReferenceSlipTable]:
     """(road, points) pairs -> each road's reference table."""
     return {road: ReferenceSlipTable(points) for road, points in reference_slip}
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 
-from abs_hil.config import ExperimentConfig
+from abs_hil.config import ExperimentConfig, HilConfig
 from firmware_protocol.contract import KMH
 from rig_sim.config import RigConfig, ThresholdConfig
 from rig_sim.friction import road_curve
@@ -40,7 +40,7 @@ def _sil_ideal_stop_m(params_name: str, duty_clamp: float, fidelity: str, scenar
                       full, direct_brake=paper).distance_m
 
 
-def hil_ideal_stop(cfg, plant: dict | None, initial_speed_mps: float) -> dict:
+def hil_ideal_stop(cfg: HilConfig, plant: dict | None, initial_speed_mps: float) -> dict:
     """{'ideal_stop_distance_m', 'ideal_model'} for a HilConfig's experiment."""
     # Cached as the SIL's is: a gain sweep of the experiment brakes from the same speed on
     # the same plant each run, and this stop (about 40 ms) was a tenth of a run's summary.

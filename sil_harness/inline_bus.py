@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
+from typing import Any
 
 import can
 
@@ -24,7 +25,7 @@ _channels: dict[str, list[InlineBus]] = {}
 
 
 class InlineBus(can.BusABC):
-    def __init__(self, channel: str, **kwargs):
+    def __init__(self, channel: str, **kwargs: Any) -> None:
         super().__init__(channel=channel, **kwargs)
         self.channel_info = f"inline {channel}"
         self._channel = channel

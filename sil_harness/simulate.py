@@ -100,7 +100,7 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
     return _summary(cfg, trace, stop_time, max_slip_abs, cpu), trace
 
 
-def _summary(cfg: SilConfig, trace: Trace, stop_time, max_slip_abs, cpu_s) -> dict:
+def _summary(cfg: SilConfig, trace: Trace, stop_time: float | None, max_slip_abs: float, cpu_s: float) -> dict:
     t = trace.column("t_s")
     duration = float(t[-1]) if len(t) else 0.0
     segments = segment_metrics(t, trace.column("road"), trace.column("slip_true"),

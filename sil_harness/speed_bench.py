@@ -23,6 +23,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,7 @@ def _children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _sil(config: str):
+def _sil(config: str) -> Callable[[Path], tuple[float, float]]:
     cfg = load(config)
 
     def once(_folder: Path) -> tuple[float, float]:
