@@ -27,6 +27,21 @@ def _add_rerun(p: argparse.ArgumentParser) -> None:
                    help="viewer to connect to with --rerun connect")
 
 
+Commands = argparse._SubParsersAction  # what add_subparsers returns
+
+
+def _add_out(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help=f"{what} folder (default: a new timestamped folder under runs/)")
+
+
+def _add_cluster(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
+    p.add_argument("--workers", type=_whole(1), default=None, metavar="N",
+                   help="workers of the local cluster (default: one per core)")
+
+
 def _add_arm(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arm", action="store_true",
                    help="required by a config that can drive a real rig: one whose bus can reach a CAN adapter "
@@ -50,12 +65,7 @@ def _whole(least: int) -> Callable[[str], int]:
     return parse
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="abs-hil",
-        description="Neuro-fuzzy ABS slip controller (Topalov et al., 2011) for a two-wheel "
-                    "laboratory rig.")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+def _add_simulate(sub: Commands) -> None:
     sim = sub.add_parser(
         "simulate", help="software-in-the-loop run of the paper's simulation (no bus)",
         description="Closed loop at the 1 ms sample time against the rig physics in this "
@@ -71,11 +81,12 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", choices=CONTROLLER_MODES, default=None,
                      help="override the config's controller: NFFC with PD (the paper's), or a "
                           "baseline: PD alone, PID with anti-windup, the bang-bang relay")
-    sim.add_argument("--out", default=None, metavar="DIR",
-                     help="run folder (default: a new timestamped folder under runs/)")
+    _add_out(sim, "run")
     sim.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     _add_rerun(sim)
 
+
+def _add_run(sub: Commands) -> None:
     run = sub.add_parser(
         "run", help="the HIL run: the paper's rig experiment in a 1 ms loop over CAN",
         description="Without arguments: starts rig-sim on the host-local bus, spins the road wheel "
@@ -93,11 +104,13 @@ def build_parser() -> argparse.ArgumentParser:
                           "not wait, so the run is deterministic")
     run.add_argument("--controller", choices=CONTROLLER_MODES, default=None,
                      help="override the controller (as for simulate)")
-    run.add_argument("--out", default=None, metavar="DIR", help="run folder (default: new folder under runs/)")
+    _add_out(run, "run")
     _add_arm(run)
     run.add_argument("--quiet", action="store_true", help="no live status line")
     _add_rerun(run)
 
+
+def _add_campaign(sub: Commands) -> None:
     camp = sub.add_parser(
         "campaign", help="many SIL or lockstep-experiment runs on Dask distributed: a table and a report",
         description="Runs every run of CAMPAIGN.yaml (a grid and/or a list of overrides of one base config; "
@@ -108,17 +121,16 @@ def build_parser() -> argparse.ArgumentParser:
                     f"failed, {EXIT_USAGE} for a bad campaign file, {EXIT_INTERRUPTED} when interrupted, "
                     f"{EXIT_UNAVAILABLE} when the cluster cannot be reached.")
     camp.add_argument("campaign", nargs="?", metavar="CAMPAIGN.yaml")
-    camp.add_argument("--out", default=None, metavar="DIR", help="campaign folder (default: new folder under runs/)")
-    camp.add_argument("--cluster", default=None, metavar="ADDRESS",
-                      help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
-    camp.add_argument("--workers", type=_whole(1), default=None, metavar="N",
-                      help="workers of the local cluster (default: one per core)")
+    _add_out(camp, "campaign")
+    _add_cluster(camp)
     camp.add_argument("--report", default=None, metavar="DIR", help="only redraw DIR/report.png from its table")
     camp.add_argument("--max-runs", type=_whole(1), default=None, metavar="N",
                       help="refuse a campaign of more runs than this, counted before anything is built (default "
                            "100000, the harness's MAX_RUNS)")
     camp.add_argument("--quiet", action="store_true", help="no progress bar")
 
+
+def _add_compare(sub: Commands) -> None:
     comp = sub.add_parser(
         "compare", help="NFFC+PD against PD, PID and the relay on the same scenarios: one table and a bar plot",
         description="Runs every controller mode on five scenarios (the HIL experiment in lockstep on the rig "
@@ -128,12 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "distance over the ideal stop (second half of each reference phase), and writes it to "
                     "DIR/compare.md with a bar plot DIR/compare.png. Run it again on the same DIR to finish "
                     "an interrupted one. Exit codes as for campaign.")
-    comp.add_argument("--out", default=None, metavar="DIR", help="folder (default: new folder under runs/)")
-    comp.add_argument("--cluster", default=None, metavar="ADDRESS", help="a running Dask scheduler (default: local)")
-    comp.add_argument("--workers", type=_whole(1), default=None, metavar="N",
-                      help="workers of the local cluster (default: one per core)")
+    _add_out(comp, "compare")
+    _add_cluster(comp)
     comp.add_argument("--quiet", action="store_true", help="no progress bar")
 
+
+def _add_show(sub: Commands) -> None:
     show = sub.add_parser("show", help="open a finished run's recording (run.rrd) in the Rerun viewer",
                           description="Opens DIR/run.rrd in the desktop viewer, or with --web serves the web "
                                       "viewer on 127.0.0.1 and prints its URL.")
@@ -144,12 +156,16 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--grpc-port", type=int, default=VIEWER_GRPC_PORT,
                       help=f"its gRPC port (default {VIEWER_GRPC_PORT})")
 
+
+def _add_replay(sub: Commands) -> None:
     rep = sub.add_parser("replay", help="re-run a recorded run's controller offline and check its commands",
                          description="Feeds the sensor frames of DIR/can.log back through the controller "
                                      "built from DIR/config.yaml and checks that it produces the "
                                      f"recorded BrakeCommands bit for bit. Exit {EXIT_OK} when they all match.")
     rep.add_argument("run_dir", metavar="DIR")
 
+
+def _add_summarize(sub: Commands) -> None:
     summ = sub.add_parser("summarize", help="recompute a run's summary.json from its folder alone",
                           description="Recomputes DIR/summary.json from DIR's config.yaml, run.json, trace.csv, "
                                       "truth.csv (absent for a real rig), telemetry.json and emulator.json: byte "
@@ -162,6 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--write", action="store_true", help="replace DIR/summary.json")
     mode.add_argument("--check", action="store_true", help="compare with DIR/summary.json, write nothing")
 
+
+def _add_bench(sub: Commands) -> None:
     bench = sub.add_parser(
         "bench", help="reliability and timing of the realtime HIL: the default experiment N times",
         description="Runs the default experiment (abs-hil run: rig-sim child, logger, realtime loop) --runs "
@@ -185,9 +203,11 @@ def build_parser() -> argparse.ArgumentParser:
                             f"{EmulatorLaunch().fifo_priority}, as abs-hil run; 0: normal scheduling)")
     bench.add_argument("--floor-cycles", type=_whole(0), default=30000, metavar="N",
                        help="cyclictest cycles for the floor (default 30000 = 30 s; 0: skip)")
-    bench.add_argument("--out", default=None, metavar="DIR", help="bench folder (default: new folder under runs/)")
+    _add_out(bench, "bench")
     _add_rerun(bench)
 
+
+def _add_soak(sub: Commands) -> None:
     soak = sub.add_parser(
         "soak", help="the experiment back to back for M minutes, watching every process's memory and files",
         description="Runs the default experiment (abs-hil run) again and again until --minutes have passed, "
@@ -201,8 +221,25 @@ def build_parser() -> argparse.ArgumentParser:
                       help="realtime (default) or lockstep: the same processes without the timing")
     soak.add_argument("--config", default=None, help="HIL config (default: the built-in one)")
     _add_arm(soak)
-    soak.add_argument("--out", default=None, metavar="DIR", help="soak folder (default: new folder under runs/)")
+    _add_out(soak, "soak")
     _add_rerun(soak)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="abs-hil",
+        description="Neuro-fuzzy ABS slip controller (Topalov et al., 2011) for a two-wheel "
+                    "laboratory rig.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_simulate(sub)
+    _add_run(sub)
+    _add_campaign(sub)
+    _add_compare(sub)
+    _add_show(sub)
+    _add_replay(sub)
+    _add_summarize(sub)
+    _add_bench(sub)
+    _add_soak(sub)
     return parser
 
 
