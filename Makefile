@@ -11,7 +11,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e '.[test,export]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -68,7 +68,7 @@ clean:
 # Mutation testing of the safety core with mutmut (tests/mutation_score.py has the scope);
 # not part of make test. About a minute on the 2-core VM; at least 90 % killed or exit 1.
 mutation: $(STAMP)
-	$(BIN)/pip install --quiet -e '.[test,mutation]'
+	$(BIN)/pip install --quiet -e '.[test,export,mutation]'
 	$(BIN)/python tests/mutation_score.py run
 
 # SIL and in-process experiment speed, and a campaign of 200 SIL runs on 1 and on 2 workers.
@@ -76,9 +76,13 @@ mutation: $(STAMP)
 bench-sil: $(STAMP)
 	$(BIN)/python -m sil_harness.speed_bench --runs 200
 
-.PHONY: bench-codec c-code
+.PHONY: bench-codec c-code bench-export
 bench-codec: $(STAMP)
 	$(BIN)/python -m firmware_protocol.codec_bench
+
+# abs-hil export of the default run's folder: each format's wall time and peak memory.
+bench-export: $(STAMP)
+	$(BIN)/python -m abs_hil.export_bench
 
 c-code: $(STAMP)
 	$(BIN)/python -m firmware_protocol.generate_c

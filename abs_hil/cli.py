@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Callable
 
+import firmware_protocol.no_asammdf  # noqa: F401  # before python-can: see that module
 from firmware_protocol.bus import HOST_LOCAL_BUS
 from firmware_protocol.contract import OVERSPEED_TRIP_RPM, RIG_DUTY_CLAMP
 from firmware_protocol.diagnostics import show_project_logs
@@ -179,6 +180,26 @@ def _add_summarize(sub: Commands) -> None:
     mode.add_argument("--check", action="store_true", help="compare with DIR/summary.json, write nothing")
 
 
+def _add_export(sub: Commands) -> None:
+    exp = sub.add_parser(
+        "export", help="a finished run's folder as MF4, MAT, BLF, ASC or parquet, for the lab's own tools",
+        description="Reads DIR (config.yaml, summary.json, run.json, trace.csv, can.log and, for an emulated run, "
+                    "truth.csv), checks it whole and writes one export beside it (or to --out): mf4, ASAM MDF 4 "
+                    "with the frames as CAN bus logging, the DBC attached, and the traces as channel groups "
+                    "with units (asammdf GUI, CANape); mat, a MATLAB v5 file of structs (load run.mat); blf "
+                    "or asc, the frames for CANalyzer/CANoe; parquet, a folder of trace, truth and frames "
+                    f"tables (pandas). Exit {EXIT_OK} written, {EXIT_USAGE} for a folder or file that is "
+                    f"missing, truncated or corrupt, or an --out that exists (nothing is written), "
+                    f"{EXIT_UNAVAILABLE} when the format's library is not installed (the export extra).")
+    exp.add_argument("run_dir", metavar="DIR")
+    exp.add_argument("--to", required=True, choices=("mf4", "mat", "blf", "asc", "parquet"),
+                     help="the format")
+    exp.add_argument("--out", default=None, metavar="FILE",
+                     help="where to write it (default DIR/run.mf4, run.mat, run.blf, run.asc or the folder "
+                          "run.parquet)")
+    exp.add_argument("--force", action="store_true", help="replace an --out that exists")
+
+
 def _add_bench(sub: Commands) -> None:
     bench = sub.add_parser(
         "bench", help="reliability and timing of the realtime HIL: the default experiment N times",
@@ -238,6 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_show(sub)
     _add_replay(sub)
     _add_summarize(sub)
+    _add_export(sub)
     _add_bench(sub)
     _add_soak(sub)
     return parser
@@ -249,7 +271,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command in ("simulate", "campaign", "compare"):
         return _plugin("sil" if args.command == "simulate" else args.command)(args)
     from . import commands  # the HIL stack only for the commands that use it
-    return {"run": commands.run, "replay": commands.replay, "summarize": commands.summarize, "bench": commands.bench,
+    return {"run": commands.run, "replay": commands.replay, "summarize": commands.summarize, "export": commands.export,
+            "bench": commands.bench,
             "show": commands.show, "soak": commands.soak}[args.command](args)
 
 

@@ -133,6 +133,26 @@ def summarize(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def export(args: argparse.Namespace) -> int:
+    from .export import ExportUnavailable
+    from .export import export as export_run
+    from .export_mat import MatTooLarge
+    from .run_folder import RunFolderError
+    try:
+        out = export_run(Path(args.run_dir), args.to, Path(args.out) if args.out else None, args.force)
+    except (RunFolderError, MatTooLarge) as exc:
+        print(f"abs-hil export: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except ExportUnavailable as exc:
+        print(f"abs-hil export: {exc}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
+    except OSError as exc:
+        print(f"abs-hil export: {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(out)
+    return EXIT_OK
+
+
 def bench(args: argparse.Namespace) -> int:
     """The default experiment --runs times in a row; its report is the benchmark."""
     from .loop_bench import bench_config, format_report, run_bench

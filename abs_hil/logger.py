@@ -29,8 +29,8 @@ from firmware_protocol.rings import DONE, READY, Ring, RingReader
 
 from .cpu import cpu_shares
 from .rerun_options import RerunOptions
-from .rings import EXTENDED_ID_FLAG, FRAME_COLUMNS, FRAMES_PER_TRACE_ROW
-from .rows import ENUMS, HilRow, status_text
+from .rings import CAN_LOG, EXTENDED_ID_FLAG, FRAME_COLUMNS, FRAMES_PER_TRACE_ROW
+from .rows import ENUMS, TRACE_CSV, HilRow, status_text
 
 if TYPE_CHECKING:  # the Rerun SDK loads only when a dashboard is asked for
     from .dashboard import Dashboard
@@ -60,7 +60,7 @@ class TraceCsv:
     """trace.csv, written as trace.csv.part and renamed when complete."""
 
     def __init__(self, out: Path):
-        self.fh = AtomicFile(out / "trace.csv", newline="")
+        self.fh = AtomicFile(out / TRACE_CSV, newline="")
         csv.writer(self.fh).writerow(_FIELDS)
         # One format per row, applied in C: "%.9g" writes a whole number as one (the
         # trace's counts and flags), and enum fields get their names.
@@ -180,7 +180,7 @@ class CanLog:
     """
 
     def __init__(self, out: Path, channel: str, wall_minus_mono: float):
-        self.fh = open(out / "can.log", "w")
+        self.fh = open(out / CAN_LOG, "w")
         self.channel = f"can{channel}" if channel.isdigit() else channel
         self.wall_minus_mono = wall_minus_mono
         self.first_s: float | None = None

@@ -32,6 +32,7 @@ from .exitcodes import EXIT_INTERRUPTED
 from .logs import quiet
 from .provenance import code_commit, machine_line
 from .rerun_options import RerunOptions
+from .rows import TRACE_CSV
 from .summary import lateness_as_cyclictest_counts_it, percentiles_us
 from .trace import read_csv
 
@@ -172,7 +173,7 @@ def report(results: list, floor: dict, fifo: int, hog: bool) -> dict:
 
 def _lateness(run_dir: Path, summary: dict) -> np.ndarray:
     """A run's wake lateness with every skipped deadline a sample, as cyclictest counts its own."""
-    trace = read_csv(run_dir / "trace.csv")
+    trace = read_csv(run_dir / TRACE_CSV)
     if "lateness_us" not in trace:
         return np.empty(0)
     return lateness_as_cyclictest_counts_it(trace["lateness_us"], trace["k"], PERIOD_S)

@@ -22,7 +22,8 @@ from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 
 from .config import HilConfig, load_run_config
 from .cycle import SAFE_COMMAND, ControlCycle
-from .rings import EXTENDED_ID_FLAG
+from .rings import CAN_LOG, EXTENDED_ID_FLAG
+from .rows import TRACE_CSV
 from .supervisor import FaultKind
 from .trace import read_csv
 
@@ -35,7 +36,7 @@ class ReplayReport:
 
 def replay_run(run_dir: Path) -> ReplayReport:
     cfg = load_run_config(run_dir)
-    log_path = run_dir / "can.log"
+    log_path = run_dir / CAN_LOG
     text = log_path.read_text()
     whole_lines = text[:text.rfind("\n") + 1]  # a last line cut short is not read
     cycles = _cycles(whole_lines)
@@ -53,7 +54,7 @@ def replay_run(run_dir: Path) -> ReplayReport:
 
 
 def _replay(run_dir: Path, cfg: HilConfig, cycles: list, summary: dict) -> ReplayReport:
-    trace = read_csv(run_dir / "trace.csv")
+    trace = read_csv(run_dir / TRACE_CSV)
     ks = trace["k"].astype(int)
     late_frame = dict(zip(ks, trace["late_frame"].astype(int), strict=True))
     # The loop's own inputs, as each cycle began with them (no column: a run from before they were recorded).

@@ -31,6 +31,7 @@ from .cpu import cpu_shares
 from .cycle import ControlCycle, signal_name
 from .metrics import segment_metrics
 from .provenance import provenance
+from .rows import TRACE_CSV
 from .supervisor import REPLY_WINDOW_CYCLES, FaultKind
 from .telemetry import read_stats
 from .trace import read_csv
@@ -181,7 +182,7 @@ def _summary(cfg: HilConfig, run_dir: Path, record: dict) -> dict:
     telemetry = _telemetry(run_dir, record)
     loop = record["loop"]
     summary = _loop_summary(cfg, record, telemetry)
-    trace_path = run_dir / "trace.csv"
+    trace_path = run_dir / TRACE_CSV
     if not trace_path.exists():
         # The logger died or was killed: the loop's own account above is all there is.
         summary["trace_missing"] = ("trace.csv was not written (the telemetry logger did not finish it: "

@@ -9,6 +9,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import firmware_protocol.no_asammdf  # noqa: F401  # before python-can: see that module
 from firmware_protocol.bus import HOST_LOCAL_BUS, BusUnavailable
 from firmware_protocol.contract import RIG_DUTY_CLAMP
 from firmware_protocol.diagnostics import show_project_logs

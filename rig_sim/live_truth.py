@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+import firmware_protocol.no_asammdf  # noqa: F401  # before python-can: see that module
 from firmware_protocol.contract import PERIOD_S
 from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.files import write_text_atomic
