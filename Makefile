@@ -17,8 +17,9 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/abs-hil run
 
+# pytest's own JUnit XML is kept in test-output/ (CI reads it, as a lab's Jenkins would).
 test: $(STAMP) lint browser cyclictest socketcan-tools
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest --junitxml=test-output/pytest-junit.xml
 
 # Style and static checks, as python-can and cantools run them (rules in pyproject.toml).
 lint: $(STAMP)

@@ -11,11 +11,12 @@ from firmware_protocol.bus import HOST_LOCAL_BUS
 from firmware_protocol.contract import OVERSPEED_TRIP_RPM, RIG_DUTY_CLAMP
 from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.realtime import RealtimeConfig
+from firmware_protocol.yamlconfig import add_set_option
 
 from . import plugins
 from .config import EmulatorLaunch
 from .controller import CONTROLLER_MODES
-from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
+from .exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
 from .rerun_options import RERUN_MODES, VIEWER_GRPC_PORT, VIEWER_GRPC_URL, VIEWER_WEB_PORT, RerunOptions
 
 
@@ -29,6 +30,12 @@ def _add_rerun(p: argparse.ArgumentParser) -> None:
 
 
 Commands = argparse._SubParsersAction  # what add_subparsers returns
+
+
+def _add_junit(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--junit", default=None, metavar="FILE",
+                   help="also write the runs as JUnit XML (a test case per run and per expectation of its "
+                        "expect: block) for Jenkins or GitLab")
 
 
 def _add_out(p: argparse.ArgumentParser, what: str) -> None:
@@ -75,6 +82,7 @@ def _add_simulate(sub: Commands) -> None:
     sim.add_argument("--config", default=None,
                      help="SIL config (default configs/paper_sim.yaml; configs/rig_sim.yaml "
                           "for rig fidelity; with --experiment a HIL config, default the built-in one)")
+    add_set_option(sim)
     sim.add_argument("--experiment", action="store_true",
                      help="run the rig experiment of 'abs-hil run' in one process instead: the same "
                           "loop and emulator firmware in one thread, each command handed straight "
@@ -96,16 +104,19 @@ def _add_run(sub: Commands) -> None:
                     f"prints a summary. Exit codes: {EXIT_OK} STOPPED, {EXIT_FAULT} fault (safe command sent), "
                     f"{EXIT_USAGE} bad config or arguments, {EXIT_INTERRUPTED} interrupted by "
                     "SIGINT/SIGTERM/SIGHUP in any phase (safe command sent), "
-                    f"{EXIT_UNAVAILABLE} bus or real-time setup unavailable.")
+                    f"{EXIT_UNAVAILABLE} bus or real-time setup unavailable, {EXIT_EXPECTATIONS} STOPPED but the "
+                    "config's expect: block failed (its last line says which).")
     run.add_argument("--config", default=None, metavar="YAML",
                      help="HIL config (default: built-in = configs/hil.yaml; configs/vcan0.yaml for "
                           "SocketCAN vcan0, configs/rig.yaml for the real rig on can0)")
+    add_set_option(run)
     run.add_argument("--clock", choices=("realtime", "lockstep"), default=None,
                      help="lockstep: the emulator advances one period per command and the loop does "
                           "not wait, so the run is deterministic")
     run.add_argument("--controller", choices=CONTROLLER_MODES, default=None,
                      help="override the controller (as for simulate)")
     _add_out(run, "run")
+    _add_junit(run)
     _add_arm(run)
     run.add_argument("--quiet", action="store_true", help="no live status line")
     _add_rerun(run)
@@ -118,11 +129,16 @@ def _add_campaign(sub: Commands) -> None:
                     "configs/campaigns/ has examples) on a local Dask cluster with one worker per core, or with "
                     "--cluster on a running scheduler. Writes each run's summary as it finishes to DIR/runs/, "
                     "then DIR/results.csv, results.parquet and report.png; run it again on the same DIR to "
-                    f"finish an interrupted campaign. Exit {EXIT_OK} when every run succeeded, {EXIT_FAULT} if any "
+                    f"finish an interrupted campaign. Exit {EXIT_OK} when every run succeeded, "
+                    f"{EXIT_EXPECTATIONS} when they all ran but some failed their expectations, {EXIT_FAULT} if any "
                     f"failed, {EXIT_USAGE} for a bad campaign file, {EXIT_INTERRUPTED} when interrupted, "
                     f"{EXIT_UNAVAILABLE} when the cluster cannot be reached.")
     camp.add_argument("campaign", nargs="?", metavar="CAMPAIGN.yaml")
+    add_set_option(camp, help="change one key of the campaign's base config (an experiment's keys start with "
+                              "hil. or emulator., as in the file's own runs); the listed runs and the grid's axes "
+                              "win over it; repeatable")
     _add_out(camp, "campaign")
+    _add_junit(camp)
     _add_cluster(camp)
     camp.add_argument("--report", default=None, metavar="DIR", help="only redraw DIR/report.png from its table")
     camp.add_argument("--max-runs", type=_whole(1), default=None, metavar="N",
@@ -208,10 +224,13 @@ def _add_bench(sub: Commands) -> None:
                     "lateness beside the machine's own floor (cyclictest from Debian rt-tests, 1 ms interval, "
                     "the same policy, in the same bench), each process's CPU per phase (the worst run) and "
                     "the emulator's reply latency per firmware state. Writes bench.json and one run folder "
-                    f"per run. Exit {EXIT_OK} when every run reached STOPPED, {EXIT_FAULT} otherwise, "
+                    f"per run. Exit {EXIT_OK} when every run reached STOPPED, {EXIT_EXPECTATIONS} when they did but "
+                    f"some failed their expectations, {EXIT_FAULT} otherwise, "
                     f"{EXIT_INTERRUPTED} when interrupted "
                     "(the run under way ends in order and the bench stops).")
     bench.add_argument("--runs", type=_whole(1), default=10, metavar="N", help="experiments in a row (default 10)")
+    bench.add_argument("--config", default=None, metavar="YAML", help="HIL config (default: the built-in one)")
+    add_set_option(bench)
     bench.add_argument("--hog", action="store_true",
                        help="keep one core busy with a CPU hog (started and stopped by the bench) throughout")
     bench.add_argument("--fifo", type=int, default=RealtimeConfig().sched_fifo_priority, metavar="PRIO",
@@ -225,6 +244,7 @@ def _add_bench(sub: Commands) -> None:
     bench.add_argument("--floor-cycles", type=_whole(0), default=30000, metavar="N",
                        help="cyclictest cycles for the floor (default 30000 = 30 s; 0: skip)")
     _add_out(bench, "bench")
+    _add_junit(bench)
     _add_rerun(bench)
 
 
@@ -236,13 +256,16 @@ def _add_soak(sub: Commands) -> None:
                     "memory and open file descriptors of this process and of each run's rig-sim and logger, "
                     "and the shared-memory segments (samples.csv). Prints how they grew, the telemetry rows "
                     f"and frames lost and how every run ended; writes soak.json. Exit {EXIT_OK} when every run "
-                    f"reached STOPPED, {EXIT_FAULT} otherwise, {EXIT_INTERRUPTED} when interrupted.")
+                    f"reached STOPPED ({EXIT_EXPECTATIONS} if some failed their expectations), {EXIT_FAULT} otherwise, "
+                    f"{EXIT_INTERRUPTED} when interrupted.")
     soak.add_argument("--minutes", type=float, default=30.0, help="how long (default 30); the last run finishes")
     soak.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
                       help="realtime (default) or lockstep: the same processes without the timing")
-    soak.add_argument("--config", default=None, help="HIL config (default: the built-in one)")
+    soak.add_argument("--config", default=None, metavar="YAML", help="HIL config (default: the built-in one)")
+    add_set_option(soak)
     _add_arm(soak)
     _add_out(soak, "soak")
+    _add_junit(soak)
     _add_rerun(soak)
 
 

@@ -12,17 +12,19 @@ from pathlib import Path
 from firmware_protocol.bus import BusUnavailable
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.realtime import RealtimeSetupError
-from firmware_protocol.yamlconfig import ConfigError
+from firmware_protocol.yamlconfig import ConfigError, load_with_sets
 
 from . import hil
 from .arming import ArmRefused, Clearance, clear
-from .config import RUN_CONFIG, HilConfig, load
+from .config import RUN_CONFIG, HilConfig
 from .emulator_child import EmulatorConfigError
-from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
+from .exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
+from .junit import Case, cases_of_folders, cases_of_run, write_junit
 from .rerun_options import RerunOptions, web_viewer_url
 from .runs import default_run_dir, with_controller_mode
 from .summary import format_hil_summary
 from .telemetry import TelemetryUnavailable
+from .verdict import failed_text
 
 
 def resolve(args: argparse.Namespace, adjust: Callable[[HilConfig], HilConfig] | None = None) -> Clearance:
@@ -30,13 +32,14 @@ def resolve(args: argparse.Namespace, adjust: Callable[[HilConfig], HilConfig] |
     config), --clock and --controller where the command has them, then the command's own
     `adjust`ments. Raises ConfigError or ArmRefused; nothing has started yet."""
     config_file = getattr(args, "config", None)
-    cfg = load(config_file) if config_file else HilConfig()
+    cfg = load_with_sets(HilConfig, config_file, getattr(args, "set", ()))
     if getattr(args, "clock", None):
         cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, clock=args.clock))
     cfg = with_controller_mode(cfg, getattr(args, "controller", None))
     if adjust is not None:
         cfg = adjust(cfg)
-    return clear(cfg, getattr(args, "arm", False), config_file or "the built-in config")
+    return clear(cfg, getattr(args, "arm", False), (config_file or "the built-in config")
+                 + (" with --set" if getattr(args, "set", None) else ""))
 
 
 def _resolved(command: str, args: argparse.Namespace,
@@ -53,7 +56,14 @@ def run(args: argparse.Namespace) -> int:
     clearance = _resolved("run", args, _quiet if args.quiet else None)
     if isinstance(clearance, int):
         return clearance
-    return _run(clearance, Path(args.out) if args.out else default_run_dir("run"), rerun_options(args))
+    out = Path(args.out) if args.out else default_run_dir("run")
+    code = _run(clearance, out, rerun_options(args))
+    if args.junit:
+        summary_path = out / "summary.json"
+        cases = (cases_of_run(out.name, json.loads(summary_path.read_text())) if summary_path.exists()
+                 else [Case(out.name, "run", f"the run did not start (exit {code})")])
+        write_junit(Path(args.junit), "abs-hil run", cases)
+    return code
 
 
 def _quiet(cfg: HilConfig) -> HilConfig:
@@ -74,7 +84,9 @@ def _run(clearance: Clearance, out: Path, rerun: RerunOptions) -> int:
     print(f"run folder: {out}")
     if "trace_missing" in summary:  # the run itself went on, but its record did not: never silent
         print(f"abs-hil run: {summary['trace_missing']}", file=sys.stderr)
-    if code:
+    if code == EXIT_EXPECTATIONS:
+        print(f"abs-hil run: {failed_text(summary['verdict'])}", file=sys.stderr)
+    elif code:
         print(f"abs-hil run: {summary['result']}", file=sys.stderr)
     return code
 
@@ -165,17 +177,27 @@ def bench(args: argparse.Namespace) -> int:
         report = run_bench(args.runs, out, clearance, args.hog, args.floor_cycles, rerun_options(args))
     except START_FAILURES as exc:
         return _start_failed("bench", exc)
-    return _series_result("bench", out, report, format_report(report))
+    return _series_result("bench", out, report, format_report(report), args.junit)
 
 
-def _series_result(command: str, out: Path, report: dict, text: str) -> int:
+def _series_result(command: str, out: Path, report: dict, text: str, junit: str | None) -> int:
     """A bench's or a soak's end: its JSON and its text, and the exit code from its runs."""
     write_text_atomic(out / f"{command}.json", json.dumps(report, indent=2) + "\n")
     print(text)
     print(f"{command} folder: {out}")
+    if junit:
+        write_junit(Path(junit), f"abs-hil {command}", cases_of_folders(out))
     if report["interrupted"]:
         return EXIT_INTERRUPTED
-    return EXIT_OK if report["stopped"] == report["runs"] else EXIT_FAULT
+    if report["stopped"] != report["runs"]:
+        return EXIT_FAULT
+    unmet = [p.parent.name for p in sorted(out.glob("*/summary.json"))
+             if not (json.loads(p.read_text()).get("verdict") or {}).get("pass", True)]
+    if unmet:
+        print(f"abs-hil {command}: {len(unmet)} runs failed their expectations: {', '.join(unmet[:5])}",
+              file=sys.stderr)
+        return EXIT_EXPECTATIONS
+    return EXIT_OK
 
 
 def soak(args: argparse.Namespace) -> int:
@@ -192,7 +214,7 @@ def soak(args: argparse.Namespace) -> int:
         report = run_soak(args.minutes, out, clearance, rerun_options(args))
     except START_FAILURES as exc:
         return _start_failed("soak", exc)
-    return _series_result("soak", out, report, format_report(report))
+    return _series_result("soak", out, report, format_report(report), args.junit)
 
 
 def show(args: argparse.Namespace) -> int:

@@ -27,6 +27,7 @@ from .estimator import EstimatorConfig
 from .lag import LagCompensation
 from .learning import LearningRates
 from .realtime import LOCKSTEP_REPLY_TIMEOUT_S
+from .verdict import Expectations
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,7 @@ class HilConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     status_line: bool = True
+    expect: Expectations = field(default_factory=Expectations)  # the run's pass or fail (abs_hil/verdict.py)
 
     def __post_init__(self) -> None:
         r2 = self.estimator.road_radius_m

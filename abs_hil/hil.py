@@ -34,7 +34,7 @@ from .config import RUN_CONFIG
 from .cycle import ControlCycle
 from .dashboard import viewer_warning
 from .emulator_child import EmulatorProcess
-from .exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
+from .exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from .loop import HilLoop
 from .realtime import CycleClock, LockstepClock
 from .rerun_options import RerunOptions
@@ -173,6 +173,8 @@ def _run(clearance: Clearance, run_dir: Path, emulator: RigSide | None, rerun: R
     except Exception as exc:  # noqa: BLE001 - a run always leaves its summary
         summary = fallback_summary(cfg, run_dir, record, exc)
     write_text_atomic(run_dir / SUMMARY, summary_text(summary))
+    if code == EXIT_OK and not summary.get("verdict", {}).get("pass", True):
+        code = EXIT_EXPECTATIONS  # it stopped as it should, but not as well as its config expects
     if raised is not None and not isinstance(raised, Exception):
         raise raised  # SystemExit and the like go on, once the rig is safe and the summary written
     return code

@@ -35,6 +35,7 @@ from .rows import TRACE_CSV
 from .supervisor import REPLY_WINDOW_CYCLES, FaultKind
 from .telemetry import read_stats
 from .trace import read_csv
+from .verdict import with_verdict
 
 
 def percentiles_us(values: np.ndarray) -> dict:
@@ -84,9 +85,9 @@ def summarize(run_dir: Path) -> dict:
     cfg = load_run_config(run_dir)
     record = json.loads((run_dir / RUN_RECORD).read_text())
     try:
-        return _with_safe_stop(_summary(cfg, run_dir, record), record)
+        return with_verdict(_with_safe_stop(_summary(cfg, run_dir, record), record), cfg.expect)
     except Exception as exc:  # noqa: BLE001 - a run always has its summary: the loop's own account
-        return fallback_summary(cfg, run_dir, record, exc)
+        return with_verdict(fallback_summary(cfg, run_dir, record, exc), cfg.expect)
 
 
 def fallback_summary(cfg: HilConfig, run_dir: Path, record: dict, error: Exception) -> dict:
@@ -133,6 +134,10 @@ def format_hil_summary(s: dict) -> str:
     if cpu:
         lines.append("cpu, share of one core over the run: " + "  ".join(f"{p} {v:.3f}" for p, v in cpu.items())
                      + "  (summary.json cpu_share: per phase)")
+    verdict = s.get("verdict")
+    if verdict is not None:
+        lines.append(f"expectations: {'all met' if verdict['pass'] else 'FAILED'} "
+                     f"({sum(c['pass'] for c in verdict['checks'])} of {len(verdict['checks'])} held)")
     timing = s.get("timing_us")
     if timing:
         for name, p in timing.items():

@@ -6,9 +6,11 @@ user gets the same one-line error everywhere: file, key, what is wrong, what is 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import types
 import typing
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -139,3 +141,64 @@ def _kind(value: Any) -> str:
 
 def _join(where: str, name: str) -> str:
     return f"{where}.{name}" if where else name
+
+
+# --set KEY=VALUE: one key of a command's own config, changed on the command line.
+SET_HELP = ("change one key of the config: KEY a dotted path in it (experiment.slip_ref), VALUE a YAML "
+            "scalar or flow list ([0.1, 0.2]); checked as the file is, and wins over it; repeatable")
+
+
+def add_set_option(parser: Any, help: str = SET_HELP) -> None:
+    """--set KEY=VALUE (repeatable) on an argparse parser: args.set, a list of (KEY, VALUE)."""
+    import argparse
+
+    def parse(text: str) -> tuple[str, Any]:
+        try:
+            return parse_set(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parser.add_argument("--set", action="append", type=parse, default=[], metavar="KEY=VALUE", help=help)
+
+
+def parse_set(text: str) -> tuple[str, Any]:
+    """`KEY=VALUE` -> (KEY, the YAML value); ValueError in one line (an argparse type)."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ValueError(f"--set {text}: expected KEY=VALUE, KEY a dotted path such as experiment.slip_ref")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise ValueError(f"--set {text}: {raw!r} is not a YAML value") from None
+    scalars = (str, int, float, bool, type(None))
+    if not (isinstance(value, scalars) or (isinstance(value, list) and all(isinstance(v, scalars) for v in value))):
+        raise ValueError(f"--set {text}: VALUE must be a YAML scalar or flow list, not a {type(value).__name__}")
+    return key.strip(), value
+
+
+def set_key(data: dict[str, Any], key: str, value: Any, source: str) -> None:
+    """data[a][b]... = value for the dotted `key`, making the sections it names."""
+    *sections, last = key.split(".")
+    node = data
+    for i, part in enumerate(sections):
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"{source}: {'.'.join(sections[:i + 1])}: is a value, not a section (in {key})")
+    node[last] = value
+
+
+def with_sets(data: dict[str, Any], sets: Sequence[tuple[str, Any]], source: str) -> dict[str, Any]:
+    """A copy of `data` with each (KEY, VALUE) of --set in it, in order."""
+    out = copy.deepcopy(data)
+    for key, value in sets:
+        set_key(out, key, value, source)
+    return out
+
+
+def load_with_sets(cls: type, path: str | None, sets: Sequence[tuple[str, Any]] = ()) -> Any:
+    """`cls` from the YAML file at `path` (None: the built-in defaults) with --set applied;
+    ConfigError names the file (or --set) and the key."""
+    data = load_yaml(path) if path else {}
+    source = str(path) if path else "the built-in config"
+    if sets:
+        source += " with --set"
+    return build(cls, with_sets(data, sets, source), source)

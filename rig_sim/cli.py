@@ -14,10 +14,10 @@ from firmware_protocol.bus import HOST_LOCAL_BUS, BusUnavailable
 from firmware_protocol.contract import RIG_DUTY_CLAMP
 from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.realtime import RealtimeConfig
-from firmware_protocol.yamlconfig import ConfigError
+from firmware_protocol.yamlconfig import ConfigError, add_set_option, load_with_sets
 
 from .actuator import SIMULATION_DUTY_CLAMP
-from .config import EmulatorConfig, load
+from .config import EmulatorConfig
 from .faults import FaultEvent
 from .friction import ROADS, peak, reference_table
 from .open_loop import OpenLoopRun, simulate, write_csv
@@ -62,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "the bus cannot be opened), 2 bad config or arguments.")
     parser.add_argument("--config", metavar="YAML", help="emulator config (default: built-in "
                         "defaults, the same as configs/emulator.yaml)")
+    add_set_option(parser)
     parser.add_argument("--interface", help="python-can interface, overrides the config's bus")
     parser.add_argument("--channel",
                         help=f"bus channel: a group address on {HOST_LOCAL_BUS}; vcan0 or can0 on socketcan")
@@ -145,7 +146,7 @@ def _emulator_options_given(parser: argparse.ArgumentParser, args: argparse.Name
 
 
 def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
-    cfg = load(args.config) if args.config else EmulatorConfig()
+    cfg = load_with_sets(EmulatorConfig, args.config, args.set)
     bus = {k: v for k, v in (("interface", args.interface), ("channel", args.channel),
                              ("port", args.port)) if v is not None}
     if bus:

@@ -17,9 +17,10 @@ import shutil
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TextIO
 
-from abs_hil.exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
+from abs_hil.exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
+from abs_hil.junit import Case, cases_of_run, write_junit
 from abs_hil.runs import default_run_dir
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError
@@ -46,7 +47,7 @@ def run_from_args(args: argparse.Namespace) -> int:
         print("abs-hil campaign: give a campaign file, or --report DIR", file=sys.stderr)
         return EXIT_USAGE
     try:
-        campaign = load_campaign(args.campaign, args.max_runs or MAX_RUNS)
+        campaign = load_campaign(args.campaign, args.max_runs or MAX_RUNS, args.set)
     except ConfigError as exc:
         print(f"abs-hil campaign: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -66,7 +67,35 @@ def run_from_args(args: argparse.Namespace) -> int:
     for run_id, why in result["failed"]:
         print(f"  failed {run_id}: {why}")
     print(f"campaign folder: {out}")
-    return EXIT_OK if not result["failed"] else EXIT_FAULT
+    unmet = _unmet_expectations(out)
+    if getattr(args, "junit", None):
+        write_junit(Path(args.junit), f"abs-hil campaign {campaign.name}", campaign_cases(out, result["failed"]))
+    if result["failed"]:
+        return EXIT_FAULT
+    if unmet:
+        print(f"abs-hil campaign: {len(unmet)} runs failed their expectations: {', '.join(unmet[:5])}"
+              f"{' ...' if len(unmet) > 5 else ''}", file=sys.stderr)
+        return EXIT_EXPECTATIONS
+    return EXIT_OK
+
+
+def _records(out: Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+
+
+def _run_name(record: dict) -> str:
+    overrides = ", ".join(f"{k}={v}" for k, v in record["overrides"].items())
+    return f"{record['label'] or record['id']} ({overrides or 'base'})"
+
+
+def _unmet_expectations(out: Path) -> list[str]:
+    return [_run_name(r) for r in _records(out) if not (r["summary"].get("verdict") or {}).get("pass", True)]
+
+
+def campaign_cases(out: Path, failed: list[tuple[str, str]]) -> list[Case]:
+    """A case per run and expectation of the campaign folder, and one per run that failed."""
+    cases = [c for record in _records(out) for c in cases_of_run(_run_name(record), record["summary"])]
+    return cases + [Case(run_id, "run", why) for run_id, why in failed]
 
 
 def run_campaign(campaign: Campaign, out: Path, cluster: str | None = None, workers: int | None = None,
@@ -141,7 +170,37 @@ def _note_retried(out: Path, retried: list[str]) -> None:
     write_text_atomic(path, json.dumps({"retried": len(runs), "runs": runs}) + "\n")
 
 
-def _progress(total: int, done: int) -> tqdm:
+class PlainProgress:
+    """The progress of a campaign where stderr is no terminal (a CI log, a file): a plain
+    line at most every `every_s` seconds and at the end, never a carriage return."""
+
+    def __init__(self, total: int, done: int, every_s: float = 5.0, stream: TextIO = sys.stderr) -> None:
+        self.total, self.n, self.every_s, self.stream = total, done, every_s, stream
+        self.start = self._last = time.monotonic()
+        self.postfix: dict[str, object] = {}
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        now = time.monotonic()
+        if now - self._last >= self.every_s or self.n >= self.total:
+            self._last = now
+            self._line(now)
+
+    def set_postfix(self, **values: object) -> None:
+        self.postfix = values
+
+    def close(self) -> None:
+        pass
+
+    def _line(self, now: float) -> None:
+        extra = "".join(f", {k} {v}" for k, v in self.postfix.items())
+        print(f"campaign: {self.n}/{self.total} runs{extra}, {now - self.start:.0f} s", file=self.stream, flush=True)
+
+
+def _progress(total: int, done: int) -> tqdm | PlainProgress:
+    """tqdm's bar on a terminal; plain lines elsewhere."""
+    if not sys.stderr.isatty():
+        return PlainProgress(total, done)
     from tqdm import tqdm
     return tqdm(total=total, initial=done, unit="run", file=sys.stderr, smoothing=0.1,
                 bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} runs [{elapsed}<{remaining}{postfix}]")

@@ -22,18 +22,19 @@ import hashlib
 import itertools
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from abs_hil.config import HilConfig
-from firmware_protocol.yamlconfig import ConfigError, build, load_yaml
+from firmware_protocol.yamlconfig import ConfigError, build, load_yaml, set_key
 from rig_sim.config import EmulatorConfig
 
 from .config import SilConfig
 
 KINDS = ("sil", "experiment")
-_TOP_KEYS = ("name", "kind", "base", "emulator", "grid", "runs")
+_TOP_KEYS = ("name", "kind", "base", "emulator", "grid", "runs", "expect")
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,8 @@ class Campaign:
 MAX_RUNS = 100_000  # a grid above this is refused before anything is built (abs-hil campaign --max-runs)
 
 
-def load_campaign(path: str, max_runs: int = MAX_RUNS) -> Campaign:
+def load_campaign(path: str, max_runs: int = MAX_RUNS, sets: Sequence[tuple[str, Any]] = ()) -> Campaign:
+    """The campaign file's runs; `sets` (--set) change its base, the runs' own keys and the grid's win."""
     raw = load_yaml(path)
     source = str(path)
     unknown = sorted(set(raw) - set(_TOP_KEYS))
@@ -77,6 +79,10 @@ def load_campaign(path: str, max_runs: int = MAX_RUNS) -> Campaign:
                           f"x {len(listed)} listed runs), more than the limit {max_runs:,}: shrink the grid or "
                           "raise --max-runs")
     base = _base(raw, kind, source)
+    if raw.get("expect") is not None:  # for every run: the base config's own expect block
+        _set(base, "expect" if kind == "sil" else "hil.expect", raw["expect"], f"{source}: expect", kind)
+    for key, value in sets:
+        _set(base, key, value, f"{source}: --set", kind)
     runs, seen = [], set()
     for n, (entry, combo) in enumerate(itertools.product(listed, itertools.product(*grid.values()))):
         overrides = {k: v for k, v in entry.items() if k != "label"} | dict(zip(grid, combo, strict=True))
@@ -126,15 +132,9 @@ def _base(raw: dict, kind: str, source: str) -> dict:
 
 
 def _set(data: dict, key: str, value: Any, where: str, kind: str) -> None:
-    parts = key.split(".")
-    if kind == "experiment" and parts[0] not in ("hil", "emulator"):
+    if kind == "experiment" and key.split(".")[0] not in ("hil", "emulator"):
         raise ConfigError(f"{where}: {key}: an experiment's keys start with 'hil.' or 'emulator.'")
-    node = data
-    for part in parts[:-1]:
-        node = node.setdefault(part, {})
-        if not isinstance(node, dict):
-            raise ConfigError(f"{where}: {key}: {part} is not a section")
-    node[parts[-1]] = value
+    set_key(data, key, value, where)
 
 
 def _effective(kind: str, data: dict, where: str) -> Any:

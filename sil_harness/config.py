@@ -9,6 +9,7 @@ from typing import Literal
 from abs_hil.controller import ControllerConfig
 from abs_hil.estimator import EstimatorConfig
 from abs_hil.reference import ReferenceSlipTable
+from abs_hil.verdict import Expectations
 from firmware_protocol.yamlconfig import build, check_range, load_yaml
 from rig_sim.params import PARAM_SETS
 from rig_sim.road import RoadSegment
@@ -57,6 +58,7 @@ class SilConfig:
     plant: PlantConfig = field(default_factory=PlantConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    expect: Expectations = field(default_factory=Expectations)  # the run's pass or fail (abs_hil/verdict.py)
 
     def __post_init__(self) -> None:
         check_range("period_s", self.period_s, 1e-5, 0.1)

@@ -12,7 +12,7 @@ import numpy as np
 
 from abs_hil.controller import SlipController, departures_from_paper
 from abs_hil.estimator import SlipEstimator
-from abs_hil.exitcodes import EXIT_OK, EXIT_USAGE
+from abs_hil.exitcodes import EXIT_EXPECTATIONS, EXIT_OK, EXIT_USAGE
 from abs_hil.figures import write_figures
 from abs_hil.metrics import segment_metrics
 from abs_hil.rerun_options import RerunOptions
@@ -20,16 +20,17 @@ from abs_hil.rows import SilRow, controller_fields
 from abs_hil.runs import default_run_dir, format_summary, with_controller_mode
 from abs_hil.supervisor import Phase
 from abs_hil.trace import Trace
+from abs_hil.verdict import failed_text, with_verdict
 from firmware_protocol.contract import Standstill
 from firmware_protocol.files import write_text_atomic
-from firmware_protocol.yamlconfig import ConfigError
+from firmware_protocol.yamlconfig import ConfigError, load_with_sets
 from rig_sim.actuator import BrakeActuator, BrakeActuatorConfig
 from rig_sim.encoder import encoder_count
 from rig_sim.params import param_set
 from rig_sim.physics import RigPhysics
 from rig_sim.road import RoadSchedule
 
-from .config import SilConfig, load
+from .config import SilConfig
 from .ideal import sil_ideal_stop_m
 
 
@@ -97,7 +98,7 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
             rig.step(period, actuator.command(pending_duty))
             pending_duty = duty
     cpu = time.process_time() - cpu0
-    return _summary(cfg, trace, stop_time, max_slip_abs, cpu), trace
+    return with_verdict(_summary(cfg, trace, stop_time, max_slip_abs, cpu), cfg.expect), trace
 
 
 def _summary(cfg: SilConfig, trace: Trace, stop_time: float | None, max_slip_abs: float, cpu_s: float) -> dict:
@@ -167,7 +168,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     if args.experiment:
         return _experiment_from_args(args)
     try:
-        cfg = load(args.config or "configs/paper_sim.yaml")
+        cfg = load_with_sets(SilConfig, args.config or "configs/paper_sim.yaml", args.set)
     except ConfigError as exc:
         print(f"abs-hil simulate: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -179,6 +180,9 @@ def run_from_args(args: argparse.Namespace) -> int:
         _record(trace, out, args, cfg)
     print(format_summary(summary))
     print(f"run folder: {out}")
+    if not summary.get("verdict", {}).get("pass", True):
+        print(f"abs-hil simulate: {failed_text(summary['verdict'])}", file=sys.stderr)
+        return EXIT_EXPECTATIONS
     return EXIT_OK
 
 
@@ -193,14 +197,13 @@ def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -
 
 def _experiment_from_args(args: argparse.Namespace) -> int:
     from abs_hil.config import HilConfig
-    from abs_hil.config import load as load_hil
     from abs_hil.summary import format_hil_summary
     from rig_sim.config import EmulatorConfig
     from rig_sim.config import load as load_emulator
 
     from .experiment import run_experiment
     try:
-        cfg = load_hil(args.config) if args.config else HilConfig()
+        cfg = load_with_sets(HilConfig, args.config, args.set)
         emu = load_emulator(cfg.emulator.config) if cfg.emulator.config else EmulatorConfig()
     except ConfigError as exc:
         print(f"abs-hil simulate: {exc}", file=sys.stderr)
@@ -208,6 +211,9 @@ def _experiment_from_args(args: argparse.Namespace) -> int:
     cfg = with_controller_mode(cfg, args.controller)
     out = Path(args.out) if args.out else default_run_dir("experiment")
     code = run_experiment(cfg, emu, out, rerun=RerunOptions(mode=args.rerun, url=args.rerun_url))
-    print(format_hil_summary(json.loads((out / "summary.json").read_text())))
+    summary = json.loads((out / "summary.json").read_text())
+    print(format_hil_summary(summary))
     print(f"run folder: {out}")
+    if code == EXIT_EXPECTATIONS:
+        print(f"abs-hil simulate: {failed_text(summary['verdict'])}", file=sys.stderr)
     return code

@@ -1,0 +1,143 @@
+"""Verdicts: a config's `expect:` block judged against the run's summary, exit 5 when it
+fails (a fault stays 1), the figures and bounds in summary.json, and JUnit XML that CI reads."""
+
+import io
+import json
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from abs_hil.verdict import Expectations, checks, judge
+from sil_harness.campaign import PlainProgress
+
+from helpers import ROOT, hil_config, run_cli, summarizes_as_it_ran
+
+SUMMARY = {
+    "result": "STOPPED", "cycles": 8000, "missed_cycles": 8, "fault": None, "stop_distance_m": 14.6,
+    "stop_distance_ratio": 1.002,
+    "segments": [{"road": "slip_ref", "slip_rms_error": 0.0004, "pd_share": 0.026, "chatter_nm": 0.2},
+                 {"road": "slip_ref_stepped", "slip_rms_error": 0.0011, "pd_share": 0.025, "chatter_nm": 0.21}],
+}
+
+
+def by_name(summary, **expect):
+    return {c.name: c for c in checks(summary, Expectations(**expect))}
+
+
+def test_each_bound_holds_at_the_figure_and_fails_just_above_it():
+    held = by_name(SUMMARY, result="STOPPED", slip_rms_max=0.0011, pd_share_max=0.026, chatter_max_nm=0.21,
+                   stop_ratio_max=1.002, missed_per_1000_max=1.0, faults_allowed=())
+    assert all(c.passed for c in held.values()), held
+    assert set(held) == {"result", "slip_rms[slip_ref]", "slip_rms[slip_ref_stepped]", "pd_share[slip_ref]",
+                         "pd_share[slip_ref_stepped]", "chatter_nm[slip_ref]", "chatter_nm[slip_ref_stepped]",
+                         "stop_ratio", "missed_per_1000", "fault"}
+    failed = by_name(SUMMARY, result="FAULT", slip_rms_max=0.00109, stop_ratio_max=1.0019, missed_per_1000_max=0.99)
+    assert [n for n, c in failed.items() if not c.passed] == ["result", "slip_rms[slip_ref_stepped]", "stop_ratio",
+                                                              "missed_per_1000"]
+    assert failed["slip_rms[slip_ref]"].passed and failed["missed_per_1000"].figure == 1.0
+
+
+def test_a_figure_the_run_cannot_give_fails_and_says_why():
+    real_rig = {**SUMMARY, "stop_distance_ratio": None, "ideal_model": None}
+    assert "no ideal stop" in by_name(real_rig, stop_ratio_max=2.0)["stop_ratio"].why
+    sil = {k: v for k, v in SUMMARY.items() if k not in ("result", "missed_cycles")}
+    got = by_name(sil, result="STOPPED", missed_per_1000_max=5.0)
+    assert not got["result"].passed and "no result" in got["result"].why
+    assert not got["missed_per_1000"].passed and "no missed cycles" in got["missed_per_1000"].why
+    early = {**SUMMARY, "segments": []}
+    assert not by_name(early, slip_rms_max=1.0)["slip_rms"].passed
+    assert not by_name(SUMMARY, slip_rms_max_by_phase={"dry": 1.0})["slip_rms[dry]"].passed
+
+
+def test_a_fault_is_allowed_only_by_its_kind_and_an_empty_block_gives_no_verdict():
+    faulted = {**SUMMARY, "result": "FAULT: replies lost", "fault": {"kind": "replies_lost"}}
+    assert by_name(faulted, faults_allowed=("replies_lost",))["fault"].passed
+    assert not by_name(faulted, faults_allowed=("overspeed",))["fault"].passed
+    assert judge(SUMMARY, Expectations()) is None
+
+
+def lockstep_run(tmp_path, *sets, junit=True):
+    out = tmp_path / "run"
+    args = ["run", "--config", str(hil_config(tmp_path)), "--clock", "lockstep", "--quiet", "--rerun", "off",
+            "--out", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    if junit:
+        args += ["--junit", str(tmp_path / "junit.xml")]
+    return run_cli("abs-hil", *args), out
+
+
+def test_a_run_that_stops_but_misses_its_expectations_exits_5_and_says_which_last(tmp_path):
+    # 1e-5: far below the ~0.001 slip RMS of a lockstep run (docs/results.md); 0.05: far above.
+    result, out = lockstep_run(tmp_path, "expect.result=STOPPED", "expect.slip_rms_max=0.05",
+                               "expect.slip_rms_max_by_phase.slip_ref_stepped=0.00001")
+    assert result.returncode == 5, result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("abs-hil run: expectations failed: slip_rms[slip_ref_stepped] ") and "bound 1e-05" in last
+    verdict = json.loads((out / "summary.json").read_text())["verdict"]
+    assert verdict["pass"] is False
+    assert [(c["name"], c["pass"]) for c in verdict["checks"]] == [  # the phase's own bound, not the general one
+        ("result", True), ("slip_rms[slip_ref]", True), ("slip_rms[slip_ref_stepped]", False)]
+    summarizes_as_it_ran(out)  # `abs-hil summarize` gives the same verdict from the folder
+    suite = ET.parse(tmp_path / "junit.xml").getroot().find("testsuite")
+    cases = suite.findall("testcase")
+    assert len(cases) == 1 + len(verdict["checks"]) and suite.get("failures") == "1"
+    assert [c.get("name") for c in cases if c.find("failure") is not None] == ["expect slip_rms[slip_ref_stepped]"]
+
+
+def test_a_run_that_meets_its_expectations_exits_0(tmp_path):
+    result, out = lockstep_run(tmp_path, "expect.result=STOPPED", "expect.slip_rms_max=0.05",
+                               "expect.missed_per_1000_max=0", "expect.faults_allowed=[]")
+    assert result.returncode == 0, result.stderr
+    assert json.loads((out / "summary.json").read_text())["verdict"]["pass"] is True
+    assert "expectations: all met (5 of 5 held)" in result.stdout
+    assert ET.parse(tmp_path / "junit.xml").getroot().find("testsuite").get("failures") == "0"
+
+
+def test_a_fault_stays_exit_1_whatever_the_expectations(tmp_path):
+    result, out = lockstep_run(tmp_path, "experiment.max_duration_s=1", "expect.result=STOPPED")
+    assert result.returncode == 1, result.stderr
+    verdict = json.loads((out / "summary.json").read_text())["verdict"]
+    assert verdict["checks"][0]["name"] == "result" and verdict["checks"][0]["figure"] == "FAULT"
+
+
+def test_a_sil_run_that_misses_its_expectations_exits_5(tmp_path):
+    result = run_cli("abs-hil", "simulate", "--no-figures", "--rerun", "off", "--out", str(tmp_path / "sim"),
+                     "--set", "expect.stop_ratio_max=0.5")
+    assert result.returncode == 5, result.stderr
+    assert "expectations failed: stop_ratio " in result.stderr.strip().splitlines()[-1]
+
+
+def test_progress_off_a_terminal_is_plain_lines_never_carriage_returns():
+    stream = io.StringIO()
+    bar = PlainProgress(3, 0, every_s=0.0, stream=stream)
+    for _ in range(3):
+        bar.set_postfix(failed=0)
+        bar.update(1)
+    assert "\r" not in stream.getvalue()
+    assert stream.getvalue().splitlines()[-1].startswith("campaign: 3/3 runs, failed 0, ")
+
+
+CAMPAIGN = """name: verdicts
+kind: sil
+base: {base}
+expect: {{stop_ratio_max: 1.5}}
+runs:
+  - {{label: met}}
+  - {{label: missed, expect.stop_ratio_max: 0.5}}
+"""
+
+
+@pytest.mark.slow
+def test_a_campaign_judges_each_run_exits_5_and_writes_junit_with_plain_progress(tmp_path):
+    spec = tmp_path / "c.yaml"
+    spec.write_text(CAMPAIGN.format(base=ROOT / "configs" / "paper_sim.yaml"))
+    result = run_cli("abs-hil", "campaign", str(spec), "--workers", "1", "--out", str(tmp_path / "out"),
+                     "--junit", str(tmp_path / "junit.xml"), timeout=300)
+    assert result.returncode == 5, result.stderr
+    assert "1 runs failed their expectations: missed" in result.stderr
+    assert "\r" not in result.stderr and "campaign: 2/2 runs" in result.stderr  # stderr is a pipe here
+    cases = ET.parse(tmp_path / "junit.xml").getroot().find("testsuite").findall("testcase")
+    failing = [(c.get("classname"), c.get("name")) for c in cases if c.find("failure") is not None]
+    assert failing == [("missed (expect.stop_ratio_max=0.5)", "expect stop_ratio")]
+    assert len(cases) == 4  # two runs, each with its case and one expectation
