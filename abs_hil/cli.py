@@ -216,6 +216,18 @@ def _add_export(sub: Commands) -> None:
     exp.add_argument("--force", action="store_true", help="replace an --out that exists")
 
 
+def _add_report(sub: Commands) -> None:
+    rep = sub.add_parser(
+        "report", help="one self-contained HTML page of a run's, a campaign's or a bench's folder",
+        description="Writes DIR/report.html (or --out), which opens offline: for a HIL run the paper-style "
+                    "figures (slip and its reference, speeds, PD and NFFC torque, the learnt weights, the "
+                    "phases shaded), the timing against the 0.8 ms reply deadline, the verdict, the summary, "
+                    "the config and the machine, date and commit of the run; for a campaign or a bench a row "
+                    f"per run. Exit {EXIT_OK} written, {EXIT_USAGE} for a folder that is not one of those.")
+    rep.add_argument("run_dir", metavar="DIR")
+    rep.add_argument("--out", default=None, metavar="FILE", help="where to write it (default DIR/report.html)")
+
+
 def _add_bench(sub: Commands) -> None:
     bench = sub.add_parser(
         "bench", help="reliability and timing of the realtime HIL: the default experiment N times",
@@ -283,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_replay(sub)
     _add_summarize(sub)
     _add_export(sub)
+    _add_report(sub)
     _add_bench(sub)
     _add_soak(sub)
     return parser
@@ -295,6 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         return _plugin("sil" if args.command == "simulate" else args.command)(args)
     from . import commands  # the HIL stack only for the commands that use it
     return {"run": commands.run, "replay": commands.replay, "summarize": commands.summarize, "export": commands.export,
+            "report": commands.report,
             "bench": commands.bench,
             "show": commands.show, "soak": commands.soak}[args.command](args)
 

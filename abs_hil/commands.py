@@ -165,6 +165,18 @@ def export(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def report(args: argparse.Namespace) -> int:
+    from .report import write_report
+    from .run_folder import RunFolderError
+    try:
+        out = write_report(Path(args.run_dir), Path(args.out) if args.out else None)
+    except (RunFolderError, OSError, json.JSONDecodeError, KeyError) as exc:
+        print(f"abs-hil report: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(out)
+    return EXIT_OK
+
+
 def bench(args: argparse.Namespace) -> int:
     """The default experiment --runs times in a row; its report is the benchmark."""
     from .loop_bench import bench_config, format_report, run_bench

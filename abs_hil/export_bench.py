@@ -1,4 +1,4 @@
-"""`make bench-export`: what `abs-hil export` costs on the default run's folder, the whole
+"""`make bench-export`: what `abs-hil export` (and `abs-hil report`) costs on the default run's folder, the whole
 command as a user types it, warm (the second of two runs of each), wall time and the
 process's peak resident memory."""
 
@@ -48,6 +48,10 @@ def main(argv: list[str] | None = None) -> int:
             _timed(cmd)  # cold: the page cache and .pyc files
             wall, rss_mb = _timed(cmd)
             print(f"  --to {fmt:8s} {wall:5.2f} s  peak RSS {rss_mb:6.0f} MB  (warm, the second of two)")
+        cmd = [str(BIN / "abs-hil"), "report", str(run_dir), "--out", str(Path(tmp) / "report.html")]
+        _timed(cmd)
+        wall, rss_mb = _timed(cmd)
+        print(f"  report        {wall:5.2f} s  peak RSS {rss_mb:6.0f} MB  (warm, the second of two)")
     return 0
 
 
