@@ -12,10 +12,14 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from firmware_protocol.files import AtomicFile
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def table_rows(out: Path) -> list[dict]:
@@ -61,33 +65,94 @@ def write_table(out: Path) -> int:
     return len(rows)
 
 
+# The panels of report.png: column, title, and whether its axis is logarithmic (slip RMS
+# and chatter span decades between controllers: on a linear axis NFFC+PD's bars vanish).
+PANELS = (("slip_rms_mean", "slip RMS error (mean over phases)", True),
+          ("stop_distance_ratio", "stop distance / ideal stop", False),
+          ("pd_share_mean", "PD share", False),
+          ("chatter_mean_nm", "chatter [N m]", True))
+ROW_IN = 0.28  # figure height per bar: at 100 dpi 28 px, over twice an 8-point label's height
+
+
+def _number(text: str | None) -> float | None:
+    try:
+        return None if text in (None, "") else float(text)
+    except ValueError:
+        return None
+
+
+def swept_axes(rows: list[dict], reserved: set[str]) -> list[str]:
+    """The override columns whose values differ between runs, in the table's order."""
+    keys = [k for k in rows[0] if k not in reserved] if rows else []
+    return [k for k in keys if len({r.get(k) for r in rows}) > 1 and "." in k and not k.endswith(".mode")]
+
+
+def report_figure(rows: list[dict], title: str) -> Figure:
+    """Horizontal bars grouped by what was swept (one group per combination of the swept
+    axes and run labels), a colour per controller with a legend, four panels."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
+    reserved = {"id", "label", "kind", "controller", "result", "retried"}
+    axes_keys = swept_axes(rows, reserved)
+    labels_vary = len({r["label"] for r in rows}) > 1 and not any(k.endswith(".mode") for k in rows[0])
+
+    def group_of(row: dict) -> str:
+        parts = [f"{k.rsplit('.', 1)[-1]}={row[k]}" for k in axes_keys]
+        if labels_vary or not parts:
+            parts.insert(0, row["label"])
+        return ", ".join(parts)
+
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    groups = list(dict.fromkeys(group_of(r) for r in rows))
+    cells: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        cells.setdefault((group_of(r), r["controller"]), []).append(r)
+    n_bars = len(groups) * len(controllers)
+    height = max(3.0, ROW_IN * n_bars + 1.6)
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(16, height), sharey=True)
+    bar_h = 0.8 / len(controllers)
+    y = np.arange(len(groups))
+    for ax, (column, panel_title, log) in zip(axes, PANELS, strict=True):
+        for i, controller in enumerate(controllers):
+            values = [[v for v in (_number(r.get(column)) for r in cells.get((g, controller), [])) if v is not None]
+                      for g in groups]
+            med = [float(np.median(v)) if v else np.nan for v in values]
+            half = [float(np.ptp(v)) / 2 if len(v) > 1 else 0.0 for v in values]
+            ax.barh(y + (i - (len(controllers) - 1) / 2) * bar_h, med, bar_h, xerr=half, capsize=2,
+                    color=f"C{i}", label=controller)
+        flat = [v for r in rows if (v := _number(r.get(column))) is not None]
+        if log and flat and min(flat) > 0:
+            ax.set_xscale("log")
+            ax.set_xlim(min(flat) / 2, max(flat) * 2)  # bars from the left edge: all of them visible
+            ax.xaxis.set_minor_formatter(NullFormatter())  # within a decade its labels run into each other
+        if column == "stop_distance_ratio" and flat:  # near 1: bars from 0 would hide the differences
+            ax.set_xlim(min(1.0, min(flat)) - 0.005, max(flat) + 0.005)
+        ax.set_title(panel_title, fontsize=9)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0].set_yticks(y, groups, fontsize=8)
+    axes[0].invert_yaxis()
+    handles, names = axes[0].get_legend_handles_labels()
+    fig.legend(handles, names, title="controller", fontsize=8, loc="upper right", ncol=len(controllers))
+    swept = ", ".join(k.rsplit(".", 1)[-1] for k in axes_keys) or "the listed runs"
+    fig.suptitle(f"{title}: {len(rows)} runs by {swept} (median; whiskers: half the range of repeats)",
+                 fontsize=9, x=0.01, ha="left")
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.55 / height))  # room for the legend above the panels
+    return fig
+
+
 def write_report(out: Path) -> int:
-    """report.png from results.csv: slip RMS and stop-distance ratio by controller and run label."""
+    """report.png from results.csv (report_figure)."""
     path = out / "results.csv"
     if not path.exists():
         raise ValueError(f"{path} not found: give the folder of a campaign")
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
-    import matplotlib
-    matplotlib.use("Agg")
+    if not rows:
+        raise ValueError(f"{path}: no runs")
     import matplotlib.pyplot as plt
-    groups: dict[tuple[str, str], list[dict]] = {}
-    for row in rows:
-        groups.setdefault((row["controller"], row["label"]), []).append(row)
-    names = [f"{c}\n{label}" for c, label in groups]
-    fig, axes = plt.subplots(1, 2, figsize=(max(6.0, 1.4 * len(groups) + 2), 4))
-    for ax, column, title in ((axes[0], "slip_rms_mean", "slip RMS error (mean over segments)"),
-                              (axes[1], "stop_distance_ratio", "stop distance / ideal stop")):
-        values = [[float(r[column]) for r in g if r.get(column) not in (None, "")] for g in groups.values()]
-        ax.bar(range(len(values)), [np.median(v) if v else np.nan for v in values],
-               yerr=[np.ptp(v) / 2 if v else 0.0 for v in values], capsize=3)
-        flat = [x for v in values for x in v]
-        if column == "stop_distance_ratio" and flat:  # near 1: bars from 0 would hide the differences
-            ax.set_ylim(min(1.0, min(flat)) - 0.005, max(flat) + 0.005)
-        ax.set_xticks(range(len(values)), names, fontsize=7)
-        ax.set_title(title, fontsize=9)
-    fig.suptitle(f"{out.name}: {len(rows)} runs (median, bar: half the range)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / "report.png", dpi=110)
+    fig = report_figure(rows, out.name)
+    fig.savefig(out / "report.png", dpi=100)
     plt.close(fig)
     return len(rows)
