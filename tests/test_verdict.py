@@ -141,3 +141,18 @@ def test_a_campaign_judges_each_run_exits_5_and_writes_junit_with_plain_progress
     failing = [(c.get("classname"), c.get("name")) for c in cases if c.find("failure") is not None]
     assert failing == [("missed (expect.stop_ratio_max=0.5)", "expect stop_ratio")]
     assert len(cases) == 4  # two runs, each with its case and one expectation
+
+
+@pytest.mark.slow
+def test_a_soak_whose_runs_miss_their_expectations_exits_5_with_a_junit_case_per_run(tmp_path):
+    # One lockstep run (the last run finishes after the 3 s): its slip RMS, about 0.001, over 1e-5.
+    result = run_cli("abs-hil", "soak", "--minutes", "0.05", "--clock", "lockstep", "--config",
+                     str(hil_config(tmp_path)), "--set", "expect.slip_rms_max=0.00001", "--out", str(tmp_path / "soak"),
+                     "--junit", str(tmp_path / "junit.xml"), timeout=300)
+    assert result.returncode == 5, result.stderr
+    assert "runs failed their expectations" in result.stderr
+    cases = ET.parse(tmp_path / "junit.xml").getroot().find("testsuite").findall("testcase")
+    runs = {c.get("classname") for c in cases}
+    assert len(runs) >= 1 and all(any(c.get("name") == "run" for c in cases if c.get("classname") == r) for r in runs)
+    assert {c.get("name") for c in cases if c.find("failure") is not None} == {"expect slip_rms[slip_ref]",
+                                                                              "expect slip_rms[slip_ref_stepped]"}
