@@ -17,6 +17,7 @@ from . import plugins
 from .config import EmulatorLaunch
 from .controller import CONTROLLER_MODES
 from .exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
+from .export import FORMATS
 from .rerun_options import RERUN_MODES, VIEWER_GRPC_PORT, VIEWER_GRPC_URL, VIEWER_WEB_PORT, RerunOptions
 
 
@@ -208,8 +209,7 @@ def _add_export(sub: Commands) -> None:
                     f"missing, truncated or corrupt, or an --out that exists (nothing is written), "
                     f"{EXIT_UNAVAILABLE} when the format's library is not installed (the export extra).")
     exp.add_argument("run_dir", metavar="DIR")
-    exp.add_argument("--to", required=True, choices=("mf4", "mat", "blf", "asc", "parquet"),
-                     help="the format")
+    exp.add_argument("--to", required=True, choices=tuple(FORMATS), help="the format")
     exp.add_argument("--out", default=None, metavar="FILE",
                      help="where to write it (default DIR/run.mf4, run.mat, run.blf, run.asc or the folder "
                           "run.parquet)")

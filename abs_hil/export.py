@@ -12,10 +12,12 @@ import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from firmware_protocol import no_asammdf
 
-from .run_folder import RunFolder, RunFolderError, read_run_folder
+if TYPE_CHECKING:  # the folder's reader loads with the command, not with the CLI's parser
+    from .run_folder import RunFolder
 
 
 class ExportUnavailable(RuntimeError):
@@ -50,6 +52,7 @@ FORMATS = {"mf4": "run.mf4", "mat": "run.mat", "blf": "run.blf", "asc": "run.asc
 def export(run_dir: Path, fmt: str, out: Path | None = None, force: bool = False) -> Path:
     """Writes the export and returns its path. RunFolderError (also for an `out` that
     exists without `force`), MatTooLarge and ExportUnavailable say why not in one line."""
+    from .run_folder import RunFolderError, read_run_folder
     if fmt not in FORMATS:
         raise RunFolderError(f"--to {fmt}: not a format; allowed: {', '.join(FORMATS)}")
     out = out if out is not None else run_dir / FORMATS[fmt]

@@ -18,21 +18,19 @@ def _messages(run: RunFolder) -> list:
             for i in range(len(f))]
 
 
-def write_blf(run: RunFolder, out: Path) -> None:
+def _write(writer_type: str, run: RunFolder, out: Path) -> None:
     import can
-    writer = can.BLFWriter(str(out))
+    writer = getattr(can, writer_type)(str(out))
     try:
         for msg in _messages(run):
             writer.on_message_received(msg)
     finally:
         writer.stop()
+
+
+def write_blf(run: RunFolder, out: Path) -> None:
+    _write("BLFWriter", run, out)
 
 
 def write_asc(run: RunFolder, out: Path) -> None:
-    import can
-    writer = can.ASCWriter(str(out))
-    try:
-        for msg in _messages(run):
-            writer.on_message_received(msg)
-    finally:
-        writer.stop()
+    _write("ASCWriter", run, out)

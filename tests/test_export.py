@@ -65,9 +65,18 @@ def test_mf4_holds_the_frames_as_bus_logging_that_asammdf_decodes_with_the_attac
     assert attached == DBC_PATH.read_bytes()
     decoded = mdf.extract_bus_logging(database_files={"CAN": [(DBC_PATH, 0)]})
     db = cantools.database.load_file(str(DBC_PATH))
-    replies = [db.decode_message(m.arbitration_id, bytes(m.data)) for m in sent if m.arbitration_id == 0x101]
-    wheel = decoded.get("WheelCount").samples
-    assert np.array_equal(wheel, [r["WheelCount"] for r in replies])
+    checked = 0
+    for i, group in enumerate(decoded.groups):  # a group per message, every signal a channel
+        message = db.get_message_by_name(group.channel_group.comment.split(" message ")[1].split()[0])
+        frames = [db.decode_message(m.arbitration_id, bytes(m.data), decode_choices=False)
+                  for m in sent if m.arbitration_id == message.frame_id]
+        for channel in group.channels[1:]:
+            got = decoded.get(channel.name, group=i, raw=channel.conversion is not None
+                              and "text_0" in str(channel.conversion)).samples
+            np.testing.assert_allclose(got.astype(float), [f[channel.name] for f in frames], rtol=1e-12,
+                                       err_msg=f"{message.name}.{channel.name}")
+            checked += 1
+    assert checked == sum(len(m.signals) for m in db.messages)  # every signal of every message
 
 
 def test_mf4_holds_both_traces_with_units_and_the_enums_as_text(folder):
@@ -83,11 +92,12 @@ def test_mf4_holds_both_traces_with_units_and_the_enums_as_text(folder):
             assert np.array_equal(channel.samples, values, equal_nan=True), name  # float64, exactly
     assert mdf.get("road_speed_mps", group=1).unit == "m/s" and mdf.get("tau", group=1).unit == "N m"
     assert "estimator" in mdf.get("road_speed_mps", group=1).comment
-    for name in ("state", "road", "slip", "road_speed_mps", "reply_latency_us"):
+    for name, values in truth.items():  # every column of the emulator's truth
         channel = mdf.get(name, group=2)
-        got = [t.decode() for t in channel.samples] if name in ("state", "road") else channel.samples
-        assert np.array_equal(got, truth[name], equal_nan=True) if name not in ("state", "road") \
-            else got == truth[name].tolist(), name
+        if values.dtype.kind == "U":
+            assert [t.decode() for t in channel.samples] == values.tolist(), name
+        else:
+            assert np.array_equal(channel.samples, values, equal_nan=True), name
 
 
 def test_mat_loads_in_scipy_as_matlab_would_with_every_column_config_and_summary(folder):
