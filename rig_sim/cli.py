@@ -21,7 +21,7 @@ from .config import EmulatorConfig
 from .faults import FaultEvent
 from .friction import ROADS, peak, reference_table
 from .open_loop import OpenLoopRun, simulate, write_csv
-from .params import PARAM_SETS
+from .plant import check_params
 
 
 def _number(text: str) -> float:
@@ -46,6 +46,22 @@ def _checked(test: Callable[[float], bool], problem: str) -> Callable[[str], flo
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2  # clean stop; runtime failure (the bus, a file); bad config or arguments
 
+def _params(text: str) -> str:
+    """An argparse type: a published parameter set's name or a parameter file that loads."""
+    try:
+        check_params(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _counts(text: str) -> int:
+    """An argparse type: a whole number of encoder counts, 0 to 1000."""
+    if not text.isdigit() or int(text) > 1000:
+        raise argparse.ArgumentTypeError(f"{text} is not a whole number of counts in [0, 1000]")
+    return int(text)
+
+
 _positive = _checked(lambda v: v > 0, "must be > 0")
 _non_negative = _checked(lambda v: v >= 0, "must be >= 0")
 _duty = _checked(lambda v: 0.0 <= v <= 1.0, "is not a duty, allowed [0, 1]")
@@ -68,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"bus channel: a group address on {HOST_LOCAL_BUS}; vcan0 or can0 on socketcan")
     parser.add_argument("--port", type=int,
                         help=f"port on {HOST_LOCAL_BUS}; buses on one host differ by channel or port")
+    parser.add_argument("--params", dest="emulator_params", type=_params, metavar="NAME|FILE",
+                        help="the rig's parameters: manual, maker or a parameter file (overrides rig.params)")
     parser.add_argument("--clock", choices=("realtime", "lockstep"),
                         help="realtime: physics on the host clock; lockstep: one period per command")
     parser.add_argument("--out", metavar="DIR", help="write the truth trace (truth.csv) and "
@@ -94,6 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     faults.add_argument("--corrupt", type=_fraction, metavar="F", help="fraction of outgoing frames with a flipped bit")
     faults.add_argument("--duplicate", type=_fraction, metavar="F", help="fraction of outgoing frames sent twice")
     faults.add_argument("--glitch", type=_fraction, metavar="F", help="fraction of encoder samples glitched")
+    faults.add_argument("--encoder-jitter", type=_counts, metavar="N",
+                        help="each encoder sample off by a uniform whole count in [-N, N] (N=1: a real encoder's "
+                             "one-count jitter)")
     faults.add_argument("--stall", nargs=2, type=_non_negative, metavar=("AT_S", "MS"), action="append",
                         help="the firmware stalls for MS milliseconds at AT_S seconds (repeatable)")
     faults.add_argument("--drop-window", nargs=2, type=_non_negative, metavar=("AT_S", "MS"), action="append",
@@ -105,8 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Both wheels start at --omega0; a constant brake duty (through the "
                     "actuator: dead zone, 12-bit PWM, lag c31) or a constant torque "
                     "(--brake-torque, no actuator) is applied; one CSV row per millisecond.")
-    ol.add_argument("--params", choices=sorted(PARAM_SETS), default="maker",
-                    help="rig parameter set: 'manual' (paper Table 2) or 'maker' (default)")
+    ol.add_argument("--params", type=_params, default="maker", metavar="NAME|FILE",
+                    help="rig parameter set: 'manual' (paper Table 2), 'maker' (default) or a parameter file "
+                         "(rig_sim/plant.py: what rig-sim fit writes)")
     ol.add_argument("--road", choices=sorted(ROADS), default="rig",
                     help="friction curve (default: the rig's own, paper eq. 6)")
     ol.add_argument("--omega0", type=_non_negative, default=180.0, metavar="RADPS",
@@ -156,10 +178,16 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
             raise ConfigError(f"command line: {exc}") from None
     if args.clock:
         cfg = dataclasses.replace(cfg, clock=args.clock)
+    if args.emulator_params:
+        try:
+            cfg = dataclasses.replace(cfg, rig=dataclasses.replace(cfg.rig, params=args.emulator_params))
+        except ValueError as exc:
+            raise ConfigError(f"--params {args.emulator_params}: {exc}") from None
     f = cfg.faults
     changes = {k: v for k, v in (("seed", args.seed), ("drop_rx", args.drop_rx), ("drop_tx", args.drop_tx),
                                  ("delay_fraction", args.delay_fraction), ("corrupt", args.corrupt),
-                                 ("duplicate", args.duplicate), ("glitch", args.glitch)) if v is not None}
+                                 ("duplicate", args.duplicate), ("glitch", args.glitch),
+                                 ("encoder_jitter_counts", args.encoder_jitter)) if v is not None}
     if args.delay_ms is not None:
         changes["delay_s"] = args.delay_ms / 1000
     events = [FaultEvent(at, "stall", ms / 1000) for at, ms in args.stall or ()]

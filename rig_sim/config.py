@@ -19,12 +19,12 @@ from firmware_protocol.yamlconfig import build, check_range, load_yaml
 from .actuator import SIMULATION_DUTY_CLAMP
 from .faults import FaultConfig
 from .friction import ROADS
-from .params import PARAM_SETS, param_set
+from .plant import check_params, load_plant
 
 
 @dataclass(frozen=True)
 class RigConfig:
-    params: str = "maker"
+    params: str = "maker"            # a published set (manual, maker) or a parameter file (rig_sim/plant.py)
     road: str = "rig"
     duty_clamp: float = SIMULATION_DUTY_CLAMP  # brake driver clamp; the real rig's: contract.RIG_DUTY_CLAMP
     quantise_duty: bool = True       # 12-bit PWM
@@ -35,8 +35,7 @@ class RigConfig:
     road_change_after_m: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.params not in PARAM_SETS:
-            raise ValueError(f"params={self.params!r} unknown, allowed: {', '.join(PARAM_SETS)}")
+        check_params(self.params)
         for name in ("road", "road_after"):
             road = getattr(self, name)
             if road is not None and road not in ROADS:
@@ -78,7 +77,7 @@ class EmulatorConfig:
     faults: FaultConfig = field(default_factory=FaultConfig)
 
     def __post_init__(self) -> None:
-        self.thresholds.road_omegas_radps(param_set(self.rig.params).road_radius_m)
+        self.thresholds.road_omegas_radps(load_plant(self.rig.params).params.road_radius_m)
 
 
 def load(path: str) -> EmulatorConfig:

@@ -268,7 +268,7 @@ class Emulator:
         if cmd is None:
             return None
         self._catch_up(t)
-        wheel, road = self.fw.encoder_counts(t, faults.glitch(t))
+        wheel, road = self.fw.encoder_counts(t, faults.glitch(t), faults.jitter())
         self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
             WheelEncoders(cmd.cycle_counter, wheel, road, round(t * 1e6) % SAMPLE_TIME_MODULO_US)), t)
         self._note_reply(self._reply_latency_us_since(received_s))

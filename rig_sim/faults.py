@@ -36,6 +36,7 @@ class FaultConfig:
     duplicate: float = 0.0        # fraction of outgoing frames sent twice
     glitch: float = 0.0           # fraction of encoder samples off by glitch_counts
     glitch_counts: int = 40
+    encoder_jitter_counts: int = 0  # each encoder sample off by a uniform whole count in [-n, n]
     timeline: tuple[FaultEvent, ...] = ()
 
     def __post_init__(self) -> None:
@@ -43,11 +44,12 @@ class FaultConfig:
             check_range(name, getattr(self, name), 0.0, 1.0)
         check_range("delay_s", self.delay_s, 0.0, 1.0)
         check_range("glitch_counts", self.glitch_counts, -32768, 32767)
+        check_range("encoder_jitter_counts", self.encoder_jitter_counts, 0, 1000)
 
     @property
     def active(self) -> bool:
         return bool(self.drop_rx or self.drop_tx or self.delay_fraction or self.corrupt
-                    or self.duplicate or self.glitch or self.timeline)
+                    or self.duplicate or self.glitch or self.encoder_jitter_counts or self.timeline)
 
 
 class FaultInjector:
@@ -58,7 +60,7 @@ class FaultInjector:
         self._rng = random.Random(config.seed)
         self.active = config.active  # none configured (the usual run): every decision is "no fault"
         self.injected = {"drop_rx": 0, "drop_tx": 0, "delay": 0, "corrupt": 0, "duplicate": 0,
-                         "glitch": 0, "stall": 0}
+                         "glitch": 0, "stall": 0, "jittered": 0}
 
     def _window(self, t_s: float, *kinds: str) -> FaultEvent | None:
         for ev in self.config.timeline:
@@ -106,6 +108,16 @@ class FaultInjector:
             self.injected["duplicate"] += 1
             out.append((delay, data))
         return out
+
+    def jitter(self) -> tuple[int, int]:
+        """Counts to add to this sample of each encoder (wheel, road): the quantiser's noise of
+        a real encoder and its sampling edge, as a uniform whole count in [-n, n]."""
+        n = self.config.encoder_jitter_counts
+        if not n:
+            return 0, 0
+        wheel, road = self._rng.randint(-n, n), self._rng.randint(-n, n)
+        self.injected["jittered"] += bool(wheel) + bool(road)
+        return wheel, road
 
     def glitch(self, t_s: float) -> int:
         """Counts to add to this encoder sample (0 almost always)."""

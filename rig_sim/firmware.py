@@ -21,9 +21,8 @@ from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigSt
 
 from .actuator import BrakeActuator, BrakeActuatorConfig
 from .config import EmulatorConfig
-from .friction import road_curve
-from .params import param_set
 from .physics import RigPhysics
+from .plant import load_plant
 
 _ACTIVE = (FirmwareState.SPIN_UP, FirmwareState.BRAKING, FirmwareState.FULL_BRAKE)
 _COUNT_MASK = (1 << WHEEL_ENCODERS.signal_bits["wheel_count"]) - 1  # WheelEncoders carries the low bits
@@ -32,8 +31,9 @@ _COUNT_MASK = (1 << WHEEL_ENCODERS.signal_bits["wheel_count"]) - 1  # WheelEncod
 class RigFirmware:
     def __init__(self, config: EmulatorConfig):
         rig = config.rig
-        self.params = param_set(rig.params)
-        self.physics = RigPhysics(self.params, road_curve(rig.road), substeps=1)
+        self.plant = load_plant(rig.params)
+        self.params = self.plant.params
+        self.physics = RigPhysics(self.params, self.plant.curve(rig.road), self.plant.drive, substeps=1)
         self.actuator = BrakeActuator(self.params, BrakeActuatorConfig(
             duty_clamp=rig.duty_clamp, quantise=rig.quantise_duty, dead_time_ms=rig.dead_time_ms))
         self.duty_clamp = rig.duty_clamp
@@ -83,7 +83,7 @@ class RigFirmware:
                 self._road_change_at_m = self.physics.road_distance_m + self._road_change_after_m
         if self._road_change_at_m is not None and self.physics.road_distance_m >= self._road_change_at_m:
             self.road, self._road_change_at_m = self._road_after, None  # type: ignore[assignment]  # set with it
-            self.physics.road = road_curve(self.road)
+            self.physics.road = self.plant.curve(self.road)
         if self.state is FirmwareState.BRAKING and road < self.min_speed_radps:
             self._enter_full_brake()
         if self.state is FirmwareState.FULL_BRAKE and self._standstill.update(self.time_s, road):
@@ -152,14 +152,15 @@ class RigFirmware:
         return self.state in _ACTIVE
 
     # -- what the firmware reports -----------------------------------------------------
-    def encoder_counts(self, t_s: float, glitch: int = 0) -> tuple[int, int]:
-        """Low bits of both counters at t_s >= time_s (speed-extrapolated within the step)."""
+    def encoder_counts(self, t_s: float, glitch: int = 0, jitter: tuple[int, int] = (0, 0)) -> tuple[int, int]:
+        """Low bits of both counters at t_s >= time_s (speed-extrapolated within the step); `glitch`
+        and `jitter` are counts a fault adds (to the wheel; to each)."""
         st = self.physics.state
         dt = max(t_s - self.time_s, 0.0)
         wrap = 1 << COUNTER_BITS
         wheel = math.floor((st.wheel_angle_rad + st.wheel_omega_radps * dt) / RAD_PER_COUNT) % wrap
         road = math.floor((st.road_angle_rad + st.road_omega_radps * dt) / RAD_PER_COUNT) % wrap
-        return (wheel + glitch) & _COUNT_MASK, road & _COUNT_MASK
+        return (wheel + glitch + jitter[0]) & _COUNT_MASK, (road + jitter[1]) & _COUNT_MASK
 
     def take_status(self) -> RigStatus:
         """The RigStatus to send now; it clears the bad-frames flag, which says "since the last status"."""

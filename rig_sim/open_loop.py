@@ -9,9 +9,8 @@ from pathlib import Path
 from firmware_protocol.files import AtomicFile
 
 from .actuator import BrakeActuator, BrakeActuatorConfig
-from .friction import road_curve
-from .params import param_set
 from .physics import RigPhysics
+from .plant import load_plant
 
 PERIOD_S = 0.001
 COLUMNS = ("t_s", "wheel_omega_radps", "road_omega_radps", "brake_torque_nm", "slip",
@@ -32,9 +31,10 @@ class OpenLoopRun:
 
 def simulate(run: OpenLoopRun) -> list[tuple[float, ...]]:
     """One row per millisecond, the first at t = 0 (initial state)."""
-    params = param_set(run.params)
+    plant = load_plant(run.params)
+    params = plant.params
     direct = run.brake_torque_nm is not None
-    rig = RigPhysics(params, road_curve(run.road), substeps=run.substeps, direct_brake=direct)
+    rig = RigPhysics(params, plant.curve(run.road), plant.drive, substeps=run.substeps, direct_brake=direct)
     rig.reset(run.omega0_radps, run.omega0_radps)
     actuator = BrakeActuator(params, BrakeActuatorConfig(duty_clamp=run.duty_clamp))
     steps = round(run.duration_s / PERIOD_S)

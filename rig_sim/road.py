@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from firmware_protocol.yamlconfig import check_range
@@ -29,11 +30,13 @@ class RoadSegment:
 class RoadSchedule:
     """The segment in force; the last segment lasts for ever."""
 
-    def __init__(self, segments: tuple[RoadSegment, ...]):
+    def __init__(self, segments: tuple[RoadSegment, ...],
+                 curves: Callable[[str], RigCurve | BurckhardtCurve] = road_curve):
+        """`curves`: a road's curve by name (a Plant's, whose rig road is its own surface)."""
         if not segments:
             raise ValueError("at least one road segment is needed")
         self.segments = segments
-        self._curves = [road_curve(s.road) for s in segments]
+        self._curves = [curves(s.road) for s in segments]
         self.index = 0
 
     def update(self, time_s: float, distance_m: float) -> int:

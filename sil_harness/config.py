@@ -11,7 +11,7 @@ from abs_hil.estimator import EstimatorConfig
 from abs_hil.reference import ReferenceSlipTable
 from abs_hil.verdict import Expectations
 from firmware_protocol.yamlconfig import build, check_range, load_yaml
-from rig_sim.params import PARAM_SETS
+from rig_sim.plant import check_params
 from rig_sim.road import RoadSegment
 
 
@@ -24,8 +24,7 @@ class PlantConfig:
     dead_time_ms: int = 0
 
     def __post_init__(self) -> None:
-        if self.params not in PARAM_SETS:
-            raise ValueError(f"params={self.params!r} unknown, allowed: {', '.join(PARAM_SETS)}")
+        check_params(self.params)
         check_range("substeps", self.substeps, 1, 1000)
         check_range("duty_clamp", self.duty_clamp, 0.0, 1.0)
         check_range("dead_time_ms", self.dead_time_ms, 0, 1000)

@@ -12,9 +12,8 @@ import functools
 from abs_hil.config import ExperimentConfig, HilConfig
 from firmware_protocol.contract import KMH
 from rig_sim.config import RigConfig, ThresholdConfig
-from rig_sim.friction import road_curve
 from rig_sim.ideal import ideal_stop
-from rig_sim.params import param_set
+from rig_sim.plant import load_plant
 from rig_sim.road import RoadSchedule, RoadSegment
 
 from .config import ScenarioConfig, SilConfig, reference_tables
@@ -31,11 +30,12 @@ def sil_ideal_stop_m(cfg: SilConfig) -> float:
 @functools.lru_cache(maxsize=256)
 def _sil_ideal_stop_m(params_name: str, duty_clamp: float, fidelity: str, scenario: ScenarioConfig,
                       reference_slip: tuple, max_torque_nm: float) -> float:
-    params = param_set(params_name)
+    plant = load_plant(params_name)
+    params = plant.params
     tables = reference_tables(reference_slip)
     paper = fidelity == "paper"
     full = max_torque_nm if paper else params.brake_torque_nm(duty_clamp)
-    return ideal_stop(params, RoadSchedule(scenario.roads), scenario.initial_speed_mps,
+    return ideal_stop(params, RoadSchedule(scenario.roads, plant.curve), scenario.initial_speed_mps,
                       lambda _t, road, speed: tables[road].slip_ref(speed), scenario.abs_min_speed_mps,
                       full, direct_brake=paper).distance_m
 
@@ -50,12 +50,13 @@ def hil_ideal_stop(cfg: HilConfig, plant: dict | None, initial_speed_mps: float)
 
 @functools.lru_cache(maxsize=256)
 def _hil_ideal_stop(plant_items: tuple, ex: ExperimentConfig, initial_speed_mps: float) -> dict:
-    plant = dict(plant_items)
-    min_speed_kmh = plant.pop("min_speed_kmh", ThresholdConfig().min_speed_kmh)
-    rig = RigConfig(**plant) if plant else RigConfig()
-    params = param_set(rig.params)
-    roads = road_curve(rig.road) if rig.road_after is None else RoadSchedule(
-        (RoadSegment(rig.road, until_m=rig.road_change_after_m or 1e-9), RoadSegment(rig.road_after)))
+    described = dict(plant_items)
+    min_speed_kmh = described.pop("min_speed_kmh", ThresholdConfig().min_speed_kmh)
+    rig = RigConfig(**described) if described else RigConfig()
+    plant = load_plant(rig.params)
+    params = plant.params
+    roads = plant.curve(rig.road) if rig.road_after is None else RoadSchedule(
+        (RoadSegment(rig.road, until_m=rig.road_change_after_m or 1e-9), RoadSegment(rig.road_after)), plant.curve)
     stop = ideal_stop(params, roads, initial_speed_mps,
                       lambda t, _road, _speed: ex.slip_ref_at(t),
                       min_speed_kmh * KMH, params.brake_torque_nm(rig.duty_clamp))

@@ -26,8 +26,8 @@ from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError, load_with_sets
 from rig_sim.actuator import BrakeActuator, BrakeActuatorConfig
 from rig_sim.encoder import encoder_count
-from rig_sim.params import param_set
 from rig_sim.physics import RigPhysics
+from rig_sim.plant import load_plant
 from rig_sim.road import RoadSchedule
 
 from .config import SilConfig
@@ -39,9 +39,10 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
     period = cfg.period_s
     sc = cfg.scenario
     paper = cfg.fidelity == "paper"
-    params = param_set(cfg.plant.params)
-    schedule = RoadSchedule(sc.roads)
-    rig = RigPhysics(params, schedule.curve, substeps=cfg.plant.substeps, direct_brake=paper)
+    plant = load_plant(cfg.plant.params)
+    params = plant.params
+    schedule = RoadSchedule(sc.roads, plant.curve)
+    rig = RigPhysics(params, schedule.curve, plant.drive, substeps=cfg.plant.substeps, direct_brake=paper)
     rig.reset(sc.initial_speed_mps / params.wheel_radius_m, sc.initial_speed_mps / params.road_radius_m)
     actuator = BrakeActuator(params, BrakeActuatorConfig(
         duty_clamp=cfg.plant.duty_clamp, quantise=cfg.plant.quantise_duty,

@@ -18,7 +18,7 @@ import can
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
-from firmware_protocol.frames import BrakeCommand
+from firmware_protocol.frames import BrakeCommand, Request
 from firmware_protocol.process import start_ready
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -345,3 +345,20 @@ def summarizes_as_it_ran(run_dir: Path) -> None:
     """`abs-hil summarize DIR` gives, from the folder alone, the summary.json the run wrote."""
     result = run_cli("abs-hil", "summarize", str(run_dir), "--check")
     assert result.returncode == 0 and result.stdout.strip().endswith(": the same"), result.stdout + result.stderr
+
+
+def lockstep_run(args=(), reply_timeout=1.0):
+    """A fixed command sequence against a lockstep rig; every frame the rig sent, in order."""
+    with RigSimProcess("--clock", "lockstep", *args) as rig:
+        client = Client(rig.port)
+        try:
+            for k in range(1500):
+                if k < 1200:
+                    client.send(Request.SPIN_UP, drive=1.0)
+                else:
+                    client.send(Request.BRAKE, brake=0.55)
+                assert client.wait_reply(reply_timeout) or args, "no reply from rig-sim"
+        finally:
+            client.close()
+        assert rig.stop() == 0
+    return [(i, d) for _, i, d in client.frames]

@@ -14,7 +14,7 @@ from firmware_protocol.contract import WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import FirmwareState, Request
 from firmware_protocol.receiver import StreamReceiver
 
-from helpers import ROOT, Client, RigSimProcess, free_port, run_cli, skip_unless_interface_absent
+from helpers import ROOT, Client, RigSimProcess, free_port, lockstep_run, run_cli, skip_unless_interface_absent
 
 
 @pytest.mark.realtime
@@ -76,23 +76,6 @@ def test_an_emulator_held_off_its_cpu_keeps_the_commands_that_arrived_meanwhile(
             client.close()
     states = [s for _, s in client.states()]
     assert FirmwareState.SPIN_UP in states and FirmwareState.SAFE not in states, states
-
-
-def lockstep_run(args=(), reply_timeout=1.0):
-    """A fixed command sequence against a lockstep rig; every frame the rig sent, in order."""
-    with RigSimProcess("--clock", "lockstep", *args) as rig:
-        client = Client(rig.port)
-        try:
-            for k in range(1500):
-                if k < 1200:
-                    client.send(Request.SPIN_UP, drive=1.0)
-                else:
-                    client.send(Request.BRAKE, brake=0.55)
-                assert client.wait_reply(reply_timeout) or args, "no reply from rig-sim"
-        finally:
-            client.close()
-        assert rig.stop() == 0
-    return [(i, d) for _, i, d in client.frames]
 
 
 def test_lockstep_replies_are_byte_identical_across_runs():
