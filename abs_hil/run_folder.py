@@ -71,6 +71,9 @@ def read_run_folder(path: Path) -> RunFolder:
     if not path.is_dir():
         raise RunFolderError(f"{path}: not a folder")
     summary = _json(path / SUMMARY)
+    if "fidelity" in summary and not (path / CAN_LOG).exists():
+        raise RunFolderError(f"{path}: a SIL run's folder (abs-hil simulate), which has no frames; this takes a "
+                             "HIL run's (abs-hil run, or simulate --experiment)")
     config_text = _required(path / RUN_CONFIG).read_text()
     try:
         config = load_run_config(path)

@@ -224,3 +224,11 @@ def test_an_out_that_exists_is_kept_unless_forced(folder):
     assert target.read_text() == "keep me"
     assert export(folder, "mat", "--out", str(target), "--force").returncode == 0
     assert target.read_bytes().startswith(b"MATLAB 5.0 MAT-file")
+
+
+def test_a_sil_folder_is_refused_naming_what_it_is(tmp_path):
+    out = tmp_path / "sil"
+    assert run_cli("abs-hil", "simulate", "--no-figures", "--rerun", "off", "--out", str(out)).returncode == 0
+    result = export(out, "mat")
+    assert result.returncode == 2 and "a SIL run's folder (abs-hil simulate)" in result.stderr
+    assert not (out / "run.mat").exists()
