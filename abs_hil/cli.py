@@ -159,6 +159,9 @@ def _add_compare(sub: Commands) -> None:
                     "DIR/compare.md with a bar plot DIR/compare.png. Run it again on the same DIR to finish "
                     "an interrupted one. Exit codes as for campaign.")
     _add_out(comp, "compare")
+    comp.add_argument("--params", default=None, metavar="NAME|FILE",
+                      help="also run the HIL and the SIL on this plant (a parameter file, what rig-sim fit "
+                           "writes, or manual/maker) beside the nominal scenarios")
     _add_cluster(comp)
     comp.add_argument("--quiet", action="store_true", help="no progress bar")
 

@@ -96,11 +96,18 @@ def report_figure(rows: list[dict], title: str) -> Figure:
     from matplotlib.ticker import NullFormatter
     reserved = {"id", "label", "kind", "controller", "result", "retried"}
     axes_keys = swept_axes(rows, reserved)
-    labels_vary = len({r["label"] for r in rows}) > 1 and not any(k.endswith(".mode") for k in rows[0])
+    labels = list(dict.fromkeys(r["label"] for r in rows))
+    # A label that only names the controller (a run list of NFFC+PD and PD alone) says
+    # nothing the colour does not; a scenario's label (compare's) is the group itself.
+    pairs = {(r["label"], r["controller"]) for r in rows}
+    by_label = len(labels) > 1 and not len(pairs) == len(labels) == len({r["controller"] for r in rows})
+    if by_label:  # then only what varies within a label's runs
+        axes_keys = [k for k in axes_keys if any(len({r.get(k) for r in rows if r["label"] == lab}) > 1
+                                                 for lab in labels)]
 
     def group_of(row: dict) -> str:
-        parts = [f"{k.rsplit('.', 1)[-1]}={row[k]}" for k in axes_keys]
-        if labels_vary or not parts:
+        parts = [f"{k.rsplit('.', 1)[-1]}={row[k]}" for k in axes_keys if row.get(k) not in (None, "")]
+        if by_label or not parts:
             parts.insert(0, row["label"])
         return ", ".join(parts)
 
@@ -135,7 +142,8 @@ def report_figure(rows: list[dict], title: str) -> Figure:
     axes[0].invert_yaxis()
     handles, names = axes[0].get_legend_handles_labels()
     fig.legend(handles, names, title="controller", fontsize=8, loc="upper right", ncol=len(controllers))
-    swept = ", ".join(k.rsplit(".", 1)[-1] for k in axes_keys) or "the listed runs"
+    swept = ", ".join(dict.fromkeys(["run label"] * by_label + [k.rsplit(".", 1)[-1] for k in axes_keys])) \
+        or "the listed runs"
     fig.suptitle(f"{title}: {len(rows)} runs by {swept} (median; whiskers: half the range of repeats)",
                  fontsize=9, x=0.01, ha="left")
     fig.tight_layout(rect=(0, 0, 1, 1 - 0.55 / height))  # room for the legend above the panels

@@ -22,6 +22,7 @@ from abs_hil.exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAI
 from abs_hil.runs import default_run_dir
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError, load_yaml
+from rig_sim.plant import check_params, is_param_file
 
 from .campaign import run_campaign
 from .campaign_report import table_rows
@@ -48,10 +49,21 @@ SCENARIOS = (
 LABELS = {"nffc+pd": "NFFC+PD", "pd": "PD", "pid": "PID", "relay": "relay"}
 
 
-def plan(sil_base: str = SIL_BASE) -> list:
+def scenarios(params: str | None = None) -> tuple[Scenario, ...]:
+    """The nominal scenarios, and with `params` (a parameter file, a fitted rig's, or a
+    set's name) the HIL and the SIL on that plant beside them."""
+    if params is None:
+        return SCENARIOS
+    name = Path(params).stem if is_param_file(params) else params
+    return SCENARIOS + (
+        Scenario(f"HIL lockstep, rig curve, plant {name}", "experiment", {"emulator.rig.params": params}),
+        Scenario(f"SIL, the paper's three roads (rig fidelity), plant {name}", "sil", {"plant.params": params}))
+
+
+def plan(sil_base: str = SIL_BASE, params: str | None = None) -> list:
     sil = load_yaml(sil_base)
     runs = []
-    for scenario in SCENARIOS:
+    for scenario in scenarios(params):
         base = sil if scenario.kind == "sil" else {"hil": {}, "emulator": {}}
         key = "controller.mode" if scenario.kind == "sil" else "hil.controller.mode"
         for mode in CONTROLLER_MODES:
@@ -60,11 +72,11 @@ def plan(sil_base: str = SIL_BASE) -> list:
     return runs
 
 
-def table(out: Path) -> list[dict]:
+def table(out: Path, plan_scenarios: tuple[Scenario, ...] = SCENARIOS) -> list[dict]:
     """One row per scenario and controller, in the plan's order, from the campaign's table."""
     by_run = {(r["label"], r["controller"]): r for r in table_rows(out)}
     rows = []
-    for scenario in SCENARIOS:
+    for scenario in plan_scenarios:
         for mode in CONTROLLER_MODES:
             r = by_run.get((scenario.name, mode))
             if r is not None:
@@ -78,8 +90,8 @@ def table(out: Path) -> list[dict]:
 def verdicts(rows: list[dict]) -> list[str]:
     """Per scenario: is NFFC+PD best on slip RMS, and within 1 % of the best stop?"""
     lines = []
-    for scenario in SCENARIOS:
-        group = [r for r in rows if r["scenario"] == scenario.name and r["slip_rms"] is not None]
+    for scenario in dict.fromkeys(r["scenario"] for r in rows):
+        group = [r for r in rows if r["scenario"] == scenario and r["slip_rms"] is not None]
         nffc = next((r for r in group if r["controller"] == "nffc+pd"), None)
         if nffc is None or len(group) < 2:
             continue
@@ -92,7 +104,7 @@ def verdicts(rows: list[dict]) -> list[str]:
         stop = ("" if best_stop is None or nffc["stop_distance_ratio"] is None else
                 f"; stop {100 * (nffc['stop_distance_ratio'] / best_stop['stop_distance_ratio'] - 1):.2f} % above "
                 f"the best ({LABELS[best_stop['controller']]})" if best_stop is not nffc else "; best stop")
-        lines.append(f"{scenario.name}: NFFC+PD {rms}{stop}")
+        lines.append(f"{scenario}: NFFC+PD {rms}{stop}")
     return lines
 
 
@@ -116,7 +128,7 @@ def plot(rows: list[dict], path: Path) -> None:
     import numpy as np
     panels = (("slip_rms", "slip RMS error"), ("pd_share", "PD share"), ("chatter_nm", "chatter [N m]"),
               ("stop_distance_ratio", "stop distance / ideal"))
-    names = [s.name for s in SCENARIOS]
+    names = list(dict.fromkeys(r["scenario"] for r in rows))
     fig, axes = plt.subplots(1, len(panels), figsize=(16, 4.5))
     width = 0.8 / len(CONTROLLER_MODES)
     for ax, (key, title) in zip(axes, panels, strict=True):
@@ -140,16 +152,22 @@ def plot(rows: list[dict], path: Path) -> None:
 
 def run_from_args(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_run_dir("compare")
+    params = args.params
+    if params is not None and is_param_file(params):
+        params = str(Path(params).resolve())  # the workers' runs read it wherever they start
+    plan_scenarios = scenarios(params)
     try:
-        runs = plan()
-    except (ConfigError, OSError) as exc:
+        if params is not None:
+            check_params(params)
+        runs = plan(params=params)
+    except (ConfigError, OSError, ValueError) as exc:
         print(f"abs-hil compare: {exc}", file=sys.stderr)
         return EXIT_USAGE
     out.mkdir(parents=True, exist_ok=True)
     source = out / "compare-plan.yaml"
     write_text_atomic(source, yaml.safe_dump({"sil_base": SIL_BASE, "controllers": list(CONTROLLER_MODES),
                                               "scenarios": [{"name": s.name, "kind": s.kind, "overrides": s.overrides}
-                                                            for s in SCENARIOS]}, sort_keys=False))
+                                                            for s in plan_scenarios]}, sort_keys=False))
     try:
         result = run_campaign(Campaign("compare", "mixed", str(source), tuple(runs)), out, cluster=args.cluster,
                               workers=args.workers, progress=not args.quiet)
@@ -159,7 +177,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"abs-hil compare: cannot reach the cluster {args.cluster}: {exc}", file=sys.stderr)
         return EXIT_UNAVAILABLE
-    rows = table(out)
+    rows = table(out, plan_scenarios)
     text = format_table(rows) + "\n\n" + "\n".join(verdicts(rows)) + "\n"
     write_text_atomic(out / "compare.md", text)
     plot(rows, out / "compare.png")

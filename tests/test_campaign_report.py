@@ -50,3 +50,17 @@ def test_every_run_is_a_bar_coloured_by_controller_with_no_label_over_another(ax
     assert "kp_nm=40.0" in slip.get_yticklabels()[0].get_text() or "kd_nms=0.4" in slip.get_yticklabels()[0].get_text()
     import matplotlib.pyplot as plt
     plt.close(fig)
+
+
+def test_runs_labelled_by_scenario_are_grouped_by_it_not_by_what_the_scenarios_set():
+    rows = []
+    for scenario, overrides in (("nominal", {}), ("snow", {"emulator.rig.road_after": "compact_snow"}),
+                                ("lossy", {"emulator.faults.drop_rx": "0.05"})):
+        for mode in ("nffc+pd", "pd"):
+            row = grid_rows({}, controllers=(mode,))[0]
+            rows.append({**row, "label": scenario, "emulator.rig.road_after": "", "emulator.faults.drop_rx": "",
+                         **overrides})
+    fig = report_figure(rows, "compare")
+    assert [t.get_text() for t in fig.axes[0].get_yticklabels()] == ["nominal", "snow", "lossy"]
+    import matplotlib.pyplot as plt
+    plt.close(fig)

@@ -111,3 +111,18 @@ def test_encoder_jitter_is_at_most_its_counts_seeded_and_repeatable():
                         for a, b in zip(jittered, clean, strict=True)])
     assert set(np.unique(offsets)) <= {-1, 0, 1}
     assert (offsets != 0).mean() > 0.5  # two thirds of uniform draws from {-1, 0, 1} are not 0
+
+
+def test_compare_puts_a_plant_of_ones_own_beside_the_nominal_scenarios(tmp_path):
+    from sil_harness.compare import SCENARIOS, plan, scenarios
+    path = param_file(tmp_path, "base: manual\nrig: {wheel_inertia_kgm2: 0.0085}\n")
+    names = [s.name for s in scenarios(path)]
+    assert names[:len(SCENARIOS)] == [s.name for s in SCENARIOS]
+    assert names[len(SCENARIOS):] == ["HIL lockstep, rig curve, plant myrig",
+                                      "SIL, the paper's three roads (rig fidelity), plant myrig"]
+    runs = plan(params=path)  # every run built and validated, as the campaign engine would
+    on_file = [r for r in runs if r.label.endswith("plant myrig")]
+    assert len(on_file) == 8 and {r.data.get("emulator", {}).get("rig", {}).get("params")
+                                  or r.data["plant"]["params"] for r in on_file} == {path}
+    result = run_cli("abs-hil", "compare", "--params", str(tmp_path / "nowhere.yaml"), "--out", str(tmp_path / "c"))
+    assert result.returncode == 2 and "nowhere.yaml: parameter file not found" in result.stderr
