@@ -183,7 +183,8 @@ def test_a_separate_scheduler_and_worker_processes_survive_a_killed_worker(tmp_p
                 proc.kill()
 
 
-SHIPPED = {"gain_sweep": 27, "paper_comparison": 3, "experiment_glitches": 4, "hil_tuning": 81, "rig_sim_tuning": 243}
+SHIPPED = {"gain_sweep": 27, "paper_comparison": 3, "experiment_glitches": 4, "hil_tuning": 81, "rig_sim_tuning": 243,
+           "retune_on_plant": 27}
 
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))

@@ -126,3 +126,12 @@ def test_compare_puts_a_plant_of_ones_own_beside_the_nominal_scenarios(tmp_path)
                                   or r.data["plant"]["params"] for r in on_file} == {path}
     result = run_cli("abs-hil", "compare", "--params", str(tmp_path / "nowhere.yaml"), "--out", str(tmp_path / "c"))
     assert result.returncode == 2 and "nowhere.yaml: parameter file not found" in result.stderr
+
+
+def test_the_retuning_campaign_runs_every_gain_on_the_plant_it_is_given(tmp_path):
+    from sil_harness.campaign_spec import load_campaign
+    path = param_file(tmp_path, "base: manual\n")
+    campaign = load_campaign("configs/campaigns/retune_on_plant.yaml", sets=[("emulator.rig.params", path)])
+    assert len(campaign.runs) == 27
+    assert {r.data["emulator"]["rig"]["params"] for r in campaign.runs} == {path}
+    assert {r.data["hil"]["expect"]["result"] for r in campaign.runs} == {"STOPPED"}
