@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -54,7 +55,33 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
         if pa.types.is_null(kind):  # every value nan
             out[name] = np.full(len(column), np.nan)
         elif pa.types.is_integer(kind) or pa.types.is_floating(kind) or pa.types.is_boolean(kind):
-            out[name] = column.to_numpy(zero_copy_only=False).astype(float)
+            out[name] = _numbers(column)
         else:
             out[name] = np.array(column.to_pylist())
     return out
+
+
+def _numbers(column: Any) -> np.ndarray:
+    """An Arrow number column as float64, read from its buffers. Not through to_numpy: that
+    imports pandas wherever it is installed (the export extra brings it), 0.4 s and about
+    50 MB more in every process that summarises a run."""
+    import pyarrow as pa
+    out = np.empty(len(column), dtype=np.float64)
+    start = 0
+    kind = column.type
+    code = "f" if pa.types.is_floating(kind) else "u" if pa.types.is_unsigned_integer(kind) else "i"
+    for chunk in column.chunks:
+        n = len(chunk)
+        validity, data = chunk.buffers()[:2]
+        if pa.types.is_boolean(kind):
+            values = np.unpackbits(np.frombuffer(data, np.uint8), bitorder="little")[chunk.offset:chunk.offset + n]
+        else:
+            width = kind.bit_width // 8
+            values = np.frombuffer(data, dtype=np.dtype(f"{code}{width}"), count=n, offset=chunk.offset * width)
+        out[start:start + n] = values
+        if chunk.null_count:  # an empty cell: nan, as a CSV of numbers means it
+            valid = np.unpackbits(np.frombuffer(validity, np.uint8), bitorder="little")[chunk.offset:chunk.offset + n]
+            out[start:start + n][valid == 0] = np.nan
+        start += n
+    return out
+
