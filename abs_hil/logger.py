@@ -248,9 +248,19 @@ class Drain:
         trace, frames = self.trace, self.frames
         stats = {"trace_rows": trace.rows_read, "frames": frames.rows_read, "trace_rows_lost": trace.lost,
                  "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": self.cpu.shares()}
-        peak_rss_mb = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        peak_rss_mb = round(_own_peak_rss_kb() / 1024, 1)
         stats["process_peak_rss_mb" if self.in_process else "peak_rss_mb"] = peak_rss_mb
         write_text_atomic(self.out / STATS_FILE, json.dumps(stats) + "\n")
+
+
+def _own_peak_rss_kb() -> int:
+    """This address space's peak RSS (VmHWM). Not getrusage's ru_maxrss: it carries over an
+    exec, so a logger started by vfork (as subprocess does) would report the loop's peak."""
+    try:
+        with open("/proc/self/status") as fh:
+            return next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
+    except (OSError, StopIteration):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
 def main(run_dir: str, trace_name: str, frames_name: str, rows: int, status_line: bool, can_channel: str,

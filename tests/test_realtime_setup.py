@@ -86,12 +86,16 @@ def test_after_the_loop_memory_is_unlocked_and_the_gc_unfrozen():
 def test_locking_memory_after_arrow_was_used_locks_what_is_touched_not_its_reserved_arenas(tmp_path):
     # Before MCL_ONFAULT: 2.6 s and 1.3 GB in a bench's second run, whose emulator's frames
     # meanwhile overflowed the socket and the run faulted at its start.
-    code = ("import resource, sys\n"
+    # The peak is the process's own (VmHWM of its address space): getrusage's ru_maxrss
+    # carries over an exec, and a child started by vfork (as subprocess does) reports the
+    # test process's own peak, 400 MB late in a full `make test`.
+    code = ("import sys\n"
             "from abs_hil.trace import read_csv\n"
             "from firmware_protocol.realtime import RealtimeConfig, apply\n"
             "read_csv(sys.argv[1]); read_csv(sys.argv[1])\n"
             "lines = apply(RealtimeConfig(mlockall=True))\n"
-            "print('mlockall: set' in lines, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)\n")
+            "hwm = next(int(line.split()[1]) for line in open('/proc/self/status') if line.startswith('VmHWM:'))\n"
+            "print('mlockall: set' in lines, hwm // 1024)\n")
     trace = tmp_path / "trace.csv"
     trace.write_text("k,t_s,slip_est\n" + "".join(f"{k},{k / 1000},{k % 7 / 70}\n" for k in range(9000)))
     out = subprocess.run([sys.executable, "-c", code, str(trace)], capture_output=True, text=True,
