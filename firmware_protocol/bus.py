@@ -30,16 +30,16 @@ UDP_DEFAULT_PORT = 43113
 INLINE_INTERFACE = "abs_hil_inline"
 # Interfaces that exist only on this host, whatever their channel: no frame sent on one
 # can reach a CAN adapter (udp_multicast: with hop_limit 0, which BusConfig enforces).
-HOST_LOCAL_INTERFACES = frozenset(("udp_multicast", "virtual", INLINE_INTERFACE))
+HOST_LOCAL_INTERFACES = frozenset(("udp_multicast", "virtual", INLINE_INTERFACE))  # udp_multicast: hop_limit 0
 VIRTUAL_SOCKETCAN_PREFIX = "vcan"
 _IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # Linux; not in Python's socket module
 
 
 @dataclass(frozen=True)
 class BusConfig:
-    interface: str = "udp_multicast"
+    interface: str = "udp_multicast"   # host-local only with hop_limit 0 (below, enforced)
     channel: str = UDP_DEFAULT_GROUP
-    port: int = UDP_DEFAULT_PORT       # udp_multicast only
+    port: int = UDP_DEFAULT_PORT       # udp_multicast (hop_limit 0) only
     hop_limit: int = 0                 # udp_multicast only; must stay 0
     bitrate: int = 1_000_000           # real adapters; the contract's bus load assumes 1 Mbit/s
 
