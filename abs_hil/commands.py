@@ -24,7 +24,7 @@ from .rerun_options import RerunOptions, web_viewer_url
 from .runs import default_run_dir, with_controller_mode
 from .summary import format_hil_summary
 from .telemetry import TelemetryUnavailable
-from .verdict import failed_text
+from .verdict import failed_text, missed_expectations
 
 
 def resolve(args: argparse.Namespace, adjust: Callable[[HilConfig], HilConfig] | None = None) -> Clearance:
@@ -204,7 +204,7 @@ def _series_result(command: str, out: Path, report: dict, text: str, junit: str 
     if report["stopped"] != report["runs"]:
         return EXIT_FAULT
     unmet = [p.parent.name for p in sorted(out.glob("*/summary.json"))
-             if not (json.loads(p.read_text()).get("verdict") or {}).get("pass", True)]
+             if missed_expectations(json.loads(p.read_text()))]
     if unmet:
         print(f"abs-hil {command}: {len(unmet)} runs failed their expectations: {', '.join(unmet[:5])}",
               file=sys.stderr)

@@ -19,7 +19,7 @@ from firmware_protocol.contract import (
     check_speed_thresholds,
 )
 from firmware_protocol.realtime import RealtimeConfig
-from firmware_protocol.yamlconfig import build, check_range, load_yaml
+from firmware_protocol.yamlconfig import check_range, load_with_sets
 
 from .brake_map import BrakeMap
 from .controller import ControllerConfig, NFFCConfig
@@ -131,7 +131,7 @@ class HilConfig:
 
 
 def load(path: str) -> HilConfig:
-    return build(HilConfig, load_yaml(path), str(path))
+    return load_with_sets(HilConfig, path)
 
 
 RUN_CONFIG = "config.yaml"  # a run's effective config, in its folder: what replay and summarize rebuild

@@ -42,6 +42,7 @@ from .safe_stop import SafeStop
 from .summary import RUN_RECORD, SUMMARY, fallback_summary, run_record, summarize, summary_text
 from .supervisor import FaultKind
 from .telemetry import Telemetry
+from .verdict import missed_expectations
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # each ends the run in order: EXIT_INTERRUPTED
 
@@ -173,7 +174,7 @@ def _run(clearance: Clearance, run_dir: Path, emulator: RigSide | None, rerun: R
     except Exception as exc:  # noqa: BLE001 - a run always leaves its summary
         summary = fallback_summary(cfg, run_dir, record, exc)
     write_text_atomic(run_dir / SUMMARY, summary_text(summary))
-    if code == EXIT_OK and not summary.get("verdict", {}).get("pass", True):
+    if code == EXIT_OK and missed_expectations(summary):
         code = EXIT_EXPECTATIONS  # it stopped as it should, but not as well as its config expects
     if raised is not None and not isinstance(raised, Exception):
         raise raised  # SystemExit and the like go on, once the rig is safe and the summary written

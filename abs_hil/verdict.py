@@ -121,6 +121,11 @@ def judge(summary: dict, expect: Expectations) -> dict | None:
     return {"pass": all(c.passed for c in found), "checks": [c.as_dict() for c in found]}
 
 
+def missed_expectations(summary: dict) -> bool:
+    """True when the summary has a verdict and it failed (no expect: block: False)."""
+    return (summary.get("verdict") or {}).get("pass", True) is False
+
+
 def with_verdict(summary: dict, expect: Expectations) -> dict:
     """The summary with its `verdict` last, when the config expects anything."""
     verdict = judge(summary, expect)

@@ -14,7 +14,7 @@ from firmware_protocol.contract import (
     SPIN_UP_SPEED_KMH,
     check_speed_thresholds,
 )
-from firmware_protocol.yamlconfig import build, check_range, load_yaml
+from firmware_protocol.yamlconfig import check_range, load_with_sets
 
 from .actuator import SIMULATION_DUTY_CLAMP
 from .faults import FaultConfig
@@ -81,5 +81,5 @@ class EmulatorConfig:
 
 
 def load(path: str) -> EmulatorConfig:
-    return build(EmulatorConfig, load_yaml(path), str(path))
+    return load_with_sets(EmulatorConfig, path)
 

@@ -22,10 +22,11 @@ from typing import TYPE_CHECKING, TextIO
 from abs_hil.exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
 from abs_hil.junit import Case, cases_of_run, write_junit
 from abs_hil.runs import default_run_dir
+from abs_hil.verdict import missed_expectations
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError
 
-from .campaign_report import write_report, write_table
+from .campaign_report import run_records, write_report, write_table
 from .campaign_run import run_on_worker
 from .campaign_spec import MAX_RUNS, Campaign, load_campaign
 
@@ -79,22 +80,18 @@ def run_from_args(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _records(out: Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
-
-
 def _run_name(record: dict) -> str:
     overrides = ", ".join(f"{k}={v}" for k, v in record["overrides"].items())
     return f"{record['label'] or record['id']} ({overrides or 'base'})"
 
 
 def _unmet_expectations(out: Path) -> list[str]:
-    return [_run_name(r) for r in _records(out) if not (r["summary"].get("verdict") or {}).get("pass", True)]
+    return [_run_name(r) for r in run_records(out) if missed_expectations(r["summary"])]
 
 
 def campaign_cases(out: Path, failed: list[tuple[str, str]]) -> list[Case]:
     """A case per run and expectation of the campaign folder, and one per run that failed."""
-    cases = [c for record in _records(out) for c in cases_of_run(_run_name(record), record["summary"])]
+    cases = [c for record in run_records(out) for c in cases_of_run(_run_name(record), record["summary"])]
     return cases + [Case(run_id, "run", why) for run_id, why in failed]
 
 

@@ -22,12 +22,16 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 
+def run_records(out: Path) -> list[dict]:
+    """The campaign folder's run records (DIR/runs/<id>.json), in id order."""
+    return [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+
+
 def table_rows(out: Path) -> list[dict]:
     retried_path = out / "retried.json"
     retried = set(json.loads(retried_path.read_text())["runs"]) if retried_path.exists() else set()
     rows = []
-    for path in sorted((out / "runs").glob("*.json")):
-        record = json.loads(path.read_text())
+    for record in run_records(out):
         s = record["summary"]
         segments = s.get("segments", [])
         rms = [seg["slip_rms_error"] for seg in segments if seg.get("slip_rms_error") is not None]

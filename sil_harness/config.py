@@ -10,7 +10,7 @@ from abs_hil.controller import ControllerConfig
 from abs_hil.estimator import EstimatorConfig
 from abs_hil.reference import ReferenceSlipTable
 from abs_hil.verdict import Expectations
-from firmware_protocol.yamlconfig import build, check_range, load_yaml
+from firmware_protocol.yamlconfig import check_range, load_with_sets
 from rig_sim.plant import check_params
 from rig_sim.road import RoadSegment
 
@@ -82,4 +82,4 @@ def reference_tables(reference_slip: Iterable[tuple[str, tuple[tuple[float, floa
 
 
 def load(path: str) -> SilConfig:
-    return build(SilConfig, load_yaml(path), str(path))
+    return load_with_sets(SilConfig, path)

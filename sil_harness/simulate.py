@@ -20,7 +20,7 @@ from abs_hil.rows import SilRow, controller_fields
 from abs_hil.runs import default_run_dir, format_summary, with_controller_mode
 from abs_hil.supervisor import Phase
 from abs_hil.trace import Trace
-from abs_hil.verdict import failed_text, with_verdict
+from abs_hil.verdict import failed_text, missed_expectations, with_verdict
 from firmware_protocol.contract import Standstill
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError, load_with_sets
@@ -181,7 +181,7 @@ def run_from_args(args: argparse.Namespace) -> int:
         _record(trace, out, args, cfg)
     print(format_summary(summary))
     print(f"run folder: {out}")
-    if not summary.get("verdict", {}).get("pass", True):
+    if missed_expectations(summary):
         print(f"abs-hil simulate: {failed_text(summary['verdict'])}", file=sys.stderr)
         return EXIT_EXPECTATIONS
     return EXIT_OK
