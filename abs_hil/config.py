@@ -18,6 +18,7 @@ from firmware_protocol.contract import (
     STATUS_TIMEOUT_S,
     check_speed_thresholds,
 )
+from firmware_protocol.identification import EXPERIMENTS
 from firmware_protocol.realtime import RealtimeConfig
 from firmware_protocol.yamlconfig import check_range, load_with_sets
 
@@ -42,9 +43,16 @@ class ExperimentConfig:
     step_after_s: float = 0.6             # after this long in ABS
     max_duration_s: float = 60.0          # a run that has not stopped by then is a fault
     repeat: bool = False                  # start over after STOPPED (benchmarks)
+    # "abs": the slip controller brakes. An identification experiment's name
+    # (abs_hil/programs.py, `abs-hil identify`): its program drives and brakes instead.
+    program: str = "abs"
+    descents: int = 1                     # spin-ups and descents in one run (an identification program's)
 
     def __post_init__(self) -> None:
         check_speed_thresholds(self.spin_up_speed_kmh, self.min_speed_kmh)
+        if self.program != "abs" and self.program not in EXPERIMENTS:
+            raise ValueError(f"program={self.program!r} unknown, allowed: abs, {', '.join(EXPERIMENTS)}")
+        check_range("descents", self.descents, 1, 100)
         if self.overspeed_kmh <= self.spin_up_speed_kmh:
             raise ValueError(f"overspeed_kmh={self.overspeed_kmh:g} must be above "
                              f"spin_up_speed_kmh={self.spin_up_speed_kmh:g}")

@@ -23,12 +23,16 @@ from firmware_protocol.receiver import StreamReceiver
 from .config import HilConfig
 from .controller import SlipController
 from .estimator import SlipEstimator
+from .programs import COAST, PROGRAMS, Program
 from .supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
 
 # Drive off, brake released. Sent in every cycle after a fault or STOPPED, then the run ends.
 SAFE_COMMAND = BrakeCommand(Request.RELEASE, 0, 0.0, 0.0)
 SAFE_COMMAND_CYCLES = 5    # the safe command is repeated so that a lost frame cannot hide it
 _ENDED = (Phase.STOPPED, Phase.FAULT)
+# An identification program's wheel locked this long with the brake released is a fault:
+# a released brake lets it spin up again within a few tens of ms (its 48 ms lag).
+PROGRAM_MAX_LOCK_CYCLES = 300
 
 
 def signal_name(signum: int) -> str:
@@ -46,12 +50,15 @@ class ControlCycle:
         self.period_s = period
         self.estimator = SlipEstimator(config.estimator, period, WHEEL_ENCODERS.signal_bits["wheel_count"])
         self.controller = SlipController(config.controller, period)
+        # An identification experiment's program drives and brakes in place of the controller.
+        self.program = Program(PROGRAMS[ex.program]) if ex.program != "abs" else None
         self.supervisor = Supervisor(Limits(
             min_speed_mps=ex.min_speed_kmh * KMH, spin_up_mps=ex.spin_up_speed_kmh * KMH,
             overspeed_mps=ex.overspeed_kmh * KMH, max_missed_replies=config.safety.max_missed_replies,
             max_overruns=config.safety.max_overruns,
             status_timeout_cycles=round(config.safety.status_timeout_s / period),
-            min_replies_per_window=round(config.safety.min_reply_share * REPLY_WINDOW_CYCLES)), repeat=ex.repeat)
+            min_replies_per_window=round(config.safety.min_reply_share * REPLY_WINDOW_CYCLES),
+            max_lock_cycles=PROGRAM_MAX_LOCK_CYCLES if self.program else 0), repeat=ex.repeat, descents=ex.descents)
         self.replies = StreamReceiver(WHEEL_ENCODERS, is_current=self._answers_this_cycle)
         # The slower frames are fresh by their own time or sequence, judged on the cycle clock.
         self.statuses = StreamReceiver(RIG_STATUS, clock=self._time_s)
@@ -175,12 +182,28 @@ class ControlCycle:
         sup.note_reply(reply is not None)
         if self._threshold_mismatch:
             sup.fail(FaultKind.THRESHOLDS, self._threshold_mismatch)
-        request = sup.step(self.k, est.road_speed_mps, self.fw_state, self._status_fresh, self._thresholds_checked)
+        request = sup.step(self.k, est.road_speed_mps, self.fw_state, self._status_fresh, self._thresholds_checked,
+                           est.wheel_speed_mps)
         ex = self.config.experiment
         braking_s = sup.seconds_braking(self.k, self.period_s)
         self.slip_ref = ex.slip_ref_at(braking_s)
         self.slip = slip
-        phase = sup.phase
+        if self.program is not None:
+            request, brake, drive = self._program_step(request, braking_s, slip)
+        else:
+            brake, drive = self._abs_step(braking_s, slip)
+        self.command = BrakeCommand(request, 0, brake, drive)
+        self._k_computed = self.k
+        if not self._duty_in_range(brake):
+            self.force_safe(FaultKind.BAD_DUTY,
+                            f"controller produced brake duty {brake!r}, outside [0, {self.brake_clamp:g}]")
+        elif sup.phase is Phase.FAULT and self.fault_cycle is None:
+            self.fault_cycle = self.k
+        return self.command
+
+    def _abs_step(self, braking_s: float, slip: float) -> tuple[float, float]:
+        """(brake, drive) of the ABS experiment: the slip controller while braking."""
+        est, ex, phase = self.estimator, self.config.experiment, self.supervisor.phase
         brake = drive = 0.0
         if phase is Phase.ABS:
             brake = self.controller.update(self.slip_ref, slip, est.slip_rate_per_s, est.road_speed_mps,
@@ -191,14 +214,28 @@ class ControlCycle:
             drive = ex.drive_duty
         elif phase is Phase.FULL_BRAKE:
             brake = self.brake_clamp
-        self.command = BrakeCommand(request, 0, brake, drive)
-        self._k_computed = self.k
-        if not self._duty_in_range(brake):
-            self.force_safe(FaultKind.BAD_DUTY,
-                            f"controller produced brake duty {brake!r}, outside [0, {self.brake_clamp:g}]")
-        elif phase is Phase.FAULT and self.fault_cycle is None:
-            self.fault_cycle = self.k
-        return self.command
+        return brake, drive
+
+    def _program_step(self, request: Request, braking_s: float, slip: float) -> tuple[Request, float, float]:
+        """(request, brake, drive) of an identification program (abs_hil/programs.py)."""
+        program, sup = self.program, self.supervisor
+        assert program is not None  # noqa: S101 - the caller's branch
+        full = self.config.experiment.drive_duty
+        brake = drive = 0.0
+        if sup.phase is Phase.ABS:
+            sup.note_slip(slip)
+            duty = program.brake_duty(braking_s, slip, sup.runs_completed)
+            if duty is COAST:
+                sup.coast()
+                return Request.RELEASE, 0.0, 0.0
+            brake = min(duty, self.brake_clamp)
+            if self.fw_state is FirmwareState.SPIN_UP:  # the firmware switches the drive off at its threshold
+                drive = program.drive_duty(sup.seconds_spinning_up(self.k, self.period_s), full)
+        elif sup.phase is Phase.SPIN_UP:
+            drive = program.drive_duty(sup.seconds_spinning_up(self.k, self.period_s), full)
+        elif sup.phase is Phase.FULL_BRAKE:
+            brake = self.brake_clamp
+        return request, brake, drive
 
     def _duty_in_range(self, brake: float) -> bool:
         """The range check of every brake duty before it is encoded: [0, clamp]; NaN is not."""

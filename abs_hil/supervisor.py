@@ -19,6 +19,7 @@ class Phase(IntEnum):
     FULL_BRAKE = 3
     STOPPED = 4
     FAULT = 5
+    COAST = 6            # an identification run's coast-down: brake released, until both wheels stand
 
 
 class FaultKind(Enum):
@@ -32,6 +33,7 @@ class FaultKind(Enum):
     OVERSPEED = "overspeed"            # the controller's own overspeed limit
     THRESHOLDS = "thresholds"          # the firmware's thresholds are not the experiment's
     BAD_DUTY = "bad_duty"              # the controller computed a duty outside [0, clamp]
+    WHEEL_LOCK = "wheel_lock"          # an identification program's wheel stayed locked
     TIMEOUT = "timeout"                # no STOPPED within the experiment's max duration
     INTERRUPTED = "interrupted"        # a signal (Ctrl-C, SIGTERM, SIGHUP)
     INTERNAL = "internal"              # an error in the loop: the bus, the codec, the controller, telemetry
@@ -58,15 +60,22 @@ class Limits:
     # The firmware's spin-up threshold: ABS starts when the road-speed estimate reaches it,
     # not up to a RigStatus period (10 ms, 0.2 m of road at 70 km/h) later (None: on RigStatus only)
     spin_up_mps: float | None = None
+    # Identification programs: a wheel locked (slip above LOCKED_SLIP) for longer than this
+    # while braking, although the program's guard released the brake, is a fault (0: off).
+    max_lock_cycles: int = 0
 
 
 REPLY_WINDOW_CYCLES = 500  # half a second: a VM stall or a burst of late replies is no steady loss
+LOCKED_SLIP = 0.95
+STANDSTILL_MPS = 0.02      # a coast-down ends with both wheels' estimates below this ...
+STANDSTILL_CYCLES = 500    # ... for this long (the firmware's STOPPED_HOLD_S)
 
 
 class Supervisor:
-    def __init__(self, limits: Limits, repeat: bool = False):
+    def __init__(self, limits: Limits, repeat: bool = False, descents: int = 1):
         self.limits = limits
         self.repeat = repeat
+        self.descents = descents  # spin-ups and descents before STOPPED (unless repeat: for ever)
         # Start by making sure the rig answers and is IDLE (a real rig may still be STOPPED).
         self.phase = Phase.RESTART
         self.connected = False
@@ -82,7 +91,10 @@ class Supervisor:
         self.overrun_streak = 0
         self.cycles_since_status = 0
         self.brake_start_cycle: int | None = None
+        self.spin_up_start_cycle: int | None = None
         self.connected_cycle: int | None = None
+        self.lock_streak = 0
+        self.standstill_streak = 0
 
     def fail(self, kind: FaultKind, detail: str) -> None:
         """Latch FAULT; the first fault is the one reported."""
@@ -112,8 +124,21 @@ class Supervisor:
         if self.overrun_streak > self.limits.max_overruns:
             self.fail(FaultKind.OVERRUN, f"the 1 ms loop overran {self.overrun_streak} cycles in a row")
 
+    def note_slip(self, slip: float) -> None:
+        """An identification program's slip estimate while braking (max_lock_cycles)."""
+        self.lock_streak = self.lock_streak + 1 if self.phase is Phase.ABS and slip > LOCKED_SLIP else 0
+        if self.limits.max_lock_cycles and self.lock_streak > self.limits.max_lock_cycles:
+            self.fail(FaultKind.WHEEL_LOCK, f"the wheel stayed locked (slip above {LOCKED_SLIP:g}) for "
+                      f"{self.lock_streak} ms with the brake released: check the brake and its driver")
+
+    def coast(self) -> None:
+        """Braking ends in a coast-down with the brake released (an identification program)."""
+        if self.phase is Phase.ABS:
+            self.phase = Phase.COAST
+            self.standstill_streak = 0
+
     def step(self, k: int, road_speed_mps: float, fw_state: FirmwareState | None, status_fresh: bool,
-             limits_checked: bool) -> Request:
+             limits_checked: bool, wheel_speed_mps: float = 0.0) -> Request:
         """Advance the phase for cycle k; return the request to send. `limits_checked`: the
         rig has reported its thresholds and limits and they were found safe (a rig that
         reports unsafe ones is failed by the caller); until then no run starts."""
@@ -148,13 +173,19 @@ class Supervisor:
             self.brake_start_cycle = k
         if phase is Phase.ABS and (road_speed_mps < lim.min_speed_mps or fw_state is FirmwareState.FULL_BRAKE):
             self.phase = phase = Phase.FULL_BRAKE
-        if phase is Phase.FULL_BRAKE and fw_state is FirmwareState.STOPPED:
+        if phase is Phase.COAST:
+            still = max(road_speed_mps, wheel_speed_mps) < STANDSTILL_MPS
+            self.standstill_streak = self.standstill_streak + 1 if still else 0
+        if (phase is Phase.FULL_BRAKE and fw_state is FirmwareState.STOPPED) or (
+                phase is Phase.COAST and self.standstill_streak >= STANDSTILL_CYCLES):
             self.runs_completed += 1
-            self.phase = phase = Phase.RESTART if self.repeat else Phase.STOPPED
+            again = self.repeat or self.runs_completed < self.descents
+            self.phase = phase = Phase.RESTART if again else Phase.STOPPED
         if phase is Phase.RESTART and self.connected and fw_state is FirmwareState.IDLE:
             if limits_checked:
                 self.phase = phase = Phase.SPIN_UP
                 self.brake_start_cycle = None
+                self.spin_up_start_cycle = k
             elif k - self.connected_cycle > lim.connect_timeout_cycles:  # type: ignore[operator]  # set: connected
                 self.fail(FaultKind.THRESHOLDS, f"the rig answers but did not report its limits (RigThresholds) "
                           f"within {lim.connect_timeout_cycles} ms: nothing is driven before they are checked")
@@ -164,6 +195,10 @@ class Supervisor:
     def seconds_braking(self, k: int, period_s: float) -> float:
         return 0.0 if self.brake_start_cycle is None else (k - self.brake_start_cycle) * period_s
 
+    def seconds_spinning_up(self, k: int, period_s: float) -> float:
+        return 0.0 if self.spin_up_start_cycle is None else (k - self.spin_up_start_cycle) * period_s
+
 
 _REQUEST = {Phase.RESTART: Request.RESET, Phase.SPIN_UP: Request.SPIN_UP, Phase.ABS: Request.BRAKE,
-            Phase.FULL_BRAKE: Request.FULL_BRAKE, Phase.STOPPED: Request.RELEASE, Phase.FAULT: Request.RELEASE}
+            Phase.FULL_BRAKE: Request.FULL_BRAKE, Phase.STOPPED: Request.RELEASE, Phase.FAULT: Request.RELEASE,
+            Phase.COAST: Request.RELEASE}

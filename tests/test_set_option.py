@@ -28,7 +28,7 @@ def test_a_set_key_wins_over_the_file_and_is_what_the_run_folder_holds(tmp_path)
 
 @pytest.mark.parametrize("command", [("run",), ("bench", "--runs", "1"), ("soak", "--minutes", "0.1")])
 @pytest.mark.parametrize("setting, said", [
-    ("experiment.nope=1", "experiment.nope: unknown key, allowed: drive_duty,"),
+    ("experiment.nope=1", "experiment.nope: unknown key, allowed: descents, drive_duty,"),
     ("experiment.slip_ref=abc", "experiment.slip_ref: expected a number, got str 'abc'"),
     ("experiment.slip_ref=[0.1, 0.2]", "experiment.slip_ref: expected a number, got list"),
     ("safety.max_missed_replies=0", "max_missed_replies"),

@@ -1,0 +1,112 @@
+"""The identification programs (abs_hil/programs.py) and the supervisor's rules for them:
+what each asks of the rig, the slip guard, the coast-down's end, descents, a locked wheel."""
+
+import pytest
+
+from abs_hil.programs import COAST, GUARD_SLIP, PROGRAMS, RAMP_END_SLIP, RESUME_SLIP, Program, prbs_bits
+from abs_hil.supervisor import LOCKED_SLIP, STANDSTILL_CYCLES, STANDSTILL_MPS, FaultKind, Limits, Phase, Supervisor
+from firmware_protocol.frames import FirmwareState, Request
+from firmware_protocol.identification import EXPERIMENTS
+
+LIMITS = Limits(min_speed_mps=3.0, overspeed_mps=23.6, max_missed_replies=40, max_overruns=25,
+                status_timeout_cycles=100, max_lock_cycles=300)
+
+
+def test_every_experiment_has_a_program_and_every_program_stays_below_full_duty_while_braking():
+    assert tuple(PROGRAMS) == EXPERIMENTS
+    for spec in PROGRAMS.values():
+        program = Program(spec)
+        duties = [program.brake_duty(k * 0.001, 0.02, 0) for k in range(3000)]
+        assert all(d is COAST for d in duties) if spec.brake == "coast" else all(0.0 <= d <= 1.0 for d in duties)
+
+
+def test_the_prbs_is_a_maximum_length_sequence_and_each_descent_starts_it_elsewhere():
+    bits = prbs_bits(1)
+    assert len(bits) == 127 and sum(bits) == 64  # 2^7 - 1 bits, 2^6 ones
+    assert len({bits[i:] + bits[:i] for i in range(127)}) == 127  # no shorter period
+    assert prbs_bits(2) != bits
+
+
+def test_the_spin_up_program_steps_its_drive_duty_then_drives_full():
+    program = Program(PROGRAMS["spin_up"])
+    steps = PROGRAMS["spin_up"].drive_steps
+    assert [program.drive_duty(t, 1.0) for t in (0.0, 2.99, 3.0, 4.99, 5.0, 6.49, 6.5, 30.0)] == \
+        [steps[0][0], steps[0][0], steps[1][0], steps[1][0], steps[2][0], steps[2][0], 1.0, 1.0]
+
+
+@pytest.mark.parametrize("name, guard", [("brake_steps", GUARD_SLIP), ("brake_ramps", RAMP_END_SLIP)])
+def test_the_slip_guard_releases_the_brake_until_the_wheel_has_spun_back_up(name, guard):
+    program = Program(PROGRAMS[name])
+    assert program.brake_duty(0.1, guard - 0.01, 0) > 0.0
+    assert program.brake_duty(0.2, guard + 0.01, 0) == 0.0
+    assert program.brake_duty(0.3, RESUME_SLIP + 0.01, 0) == 0.0  # still above the resume slip
+    assert program.brake_duty(0.4, RESUME_SLIP - 0.01, 0) > 0.0
+
+
+def test_a_ramp_starts_again_from_its_first_duty_after_each_release():
+    spec = PROGRAMS["brake_ramps"]
+    program = Program(spec)
+    assert program.brake_duty(1.0, 0.1, 0) == pytest.approx(spec.ramp_from + spec.ramp_per_s * 1.0)
+    program.brake_duty(1.1, RAMP_END_SLIP + 0.05, 0)
+    assert program.brake_duty(1.5, 0.0, 0) == pytest.approx(spec.ramp_from)
+
+
+def coast_down(sup, speeds, k0=0):
+    for k, v in enumerate(speeds, k0):
+        sup.note_reply(True)
+        sup.step(k, v, FirmwareState.IDLE, True, True, wheel_speed_mps=v)
+    return sup
+
+
+def braking_supervisor(descents=1):
+    sup = Supervisor(LIMITS, descents=descents)
+    sup.note_reply(True)
+    sup.step(0, 0.0, FirmwareState.IDLE, True, True)   # connected: RESTART -> SPIN_UP
+    sup.step(1, 20.0, FirmwareState.BRAKING, True, True)
+    assert sup.phase is Phase.ABS
+    return sup
+
+
+def test_a_coast_down_ends_once_both_wheels_have_stood_still_for_half_a_second():
+    sup = braking_supervisor()
+    sup.coast()
+    assert sup.phase is Phase.COAST
+    coast_down(sup, [STANDSTILL_MPS * 2] * 1000 + [STANDSTILL_MPS / 2] * (STANDSTILL_CYCLES - 1), 2)
+    assert sup.phase is Phase.COAST  # one cycle short
+    coast_down(sup, [0.0], 2000)
+    assert sup.phase is Phase.STOPPED and sup.runs_completed == 1
+
+
+def test_a_turning_upper_wheel_keeps_the_coast_down_going_after_the_road_wheel_stopped():
+    sup = braking_supervisor()
+    sup.coast()
+    for k in range(2, 2000):
+        sup.note_reply(True)
+        sup.step(k, 0.0, FirmwareState.IDLE, True, True, wheel_speed_mps=0.5)
+    assert sup.phase is Phase.COAST
+
+
+def test_the_run_starts_over_until_its_descents_are_done():
+    sup = braking_supervisor(descents=2)
+    sup.coast()
+    coast_down(sup, [0.0] * (STANDSTILL_CYCLES - 1), 2)
+    assert sup.phase is Phase.COAST
+    # The rig is IDLE after a coast-down: the next spin-up is asked for in the same cycle.
+    assert sup.step(600, 0.0, FirmwareState.IDLE, True, True) is Request.SPIN_UP
+    assert sup.phase is Phase.SPIN_UP and sup.runs_completed == 1
+
+
+def test_a_wheel_that_stays_locked_with_the_brake_released_is_a_fault():
+    sup = braking_supervisor()
+    for _ in range(LIMITS.max_lock_cycles):
+        sup.note_slip(LOCKED_SLIP + 0.01)
+    assert sup.phase is Phase.ABS
+    sup.note_slip(LOCKED_SLIP + 0.01)
+    assert sup.phase is Phase.FAULT and sup.fault.kind is FaultKind.WHEEL_LOCK
+
+
+def test_a_lock_that_lets_go_in_time_is_no_fault():
+    sup = braking_supervisor()
+    for k in range(5 * LIMITS.max_lock_cycles):
+        sup.note_slip(1.0 if k % LIMITS.max_lock_cycles else 0.2)
+    assert sup.phase is Phase.ABS
