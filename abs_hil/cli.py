@@ -123,6 +123,37 @@ def _add_run(sub: Commands) -> None:
     _add_rerun(run)
 
 
+def _add_identify(sub: Commands) -> None:
+    from firmware_protocol.identification import EXPERIMENTS, HELD_OUT
+
+    from .programs import PROGRAMS
+    listing = "; ".join(f"{n} ({PROGRAMS[n].identifies}, about {PROGRAMS[n].expected_s:.0f} s)" for n in EXPERIMENTS)
+    total = sum(p.expected_s for p in PROGRAMS.values())
+    ident = sub.add_parser(
+        "identify", help="identification experiments on the rig (or the emulator), for rig-sim fit",
+        description="Runs the identification experiments one after another, each an abs-hil run of its own "
+                    "(DIR/NAME: trace, can.log, summary, truth when emulated) through the same arm gate, "
+                    "supervisor and safe state, within the firmware's state machine: the drive only while "
+                    "spinning up (the firmware switches it off at the spin-up speed, far below the overspeed "
+                    "trip), the brake only while braking, full brake below the minimum speed. The plan is "
+                    "printed before anything is sent; each experiment has its own time limit (twice its "
+                    "expected duration), and a fault, a wheel that stays locked, a trip or a lost link ends "
+                    f"it with the safe command and ends the identification. The experiments: {listing}; "
+                    f"about {total / 60:.1f} min in all on the emulator. {HELD_OUT} is held out by the fit. "
+                    f"Then: rig-sim fit DIR --out params.yaml. Exit codes as for run.")
+    ident.add_argument("--experiments", default=None, metavar="NAME,...",
+                       help=f"which, in this order (default all: {','.join(EXPERIMENTS)})")
+    ident.add_argument("--config", default=None, metavar="YAML",
+                       help="HIL config (default: the built-in one; configs/rig.yaml for the real rig)")
+    add_set_option(ident)
+    ident.add_argument("--clock", choices=("realtime", "lockstep"), default=None,
+                       help="lockstep: against the emulator, as fast as the CPU allows and repeatable")
+    _add_out(ident, "identification")
+    _add_arm(ident)
+    ident.add_argument("--quiet", action="store_true", help="no live status line")
+    _add_rerun(ident)
+
+
 def _add_campaign(sub: Commands) -> None:
     camp = sub.add_parser(
         "campaign", help="many SIL or lockstep-experiment runs on Dask distributed: a table and a report",
@@ -292,6 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_simulate(sub)
     _add_run(sub)
+    _add_identify(sub)
     _add_campaign(sub)
     _add_compare(sub)
     _add_show(sub)
@@ -310,6 +342,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command in ("simulate", "campaign", "compare"):
         return _plugin("sil" if args.command == "simulate" else args.command)(args)
     from . import commands  # the HIL stack only for the commands that use it
+    if args.command == "identify":
+        from .identify import identify
+        return identify(args)
     return {"run": commands.run, "replay": commands.replay, "summarize": commands.summarize, "export": commands.export,
             "report": commands.report,
             "bench": commands.bench,
