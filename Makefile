@@ -77,13 +77,17 @@ mutation: $(STAMP)
 bench-sil: $(STAMP)
 	$(BIN)/python -m sil_harness.speed_bench --runs 200
 
-.PHONY: bench-codec c-code bench-export
+.PHONY: bench-codec c-code bench-export bench-identify
 bench-codec: $(STAMP)
 	$(BIN)/python -m firmware_protocol.codec_bench
 
 # abs-hil export of the default run's folder: each format's wall time and peak memory.
 bench-export: $(STAMP)
 	$(BIN)/python -m abs_hil.export_bench
+
+# abs-hil identify + rig-sim fit on tests/data/moved_rig.yaml, clean and noisy: each parameter's error.
+bench-identify: $(STAMP)
+	$(BIN)/python -m sil_harness.identify_bench
 
 c-code: $(STAMP)
 	$(BIN)/python -m firmware_protocol.generate_c

@@ -150,6 +150,36 @@ def build_parser() -> argparse.ArgumentParser:
                                        "and CPU use.")
     _add_duration(bench, "bench_duration", 60.0, "run length (default 60 s)")
 
+    fit = sub.add_parser(
+        "fit", help="fit the rig model to identification runs (abs-hil identify): a parameter file",
+        description="Re-runs each run's BrakeCommands (can.log) through this emulator's own firmware and physics "
+                    "and fits, by least squares on the encoder counts received, the parameters that "
+                    "docs/model.md lists (\"Identifying your rig\"): the upper wheel's inertia, both wheels' "
+                    "viscous and static friction, the brake map and its lag, the drive motor, the friction "
+                    "curve; geometry, the road wheel's inertia and the normal load stay at --from's. Prints "
+                    "each value with its 95 %% confidence interval and the fit in percent (normalised RMSE of "
+                    "wheel and road speed, as MATLAB's compare) on the held-out validation run, and writes "
+                    "--out, which rig-sim --params, open-loop, abs-hil simulate and campaigns take. Never reads "
+                    "truth.csv. Exit 0 written; 1 not converged or an interval wider than 10 %% (named; nothing "
+                    "written); 2 a bad folder, a run of another experiment, no held-out run, or an --out that "
+                    "exists (nothing written).")
+    fit.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
+                     help="run folders of abs-hil identify, or its folder (all its runs)")
+    fit.add_argument("--out", dest="params_out", required=True, metavar="PARAMS.yaml",
+                     help="the parameter file to write")
+    fit.add_argument("--force", action="store_true", help="replace an --out that exists")
+    fit.add_argument("--from", dest="start", type=_params, default="maker", metavar="NAME|FILE",
+                     help="the parameter set the fit starts from, and whose fixed parameters it keeps "
+                          "(default maker)")
+    fit.add_argument("--max-iterations", type=int, default=60, metavar="N",
+                     help="residual evaluations per stage at most (default 60); the fit has converged when its "
+                          "last stage has")
+    fit.add_argument("--only", default=None, metavar="NAME,...",
+                     help="fit only these parameters, the rest kept at --from's (e.g. the brake_* after a brake "
+                          "service, from the last fit's file)")
+    fit.add_argument("--jobs", type=int, default=2, metavar="N",
+                     help="processes for the Jacobian's columns (default 2)")
+
     roads = sub.add_parser("roads", help="list friction curves with their peak (reference) slip")
     roads.add_argument("--speeds", type=_non_negative, nargs="+", default=[0, 5, 10, 15, 20, 25],
                        metavar="MPS", help="speeds of the reference table [m/s]")
@@ -225,6 +255,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_OK
     if args.command == "roads":
         return _print_roads(args.speeds)
+    if args.command == "fit":
+        from .fit_command import fit_command
+        return fit_command(args)
     raise AssertionError(args.command)  # argparse allows only the commands above
 
 

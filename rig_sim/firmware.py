@@ -22,16 +22,17 @@ from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigSt
 from .actuator import BrakeActuator, BrakeActuatorConfig
 from .config import EmulatorConfig
 from .physics import RigPhysics
-from .plant import load_plant
+from .plant import Plant, load_plant
 
 _ACTIVE = (FirmwareState.SPIN_UP, FirmwareState.BRAKING, FirmwareState.FULL_BRAKE)
 _COUNT_MASK = (1 << WHEEL_ENCODERS.signal_bits["wheel_count"]) - 1  # WheelEncoders carries the low bits
 
 
 class RigFirmware:
-    def __init__(self, config: EmulatorConfig):
+    def __init__(self, config: EmulatorConfig, plant: Plant | None = None):
+        """`plant`: in place of the config's parameter set (rig-sim fit's candidates)."""
         rig = config.rig
-        self.plant = load_plant(rig.params)
+        self.plant = plant or load_plant(rig.params)
         self.params = self.plant.params
         self.physics = RigPhysics(self.params, self.plant.curve(rig.road), self.plant.drive, substeps=1)
         self.actuator = BrakeActuator(self.params, BrakeActuatorConfig(

@@ -1,0 +1,432 @@
+"""`rig-sim fit`: the rig model fitted to what an identification's runs received on the bus.
+
+Each run (rig_sim/bus_record.py) is re-run through the emulator's own firmware and
+physics (RigFirmware, RigPhysics) with candidate parameters: its BrakeCommands applied at
+the firmware times they were answered at, the encoders sampled there. The residuals are
+the model's unquantised wheel angles against the encoder counts received, both wheels,
+taken over windows of WINDOW_S from each window's first sample (so that a speed error
+early in a run does not weigh for the rest of it), every DECIMATE-th reply. The counts'
+floor quantisation is modelled by its mean (half a count) and the CAN delay by the
+SampleTime the firmware stamps; neither is differentiated through.
+
+scipy's least_squares fits the parameters of FITTED (docs/model.md, "Identifying your
+rig", says why each is identifiable and why the others stay fixed) as ratios to the
+start set, with a finite-difference Jacobian whose columns are computed in parallel. The
+confidence intervals come from that Jacobian at the solution; the fit in percent is
+MATLAB compare's normalised RMSE, on wheel and road speed, of a held-out run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from firmware_protocol.encoder import RAD_PER_COUNT
+from firmware_protocol.frames import Request
+
+from .bus_record import BusRecord
+from .config import EmulatorConfig, ThresholdConfig
+from .firmware import RigFirmware
+from .friction import RigCurve, peak
+from .plant import Plant
+
+WINDOW_S = 0.5
+DECIMATE = 5
+DIFF_STEP = 2e-3        # relative step of the Jacobian's differences
+BOUNDS = (0.2, 5.0)     # each parameter within this ratio of its start value ...
+JUMP_BOUNDS = (0.01, 50.0)  # ... the brake's jump from its floor up to 2.5 N m
+# The jump moves the dead zone by jump / gain: 5 % of 0.1 N m is two steps of the 12-bit PWM
+# duty (one of them is 2.4e-4), which the commanded duties must cross to show any effect.
+JUMP_DIFF_STEP = 0.05
+ROBUST_SCALE_COUNTS = 20.0  # soft_l1: residuals beyond this count less than squared
+MAX_CI = 0.10           # a fitted parameter's 95 % interval must be within 10 % of its value
+RESET_SPAN = 20         # replies each side of the difference that gives a window's starting speeds
+UNSTABLE_SLIP = 0.25      # beyond the rig curve's peak (0.19; 0.21 on the recovery test's plant)
+LOCKED_SLIP = 0.95
+SMOOTH_RADPS = 0.5       # a window starts only where the two differences agree within this
+MOVING_RADPS = 2.0
+SPEED_SPAN = 10         # replies each side of the central difference that gives speeds (20 ms)
+
+
+JUMP = "brake_jump_nm"
+JUMP_FLOOR_NM = 0.05     # a brake map without a jump (the maker's) starts the fit from this one
+
+
+@dataclass(frozen=True)
+class Param:
+    section: str        # rig, drive or surface: the parameter file's section (rig_sim/plant.py)
+    name: str
+    why: str            # the experiment that identifies it (docs/model.md)
+
+
+FITTED = (
+    Param("rig", "wheel_inertia_kgm2", "coast_down: the wheels' deceleration ratio once the tyre lets go"),
+    Param("rig", "wheel_viscous_nms", "coast_down: the speed-proportional part of the deceleration"),
+    Param("rig", "road_viscous_nms", "coast_down, spin_up"),
+    Param("rig", "wheel_static_nm", "coast_down: the upper wheel's own run-out at low speed"),
+    Param("rig", "road_static_nm", "coast_down: the constant part of the deceleration"),
+    Param("rig", "brake_gain_nm", "brake_steps: the wheel's deceleration against the duty"),
+    Param("rig", "brake_offset_nm", "brake_steps"),
+    # Fitted as the torque the brake jumps to at its dead zone (the dead zone follows from it,
+    # gain and offset): a dead zone below offset / gain has no effect, and no gradient.
+    Param("rig", JUMP, "brake_steps, brake_ramps: the torque at the duty where the brake first acts"),
+    Param("rig", "brake_lag_per_s", "brake_prbs: the delay of the deceleration after each duty step"),
+    Param("drive", "stall_torque_nm", "spin_up: the acceleration at each duty"),
+    Param("drive", "no_load_speed_radps", "spin_up: how the acceleration falls with speed"),
+    Param("surface", "c1", "full brakes: mu of the locked wheel, slip 1"),
+    Param("surface", "c4", "brake_ramps: the peak's height"),
+    Param("surface", "a", "brake_ramps: the peak's slip"),
+    Param("surface", "p", "brake_ramps: the rise to the peak"),
+)
+
+
+def plant_with(base: Plant, ratios: Sequence[float] | np.ndarray) -> Plant:
+    """`base` with each FITTED parameter multiplied by its ratio."""
+    changes: dict[str, dict[str, Any]] = {"rig": {}, "drive": {}, "surface": {}}
+    for p, v, r in zip(FITTED, values(base), ratios, strict=True):
+        changes[p.section][p.name] = v * float(r)
+    rig = changes["rig"]
+    jump = rig.pop(JUMP)
+    gain, offset = rig.get("brake_gain_nm", base.params.brake_gain_nm), rig.get("brake_offset_nm",
+                                                                                 base.params.brake_offset_nm)
+    rig["brake_dead_zone_duty"] = (offset + jump) / gain
+    return Plant(dataclasses.replace(base.params, **rig), dataclasses.replace(base.drive, **changes["drive"]),
+                 dataclasses.replace(base.surface, **changes["surface"]))
+
+
+def values(plant: Plant) -> np.ndarray:
+    """The FITTED parameters' values; the jump at least JUMP_FLOOR_NM (its ratios start there)."""
+    return np.array([brake_jump_nm(plant) if p.name == JUMP else getattr(_section(plant, p.section), p.name)
+                     for p in FITTED])
+
+
+def brake_jump_nm(plant: Plant) -> float:
+    p = plant.params
+    return max(p.brake_gain_nm * p.brake_dead_zone_duty - p.brake_offset_nm, JUMP_FLOOR_NM)
+
+
+def _section(plant: Plant, section: str) -> object:
+    return {"rig": plant.params, "drive": plant.drive, "surface": plant.surface}[section]
+
+
+def simulate(plant: Plant, rec: BusRecord, resets: np.ndarray | None = None,
+             until: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The model's wheel and road angles [counts] at each reply, from the first reply's.
+
+    `resets`: reply indices at which both wheels' speeds are set to the measured ones
+    (measured_speeds) before going on: each window between two resets is then a run of
+    its own from the rig's state, as multiple shooting has it. The brake's torque, a state
+    of the commands alone, and the firmware's state go on across them. `until`: the last
+    reply wanted (default all).
+    """
+    fw = RigFirmware(EmulatorConfig(thresholds=ThresholdConfig(rec.spin_up_speed_kmh, rec.min_speed_kmh)), plant)
+    last = len(rec.reply_index) - 1 if until is None else until
+    answered = iter(rec.reply_index[:last + 1].tolist())
+    nxt = next(answered)
+    j = 0
+    reset_at = set(resets.tolist()) if resets is not None else set()
+    wheel_speed, road_speed = (v.tolist() for v in measured_speeds(rec))
+    wheel, road = [], []
+    advance, on_command, state = fw.advance_to, fw.on_command, fw.physics
+    for i, (t, cmd) in enumerate(zip(rec.command_t_s.tolist(), rec.commands, strict=True)):
+        advance(t)
+        if i == nxt:
+            st = state.state
+            if j in reset_at:
+                st.wheel_omega_radps, st.road_omega_radps = wheel_speed[j], road_speed[j]
+            wheel.append(st.wheel_angle_rad)
+            road.append(st.road_angle_rad)
+            nxt = next(answered, -1)
+            j += 1
+            if nxt < 0:
+                break
+        on_command(cmd)
+    w, r = np.array(wheel) / RAD_PER_COUNT, np.array(road) / RAD_PER_COUNT
+    return w - w[0], r - r[0]
+
+
+def measured_speeds(rec: BusRecord, span: int = RESET_SPAN) -> tuple[np.ndarray, np.ndarray]:
+    """Both wheels' speeds [rad/s] at each reply, by a central difference of the counts over
+    `span` replies each side (one-sided at the ends); exact for a constant deceleration."""
+    t = rec.reply_t_s
+    n = len(t)
+    idx = np.arange(n)
+    hi, lo = np.minimum(idx + span, n - 1), np.maximum(idx - span, 0)
+    dt = t[hi] - t[lo]
+    return ((rec.wheel_counts[hi] - rec.wheel_counts[lo]) * RAD_PER_COUNT / dt,
+            (rec.road_counts[hi] - rec.road_counts[lo]) * RAD_PER_COUNT / dt)
+
+
+def smooth_replies(rec: BusRecord) -> np.ndarray:
+    """Replies where a window may start: both wheels turning, their speeds the same over
+    RESET_SPAN and a quarter of it (not in a lock-up or a spin-back, which the difference
+    would miss)."""
+    long, short = measured_speeds(rec), measured_speeds(rec, RESET_SPAN // 4)
+    agree = (np.abs(long[0] - short[0]) < SMOOTH_RADPS) & (np.abs(long[1] - short[1]) < SMOOTH_RADPS)
+    # Not near standstill either: the firmware's STOPPED waits for the road wheel below
+    # 0.001 rad/s, which a difference of counts cannot tell from a slow turn.
+    return agree & (long[0] > MOVING_RADPS) & (long[1] > MOVING_RADPS)
+
+
+class Residuals:
+    """The residual vector of a set of runs, as a function of the ratios to `start` of the
+    parameters `fitted` (indices into FITTED; the others stay at `start`'s, ratios to
+    `base`). `brake_off`: only the replies before the run's first brake command (each run
+    simulated only as far as that), for the stage that fits all but the brake."""
+
+    def __init__(self, base: Plant, records: Sequence[BusRecord], fitted: Sequence[int] | None = None,
+                 brake_off: bool = False):
+        self.base = base
+        self.records = tuple(records)
+        self.fitted = list(range(len(FITTED))) if fitted is None else list(fitted)
+        self.start = np.ones(len(FITTED))
+        self._picks = []
+        for rec in self.records:
+            keep, anchor = _picks(rec)
+            valid = _steady(rec, base, keep, anchor)
+            if brake_off:
+                valid &= rec.reply_index[keep] < _first_brake(rec)
+            self._picks.append((keep[valid], anchor[valid]))
+
+    def ratios(self, x: np.ndarray) -> np.ndarray:
+        full = self.start.copy()
+        full[self.fitted] = x
+        return full
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        ratios = self.ratios(x)
+        return np.concatenate([self.part(ratios, i) for i in range(len(self.records))])
+
+    def part(self, ratios: np.ndarray, i: int) -> np.ndarray:
+        """Run i's residuals at these ratios of every FITTED parameter."""
+        rec, (keep, anchor) = self.records[i], self._picks[i]
+        if not len(keep):
+            return np.zeros(0)
+        w, r = simulate(plant_with(self.base, ratios), rec, np.unique(anchor), until=int(keep[-1]))
+        # floor(): a count is the model's angle less half a count on average, at both ends
+        return np.concatenate([(w[keep] - w[anchor]) - (rec.wheel_counts[keep] - rec.wheel_counts[anchor]),
+                               (r[keep] - r[anchor]) - (rec.road_counts[keep] - rec.road_counts[anchor])])
+
+
+def _first_brake(rec: BusRecord) -> int:
+    """The index of the run's first command that brakes (len(commands) if none does)."""
+    return next((i for i, c in enumerate(rec.commands) if c.brake_duty > 0.0 or c.request is Request.FULL_BRAKE),
+                len(rec.commands))
+
+
+def _steady(rec: BusRecord, base: Plant, keep: np.ndarray, anchor: np.ndarray) -> np.ndarray:
+    """For each residual: its window, from the start to it, never on the unstable side of the
+    friction curve (measured slip between UNSTABLE_SLIP and LOCKED_SLIP). There a wheel locks
+    within a few ms, and a model that locks a ms earlier or later is off by a whole window:
+    the residual would measure when, not how. The locked wheel itself is kept (mu at slip 1)."""
+    wheel, road = measured_speeds(rec)
+    v1, v2 = wheel * base.params.wheel_radius_m, road * base.params.road_radius_m
+    slip = np.where(v2 > 1.0, (v2 - v1) / np.maximum(v2, 1e-9), 0.0)
+    unstable = (slip > UNSTABLE_SLIP) & (slip < LOCKED_SLIP)
+    cum = np.concatenate(([0], np.cumsum(unstable)))
+    return (cum[keep + 1] - cum[anchor]) == 0
+
+
+def _picks(rec: BusRecord) -> tuple[np.ndarray, np.ndarray]:
+    """The replies a residual is taken at, and each one's window start."""
+    t = rec.reply_t_s
+    keep = np.arange(0, len(t), DECIMATE)
+    window = np.floor(t[keep] / WINDOW_S).astype(np.int64)
+    first = np.concatenate(([True], window[1:] != window[:-1]))
+    smooth = smooth_replies(rec)[keep]
+    # A window starts at the first smooth reply of its span; one that has none goes on from the last.
+    starts = np.zeros(len(keep), dtype=bool)
+    pending = True
+    for i in range(len(keep)):
+        pending = pending or first[i]
+        if pending and smooth[i]:
+            starts[i], pending = True, False
+    starts[0] = True
+    anchor = keep[starts][np.cumsum(starts) - 1]
+    return keep, anchor
+
+
+# The worker processes' residual function, set before they fork (a Jacobian column each).
+_WORKER: Residuals | None = None
+
+
+def bounds(fitted: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Each parameter's ratio bounds: BOUNDS, the jump JUMP_BOUNDS (it may start at its floor)."""
+    pairs = [JUMP_BOUNDS if FITTED[i].name == JUMP else BOUNDS for i in fitted]
+    return np.array([lo for lo, _ in pairs]), np.array([hi for _, hi in pairs])
+
+
+def _part(args: tuple[np.ndarray, int]) -> np.ndarray:
+    assert _WORKER is not None  # set by fit() before the pool forks
+    return _WORKER.part(*args)
+
+
+@dataclass(frozen=True)
+class FitResult:
+    plant: Plant
+    ratios: np.ndarray
+    ci_rel: np.ndarray              # 95 % interval half-width / value, each FITTED parameter
+    converged: bool
+    message: str
+    iterations: int                 # Jacobian evaluations
+    evaluations: int                # residual evaluations, those of the Jacobian's columns included
+    cost_counts: float              # RMS residual [counts]
+    singular_values: np.ndarray     # of the Jacobian in ratios, at the solution
+    cpu_s: float                    # this process and its workers
+    wall_s: float
+    fitted: tuple[int, ...]         # the FITTED parameters the last stage fitted (all but with `only`)
+
+    @property
+    def rank(self) -> int:
+        s = self.singular_values
+        return int(np.sum(s > s[0] * 1e-8))
+
+    @property
+    def condition(self) -> float:
+        s = self.singular_values
+        return float(s[0] / s[-1]) if s[-1] > 0 else math.inf
+
+    def too_wide(self) -> list[str]:
+        return [p.name for p, ci in zip(FITTED, self.ci_rel, strict=True) if not ci <= MAX_CI]
+
+
+BRAKE = tuple(i for i, p in enumerate(FITTED) if p.name.startswith("brake_"))
+NOT_BRAKE = tuple(i for i in range(len(FITTED)) if i not in BRAKE)
+BRAKE_AND_CURVE = tuple(i for i, p in enumerate(FITTED) if i in BRAKE or p.section == "surface")
+STAGE_TOL = 1e-4   # the first two stages only bring the last one near its solution
+FINAL_TOL = 1e-6
+
+
+def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, jobs: int = 2,
+        only: Sequence[str] | None = None) -> FitResult:
+    """Three stages, each from the last one's values:
+    1. all but the brake, on the replies before each run's first brake command (the
+       spin-ups and the coast-down): then the brake cannot trade against friction,
+       inertia and motor. The friction curve is in it: the small slip that carries the
+       drive's torque to the upper wheel shows in its counts, tens a window.
+    2. the brake and the friction curve on the runs that brake, with a robust loss (a
+       wheel that locks in the model and not on the rig, or the other way round, must
+       not pull the rest while the brake is still far off);
+    3. everything on everything, in plain least squares, whose Jacobian gives the intervals.
+    `max_iterations`: residual evaluations per stage at most; the fit has converged when
+    the last stage has (its cost changing by less than FINAL_TOL). `only`: fit these
+    parameters alone, the rest kept at `base`'s, in one plain stage (after a brake service,
+    say, from the last fit's file).
+    """
+    wall0, cpu0 = time.monotonic(), _cpu_s()
+    if only:
+        chosen = [i for i, p in enumerate(FITTED) if p.name in only]
+        stages = [(Residuals(base, records, chosen), "linear", FINAL_TOL, max_iterations)]
+    else:
+        braking = [r for r in records if _first_brake(r) < len(r.commands)]
+        stages = [(Residuals(base, records, NOT_BRAKE, brake_off=True), "linear", STAGE_TOL, max_iterations),
+                  (Residuals(base, braking, BRAKE_AND_CURVE), "soft_l1", STAGE_TOL, max_iterations),
+                  (Residuals(base, records), "linear", FINAL_TOL, max_iterations)]
+    ratios = np.ones(len(FITTED))
+    iterations = evaluations = 0
+    for fun, loss, tol, limit in stages:
+        fun.start = ratios
+        result, j, n_jac = _least_squares(fun, ratios[fun.fitted], loss, tol, limit, jobs)
+        ratios = fun.ratios(result.x)
+        iterations += n_jac
+        evaluations += result.nfev + n_jac * len(fun.fitted)
+    last = stages[-1][0]
+    n = len(last.fitted)
+    m = len(result.fun)
+    sigma2 = float(result.fun @ result.fun) / max(m - n, 1)
+    s = np.linalg.svd(j, compute_uv=False)
+    ci = np.zeros(len(FITTED))  # a parameter not fitted has no interval
+    try:
+        cov = np.linalg.inv(j.T @ j) * sigma2
+        ci[last.fitted] = 1.96 * np.sqrt(np.clip(np.diag(cov), 0.0, None)) / np.abs(result.x)
+    except np.linalg.LinAlgError:
+        ci[last.fitted] = math.inf
+    return FitResult(plant_with(base, ratios), ratios, ci, result.status > 0, result.message, iterations,
+                     evaluations, math.sqrt(float(result.fun @ result.fun) / m), s, _cpu_s() - cpu0,
+                     time.monotonic() - wall0, tuple(last.fitted))
+
+
+def _least_squares(fun: Residuals, x0: np.ndarray, loss: str, tol: float, max_iterations: int,
+                   jobs: int) -> tuple[Any, np.ndarray, int]:
+    """scipy's least_squares on `fun` with the Jacobian's columns in `jobs` processes; the
+    result, the Jacobian at its solution and how many Jacobians it took."""
+    from scipy.optimize import least_squares
+    global _WORKER
+    _WORKER = fun
+    jac_calls = 0
+    cache: dict[bytes, np.ndarray] = {}
+    ctx = multiprocessing.get_context("fork")
+    runs = range(len(fun.records))
+    try:
+        with ctx.Pool(jobs) as pool:
+            def evaluate(points: list[np.ndarray]) -> list[np.ndarray]:
+                """The residuals at each point, every run of every point a task of the pool."""
+                parts = pool.map(_part, [(fun.ratios(x), i) for x in points for i in runs], chunksize=1)
+                return [np.concatenate(parts[k * len(runs):(k + 1) * len(runs)]) for k in range(len(points))]
+
+            def residuals(x: np.ndarray) -> np.ndarray:
+                key = x.tobytes()
+                if key not in cache:
+                    cache.clear()
+                    cache[key] = evaluate([x])[0]
+                return cache[key]
+
+            def jacobian(x: np.ndarray) -> np.ndarray:
+                nonlocal jac_calls
+                jac_calls += 1
+                f0 = residuals(x)
+                steps = [(JUMP_DIFF_STEP if FITTED[i].name == JUMP else DIFF_STEP) * max(abs(v), 1.0)
+                         for i, v in zip(fun.fitted, x, strict=True)]
+                points = []
+                for i, h in enumerate(steps):
+                    xi = x.copy()
+                    xi[i] += h
+                    points.append(xi)
+                return np.column_stack([(c - f0) / h for c, h in zip(evaluate(points), steps, strict=True)])
+
+            low, high = bounds(fun.fitted)
+            result = least_squares(residuals, x0, jac=jacobian, bounds=(low, high), x_scale="jac", method="trf",
+                                   loss=loss, f_scale=ROBUST_SCALE_COUNTS, ftol=tol, xtol=tol, gtol=tol,
+                                   max_nfev=max_iterations)
+            j = jacobian(result.x)
+    finally:
+        _WORKER = None
+    return result, j, jac_calls
+
+
+def _cpu_s() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def speeds(angles_counts: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """Speeds [rad/s] from angles by a central difference over SPEED_SPAN replies each side."""
+    n = SPEED_SPAN
+    return (angles_counts[2 * n:] - angles_counts[:-2 * n]) * RAD_PER_COUNT / (t_s[2 * n:] - t_s[:-2 * n])
+
+
+def fit_percent(measured: np.ndarray, model: np.ndarray) -> float:
+    """MATLAB compare's fit: 100 (1 - |y - y_model| / |y - mean(y)|)."""
+    return float(100.0 * (1.0 - np.linalg.norm(measured - model) / np.linalg.norm(measured - measured.mean())))
+
+
+def validate(plant: Plant, rec: BusRecord) -> tuple[float, float]:
+    """Fit in percent of wheel and road speed on a run the fit did not see."""
+    w, r = simulate(plant, rec)
+    t = rec.reply_t_s
+    return (fit_percent(speeds(rec.wheel_counts, t), speeds(w, t)),
+            fit_percent(speeds(rec.road_counts, t), speeds(r, t)))
+
+
+def peak_of(plant: Plant) -> tuple[float, float]:
+    """The friction curve's peak (slip, mu) of the rig's own surface."""
+    surface: RigCurve = plant.surface
+    return peak(surface)
