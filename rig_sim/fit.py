@@ -4,8 +4,9 @@ Each run (rig_sim/bus_record.py) is re-run through the emulator's own firmware a
 physics (RigFirmware, RigPhysics) with candidate parameters: its BrakeCommands applied at
 the firmware times they were answered at, the encoders sampled there. The residuals are
 the model's unquantised wheel angles against the encoder counts received, both wheels,
-taken over windows of WINDOW_S from each window's first sample (so that a speed error
-early in a run does not weigh for the rest of it), every DECIMATE-th reply. The counts'
+taken over windows of WINDOW_S from each window's first sample, every DECIMATE-th reply.
+Each window starts from the wheel speeds measured there (multiple shooting), so that a
+speed error early in a run does not weigh for the rest of it. The counts'
 floor quantisation is modelled by its mean (half a count) and the CAN delay by the
 SampleTime the firmware stamps; neither is differentiated through.
 
@@ -43,16 +44,16 @@ DECIMATE = 5
 DIFF_STEP = 2e-3        # relative step of the Jacobian's differences
 BOUNDS = (0.2, 5.0)     # each parameter within this ratio of its start value ...
 JUMP_BOUNDS = (0.01, 50.0)  # ... the brake's jump from its floor up to 2.5 N m
-# The jump moves the dead zone by jump / gain: 5 % of 0.1 N m is two steps of the 12-bit PWM
-# duty (one of them is 2.4e-4), which the commanded duties must cross to show any effect.
+# The jump moves the dead zone by jump / gain: 5 % of 0.1 N m is about 1.5 steps of the
+# 12-bit PWM duty (2.4e-4 each), which the commanded duties must cross to show any effect.
 JUMP_DIFF_STEP = 0.05
 ROBUST_SCALE_COUNTS = 20.0  # soft_l1: residuals beyond this count less than squared
 MAX_CI = 0.10           # a fitted parameter's 95 % interval must be within 10 % of its value
 RESET_SPAN = 20         # replies each side of the difference that gives a window's starting speeds
-UNSTABLE_SLIP = 0.25      # beyond the rig curve's peak (0.19; 0.21 on the recovery test's plant)
-LOCKED_SLIP = 0.95
-SMOOTH_RADPS = 0.5       # a window starts only where the two differences agree within this
-MOVING_RADPS = 2.0
+UNSTABLE_SLIP = 0.25    # beyond the rig curve's peak (0.19; 0.21 on the recovery test's plant) ...
+LOCKED_SLIP = 0.95      # ... and short of a locked wheel, no residual is taken
+SMOOTH_RADPS = 0.5      # a window starts only where the two differences agree within this ...
+MOVING_RADPS = 2.0      # ... and both wheels turn faster than this
 SPEED_SPAN = 10         # replies each side of the central difference that gives speeds (20 ms)
 
 
@@ -301,7 +302,9 @@ class FitResult:
 BRAKE = tuple(i for i, p in enumerate(FITTED) if p.name.startswith("brake_"))
 NOT_BRAKE = tuple(i for i in range(len(FITTED)) if i not in BRAKE)
 BRAKE_AND_CURVE = tuple(i for i, p in enumerate(FITTED) if i in BRAKE or p.section == "surface")
-STAGE_TOL = 1e-4   # the first two stages only bring the last one near its solution
+# Each stage to 1e-6 of its cost: at 1e-4 the first two stopped far enough from the
+# solution for the last to end elsewhere (make bench-identify: the brake gain +22 %).
+STAGE_TOL = 1e-6
 FINAL_TOL = 1e-6
 
 
