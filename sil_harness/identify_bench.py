@@ -26,6 +26,10 @@ BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parent.parent
 MOVED_RIG = ROOT / "tests" / "data" / "moved_rig.yaml"
 CASES = {"clean": {}, "noisy": {"drop_tx": 0.02, "encoder_jitter_counts": 1, "seed": 7}}
+# A lockstep loop waits this long for a reply the emulator dropped (its default, 0.5 s, made
+# the noisy case's 1 600 lost replies of the coast-down alone 13 minutes); the emulator on
+# this host answers within a millisecond.
+LOST_REPLY_WAIT_S = 0.02
 
 
 def _emulator_config(tmp: Path, faults: dict, clock: str) -> Path:
@@ -43,7 +47,8 @@ def run_case(name: str, faults: dict, clock: str, tmp: Path) -> dict:
     case.mkdir()
     emulator = _emulator_config(case, faults, clock)
     ident = subprocess.run([str(BIN / "abs-hil"), "identify", "--clock", clock, "--rerun", "off", "--quiet",
-                            "--set", f"emulator.config={emulator}", "--out", str(case / "id")],
+                            "--set", f"emulator.config={emulator}", "--set",
+                            f"emulator.lockstep_reply_timeout_s={LOST_REPLY_WAIT_S}", "--out", str(case / "id")],
                            capture_output=True, text=True)
     if ident.returncode != 0:
         raise SystemExit(f"identify-bench: abs-hil identify ({name}) failed: {ident.stderr[-500:]}")
