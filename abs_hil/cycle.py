@@ -175,6 +175,7 @@ class ControlCycle:
             dt = None if self._k_sample is None else self._sample_interval_s(self._k_sample, reply.sample_time_us)
             slip = est.update(reply.wheel_count, reply.road_count, dt)
             self._k_sample, self._sample_time_us = self.k, reply.sample_time_us
+            self.supervisor.note_counts(reply.wheel_count, reply.road_count, est.wheel.counter_bits)
         else:
             self.replies.missed()
             slip = est.coast((self.k - self._k_sample) * self.period_s) if self._k_sample is not None else est.slip
@@ -182,8 +183,7 @@ class ControlCycle:
         sup.note_reply(reply is not None)
         if self._threshold_mismatch:
             sup.fail(FaultKind.THRESHOLDS, self._threshold_mismatch)
-        request = sup.step(self.k, est.road_speed_mps, self.fw_state, self._status_fresh, self._thresholds_checked,
-                           est.wheel_speed_mps)
+        request = sup.step(self.k, est.road_speed_mps, self.fw_state, self._status_fresh, self._thresholds_checked)
         ex = self.config.experiment
         braking_s = sup.seconds_braking(self.k, self.period_s)
         self.slip_ref = ex.slip_ref_at(braking_s)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 
+from firmware_protocol.encoder import count_delta
 from firmware_protocol.frames import FirmwareState, Request
 
 
@@ -67,8 +68,12 @@ class Limits:
 
 REPLY_WINDOW_CYCLES = 500  # half a second: a VM stall or a burst of late replies is no steady loss
 LOCKED_SLIP = 0.95
-STANDSTILL_MPS = 0.02      # a coast-down ends with both wheels' estimates below this ...
-STANDSTILL_CYCLES = 500    # ... for this long (the firmware's STOPPED_HOLD_S)
+# A coast-down ends when neither counter has moved more than STANDSTILL_COUNTS from where it
+# stood STANDSTILL_CYCLES ago. Judged on the counts, not on the speed estimates: a one-count
+# dither (a real encoder at rest, or rig-sim's jitter fault) keeps an estimate above any small
+# speed, but never moves a counter more than two counts from where it was.
+STANDSTILL_COUNTS = 2
+STANDSTILL_CYCLES = 500    # the firmware's STOPPED_HOLD_S
 
 
 class Supervisor:
@@ -95,6 +100,7 @@ class Supervisor:
         self.connected_cycle: int | None = None
         self.lock_streak = 0
         self.standstill_streak = 0
+        self._hold_counts: tuple[int, int] | None = None  # where the counters stood when the hold began
 
     def fail(self, kind: FaultKind, detail: str) -> None:
         """Latch FAULT; the first fault is the one reported."""
@@ -136,9 +142,21 @@ class Supervisor:
         if self.phase is Phase.ABS:
             self.phase = Phase.COAST
             self.standstill_streak = 0
+            self._hold_counts = None
+
+    def note_counts(self, wheel_count: int, road_count: int, bits: int) -> None:
+        """A reply's counters (`bits` wide, wrapping) during a coast-down: a move beyond the
+        dither starts the hold again."""
+        if self.phase is not Phase.COAST:
+            return
+        hold = self._hold_counts
+        if hold is None or max(abs(count_delta(wheel_count, hold[0], bits)),
+                               abs(count_delta(road_count, hold[1], bits))) > STANDSTILL_COUNTS:
+            self._hold_counts = (wheel_count, road_count)
+            self.standstill_streak = 0
 
     def step(self, k: int, road_speed_mps: float, fw_state: FirmwareState | None, status_fresh: bool,
-             limits_checked: bool, wheel_speed_mps: float = 0.0) -> Request:
+             limits_checked: bool) -> Request:
         """Advance the phase for cycle k; return the request to send. `limits_checked`: the
         rig has reported its thresholds and limits and they were found safe (a rig that
         reports unsafe ones is failed by the caller); until then no run starts."""
@@ -173,9 +191,8 @@ class Supervisor:
             self.brake_start_cycle = k
         if phase is Phase.ABS and (road_speed_mps < lim.min_speed_mps or fw_state is FirmwareState.FULL_BRAKE):
             self.phase = phase = Phase.FULL_BRAKE
-        if phase is Phase.COAST:
-            still = max(road_speed_mps, wheel_speed_mps) < STANDSTILL_MPS
-            self.standstill_streak = self.standstill_streak + 1 if still else 0
+        if phase is Phase.COAST and self._hold_counts is not None:
+            self.standstill_streak += 1
         if (phase is Phase.FULL_BRAKE and fw_state is FirmwareState.STOPPED) or (
                 phase is Phase.COAST and self.standstill_streak >= STANDSTILL_CYCLES):
             self.runs_completed += 1

@@ -4,7 +4,7 @@ what each asks of the rig, the slip guard, the coast-down's end, descents, a loc
 import pytest
 
 from abs_hil.programs import COAST, GUARD_SLIP, PROGRAMS, RAMP_END_SLIP, RESUME_SLIP, Program, prbs_bits
-from abs_hil.supervisor import LOCKED_SLIP, STANDSTILL_CYCLES, STANDSTILL_MPS, FaultKind, Limits, Phase, Supervisor
+from abs_hil.supervisor import LOCKED_SLIP, STANDSTILL_COUNTS, STANDSTILL_CYCLES, FaultKind, Limits, Phase, Supervisor
 from firmware_protocol.frames import FirmwareState, Request
 from firmware_protocol.identification import EXPERIMENTS
 
@@ -51,10 +51,15 @@ def test_a_ramp_starts_again_from_its_first_duty_after_each_release():
     assert program.brake_duty(1.5, 0.0, 0) == pytest.approx(spec.ramp_from)
 
 
-def coast_down(sup, speeds, k0=0):
-    for k, v in enumerate(speeds, k0):
+BITS = 14  # the WheelEncoders counters' width
+
+
+def coast_down(sup, counts, k0=0):
+    """Feed (wheel_count, road_count) replies, one a cycle, from cycle k0."""
+    for k, (wheel, road) in enumerate(counts, k0):
         sup.note_reply(True)
-        sup.step(k, v, FirmwareState.IDLE, True, True, wheel_speed_mps=v)
+        sup.note_counts(wheel, road, BITS)
+        sup.step(k, 0.0, FirmwareState.IDLE, True, True)
     return sup
 
 
@@ -67,31 +72,43 @@ def braking_supervisor(descents=1):
     return sup
 
 
-def test_a_coast_down_ends_once_both_wheels_have_stood_still_for_half_a_second():
+def test_a_coast_down_ends_once_neither_counter_has_moved_for_half_a_second():
     sup = braking_supervisor()
     sup.coast()
     assert sup.phase is Phase.COAST
-    coast_down(sup, [STANDSTILL_MPS * 2] * 1000 + [STANDSTILL_MPS / 2] * (STANDSTILL_CYCLES - 1), 2)
+    turning = [(k // 10, k // 20) for k in range(1000)]  # 100 and 50 counts a second
+    rest = (200, 100)  # where they stop: the hold begins with the first reply there
+    coast_down(sup, turning + [rest] * (STANDSTILL_CYCLES - 1), 2)
     assert sup.phase is Phase.COAST  # one cycle short
-    coast_down(sup, [0.0], 2000)
+    coast_down(sup, [rest], 2000)
     assert sup.phase is Phase.STOPPED and sup.runs_completed == 1
 
 
-def test_a_turning_upper_wheel_keeps_the_coast_down_going_after_the_road_wheel_stopped():
+def test_a_one_count_dither_at_rest_still_ends_the_coast_down_across_the_counters_wrap():
     sup = braking_supervisor()
     sup.coast()
-    for k in range(2, 2000):
-        sup.note_reply(True)
-        sup.step(k, 0.0, FirmwareState.IDLE, True, True, wheel_speed_mps=0.5)
+    top = (1 << BITS) - 1  # the counters stand at their wrap: 0 and top are one count apart
+    dither = [((0, top, 1)[k % 3], (top, 1, 0)[k % 2]) for k in range(STANDSTILL_CYCLES + 1)]
+    coast_down(sup, dither, 2)
+    assert sup.phase is Phase.STOPPED
+
+
+def test_a_slow_creep_beyond_the_dither_keeps_the_coast_down_going():
+    sup = braking_supervisor()
+    sup.coast()
+    creep = [(k // 100, 0) for k in range(5 * STANDSTILL_CYCLES)]  # 10 counts a second
+    assert (STANDSTILL_CYCLES // 100) > STANDSTILL_COUNTS  # it moves more than the dither within a hold
+    coast_down(sup, creep, 2)
     assert sup.phase is Phase.COAST
 
 
 def test_the_run_starts_over_until_its_descents_are_done():
     sup = braking_supervisor(descents=2)
     sup.coast()
-    coast_down(sup, [0.0] * (STANDSTILL_CYCLES - 1), 2)
+    coast_down(sup, [(7, 7)] * (STANDSTILL_CYCLES - 1), 2)
     assert sup.phase is Phase.COAST
     # The rig is IDLE after a coast-down: the next spin-up is asked for in the same cycle.
+    sup.note_counts(7, 7, BITS)
     assert sup.step(600, 0.0, FirmwareState.IDLE, True, True) is Request.SPIN_UP
     assert sup.phase is Phase.SPIN_UP and sup.runs_completed == 1
 
