@@ -18,7 +18,9 @@ from firmware_protocol.identification import EXPERIMENTS
 
 GUARD_SLIP = 0.30         # above it the brake is released (steps, PRBS, the stop) ...
 RESUME_SLIP = 0.05        # ... until the wheel has spun back up below this
-RAMP_END_SLIP = 0.40      # a ramp goes past the rig curve's peak (0.19) to here, then releases
+RAMP_END_SLIP = 0.90      # a ramp goes on past the peak (0.19) until the wheel all but locks, then
+# releases: the wheel spins back through the whole slip range, where rig-sim fit takes
+# its points of the curve (rig_sim/torque_points.py); a bounded lock of a few ms
 COAST = None              # brake_duty's answer for "release the brake and coast"
 
 
