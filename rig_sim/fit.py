@@ -38,6 +38,7 @@ from .config import EmulatorConfig, ThresholdConfig
 from .firmware import RigFirmware
 from .friction import RigCurve, peak
 from .plant import Plant
+from .torque_points import brake_samples, curve_samples, fit_brake, joined
 
 WINDOW_S = 0.5
 DECIMATE = 5
@@ -47,7 +48,6 @@ JUMP_BOUNDS = (0.01, 50.0)  # ... the brake's jump from its floor up to 2.5 N m
 # The jump moves the dead zone by jump / gain: 5 % of 0.1 N m is about 1.5 steps of the
 # 12-bit PWM duty (2.4e-4 each), which the commanded duties must cross to show any effect.
 JUMP_DIFF_STEP = 0.05
-ROBUST_SCALE_COUNTS = 20.0  # soft_l1: residuals beyond this count less than squared
 MAX_CI = 0.10           # a fitted parameter's 95 % interval must be within 10 % of its value
 RESET_SPAN = 20         # replies each side of the difference that gives a window's starting speeds
 UNSTABLE_SLIP = 0.25    # beyond the rig curve's peak (0.19; 0.21 on the recovery test's plant) ...
@@ -180,15 +180,19 @@ def smooth_replies(rec: BusRecord) -> np.ndarray:
 class Residuals:
     """The residual vector of a set of runs, as a function of the ratios to `start` of the
     parameters `fitted` (indices into FITTED; the others stay at `start`'s, ratios to
-    `base`). `brake_off`: only the replies before the run's first brake command (each run
-    simulated only as far as that), for the stage that fits all but the brake."""
+    `base`). One part per run: the simulated angles against the counts. `brake_off`: only
+    the replies before the run's first brake command (each run simulated only as far as
+    that), for the stage that fits all but the brake. `curve`: one more part, the friction
+    curve's model against its points measured on these runs (rig_sim/torque_points.py),
+    times `curve_weight` [counts per unit of mu]; `counts=False`: that part alone."""
 
     def __init__(self, base: Plant, records: Sequence[BusRecord], fitted: Sequence[int] | None = None,
-                 brake_off: bool = False):
+                 brake_off: bool = False, curve: bool = False, counts: bool = True):
         self.base = base
-        self.records = tuple(records)
+        self.records = tuple(records) if counts else ()
         self.fitted = list(range(len(FITTED))) if fitted is None else list(fitted)
         self.start = np.ones(len(FITTED))
+        self.curve_weight = 1.0
         self._picks = []
         for rec in self.records:
             keep, anchor = _picks(rec)
@@ -196,6 +200,9 @@ class Residuals:
             if brake_off:
                 valid &= rec.reply_index[keep] < _first_brake(rec)
             self._picks.append((keep[valid], anchor[valid]))
+        self._never_brakes = [_first_brake(r) == len(r.commands) for r in self.records]
+        self.curve = joined([curve_samples(r, base.params) for r in records]) if curve else None
+        self.parts = len(self.records) + (self.curve is not None)
 
     def ratios(self, x: np.ndarray) -> np.ndarray:
         full = self.start.copy()
@@ -204,10 +211,15 @@ class Residuals:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         ratios = self.ratios(x)
-        return np.concatenate([self.part(ratios, i) for i in range(len(self.records))])
+        return np.concatenate([self.part(ratios, i) for i in range(self.parts)])
 
     def part(self, ratios: np.ndarray, i: int) -> np.ndarray:
-        """Run i's residuals at these ratios of every FITTED parameter."""
+        """Part i's residuals at these ratios of every FITTED parameter."""
+        if i == len(self.records):
+            assert self.curve is not None  # noqa: S101 - the last part is the curve's when there is one
+            plant = plant_with(self.base, ratios)
+            model = plant.surface.mu(self.curve.slip)  # type: ignore[arg-type]  # arithmetic only: arrays work
+            return self.curve_weight * (model - self.curve.mu(plant.params))
         rec, (keep, anchor) = self.records[i], self._picks[i]
         if not len(keep):
             return np.zeros(0)
@@ -215,6 +227,27 @@ class Residuals:
         # floor(): a count is the model's angle less half a count on average, at both ends
         return np.concatenate([(w[keep] - w[anchor]) - (rec.wheel_counts[keep] - rec.wheel_counts[anchor]),
                                (r[keep] - r[anchor]) - (rec.road_counts[keep] - rec.road_counts[anchor])])
+
+    def reaches(self, param: int, part: int) -> bool:
+        """Whether FITTED[param] can change part `part`'s residuals: the brake reaches no
+        run that never brakes (the coast-down), nor the curve's points; these depend on
+        the curve and on the road wheel's and the upper wheel's inertia and friction alone."""
+        p = FITTED[param]
+        if part == len(self.records):
+            return p.section == "surface" or p.name in CURVE_POINTS_USE
+        return not (param in BRAKE and self._never_brakes[part])
+
+    def groups(self) -> np.ndarray:
+        """A label for each residual: its window (a simulated window's residuals share their
+        start and their errors; the curve's points their samples)."""
+        labels, n = [], 0
+        for _, anchor in self._picks:
+            _, window = np.unique(anchor, return_inverse=True)
+            labels += [window + n, window + n]
+            n += int(window.max()) + 1 if len(window) else 0
+        if self.curve is not None:
+            labels.append(self.curve.group + n)
+        return np.concatenate(labels) if labels else np.zeros(0, dtype=np.int64)
 
 
 def _first_brake(rec: BusRecord) -> int:
@@ -278,22 +311,22 @@ class FitResult:
     converged: bool
     message: str
     iterations: int                 # Jacobian evaluations
-    evaluations: int                # residual evaluations, those of the Jacobian's columns included
-    cost_counts: float              # RMS residual [counts]
-    singular_values: np.ndarray     # of the Jacobian in ratios, at the solution
+    evaluations: int                # runs simulated, for residuals and the Jacobian's columns
+    cost_counts: float              # RMS residual of the last simulated stage [counts]
+    # Of each final block's Jacobian in ratios at its solution (the curve's points and the
+    # simulated runs are fitted apart, so their intervals and ranks are each its own)
+    singular_values: tuple[np.ndarray, ...]
     cpu_s: float                    # this process and its workers
     wall_s: float
-    fitted: tuple[int, ...]         # the FITTED parameters the last stage fitted (all but with `only`)
+    fitted: tuple[int, ...]         # the FITTED parameters fitted (all but with `only`)
 
     @property
     def rank(self) -> int:
-        s = self.singular_values
-        return int(np.sum(s > s[0] * 1e-8))
+        return sum(int(np.sum(s > s[0] * 1e-8)) for s in self.singular_values)
 
     @property
     def condition(self) -> float:
-        s = self.singular_values
-        return float(s[0] / s[-1]) if s[-1] > 0 else math.inf
+        return max((float(s[0] / s[-1]) if s[-1] > 0 else math.inf) for s in self.singular_values)
 
     def too_wide(self) -> list[str]:
         return [p.name for p, ci in zip(FITTED, self.ci_rel, strict=True) if not ci <= MAX_CI]
@@ -301,108 +334,170 @@ class FitResult:
 
 BRAKE = tuple(i for i, p in enumerate(FITTED) if p.name.startswith("brake_"))
 NOT_BRAKE = tuple(i for i in range(len(FITTED)) if i not in BRAKE)
-BRAKE_AND_CURVE = tuple(i for i, p in enumerate(FITTED) if i in BRAKE or p.section == "surface")
-# Each stage to 1e-6 of its cost: at 1e-4 the first two stopped far enough from the
-# solution for the last to end elsewhere (make bench-identify: the brake gain +22 %).
-STAGE_TOL = 1e-6
+CURVE = tuple(i for i, p in enumerate(FITTED) if p.section == "surface")
+WHEELS_AND_MOTOR = tuple(i for i in NOT_BRAKE if i not in CURVE)
+# The fitted parameters the curve's points are computed with (rig_sim/torque_points.py)
+CURVE_POINTS_USE = ("wheel_inertia_kgm2", "road_viscous_nms", "road_static_nm")
+# The stages before the last two to 1e-4 of their cost, those to 1e-6: from the torque
+# points' start the result is the same to four digits as with 1e-6 throughout, for 10 %
+# less CPU (make bench-identify; docs/results.md).
+STAGE_TOL = 1e-4
 FINAL_TOL = 1e-6
 
 
 def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, jobs: int = 2,
         only: Sequence[str] | None = None) -> FitResult:
-    """Three stages, each from the last one's values:
-    1. all but the brake, on the replies before each run's first brake command (the
-       spin-ups and the coast-down): then the brake cannot trade against friction,
-       inertia and motor. The friction curve is in it: the small slip that carries the
-       drive's torque to the upper wheel shows in its counts, tens a window.
-    2. the brake and the friction curve on the runs that brake, with a robust loss (a
-       wheel that locks in the model and not on the rig, or the other way round, must
-       not pull the rest while the brake is still far off);
-    3. everything on everything, in plain least squares, whose Jacobian gives the intervals.
+    """Six stages, each from the last one's values. Three need no simulation: they use what
+    the wheels' decelerations say about the torques (rig_sim/torque_points.py).
+    1. the friction curve on its points measured while braking, both sides of the peak,
+       which the simulated residuals do not see;
+    2. the wheels and the motor, simulated, on the replies before each run's first brake
+       command (the spin-ups and the coast-down): then the brake cannot trade against
+       friction, inertia and motor;
+    3. the brake map and lag from the brake's torque points (equation error), with those
+       wheels;
+    4. the wheels, the motor and the brake, simulated on every run (output error);
+    5. the curve on its points again, with the final wheels (the points depend on J1, d2
+       and M20). The simulated runs do not fit the curve: with its peak out of their
+       reach they move c1 and a along a valley (docs/model.md), where the points see it.
+    Stages 4 and 5 give the intervals, each of its own parameters.
     `max_iterations`: residual evaluations per stage at most; the fit has converged when
-    the last stage has (its cost changing by less than FINAL_TOL). `only`: fit these
+    both final stages have (the cost changing by less than FINAL_TOL). `only`: fit these
     parameters alone, the rest kept at `base`'s, in one plain stage (after a brake service,
-    say, from the last fit's file).
+    say, from the last fit's file); with the curve in it, its points join the runs, weighed
+    by the two residuals' RMS at `base`.
     """
     wall0, cpu0 = time.monotonic(), _cpu_s()
+    braking = [r for r in records if _first_brake(r) < len(r.commands)]
     if only:
         chosen = [i for i, p in enumerate(FITTED) if p.name in only]
-        stages = [(Residuals(base, records, chosen), "linear", FINAL_TOL, max_iterations)]
+        stages: list[Residuals | None] = [Residuals(base, records, chosen, curve=any(i in CURVE for i in chosen))]
+        final = stages[:]
     else:
-        braking = [r for r in records if _first_brake(r) < len(r.commands)]
-        stages = [(Residuals(base, records, NOT_BRAKE, brake_off=True), "linear", STAGE_TOL, max_iterations),
-                  (Residuals(base, braking, BRAKE_AND_CURVE), "soft_l1", STAGE_TOL, max_iterations),
-                  (Residuals(base, records), "linear", FINAL_TOL, max_iterations)]
+        points = Residuals(base, braking, CURVE, curve=True, counts=False)
+        stages = [points, Residuals(base, records, WHEELS_AND_MOTOR, brake_off=True), points, None,
+                  Residuals(base, records, curve=True), points, Residuals(base, records, WHEELS_AND_MOTOR + BRAKE)]
+        final = stages[-2:]
     ratios = np.ones(len(FITTED))
+    ci = np.zeros(len(FITTED))  # a parameter not fitted has no interval
     iterations = evaluations = 0
-    for fun, loss, tol, limit in stages:
+    converged, messages, singular, cost = [], [], {}, 0.0
+    for k, fun in enumerate(stages):
+        if fun is None:  # the brake from its torque points
+            plant = plant_with(base, ratios)
+            braked = fit_brake([brake_samples(r) for r in braking], plant.params)
+            ratios = values(dataclasses.replace(plant, params=braked)) / values(base)
+            continue
         fun.start = ratios
-        result, j, n_jac = _least_squares(fun, ratios[fun.fitted], loss, tol, limit, jobs)
+        if fun.curve is not None and fun.records:
+            fun.curve_weight = _curve_weight(fun)
+        is_final = fun in final and k >= len(stages) - len(final)
+        result, j, n_jac, n_sim = _least_squares(fun, ratios[fun.fitted], FINAL_TOL if is_final else STAGE_TOL,
+                                          max_iterations, jobs)
         ratios = fun.ratios(result.x)
         iterations += n_jac
-        evaluations += result.nfev + n_jac * len(fun.fitted)
-    last = stages[-1][0]
-    n = len(last.fitted)
-    m = len(result.fun)
-    sigma2 = float(result.fun @ result.fun) / max(m - n, 1)
-    s = np.linalg.svd(j, compute_uv=False)
-    ci = np.zeros(len(FITTED))  # a parameter not fitted has no interval
+        evaluations += n_sim
+        if fun.records:
+            cost = math.sqrt(float(np.mean(result.fun ** 2)))
+        if is_final:
+            converged.append(result.status > 0)
+            messages.append(result.message)
+            singular[k] = np.linalg.svd(j, compute_uv=False)
+            ci[fun.fitted] = 1.96 * np.sqrt(np.clip(np.diag(window_covariance(j, result.fun, fun.groups())), 0.0,
+                                                    None)) / np.abs(result.x)
+    fitted = tuple(sorted({i for f in final if f is not None for i in f.fitted}))
+    return FitResult(plant_with(base, ratios), ratios, ci, all(converged), "; ".join(messages), iterations,
+                     evaluations, cost, tuple(singular.values()), _cpu_s() - cpu0, time.monotonic() - wall0, fitted)
+
+
+def _curve_weight(fun: Residuals) -> float:
+    """Counts per unit of mu: the RMS of the simulated residuals over the points', at the
+    stage's start (each part's error in its own unit)."""
+    ratios, n = fun.start, len(fun.records)
+    counts = math.sqrt(float(np.mean(np.concatenate([fun.part(ratios, i) for i in range(n)]) ** 2)))
+    fun.curve_weight = 1.0
+    mu = math.sqrt(float(np.mean(fun.part(ratios, n) ** 2)))
+    return counts / max(mu, 1e-12)
+
+
+def window_covariance(j: np.ndarray, residuals: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """The parameters' covariance with the residuals correlated within a group (a window):
+    the cluster-robust sandwich (JᵀJ)⁻¹ (Σ_g J_gᵀ r_g r_gᵀ J_g) (JᵀJ)⁻¹, G / (G − 1) of it.
+    σ² (JᵀJ)⁻¹ assumes every residual independent: with a window's residuals sharing
+    its starting speeds' error it was far too narrow (docs/results.md). Infinite when
+    the Jacobian is singular."""
     try:
-        cov = np.linalg.inv(j.T @ j) * sigma2
-        ci[last.fitted] = 1.96 * np.sqrt(np.clip(np.diag(cov), 0.0, None)) / np.abs(result.x)
+        a_inv = np.linalg.inv(j.T @ j)
     except np.linalg.LinAlgError:
-        ci[last.fitted] = math.inf
-    return FitResult(plant_with(base, ratios), ratios, ci, result.status > 0, result.message, iterations,
-                     evaluations, math.sqrt(float(result.fun @ result.fun) / m), s, _cpu_s() - cpu0,
-                     time.monotonic() - wall0, tuple(last.fitted))
+        return np.full((j.shape[1], j.shape[1]), math.inf)
+    scores = np.zeros((int(groups.max()) + 1, j.shape[1]))
+    np.add.at(scores, groups, j * residuals[:, None])
+    used = int(np.count_nonzero(np.bincount(groups)))
+    meat = scores.T @ scores * used / max(used - 1, 1)
+    return a_inv @ meat @ a_inv
 
 
-def _least_squares(fun: Residuals, x0: np.ndarray, loss: str, tol: float, max_iterations: int,
-                   jobs: int) -> tuple[Any, np.ndarray, int]:
+def _least_squares(fun: Residuals, x0: np.ndarray, tol: float, max_iterations: int,
+                   jobs: int) -> tuple[Any, np.ndarray, int, int]:
     """scipy's least_squares on `fun` with the Jacobian's columns in `jobs` processes; the
-    result, the Jacobian at its solution and how many Jacobians it took."""
+    result, the Jacobian at its solution, how many Jacobians it took and how many runs it
+    simulated. A column's part
+    that its parameter cannot reach (Residuals.reaches) is not simulated: its difference is 0."""
     from scipy.optimize import least_squares
     global _WORKER
     _WORKER = fun
-    jac_calls = 0
-    cache: dict[bytes, np.ndarray] = {}
+    jac_calls = simulated = 0
+    cache: dict[bytes, list[np.ndarray]] = {}
     ctx = multiprocessing.get_context("fork")
-    runs = range(len(fun.records))
+    everything = list(range(fun.parts))
     try:
         with ctx.Pool(jobs) as pool:
-            def evaluate(points: list[np.ndarray]) -> list[np.ndarray]:
-                """The residuals at each point, every run of every point a task of the pool."""
-                parts = pool.map(_part, [(fun.ratios(x), i) for x in points for i in runs], chunksize=1)
-                return [np.concatenate(parts[k * len(runs):(k + 1) * len(runs)]) for k in range(len(points))]
+            def evaluate(points: list[tuple[np.ndarray, list[int]]]) -> list[dict[int, np.ndarray]]:
+                """The parts asked for at each point, every part of every point a task of the pool."""
+                nonlocal simulated
+                tasks = [(k, i) for k, (_, parts) in enumerate(points) for i in parts]
+                simulated += sum(i < len(fun.records) for _, i in tasks)
+                done = pool.map(_part, [(fun.ratios(points[k][0]), i) for k, i in tasks], chunksize=1)
+                out: list[dict[int, np.ndarray]] = [{} for _ in points]
+                for (k, i), r in zip(tasks, done, strict=True):
+                    out[k][i] = r
+                return out
 
-            def residuals(x: np.ndarray) -> np.ndarray:
+            def parts_at(x: np.ndarray) -> list[np.ndarray]:
                 key = x.tobytes()
                 if key not in cache:
                     cache.clear()
-                    cache[key] = evaluate([x])[0]
+                    got = evaluate([(x, everything)])[0]
+                    cache[key] = [got[i] for i in everything]
                 return cache[key]
+
+            def residuals(x: np.ndarray) -> np.ndarray:
+                return np.concatenate(parts_at(x))
 
             def jacobian(x: np.ndarray) -> np.ndarray:
                 nonlocal jac_calls
                 jac_calls += 1
-                f0 = residuals(x)
+                f0 = parts_at(x)
                 steps = [(JUMP_DIFF_STEP if FITTED[i].name == JUMP else DIFF_STEP) * max(abs(v), 1.0)
                          for i, v in zip(fun.fitted, x, strict=True)]
                 points = []
                 for i, h in enumerate(steps):
                     xi = x.copy()
                     xi[i] += h
-                    points.append(xi)
-                return np.column_stack([(c - f0) / h for c, h in zip(evaluate(points), steps, strict=True)])
+                    points.append((xi, [k for k in everything if fun.reaches(fun.fitted[i], k)]))
+                columns = []
+                for got, h in zip(evaluate(points), steps, strict=True):
+                    columns.append(np.concatenate([(got[k] - f0[k]) / h if k in got else np.zeros_like(f0[k])
+                                                   for k in everything]))
+                return np.column_stack(columns)
 
             low, high = bounds(fun.fitted)
             result = least_squares(residuals, x0, jac=jacobian, bounds=(low, high), x_scale="jac", method="trf",
-                                   loss=loss, f_scale=ROBUST_SCALE_COUNTS, ftol=tol, xtol=tol, gtol=tol,
-                                   max_nfev=max_iterations)
+                                   ftol=tol, xtol=tol, gtol=tol, max_nfev=max_iterations)
             j = jacobian(result.x)
     finally:
         _WORKER = None
-    return result, j, jac_calls
+    return result, j, jac_calls, simulated
 
 
 def _cpu_s() -> float:

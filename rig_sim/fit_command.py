@@ -92,7 +92,7 @@ def report(base: Plant, result: FitResult, fits: list[tuple[float, float]]) -> s
         lines.append(f"fit on the held-out run: wheel speed {wheel:.2f} %, road speed {road:.2f} %")
     lines.append(f"RMS residual {result.cost_counts:.2f} counts; Jacobian rank {result.rank} of {len(result.fitted)}, "
                  f"condition {result.condition:.3g}; {result.iterations} Jacobians, {result.evaluations} "
-                 f"simulations, CPU {result.cpu_s:.0f} s, wall {result.wall_s:.0f} s")
+                 f"runs simulated, CPU {result.cpu_s:.0f} s, wall {result.wall_s:.0f} s")
     return "\n".join(lines)
 
 

@@ -2,6 +2,7 @@
 rules it fits by (residuals from the bus alone), and the recovery of a plant it does not
 know from `abs-hil identify`'s runs against the emulator."""
 
+import dataclasses
 import json
 import re
 import shutil
@@ -11,8 +12,9 @@ import numpy as np
 import pytest
 
 from rig_sim.bus_record import BadRunFolder, read_bus_record
-from rig_sim.fit import FITTED, Residuals, plant_with, values
+from rig_sim.fit import BRAKE, CURVE, FITTED, Residuals, peak_of, plant_with, values
 from rig_sim.plant import load_plant
+from rig_sim.torque_points import brake_samples, curve_samples, fit_brake, joined
 from tests.helpers import ROOT, hil_config, run_cli, yaml_config
 
 pytestmark = pytest.mark.slow
@@ -100,7 +102,7 @@ def test_a_fit_without_a_held_out_run_or_onto_an_existing_file_is_refused(moved_
     assert result.returncode == 2 and "--force" in result.stderr and out.read_text() == "kept\n"
 
 
-BRAKE = ("brake_gain_nm", "brake_offset_nm", "brake_jump_nm", "brake_lag_per_s")
+BRAKE_NAMES = ("brake_gain_nm", "brake_offset_nm", "brake_jump_nm", "brake_lag_per_s")
 
 
 def brake_unknown(tmp_path: Path) -> Path:
@@ -119,17 +121,74 @@ def test_the_fit_recovers_a_brake_map_it_does_not_know_within_two_percent(moved_
     out = tmp_path / "params.yaml"
     result = run_cli("rig-sim", "fit", *(str(moved_identification / n) for n in
                                          ("brake_steps", "brake_ramps", "brake_prbs", "validation")),
-                     "--from", str(brake_unknown(tmp_path)), "--only", ",".join(BRAKE), "--out", str(out),
+                     "--from", str(brake_unknown(tmp_path)), "--only", ",".join(BRAKE_NAMES), "--out", str(out),
                      timeout=900)
     assert result.returncode == 0, result.stdout + result.stderr
     fitted, truth = load_plant(str(out)), load_plant(str(MOVED_RIG))
     for p, f, t in zip(FITTED, values(fitted), values(truth), strict=True):
         # Measured: gain +0.05 %, offset +0.07 %, jump -1.4 %, lag -0.8 %; the rest as given.
-        assert abs(f / t - 1) < (0.02 if p.name in BRAKE else 1e-9), (p.name, f, t)
+        assert abs(f / t - 1) < (0.02 if p.name in BRAKE_NAMES else 1e-9), (p.name, f, t)
     assert abs(fitted.params.brake_dead_zone_duty / truth.params.brake_dead_zone_duty - 1) < 0.005
     wheel, road = (float(x) for x in re.search(r"wheel speed ([\d.]+) %, road speed ([\d.]+) %",
                                                result.stdout).groups())
     assert wheel >= 98.0 and road >= 98.0  # measured 99.94 and 99.93
+
+
+BRAKING_RUNS = ("brake_steps", "brake_prbs", "brake_ramps")
+
+
+def test_the_curves_points_from_both_wheels_decelerations_lie_on_it_both_sides_of_its_peak(moved_identification):
+    truth = load_plant(str(MOVED_RIG))
+    samples = joined([curve_samples(read_bus_record(moved_identification / n), truth.params) for n in BRAKING_RUNS])
+    error = samples.mu(truth.params) - truth.surface.mu(samples.slip)
+    peak_slip, _ = peak_of(truth)
+    past = samples.slip > peak_slip + 0.03
+    assert past.sum() > 1000  # measured 1 529 ms past slip 0.25: the ramps' spin-backs from a lock
+    for band in ((0.0, 0.05), (0.05, 0.15), (0.15, 0.25), (0.25, 0.5), (0.5, 0.9), (0.9, 1.01)):
+        inside = (samples.slip > band[0]) & (samples.slip <= band[1])
+        # Measured: bias at most 0.0017 (0.05-0.15, where the slip moves fastest through the
+        # 31 ms window), spread 0.004-0.0095 of mu 0.13-0.34.
+        assert abs(error[inside].mean()) < 0.003 and error[inside].std() < 0.012, band
+
+
+def test_the_curve_fitted_to_its_points_has_the_plants_peak(moved_identification):
+    from scipy.optimize import least_squares
+    truth, manual = load_plant(str(MOVED_RIG)), load_plant("manual")
+    records = [read_bus_record(moved_identification / n) for n in BRAKING_RUNS]
+    points = Residuals(manual, records, CURVE, curve=True, counts=False)
+    points.start = values(truth) / values(manual)
+    points.start[list(CURVE)] = 1.0  # the curve from the manual set's, the wheels the truth's
+    fitted = plant_with(manual, points.ratios(least_squares(points, np.ones(len(CURVE)), x_scale="jac").x))
+    (slip, mu), (true_slip, true_mu) = peak_of(fitted), peak_of(truth)
+    # Measured: peak slip +0.0027, mu -0.2 %; c4 -0.3 %, p -0.2 %; c1 -3.1 % and a +1.9 %,
+    # which trade along the flat top of the curve (docs/model.md).
+    assert abs(slip - true_slip) < 0.01 and abs(mu / true_mu - 1) < 0.02
+    for name, bound in (("c4", 0.02), ("p", 0.02), ("c1", 0.05), ("a", 0.05)):
+        assert abs(getattr(fitted.surface, name) / getattr(truth.surface, name) - 1) < bound, name
+
+
+def test_the_brake_from_its_torque_points_is_within_two_percent_without_a_simulation(moved_identification):
+    truth, manual = load_plant(str(MOVED_RIG)), load_plant("manual")
+    start = dataclasses.replace(truth.params, **{k: getattr(manual.params, k) for k in (
+        "brake_gain_nm", "brake_offset_nm", "brake_dead_zone_duty", "brake_lag_per_s")})
+    braked = fit_brake([brake_samples(read_bus_record(moved_identification / n)) for n in BRAKING_RUNS], start)
+    for name in ("brake_gain_nm", "brake_offset_nm", "brake_dead_zone_duty", "brake_lag_per_s"):
+        # Measured: gain +0.2 %, offset +0.3 %, dead zone -0.02 %, lag -0.9 %.
+        assert abs(getattr(braked, name) / getattr(truth.params, name) - 1) < 0.02, name
+
+
+def test_a_parameter_that_cannot_reach_a_part_leaves_it_unchanged(moved_identification):
+    # What lets the Jacobian skip those columns' simulations: it must be exact.
+    records = [read_bus_record(moved_identification / n) for n in ("coast_down", "brake_steps")]
+    fun = Residuals(load_plant("manual"), records, curve=True)
+    ones = np.ones(len(FITTED))
+    at_start = [fun.part(ones, k) for k in range(fun.parts)]
+    unreached = [(i, k) for i in range(len(FITTED)) for k in range(fun.parts) if not fun.reaches(i, k)]
+    assert (BRAKE[0], 0) in unreached and (BRAKE[0], 1) not in unreached  # the coast-down never brakes
+    for i, k in unreached:
+        moved = ones.copy()
+        moved[i] = 1.1
+        assert np.array_equal(fun.part(moved, k), at_start[k]), (FITTED[i].name, k)
 
 
 def test_a_fit_that_does_not_converge_says_so_and_writes_nothing(moved_identification, tmp_path):

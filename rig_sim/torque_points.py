@@ -1,0 +1,202 @@
+"""What the wheels' decelerations say about the torques on them, for `rig-sim fit`: points
+of the friction curve mu(slip), and of the brake's torque.
+
+While the drive is off, the road wheel's equation gives the tyre force's torque from its
+deceleration, and the upper wheel's gives the brake's and its bearing's torques (which also
+load the tyre, docs/model.md) from its own; together they give mu without the brake torque,
+which is not measured:
+
+    T = F_n mu = -(J2 x2' + d2 x2 + M20) / r2                       (road wheel)
+    S = s1 (M1 + M10) + d1 x1 = T r1 - J1 x1'                       (upper wheel)
+    F_n = (Mg + S) / (L (sin phi - mu cos phi))  =>  mu = T L sin phi / (Mg + S + T L cos phi)
+
+The speeds and decelerations are a local quadratic fit (Savitzky-Golay) of the counts over
+MU_SPAN_S, on a 1 ms grid of the firmware's sample times (a lost reply is interpolated over).
+These points see the curve on both sides of its peak, where the simulated residuals of
+rig_sim/fit.py are not taken (a wheel past the peak locks within milliseconds).
+
+The upper wheel's equation gives the brake's torque too, M1 = (S - d1 x1) / s1 - M10 while
+it turns; against the brake map b(u) of the duties in force through the lag c31 it gives the
+brake's four parameters without a simulation of the rig (an equation-error start for the
+output-error fit). Only the kinematics are kept here; the torques follow from the
+parameters being fitted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_protocol.encoder import RAD_PER_COUNT
+from firmware_protocol.frames import Request
+from firmware_protocol.pwm import quantise_duty
+
+from .bus_record import BusRecord
+from .params import RigParams
+
+GRID_S = 1e-3
+MU_SPAN_S = 0.031          # the local fit's window: 31 samples, about a count of noise a sample
+MU_MIN_SPEED_MPS = 1.5     # above the model's friction fade (1 m/s), with margin for the window
+BRAKE_MIN_RADPS = 10.0     # the brake's torque shows only while the wheel turns (s1 = 1)
+BRAKE_SCAN_STRIDE = 10     # the dead zone's scan: every tenth duty used, then each near the best
+BRAKE_LAG_RANGE_PER_S = (1.0, 200.0)
+# Points within one window share their samples, and so their errors: the fit's intervals
+# take each window of points as one group (rig_sim.fit.window_covariance).
+MU_GROUP = round(MU_SPAN_S / GRID_S)
+
+
+@dataclass(frozen=True)
+class CurveSamples:
+    """The measured kinematics at each point: slip and both wheels' speeds [rad/s] and
+    accelerations [rad/s^2]; `group`: the window of MU_GROUP samples it is in."""
+    slip: np.ndarray
+    wheel_radps: np.ndarray
+    wheel_accel: np.ndarray
+    road_radps: np.ndarray
+    road_accel: np.ndarray
+    group: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.slip)
+
+    def mu(self, p: RigParams) -> np.ndarray:
+        """mu at each point, from both wheels' equations with these parameters (module docstring)."""
+        tyre_n = -(p.road_inertia_kgm2 * self.road_accel + p.road_viscous_nms * self.road_radps
+                   + np.tanh(self.road_radps / p.sign_smoothing_radps) * p.road_static_nm) / p.road_radius_m
+        upper_nm = tyre_n * p.wheel_radius_m - p.wheel_inertia_kgm2 * self.wheel_accel
+        lever = p.lever_length_m
+        return tyre_n * lever * p.sin_phi / (p.gravity_moment_nm + upper_nm + tyre_n * lever * p.cos_phi)
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """A run on the 1 ms grid: both wheels' speeds and accelerations, and the drive and
+    brake duties in force."""
+    wheel_radps: np.ndarray
+    wheel_accel: np.ndarray
+    road_radps: np.ndarray
+    road_accel: np.ndarray
+    drive_duty: np.ndarray
+    brake_duty: np.ndarray      # as the firmware applies it: its 12-bit register, 0 unless braking
+
+    def slip(self, params: RigParams) -> np.ndarray:
+        v1, v2 = self.wheel_radps * params.wheel_radius_m, self.road_radps * params.road_radius_m
+        return (v2 - v1) / np.maximum(v2, 1e-9)
+
+    def tyre_n(self, p: RigParams, i: np.ndarray) -> np.ndarray:
+        """F_n mu at the points i, from the road wheel (drive off)."""
+        return -(p.road_inertia_kgm2 * self.road_accel[i] + p.road_viscous_nms * self.road_radps[i]
+                 + np.tanh(self.road_radps[i] / p.sign_smoothing_radps) * p.road_static_nm) / p.road_radius_m
+
+
+def kinematics(rec: BusRecord) -> Kinematics:
+    from scipy.signal import savgol_filter
+    t = rec.reply_t_s
+    grid = np.arange(t[0], t[-1], GRID_S)
+    span = 2 * (MU_GROUP // 2) + 1
+    kin = []
+    for counts in (rec.wheel_counts, rec.road_counts):
+        angle = np.interp(grid, t, counts * RAD_PER_COUNT)
+        kin += [savgol_filter(angle, span, 2, deriv=d, delta=GRID_S) for d in (1, 2)]
+    in_force = np.searchsorted(rec.command_t_s, grid, side="right") - 1
+    drive = np.array([c.drive_duty for c in rec.commands])[in_force]
+    brake = np.array([quantise_duty(c.brake_duty) if c.request in (Request.BRAKE, Request.FULL_BRAKE) else 0.0
+                      for c in rec.commands])[in_force]
+    wheel_radps, wheel_accel, road_radps, road_accel = kin
+    return Kinematics(wheel_radps, wheel_accel, road_radps, road_accel, drive, brake)
+
+
+def curve_samples(rec: BusRecord, params: RigParams) -> CurveSamples:
+    """Run `rec`'s points of the curve, one a millisecond: drive off, road speed above
+    MU_MIN_SPEED_MPS, the road wheel ahead of the upper one (braking)."""
+    k = kinematics(rec)
+    slip = k.slip(params)
+    use = (k.drive_duty == 0.0) & (k.road_radps * params.road_radius_m > MU_MIN_SPEED_MPS) & (slip > 0.0)
+    return CurveSamples(slip[use], k.wheel_radps[use], k.wheel_accel[use], k.road_radps[use], k.road_accel[use],
+                        np.flatnonzero(use) // MU_GROUP)
+
+
+@dataclass(frozen=True)
+class BrakeSamples:
+    """A run's points of the brake torque: the grid's kinematics and duties, and the points
+    (indices into the grid) where the upper wheel turns and the drive is off."""
+    kin: Kinematics
+    points: np.ndarray
+
+    def measured_nm(self, p: RigParams) -> np.ndarray:
+        """M1 at the points from both wheels' equations (module docstring)."""
+        k, i = self.kin, self.points
+        s1 = np.tanh(k.wheel_radps[i] / p.sign_smoothing_radps)
+        upper = k.tyre_n(p, i) * p.wheel_radius_m - p.wheel_inertia_kgm2 * k.wheel_accel[i]
+        return (upper - p.wheel_viscous_nms * k.wheel_radps[i]) / s1 - p.wheel_static_nm
+
+    def model_nm(self, p: RigParams) -> np.ndarray:
+        """M1 at the points from the duties in force: b(u) through the lag, from rest."""
+        from scipy.signal import lfilter
+        duty = self.kin.brake_duty
+        target = np.where(duty < p.brake_dead_zone_duty, 0.0,
+                          np.maximum(p.brake_gain_nm * duty - p.brake_offset_nm, 0.0))
+        alpha = math.exp(-p.brake_lag_per_s * GRID_S)
+        return lfilter([0.0, 1.0 - alpha], [1.0, -alpha], target)[self.points]
+
+
+def brake_samples(rec: BusRecord) -> BrakeSamples:
+    k = kinematics(rec)
+    turning = (k.wheel_radps > BRAKE_MIN_RADPS) & (k.drive_duty == 0.0)
+    return BrakeSamples(k, np.flatnonzero(turning))
+
+
+def joined(samples: list[CurveSamples]) -> CurveSamples:
+    """Several runs' points as one set, each run's groups its own."""
+    groups, n = [], 0
+    for s in samples:
+        groups.append(s.group + n)
+        n += int(s.group.max()) + 1 if len(s) else 0
+    def cat(name: str) -> np.ndarray:
+        return np.concatenate([getattr(s, name) for s in samples])
+    return CurveSamples(cat("slip"), cat("wheel_radps"), cat("wheel_accel"), cat("road_radps"), cat("road_accel"),
+                        np.concatenate(groups))
+
+
+def fit_brake(samples: list[BrakeSamples], p: RigParams) -> RigParams:
+    """`p` with the brake map and lag that best explain the brake's torque points (equation
+    error; the wheels' parameters as in `p`). Given the dead zone u0 and the lag, the torque
+    is linear in gain and offset: so a scan of u0 over the duties the runs used (a jump
+    from zero at u0, never below it), a scalar search of the lag, and both again."""
+    from scipy.optimize import minimize_scalar
+    from scipy.signal import lfilter
+    measured = np.concatenate([s.measured_nm(p) for s in samples])
+    duties = np.unique(np.concatenate([s.kin.brake_duty for s in samples]))
+    duties = duties[duties > 0.0]
+
+    def solve(lag: float, u0: float) -> tuple[float, np.ndarray]:
+        alpha = math.exp(-lag * GRID_S)
+        cols = []
+        for s in samples:
+            on = (s.kin.brake_duty >= u0).astype(float)
+            cols.append(np.column_stack([lfilter([0.0, 1.0 - alpha], [1.0, -alpha], x)[s.points]
+                                         for x in (s.kin.brake_duty * on, -on)]))
+        a = np.concatenate(cols)
+        x, *_ = np.linalg.lstsq(a, measured, rcond=None)
+        r = a @ x - measured
+        return (float(r @ r) if x[0] * u0 - x[1] >= 0.0 else math.inf), x
+
+    def best_u0(lag: float) -> float:
+        coarse = duties[::BRAKE_SCAN_STRIDE]
+        i = int(np.searchsorted(duties, coarse[int(np.argmin([solve(lag, u)[0] for u in coarse]))]))
+        near = duties[max(i - BRAKE_SCAN_STRIDE, 0):i + BRAKE_SCAN_STRIDE + 1]
+        return float(near[int(np.argmin([solve(lag, u)[0] for u in near]))])
+
+    lag, u0 = p.brake_lag_per_s, p.brake_dead_zone_duty
+    for _ in range(2):
+        u0 = best_u0(lag)
+        lag = float(minimize_scalar(lambda c, u=u0: solve(c, u)[0], bounds=BRAKE_LAG_RANGE_PER_S, method="bounded",
+                                    options={"xatol": 1e-3}).x)
+    cost, (gain, offset) = solve(lag, u0)
+    if not math.isfinite(cost):
+        return p
+    return dataclasses.replace(p, brake_gain_nm=float(gain), brake_offset_nm=float(offset),
+                               brake_dead_zone_duty=u0, brake_lag_per_s=lag)
