@@ -173,7 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "(default maker)")
     fit.add_argument("--max-iterations", type=int, default=60, metavar="N",
                      help="residual evaluations per stage at most (default 60); the fit has converged when its "
-                          "last stage has")
+                          "last two stages have (the curve on its points, the rest on the runs)")
     fit.add_argument("--only", default=None, metavar="NAME,...",
                      help="fit only these parameters, the rest kept at --from's (e.g. the brake_* after a brake "
                           "service, from the last fit's file)")

@@ -374,8 +374,8 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
     `max_iterations`: residual evaluations per stage at most; the fit has converged when
     both final stages have (the cost changing by less than FINAL_TOL). `only`: fit these
     parameters alone, the rest kept at `base`'s, in one plain stage (after a brake service,
-    say, from the last fit's file); with the curve in it, its points join the runs, weighed
-    by the two residuals' RMS at `base`.
+    say, from the last fit's file), the whole brake started from its torque points; with
+    the curve in it, its points join the runs, weighed by the two residuals' RMS at `base`.
     """
     wall0, cpu0 = time.monotonic(), _cpu_s()
     braking = [r for r in records if _first_brake(r) < len(r.commands)]
@@ -383,6 +383,8 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
         chosen = [i for i, p in enumerate(FITTED) if p.name in only]
         stages: list[Residuals | None] = [Residuals(base, records, chosen, curve=any(i in CURVE for i in chosen))]
         final = stages[:]
+        if set(BRAKE) <= set(chosen):  # the whole brake: from its torque points first
+            stages.insert(0, None)
     else:
         points = Residuals(base, braking, CURVE, curve=True, counts=False)
         stages = [points, Residuals(base, records, WHEELS_AND_MOTOR, brake_off=True), points, None,

@@ -126,12 +126,12 @@ def test_the_fit_recovers_a_brake_map_it_does_not_know_within_two_percent(moved_
     assert result.returncode == 0, result.stdout + result.stderr
     fitted, truth = load_plant(str(out)), load_plant(str(MOVED_RIG))
     for p, f, t in zip(FITTED, values(fitted), values(truth), strict=True):
-        # Measured: gain +0.05 %, offset +0.07 %, jump -1.4 %, lag -0.8 %; the rest as given.
+        # Measured: gain +0.03 %, offset +0.04 %, jump -0.9 %, lag -0.7 %; the rest as given.
         assert abs(f / t - 1) < (0.02 if p.name in BRAKE_NAMES else 1e-9), (p.name, f, t)
     assert abs(fitted.params.brake_dead_zone_duty / truth.params.brake_dead_zone_duty - 1) < 0.005
     wheel, road = (float(x) for x in re.search(r"wheel speed ([\d.]+) %, road speed ([\d.]+) %",
                                                result.stdout).groups())
-    assert wheel >= 98.0 and road >= 98.0  # measured 99.94 and 99.93
+    assert wheel >= 98.0 and road >= 98.0  # measured 99.94 and 99.94
 
 
 BRAKING_RUNS = ("brake_steps", "brake_prbs", "brake_ramps")
