@@ -54,9 +54,7 @@ RESET_SPAN = 20         # replies each side of the difference that gives a windo
 UNSTABLE_SLIP = 0.25    # beyond the rig curve's peak (0.19; 0.21 on the recovery test's plant) ...
 LOCKED_SLIP = 0.95      # ... and short of a locked wheel, no residual is taken
 SMOOTH_RADPS = 0.5      # a window starts only where the two differences agree within this ...
-MOVING_RADPS = 2.0      # ... and both wheels turn faster than this ...
-RESTING_RADPS = 0.2     # ... or the road wheel stands (a count of jitter: 0.04 rad/s) ...
-CREEP_RADPS = 0.1       # ... and the upper one still turns (its run-out: 0.7 rad/s to rest in 8 s)
+MOVING_RADPS = 2.0      # ... and both wheels turn faster than this
 SPEED_SPAN = 10         # replies each side of the central difference that gives speeds (20 ms)
 
 
@@ -170,17 +168,14 @@ def measured_speeds(rec: BusRecord, span: int = RESET_SPAN) -> tuple[np.ndarray,
 
 
 def smooth_replies(rec: BusRecord) -> np.ndarray:
-    """Replies where a window may start: the upper wheel turning, the road wheel turning
-    or at rest (the coast-down's last seconds, the upper wheel's own run-out), their speeds
-    the same over RESET_SPAN and a quarter of it (not in a lock-up or a spin-back, which
-    the difference would miss)."""
+    """Replies where a window may start: both wheels turning, their speeds the same over
+    RESET_SPAN and a quarter of it (not in a lock-up or a spin-back, which the difference
+    would miss)."""
     long, short = measured_speeds(rec), measured_speeds(rec, RESET_SPAN // 4)
     agree = (np.abs(long[0] - short[0]) < SMOOTH_RADPS) & (np.abs(long[1] - short[1]) < SMOOTH_RADPS)
-    # Not with the road wheel nearly stopped: the firmware's STOPPED waits for it below
+    # Not near standstill either: the firmware's STOPPED waits for the road wheel below
     # 0.001 rad/s, which a difference of counts cannot tell from a slow turn.
-    both = (long[0] > MOVING_RADPS) & (long[1] > MOVING_RADPS)
-    upper_alone = (long[0] > CREEP_RADPS) & (np.abs(long[1]) < RESTING_RADPS)
-    return agree & (both | upper_alone)
+    return agree & (long[0] > MOVING_RADPS) & (long[1] > MOVING_RADPS)
 
 
 class Residuals:
