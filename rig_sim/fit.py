@@ -41,7 +41,6 @@ from .plant import Plant
 from .torque_points import brake_samples, curve_samples, fit_brake, joined
 
 WINDOW_S = 0.5
-LONGEST_WINDOW_S = 2 * WINDOW_S
 DECIMATE = 5
 DIFF_STEP = 2e-3        # relative step of the Jacobian's differences
 BOUNDS = (0.2, 5.0)     # each parameter within this ratio of its start value ...
@@ -286,11 +285,7 @@ def _picks(rec: BusRecord) -> tuple[np.ndarray, np.ndarray]:
             starts[i], pending = True, False
     starts[0] = True
     anchor = keep[starts][np.cumsum(starts) - 1]
-    # Where no window can start (the upper wheel's last seconds of run-out) one goes on for
-    # LONGEST_WINDOW_S at most: its start speed's error grows with it (a window of 11 s at the
-    # end of the coast-down was 66 counts off at the truth with a count of jitter).
-    near = t[keep] - t[anchor] <= LONGEST_WINDOW_S
-    return keep[near], anchor[near]
+    return keep, anchor
 
 
 # The worker processes' residual function, set before they fork (a Jacobian column each).
