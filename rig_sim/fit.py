@@ -10,11 +10,15 @@ speed error early in a run does not weigh for the rest of it. The counts'
 floor quantisation is modelled by its mean (half a count) and the CAN delay by the
 SampleTime the firmware stamps; neither is differentiated through.
 
+Besides the runs, the torques that the wheels' decelerations give (rig_sim/torque_points.py):
+points of the friction curve, which fit it, and of the brake's torque, which start it.
+
 scipy's least_squares fits the parameters of FITTED (docs/model.md, "Identifying your
 rig", says why each is identifiable and why the others stay fixed) as ratios to the
-start set, with a finite-difference Jacobian whose columns are computed in parallel. The
-confidence intervals come from that Jacobian at the solution; the fit in percent is
-MATLAB compare's normalised RMSE, on wheel and road speed, of a held-out run.
+start set, in the stages fit() lists, with a finite-difference Jacobian whose columns are
+computed in parallel. The confidence intervals come from the last stages' Jacobians, as a
+sandwich over windows (window_covariance); the fit in percent is MATLAB compare's
+normalised RMSE, on wheel and road speed, of a held-out run.
 """
 
 from __future__ import annotations

@@ -64,8 +64,7 @@ class CurveSamples:
 
     def mu(self, p: RigParams) -> np.ndarray:
         """mu at each point, from both wheels' equations with these parameters (module docstring)."""
-        tyre_n = -(p.road_inertia_kgm2 * self.road_accel + p.road_viscous_nms * self.road_radps
-                   + np.tanh(self.road_radps / p.sign_smoothing_radps) * p.road_static_nm) / p.road_radius_m
+        tyre_n = tyre_force_n(p, self.road_radps, self.road_accel)
         upper_nm = tyre_n * p.wheel_radius_m - p.wheel_inertia_kgm2 * self.wheel_accel
         lever = p.lever_length_m
         return tyre_n * lever * p.sin_phi / (p.gravity_moment_nm + upper_nm + tyre_n * lever * p.cos_phi)
@@ -88,8 +87,13 @@ class Kinematics:
 
     def tyre_n(self, p: RigParams, i: np.ndarray) -> np.ndarray:
         """F_n mu at the points i, from the road wheel (drive off)."""
-        return -(p.road_inertia_kgm2 * self.road_accel[i] + p.road_viscous_nms * self.road_radps[i]
-                 + np.tanh(self.road_radps[i] / p.sign_smoothing_radps) * p.road_static_nm) / p.road_radius_m
+        return tyre_force_n(p, self.road_radps[i], self.road_accel[i])
+
+
+def tyre_force_n(p: RigParams, road_radps: np.ndarray, road_accel: np.ndarray) -> np.ndarray:
+    """F_n mu from the road wheel's equation with the drive off (module docstring)."""
+    return -(p.road_inertia_kgm2 * road_accel + p.road_viscous_nms * road_radps
+             + np.tanh(road_radps / p.sign_smoothing_radps) * p.road_static_nm) / p.road_radius_m
 
 
 def kinematics(rec: BusRecord) -> Kinematics:
