@@ -105,6 +105,20 @@ def discard_queued(bus: can.BusABC) -> int:
     return discarded
 
 
+# python-can binds a SocketCAN socket before it sets the kernel filter: a frame that came in
+# between is queued unfiltered (one frame of a flood got through in a guest run of
+# tests/test_socketcan.py). At most this many are read off right after the open.
+PRE_FILTER_DRAIN_FRAMES = 1000
+
+
+def _drop_frames_queued_before_the_filter(bus: can.BusABC) -> None:
+    """Frames queued while the socket had no filter yet; none of them was sent to this node
+    after it opened its bus."""
+    for _ in range(PRE_FILTER_DRAIN_FRAMES):
+        if bus.recv(0.0) is None:
+            return
+
+
 def open_bus(config: BusConfig, receive_ids: Collection[int] | None = None) -> can.BusABC:
     """The bus of `config`. receive_ids: the 11-bit IDs this node reads (None: all); where
     the interface filters in the kernel (SocketCAN) it delivers only those."""
@@ -117,8 +131,11 @@ def open_bus(config: BusConfig, receive_ids: Collection[int] | None = None) -> c
         if config.interface == "socketcan":
             filters = None if receive_ids is None else [
                 {"can_id": frame_id, "can_mask": 0x7FF, "extended": False} for frame_id in sorted(receive_ids)]
-            return can.Bus(interface="socketcan", channel=config.channel, receive_own_messages=False,
-                           can_filters=filters)
+            bus = can.Bus(interface="socketcan", channel=config.channel, receive_own_messages=False,
+                          can_filters=filters)
+            if filters is not None:
+                _drop_frames_queued_before_the_filter(bus)
+            return bus
         if config.interface == "virtual":
             return can.Bus(interface="virtual", channel=config.channel)
         return can.Bus(interface=config.interface, channel=config.channel, bitrate=config.bitrate)
