@@ -351,20 +351,22 @@ FINAL_TOL = 1e-6
 
 def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, jobs: int = 2,
         only: Sequence[str] | None = None) -> FitResult:
-    """Six stages, each from the last one's values. Three need no simulation: they use what
+    """Seven stages, each from the last one's values. Four need no simulation: they use what
     the wheels' decelerations say about the torques (rig_sim/torque_points.py).
     1. the friction curve on its points measured while braking, both sides of the peak,
-       which the simulated residuals do not see;
+       which the simulated residuals do not see (the start set's wheels);
     2. the wheels and the motor, simulated, on the replies before each run's first brake
        command (the spin-ups and the coast-down): then the brake cannot trade against
        friction, inertia and motor;
-    3. the brake map and lag from the brake's torque points (equation error), with those
-       wheels;
-    4. the wheels, the motor and the brake, simulated on every run (output error);
-    5. the curve on its points again, with the final wheels (the points depend on J1, d2
-       and M20). The simulated runs do not fit the curve: with its peak out of their
-       reach they move c1 and a along a valley (docs/model.md), where the points see it.
-    Stages 4 and 5 give the intervals, each of its own parameters.
+    3. the curve on its points again, with those wheels (the points depend on J1, d2, M20);
+    4. the brake map and lag from the brake's torque points (equation error);
+    5. everything, simulated on every run, with the curve's points (weighed by the two
+       residuals' RMS at its start): the wheels found with a curve free to move;
+    6. the curve on its points, with those wheels, and
+    7. everything else on the runs, the curve as 6 left it. The simulated runs do not fit
+       the curve in the end: with its peak out of their reach they move c1 and a along a
+       valley (docs/model.md), where the points see it.
+    Stages 6 and 7 give the intervals, each of its own parameters.
     `max_iterations`: residual evaluations per stage at most; the fit has converged when
     both final stages have (the cost changing by less than FINAL_TOL). `only`: fit these
     parameters alone, the rest kept at `base`'s, in one plain stage (after a brake service,
@@ -376,14 +378,13 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
     if only:
         chosen = [i for i, p in enumerate(FITTED) if p.name in only]
         stages: list[Residuals | None] = [Residuals(base, records, chosen, curve=any(i in CURVE for i in chosen))]
-        final = stages[:]
         if set(BRAKE) <= set(chosen):  # the whole brake: from its torque points first
             stages.insert(0, None)
     else:
         points = Residuals(base, braking, CURVE, curve=True, counts=False)
         stages = [points, Residuals(base, records, WHEELS_AND_MOTOR, brake_off=True), points, None,
                   Residuals(base, records, curve=True), points, Residuals(base, records, WHEELS_AND_MOTOR + BRAKE)]
-        final = stages[-2:]
+    n_final = 1 if only else 2  # the last stages, whose values and intervals are the result
     ratios = np.ones(len(FITTED))
     ci = np.zeros(len(FITTED))  # a parameter not fitted has no interval
     iterations = evaluations = 0
@@ -397,7 +398,7 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
         fun.start = ratios
         if fun.curve is not None and fun.records:
             fun.curve_weight = _curve_weight(fun)
-        is_final = fun in final and k >= len(stages) - len(final)
+        is_final = k >= len(stages) - n_final
         result, j, n_jac, n_sim = _least_squares(fun, ratios[fun.fitted], FINAL_TOL if is_final else STAGE_TOL,
                                           max_iterations, jobs)
         ratios = fun.ratios(result.x)
@@ -411,7 +412,7 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
             singular[k] = np.linalg.svd(j, compute_uv=False)
             ci[fun.fitted] = 1.96 * np.sqrt(np.clip(np.diag(window_covariance(j, result.fun, fun.groups())), 0.0,
                                                     None)) / np.abs(result.x)
-    fitted = tuple(sorted({i for f in final if f is not None for i in f.fitted}))
+    fitted = tuple(sorted({i for f in stages[-n_final:] if f is not None for i in f.fitted}))
     return FitResult(plant_with(base, ratios), ratios, ci, all(converged), "; ".join(messages), iterations,
                      evaluations, cost, tuple(singular.values()), _cpu_s() - cpu0, time.monotonic() - wall0, fitted)
 

@@ -65,7 +65,7 @@ class CurveSamples:
     def mu(self, p: RigParams) -> np.ndarray:
         """mu at each point, from both wheels' equations with these parameters (module docstring)."""
         tyre_n = tyre_force_n(p, self.road_radps, self.road_accel)
-        upper_nm = tyre_n * p.wheel_radius_m - p.wheel_inertia_kgm2 * self.wheel_accel
+        upper_nm = upper_wheel_nm(p, tyre_n, self.wheel_accel)
         lever = p.lever_length_m
         return tyre_n * lever * p.sin_phi / (p.gravity_moment_nm + upper_nm + tyre_n * lever * p.cos_phi)
 
@@ -85,15 +85,16 @@ class Kinematics:
         v1, v2 = self.wheel_radps * params.wheel_radius_m, self.road_radps * params.road_radius_m
         return (v2 - v1) / np.maximum(v2, 1e-9)
 
-    def tyre_n(self, p: RigParams, i: np.ndarray) -> np.ndarray:
-        """F_n mu at the points i, from the road wheel (drive off)."""
-        return tyre_force_n(p, self.road_radps[i], self.road_accel[i])
-
 
 def tyre_force_n(p: RigParams, road_radps: np.ndarray, road_accel: np.ndarray) -> np.ndarray:
     """F_n mu from the road wheel's equation with the drive off (module docstring)."""
     return -(p.road_inertia_kgm2 * road_accel + p.road_viscous_nms * road_radps
              + np.tanh(road_radps / p.sign_smoothing_radps) * p.road_static_nm) / p.road_radius_m
+
+
+def upper_wheel_nm(p: RigParams, tyre_n: np.ndarray, wheel_accel: np.ndarray) -> np.ndarray:
+    """S = s1 (M1 + M10) + d1 x1, from the upper wheel's equation (module docstring)."""
+    return tyre_n * p.wheel_radius_m - p.wheel_inertia_kgm2 * wheel_accel
 
 
 def kinematics(rec: BusRecord) -> Kinematics:
@@ -134,7 +135,7 @@ class BrakeSamples:
         """M1 at the points from both wheels' equations (module docstring)."""
         k, i = self.kin, self.points
         s1 = np.tanh(k.wheel_radps[i] / p.sign_smoothing_radps)
-        upper = k.tyre_n(p, i) * p.wheel_radius_m - p.wheel_inertia_kgm2 * k.wheel_accel[i]
+        upper = upper_wheel_nm(p, tyre_force_n(p, k.road_radps[i], k.road_accel[i]), k.wheel_accel[i])
         return (upper - p.wheel_viscous_nms * k.wheel_radps[i]) / s1 - p.wheel_static_nm
 
     def model_nm(self, p: RigParams) -> np.ndarray:
