@@ -71,6 +71,7 @@ class ControlCycle:
         self.fw_watchdog = False
         self.late_frames = 0
         self.foreign_frames = 0
+        self.foreign_commands = 0  # BrakeCommands that another controller sent
         self.k = 0
         self.max_cycles = round(ex.max_duration_s / period)  # cycle k >= this: TIMEOUT
         self.stop_signal = 0      # the first stop signal the loop passed in (0: none)
@@ -152,7 +153,16 @@ class ControlCycle:
             if timing is not None:
                 self.firmware_reply_delay_max_us = max(self.firmware_reply_delay_max_us, timing.reply_delay_max_us)
                 self.firmware_windows_over_reply_budget += timing.reply_delay_max_us > FIRMWARE_REPLY_BUDGET_US
-        elif frame_id != BRAKE_COMMAND.frame_id:  # our own frames come back on the host-local bus
+        elif frame_id == BRAKE_COMMAND.frame_id:
+            # The loop passes on none of its own (their echoes on the host-local bus). One that
+            # is well formed another node sent: a second controller, or a log played onto the
+            # bus, which the rig would obey as it does ours. A malformed one is the rig's to reject.
+            if len(data) == BRAKE_COMMAND.length and BRAKE_COMMAND.crc_ok(data):
+                self.foreign_commands += 1
+                self.supervisor.fail(FaultKind.SECOND_CONTROLLER,
+                                     "a BrakeCommand that this run did not send: another controller is on the "
+                                     "bus (a second run on the same channel and port?); one controller per rig")
+        else:
             self.foreign_frames += 1
         return False
 

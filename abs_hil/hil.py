@@ -25,6 +25,7 @@ from typing import Protocol
 import yaml
 
 from firmware_protocol.bus import open_bus
+from firmware_protocol.bus_lock import BusLock
 from firmware_protocol.contract import WATCHDOG_TIMEOUT_S
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.realtime import apply, release, under_fifo
@@ -113,7 +114,8 @@ def _run(clearance: Clearance, run_dir: Path, emulator: RigSide | None, rerun: R
     # Whatever fails, everything opened so far is closed in reverse order: the emulator
     # stops (writing its truth), then the logger drains, then the bus closes.
     with contextlib.ExitStack() as stack:
-        bus = stack.enter_context(open_bus(cfg.bus))  # first: a missing interface leaves no folder
+        stack.enter_context(BusLock(cfg.bus, "controller"))  # first: a bus in use or missing leaves no folder
+        bus = stack.enter_context(open_bus(cfg.bus))
         stack.callback(lambda: None if started else _remove_unstarted(run_dir, existed))
         try:
             run_dir.mkdir(parents=True, exist_ok=True)

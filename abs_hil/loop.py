@@ -61,6 +61,7 @@ class HilLoop:
         self.queued = discard_queued(bus)  # sent while this process started up: not this run's
         if self.queued:
             LOG.info("abs-hil: %d frames queued before the first cycle, read off and not used", self.queued)
+        data = b""  # the command sent in this cycle, and in the last: their echoes are not another's
         while True:
             # wait
             k = clock.k
@@ -69,6 +70,7 @@ class HilLoop:
                 self.late += 1
             # send: a signal during start-up makes even the first command the safe one
             stop_signal = stop["signal"] or 0
+            last_data = data
             data = sender.encode(cycle.begin(k, stop_signal)._replace(cycle_counter=k % CYCLE_COUNTER_MODULO))
             t_sent = now()
             send(can.Message(arbitration_id=cmd_id, data=data, is_extended_id=False))
@@ -93,11 +95,11 @@ class HilLoop:
                         break
                     continue
                 fid = msg.arbitration_id
+                payload = bytes(msg.data)
                 if msg.is_extended_id:
                     fid |= EXTENDED_ID_FLAG  # never one of the contract's: counted as foreign
-                elif fid == cmd_id:
-                    continue  # our own frame, echoed back by the host-local bus
-                payload = bytes(msg.data)
+                elif fid == cmd_id and (payload == data or payload == last_data):
+                    continue  # our own frame, echoed back by the host-local bus (another's is a fault)
                 t_rx = now()
                 frame(t_rx, fid, payload, True, msg.timestamp)
                 if discards_late and t_rx > deadline and fid == reply_id:

@@ -71,6 +71,7 @@ def run_record(cycle: ControlCycle, loop: dict, result: str, emulator_rc: int | 
                    "firmware_reply_delay_max_us": cycle.firmware_reply_delay_max_us,
                    "firmware_windows_over_reply_budget": cycle.firmware_windows_over_reply_budget,
                    "late_frames": cycle.late_frames, "foreign_frames": cycle.foreign_frames,
+                   "foreign_commands": cycle.foreign_commands,
                    "bad_frames": cycle.bad_frames},
         "emulator_exit_code": emulator_rc,
         "safe_stop": safe_stop,

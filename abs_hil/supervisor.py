@@ -37,6 +37,7 @@ class FaultKind(Enum):
     WHEEL_LOCK = "wheel_lock"          # an identification program's wheel stayed locked
     TIMEOUT = "timeout"                # no STOPPED within the experiment's max duration
     INTERRUPTED = "interrupted"        # a signal (Ctrl-C, SIGTERM, SIGHUP)
+    SECOND_CONTROLLER = "second_controller"  # a BrakeCommand on the bus that this run did not send
     INTERNAL = "internal"              # an error in the loop: the bus, the codec, the controller, telemetry
 
 

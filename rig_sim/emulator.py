@@ -25,6 +25,7 @@ from pathlib import Path
 import can
 
 from firmware_protocol.bus import open_bus
+from firmware_protocol.bus_lock import BusLock
 from firmware_protocol.codec import (
     BRAKE_COMMAND,
     RIG_STATUS,
@@ -159,7 +160,12 @@ class Emulator:
     def open(self) -> None:
         """Join the bus and say READY; run() or a caller that hands it frames
         (on_lockstep_frame) follows, and close() ends it."""
-        self.bus = open_bus(self.config.bus, receive_ids={BRAKE_COMMAND.frame_id})  # SocketCAN: kernel-filtered
+        self._lock = BusLock(self.config.bus, "rig").acquire()
+        try:
+            self.bus = open_bus(self.config.bus, receive_ids={BRAKE_COMMAND.frame_id})  # SocketCAN: kernel-filtered
+        except BaseException:
+            self._lock.release()
+            raise
         self._cpu0 = resource.getrusage(resource.RUSAGE_SELF)
         self._wall0 = time.monotonic()
         self.on_ready(f"rig-sim {READY}: {self.config.bus.describe()}, clock {self.config.clock}, "
@@ -168,6 +174,7 @@ class Emulator:
     def close(self) -> None:
         """Leave the bus and write truth.csv and emulator.json."""
         self.bus.shutdown()
+        self._lock.release()
         cpu1 = resource.getrusage(resource.RUSAGE_SELF)
         self.cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (self._cpu0.ru_utime + self._cpu0.ru_stime)
         self.wall_s = time.monotonic() - self._wall0

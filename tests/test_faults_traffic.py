@@ -57,7 +57,9 @@ class Stale:
 
 garbage = st.builds(Garbage, frame_id=st.one_of(st.integers(0, 0x7FF), st.sampled_from(sorted(CONTRACT))),
                     extended=st.booleans(), data=st.binary(max_size=8)).filter(lambda g: not g.valid_looking())
-stale = st.sampled_from(sorted(CONTRACT)).flatmap(
+# A well-formed BrakeCommand that the controller did not send is a second controller, a fault
+# of its own (tests/test_faults_two_on_one_bus.py): the stale replays are the rig's frames.
+stale = st.sampled_from(RIG_IDS).flatmap(
     lambda fid: st.builds(Stale, frame_id=st.just(fid), age=st.integers(1, MAX_AGE.get(fid, SLOWER_MAX_AGE))))
 traffic = st.lists(st.one_of(garbage, stale), min_size=50, max_size=300)
 

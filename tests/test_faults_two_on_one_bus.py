@@ -1,0 +1,120 @@
+"""Two controllers, or two rigs, on one bus: the second run on a host-local bus is refused
+before it sends anything, naming the first (firmware_protocol/bus_lock.py); a BrakeCommand
+that this run did not send, as another host's controller would put on a real bus, ends the
+run with the safe command (abs_hil/cycle.py)."""
+
+import json
+import subprocess
+import time
+
+import can
+import pytest
+
+from abs_hil.supervisor import FaultKind
+from firmware_protocol.bus import BusConfig
+from firmware_protocol.bus_lock import BusInUse, BusLock
+from firmware_protocol.codec import BRAKE_COMMAND
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO
+from firmware_protocol.frames import Request
+
+from helpers import BIN, ROOT, Client, free_port, hil_config, record_fault, rig_ended_safe, run_cli
+
+pytestmark = pytest.mark.realtime
+
+
+def held(config: BusConfig, role) -> bool:
+    try:
+        BusLock(config, role).acquire().release()
+    except BusInUse:
+        return True
+    return False
+
+
+def wait_held(config: BusConfig, role, timeout_s: float = 20.0) -> None:
+    end = time.monotonic() + timeout_s
+    while not held(config, role):
+        assert time.monotonic() < end, f"nobody took the {role} lock of {config.describe()}"
+        time.sleep(0.02)
+
+
+def start_run(cfg, out):
+    return subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(cfg), "--quiet", "--rerun", "off",
+                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_a_second_run_or_emulator_on_the_same_bus_is_refused_before_it_sends_anything(tmp_path):
+    port = free_port()
+    bus = BusConfig(port=port)
+    cfg = hil_config(tmp_path, port)
+    first = start_run(cfg, tmp_path / "first")
+    try:
+        wait_held(bus, "rig")  # the first run's emulator is up: its controller holds the bus already
+        assert held(bus, "controller")
+        heard = []
+        with can.Bus(interface="udp_multicast", channel=bus.channel, port=port, hop_limit=0) as listener:
+            start = time.monotonic()
+            second = run_cli("abs-hil", "run", "--config", str(cfg), "--quiet", "--rerun", "off",
+                             "--out", str(tmp_path / "second"))
+            took_s = time.monotonic() - start
+            emulator = run_cli("rig-sim", "--port", str(port), "--duration", "1")
+            # what went out meanwhile: the first run's commands only, each cycle's counter once
+            while (msg := listener.recv(0.0)) is not None:
+                if msg.arbitration_id == BRAKE_COMMAND.frame_id:
+                    heard.append(BRAKE_COMMAND.decode(bytes(msg.data)).cycle_counter)
+        _, first_err = first.communicate(timeout=60)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert second.returncode == 4, second.stderr
+    assert second.stderr.count("\n") == 1, second.stderr  # one line
+    assert f"another controller (abs-hil) is on udp_multicast {bus.channel} port {port}" in second.stderr
+    assert f"pid {first.pid} (abs-hil run" in second.stderr and "--set bus.port=N" in second.stderr
+    assert not (tmp_path / "second").exists()  # refused before its folder, its emulator and its first command
+    assert emulator.returncode == 1 and "another rig emulator (rig-sim) is on" in emulator.stderr, emulator.stderr
+    assert len(heard) == len(set(heard)) > 0  # a second controller's counters would repeat the first's
+    summary = json.loads((tmp_path / "first" / "summary.json").read_text())
+    assert first.returncode == 0 and summary["result"] == "STOPPED", first_err
+    assert summary["frames"]["foreign_commands"] == 0
+    record_fault("bus", "a second run, and a second rig-sim, on the same host-local bus",
+                 "refused before anything is sent, naming the first; exit 4 (rig-sim 1); the first run unharmed",
+                 f"exit 4 after {took_s:.2f} s naming pid {first.pid}, no run folder; rig-sim exit 1; "
+                 f"the first STOPPED; of its commands a listener kept meanwhile ({len(heard)}) no cycle "
+                 "counter twice", took_s=took_s)
+
+
+def test_a_brake_command_this_run_did_not_send_ends_it_with_the_safe_command(tmp_path):
+    port = free_port()
+    cfg = hil_config(tmp_path, port)
+    out = tmp_path / "run"
+    run = start_run(cfg, out)
+    other = Client(port)  # another host's controller on a real bus: one RELEASE of its own
+    try:
+        wait_held(BusConfig(port=port), "rig")
+        time.sleep(2.0)  # into the run's spin-up (about 4 s of it)
+        other.send(Request.RELEASE)
+        _, err = run.communicate(timeout=60)
+    finally:
+        other.bus.shutdown()
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    summary = json.loads((out / "summary.json").read_text())
+    assert run.returncode == 1, err
+    assert summary["fault"]["kind"] == FaultKind.SECOND_CONTROLLER.value, summary["fault"]
+    assert "another controller is on the bus" in err
+    assert summary["frames"]["foreign_commands"] == 1
+    sent = [BRAKE_COMMAND.decode(bytes(m.data)) for m in can.CanutilsLogReader(str(out / "can.log"))
+            if m.arbitration_id == BRAKE_COMMAND.frame_id and not m.is_rx]
+    fault_cycle = summary["fault"]["cycle"]
+    # The fault cycle's command the last one computed before (driving the wheel up), then the
+    # 5 safe commands from the next cycle on, and nothing else
+    assert sent[-6].cycle_counter == fault_cycle % CYCLE_COUNTER_MODULO and sent[-6].drive_duty > 0
+    assert all(c.request is Request.RELEASE and c.brake_duty == 0 and c.drive_duty == 0 for c in sent[-5:])
+    rig = rig_ended_safe(out)
+    replay = run_cli("abs-hil", "replay", str(out))  # the other's frame is in can.log: the same ending
+    assert replay.returncode == 0 and "ending in the fault second_controller" in replay.stdout, replay.stdout
+    record_fault("bus", "a BrakeCommand this run did not send (a second controller)",
+                 "FAULT second_controller in the cycle it is read, safe command, exit 1; replays the same",
+                 f"FAULT in cycle {fault_cycle}, then 5 RELEASE and nothing else; {rig}; exit 1; "
+                 "abs-hil replay: every command identical, the same fault")
