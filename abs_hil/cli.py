@@ -184,7 +184,7 @@ def _add_compare(sub: Commands) -> None:
         "compare", help="NFFC+PD against PD, PID and the relay on the same scenarios: one table and a bar plot",
         description="Runs every controller mode on five scenarios (the HIL experiment in lockstep on the rig "
                     "curve; the SIL on the paper's three roads at rig fidelity, configs/rig_sim.yaml; a road "
-                    "change mid-brake; the emulator on the manual parameters; 5 %% of commands lost) through "
+                    "change mid-brake; the emulator on the manual parameters; 5 % of commands lost) through "
                     "the campaign engine, then prints the table of slip RMS error, PD share, chatter and stop "
                     "distance over the ideal stop (second half of each reference phase), and writes it to "
                     "DIR/compare.md with a bar plot DIR/compare.png. Run it again on the same DIR to finish "

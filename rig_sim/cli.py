@@ -157,10 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "docs/model.md lists (\"Identifying your rig\"): the upper wheel's inertia, both wheels' "
                     "viscous and static friction, the brake map and its lag, the drive motor, the friction "
                     "curve; geometry, the road wheel's inertia and the normal load stay at --from's. Prints "
-                    "each value with its 95 %% confidence interval and the fit in percent (normalised RMSE of "
+                    "each value with its 95 % confidence interval and the fit in percent (normalised RMSE of "
                     "wheel and road speed, as MATLAB's compare) on the held-out validation run, and writes "
                     "--out, which rig-sim --params, open-loop, abs-hil simulate and campaigns take. Never reads "
-                    "truth.csv. Exit 0 written; 1 not converged or an interval wider than 10 %% (named; nothing "
+                    "truth.csv. Exit 0 written; 1 not converged or an interval wider than 10 % (named; nothing "
                     "written); 2 a bad folder, a run of another experiment, no held-out run, or an --out that "
                     "exists (nothing written).")
     fit.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",

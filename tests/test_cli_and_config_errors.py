@@ -137,3 +137,21 @@ def test_a_librarys_info_messages_stay_off_stderr_and_the_projects_stay_on():
             "logging.getLogger('numexpr.utils').warning('a library warning')\n")
     err = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stderr
     assert err.splitlines() == ["abs-hil: ours", "rig-sim: ours", "a library warning"]
+
+
+def test_no_help_text_shows_a_doubled_percent_sign():
+    """argparse %-formats an argument's help, but a description only when it names %(prog)s:
+    there "%%" reaches the user as typed (rig-sim fit's "95 %%" did)."""
+    import argparse
+
+    from abs_hil.cli import build_parser as abs_hil_parser
+    from rig_sim.cli import build_parser as rig_sim_parser
+    texts = {}
+    for name, build in (("abs-hil", abs_hil_parser), ("rig-sim", rig_sim_parser)):
+        parser = build()
+        texts[name] = parser.format_help()
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                texts.update({f"{name} {sub}": p.format_help() for sub, p in action.choices.items()})
+    assert len(texts) > 10
+    assert [name for name, text in texts.items() if "%%" in text or "%(" in text] == []
