@@ -53,7 +53,7 @@ JUMP_BOUNDS = (0.01, 50.0)  # ... the brake's jump from its floor up to 2.5 N m
 # 12-bit PWM duty (2.4e-4 each), which the commanded duties must cross to show any effect.
 JUMP_DIFF_STEP = 0.05
 MAX_CI = 0.10           # a fitted parameter's 95 % interval must be within 10 % of its value
-RESET_SPAN = 20         # replies each side of the difference that gives a window's starting speeds
+RESET_SPAN = 20         # replies each side of the difference that tells where a window may start
 UNSTABLE_SLIP = 0.25    # beyond the rig curve's peak (0.19; 0.21 on the recovery test's plant) ...
 LOCKED_SLIP = 0.95      # ... and short of a locked wheel, no residual is taken
 SMOOTH_RADPS = 0.5      # a window starts only where the two differences agree within this ...
@@ -122,12 +122,12 @@ def _section(plant: Plant, section: str) -> object:
     return {"rig": plant.params, "drive": plant.drive, "surface": plant.surface}[section]
 
 
-def simulate(plant: Plant, rec: BusRecord, resets: np.ndarray | None = None,
+def simulate(plant: Plant, rec: BusRecord, resets: Starts | None = None,
              until: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The model's wheel and road angles [counts] at each reply, from the first reply's.
 
-    `resets`: reply indices at which both wheels' speeds are set to the measured ones
-    (measured_speeds) before going on: each window between two resets is then a run of
+    `resets`: the replies at which both wheels' speeds are set to the measured ones
+    (starts) before going on: each window between two resets is then a run of
     its own from the rig's state, as multiple shooting has it. The brake's torque, a state
     of the commands alone, and the firmware's state go on across them. `until`: the last
     reply wanted (default all).
@@ -137,8 +137,8 @@ def simulate(plant: Plant, rec: BusRecord, resets: np.ndarray | None = None,
     answered = iter(rec.reply_index[:last + 1].tolist())
     nxt = next(answered)
     j = 0
-    reset_at = set(resets.tolist()) if resets is not None else set()
-    wheel_speed, road_speed = (v.tolist() for v in measured_speeds(rec)) if reset_at else ([], [])
+    reset_at = dict(zip(resets.index.tolist(), zip(resets.wheel_radps.tolist(), resets.road_radps.tolist(),
+                                                   strict=True), strict=True)) if resets is not None else {}
     wheel, road = [], []
     advance, on_command, state = fw.advance_to, fw.on_command, fw.physics
     for i, (t, cmd) in enumerate(zip(rec.command_t_s.tolist(), rec.commands, strict=True)):
@@ -146,7 +146,7 @@ def simulate(plant: Plant, rec: BusRecord, resets: np.ndarray | None = None,
         if i == nxt:
             st = state.state
             if j in reset_at:
-                st.wheel_omega_radps, st.road_omega_radps = wheel_speed[j], road_speed[j]
+                st.wheel_omega_radps, st.road_omega_radps = reset_at[j]
             wheel.append(st.wheel_angle_rad)
             road.append(st.road_angle_rad)
             nxt = next(answered, -1)
@@ -168,6 +168,50 @@ def measured_speeds(rec: BusRecord, span: int = RESET_SPAN) -> tuple[np.ndarray,
     dt = t[hi] - t[lo]
     return ((rec.wheel_counts[hi] - rec.wheel_counts[lo]) * RAD_PER_COUNT / dt,
             (rec.road_counts[hi] - rec.road_counts[lo]) * RAD_PER_COUNT / dt)
+
+
+@dataclass(frozen=True)
+class Starts:
+    """The rig's state at each window's first reply, from the counts around it."""
+    index: np.ndarray           # the replies (indices into the run's replies)
+    wheel_counts: np.ndarray    # the counts there, less their noise
+    road_counts: np.ndarray
+    wheel_radps: np.ndarray
+    road_radps: np.ndarray
+
+
+START_SPANS = (20, 50, 100, 200)  # replies each side of a start's quadratic: the longest the counts allow
+COUNT_NOISE = 1.0 / math.sqrt(12.0)  # a count's floor quantisation [counts RMS]: a quadratic's best residual
+START_SLACK = 1.25      # a longer span is taken while its residual stays within this of the shortest's
+
+
+def starts(rec: BusRecord, index: np.ndarray) -> Starts:
+    """Each wheel's count and speed at these replies (a window's start), from a quadratic in
+    time fitted to the counts around each, over the longest of START_SPANS whose RMS
+    residual stays within START_SLACK of the shortest's (or of COUNT_NOISE): as long as the
+    deceleration is smooth there. A start's speed error grows into its window's residuals
+    over the whole window, the coast-down's last one 11 s long: a difference of two counts
+    has the noise of both ends; a quadratic is exact for a constant deceleration and over
+    many counts averages their noise out. The count itself, less its noise, anchors the
+    window's angles."""
+    t = rec.reply_t_s
+    out = np.zeros((4, len(index)))
+    for k, i in enumerate(index.tolist()):
+        for m, counts in enumerate((rec.wheel_counts, rec.road_counts)):
+            best, floor = None, None
+            for span in START_SPANS:
+                lo, hi = max(i - span, 0), min(i + span + 1, len(t))
+                dt, c = t[lo:hi] - t[i], counts[lo:hi] - counts[i]
+                coef, res, *_ = np.polyfit(dt, c, 2, full=True)
+                rms = math.sqrt(float(res[0]) / len(dt)) if len(res) else 0.0
+                floor = max(rms, COUNT_NOISE) if floor is None else floor
+                if rms > START_SLACK * floor:
+                    break
+                best = coef
+            assert best is not None  # noqa: S101 - the shortest span is always taken
+            out[m, k] = counts[i] + best[2]
+            out[m + 2, k] = best[1] * RAD_PER_COUNT
+    return Starts(index, out[0], out[1], out[2], out[3])
 
 
 def smooth_replies(rec: BusRecord) -> np.ndarray:
@@ -204,6 +248,8 @@ class Residuals:
             if brake_off:
                 valid &= rec.reply_index[keep] < _first_brake(rec)
             self._picks.append((keep[valid], anchor[valid]))
+        self._starts = [starts(rec, np.unique(anchor)) for rec, (_, anchor) in zip(self.records, self._picks,
+                                                                                   strict=True)]
         self._never_brakes = [_first_brake(r) == len(r.commands) for r in self.records]
         self.curve = joined([curve_samples(r, base.params) for r in records]) if curve else None
         self.parts = len(self.records) + (self.curve is not None)
@@ -224,13 +270,14 @@ class Residuals:
             plant = plant_with(self.base, ratios)
             model = plant.surface.mu(self.curve.slip)  # type: ignore[arg-type]  # arithmetic only: arrays work
             return self.curve_weight * (model - self.curve.mu(plant.params))
-        rec, (keep, anchor) = self.records[i], self._picks[i]
+        rec, (keep, anchor), st = self.records[i], self._picks[i], self._starts[i]
         if not len(keep):
             return np.zeros(0)
-        w, r = simulate(plant_with(self.base, ratios), rec, np.unique(anchor), until=int(keep[-1]))
+        w, r = simulate(plant_with(self.base, ratios), rec, st, until=int(keep[-1]))
+        at = np.searchsorted(st.index, anchor)
         # floor(): a count is the model's angle less half a count on average, at both ends
-        return np.concatenate([(w[keep] - w[anchor]) - (rec.wheel_counts[keep] - rec.wheel_counts[anchor]),
-                               (r[keep] - r[anchor]) - (rec.road_counts[keep] - rec.road_counts[anchor])])
+        return np.concatenate([(w[keep] - w[anchor]) - (rec.wheel_counts[keep] - st.wheel_counts[at]),
+                               (r[keep] - r[anchor]) - (rec.road_counts[keep] - st.road_counts[at])])
 
     def reaches(self, param: int, part: int) -> bool:
         """Whether FITTED[param] can change part `part`'s residuals: the brake reaches no

@@ -1,0 +1,58 @@
+"""A window's start (rig_sim.fit.starts): the wheels' speeds where the fit's simulated windows
+begin, from the counts around it, which a window's residuals then carry to its end."""
+
+from pathlib import Path
+
+import numpy as np
+
+from firmware_protocol.encoder import RAD_PER_COUNT
+from firmware_protocol.frames import BrakeCommand, Request
+from rig_sim.bus_record import BusRecord
+from rig_sim.fit import measured_speeds, starts
+
+
+def record(wheel_rad: np.ndarray, road_rad: np.ndarray, jitter: int = 0, seed: int = 3) -> BusRecord:
+    """Replies every ms of these angles, as an encoder counts them (floor, plus a jitter)."""
+    n = len(wheel_rad)
+    rng = np.random.default_rng(seed)
+    noise = [rng.integers(-jitter, jitter + 1, n) * (np.arange(n) > 0) for _ in range(2)]  # none on the first
+    counts = [np.floor(a / RAD_PER_COUNT) + e for a, e in zip((wheel_rad, road_rad), noise, strict=True)]
+    return BusRecord(Path("synthetic"), "coast_down", 20.0, 10.0, 80.0, np.arange(n) * 1e-3,
+                     (BrakeCommand(Request.RELEASE, 0, 0.0, 0.0),) * n, np.arange(n), counts[0] - counts[0][0],
+                     counts[1] - counts[1][0])
+
+
+def test_a_start_in_a_smooth_deceleration_is_far_closer_than_a_difference_of_counts():
+    t = np.arange(3000) * 1e-3
+    speed0, decel = 30.0, 4.0  # rad/s, rad/s^2: a coast-down's
+    angle = speed0 * t - 0.5 * decel * t ** 2
+    at = np.arange(300, 2700, 50)
+    truth = speed0 - decel * t[at]
+    for jitter in (0, 1):
+        rec = record(angle, angle * 0.98, jitter)
+        fitted = starts(rec, at)
+        difference = measured_speeds(rec)[0][at]
+        fitted_rms = np.sqrt(np.mean((fitted.wheel_radps - truth) ** 2))
+        difference_rms = np.sqrt(np.mean((difference - truth) ** 2))
+        # Derived: a line's slope over 401 replies has sqrt(12 / 401^3) / 1 ms of a count's noise,
+        # a difference over +-20 replies sqrt(2) / 40 ms: 80 times less; measured 0.0002 against
+        # 0.0155 rad/s clean, 0.0006 against 0.052 with a count of jitter.
+        assert fitted_rms < difference_rms / 30, (jitter, fitted_rms, difference_rms)
+        # ... and the count it starts from, less its noise: the angle's, half a count below it
+        # (floor); measured within 0.07 of a count clean, 0.21 with the jitter.
+        expected = angle[at] / RAD_PER_COUNT - 0.5
+        assert np.max(np.abs(fitted.wheel_counts - expected)) < 0.3
+
+
+def test_a_start_just_after_a_step_of_the_deceleration_takes_the_short_span():
+    t = np.arange(2000) * 1e-3
+    step_s = 1.0  # the brake comes on: 4 rad/s^2 becomes 60
+    decel = np.where(t < step_s, 4.0, 60.0)
+    speed = 30.0 - np.concatenate(([0.0], np.cumsum(decel[:-1]) * 1e-3))
+    angle = np.concatenate(([0.0], np.cumsum(speed[:-1]) * 1e-3))
+    at = np.array([1030, 1060])  # 30 and 60 ms after the step
+    rec = record(angle, angle, 0)
+    fitted = starts(rec, at)
+    # Measured: a quadratic over +-200 ms across the step is off by 1.3 and 0.8 rad/s; the span
+    # taken stops short of the step's kink: 0.024 and 0.028 rad/s off.
+    assert np.max(np.abs(fitted.wheel_radps - speed[at])) < 0.06
