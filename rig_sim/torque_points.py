@@ -10,8 +10,12 @@ which is not measured:
     S = s1 (M1 + M10) + d1 x1 = T r1 - J1 x1'                       (upper wheel)
     F_n = (Mg + S) / (L (sin phi - mu cos phi))  =>  mu = T L sin phi / (Mg + S + T L cos phi)
 
-The speeds and decelerations are a local quadratic fit (Savitzky-Golay) of the counts over
+The speeds and decelerations are a local polynomial fit (Savitzky-Golay) of the counts over
 MU_SPAN_S, on a 1 ms grid of the firmware's sample times (a lost reply is interpolated over).
+It is of order MU_ORDER, 4: a quadratic's deceleration is the window's mean, and through the
+lock-ups and spin-backs of the ramps, where the deceleration changes within the window, that
+mean biased the curve's slope c1 well beyond 2 %; order 4 over a longer window has less bias
+and no more noise (docs/results.md).
 These points see the curve on both sides of its peak, where the simulated residuals of
 rig_sim/fit.py are not taken (a wheel past the peak locks within milliseconds).
 
@@ -38,7 +42,8 @@ from .bus_record import BusRecord
 from .params import RigParams
 
 GRID_S = 1e-3
-MU_SPAN_S = 0.031          # the local fit's window: 31 samples, about a count of noise a sample
+MU_SPAN_S = 0.061          # the local fit's window: 61 samples ...
+MU_ORDER = 4               # ... of this order (module docstring)
 MU_MIN_SPEED_MPS = 1.5     # above the model's friction fade (1 m/s), with margin for the window
 BRAKE_MIN_RADPS = 10.0     # the brake's torque shows only while the wheel turns (s1 = 1)
 BRAKE_SCAN_STRIDE = 10     # the dead zone's scan: every tenth duty used, then each near the best
@@ -105,7 +110,7 @@ def kinematics(rec: BusRecord) -> Kinematics:
     kin = []
     for counts in (rec.wheel_counts, rec.road_counts):
         angle = np.interp(grid, t, counts * RAD_PER_COUNT)
-        kin += [savgol_filter(angle, span, 2, deriv=d, delta=GRID_S) for d in (1, 2)]
+        kin += [savgol_filter(angle, span, MU_ORDER, deriv=d, delta=GRID_S) for d in (1, 2)]
     in_force = np.searchsorted(rec.command_t_s, grid, side="right") - 1
     drive = np.array([c.drive_duty for c in rec.commands])[in_force]
     brake = np.array([quantise_duty(c.brake_duty) if c.request in (Request.BRAKE, Request.FULL_BRAKE) else 0.0

@@ -51,8 +51,9 @@ def test_the_residuals_are_at_the_noise_floor_at_the_truth_and_far_above_it_else
     truth = values(load_plant(str(MOVED_RIG))) / values(manual)
     rms_truth = float(np.sqrt(np.mean(fun(truth) ** 2)))
     rms_manual = float(np.sqrt(np.mean(fun(np.ones(len(FITTED))) ** 2)))
-    # Measured: 2.3 counts at the truth (the window starts' speeds from counts), hundreds at manual.
-    assert rms_truth < 4.0 and rms_manual > 50 * rms_truth
+    # Measured: 0.98 counts at the truth (the window starts' speeds from counts; 2.3 with a
+    # difference of counts), 333 at manual.
+    assert rms_truth < 1.5 and rms_manual > 100 * rms_truth
 
 
 def test_the_fit_never_opens_the_emulators_truth(moved_identification, tmp_path):
@@ -143,12 +144,12 @@ def test_the_curves_points_from_both_wheels_decelerations_lie_on_it_both_sides_o
     error = samples.mu(truth.params) - truth.surface.mu(samples.slip)
     peak_slip, _ = peak_of(truth)
     past = samples.slip > peak_slip + 0.03
-    assert past.sum() > 1000  # measured 1 529 ms past slip 0.25: the ramps' spin-backs from a lock
+    assert past.sum() > 1000  # measured 1 541 ms past slip 0.25: the ramps' spin-backs from a lock
     for band in ((0.0, 0.05), (0.05, 0.15), (0.15, 0.25), (0.25, 0.5), (0.5, 0.9), (0.9, 1.01)):
         inside = (samples.slip > band[0]) & (samples.slip <= band[1])
-        # Measured: bias at most 0.0017 (0.05-0.15, where the slip moves fastest through the
-        # 31 ms window), spread 0.004-0.0095 of mu 0.13-0.34.
-        assert abs(error[inside].mean()) < 0.003 and error[inside].std() < 0.012, band
+        # Measured: bias at most 0.0007 (0.05-0.25, where the slip moves fastest through the
+        # window; 0.0017 with a quadratic over 31 ms), spread 0.0026-0.0057 of mu 0.13-0.34.
+        assert abs(error[inside].mean()) < 0.0012 and error[inside].std() < 0.008, band
 
 
 def test_the_curve_fitted_to_its_points_has_the_plants_peak(moved_identification):
@@ -160,11 +161,11 @@ def test_the_curve_fitted_to_its_points_has_the_plants_peak(moved_identification
     points.start[list(CURVE)] = 1.0  # the curve from the manual set's, the wheels the truth's
     fitted = plant_with(manual, points.ratios(least_squares(points, np.ones(len(CURVE)), x_scale="jac").x))
     (slip, mu), (true_slip, true_mu) = peak_of(fitted), peak_of(truth)
-    # Measured: peak slip +0.0027, mu -0.2 %; c4 -0.3 %, p -0.2 %; c1 -3.1 % and a +1.9 %,
-    # which trade along the flat top of the curve (docs/model.md).
-    assert abs(slip - true_slip) < 0.01 and abs(mu / true_mu - 1) < 0.02
-    for name, bound in (("c4", 0.02), ("p", 0.02), ("c1", 0.05), ("a", 0.05)):
-        assert abs(getattr(fitted.surface, name) / getattr(truth.surface, name) - 1) < bound, name
+    # Measured: peak slip +0.0009, mu -0.03 %; c1 -0.6 %, c4 -0.04 %, a +1.5 %, p -0.2 % (with
+    # a quadratic over 31 ms for the decelerations c1 was -3.1 %, a +1.9 %).
+    assert abs(slip - true_slip) < 0.005 and abs(mu / true_mu - 1) < 0.005
+    for name in ("c1", "c4", "a", "p"):
+        assert abs(getattr(fitted.surface, name) / getattr(truth.surface, name) - 1) < 0.02, name
 
 
 def test_the_brake_from_its_torque_points_is_within_two_percent_without_a_simulation(moved_identification):
@@ -173,7 +174,7 @@ def test_the_brake_from_its_torque_points_is_within_two_percent_without_a_simula
         "brake_gain_nm", "brake_offset_nm", "brake_dead_zone_duty", "brake_lag_per_s")})
     braked = fit_brake([brake_samples(read_bus_record(moved_identification / n)) for n in BRAKING_RUNS], start)
     for name in ("brake_gain_nm", "brake_offset_nm", "brake_dead_zone_duty", "brake_lag_per_s"):
-        # Measured: gain +0.2 %, offset +0.3 %, dead zone -0.02 %, lag -0.9 %.
+        # Measured: gain +0.2 %, offset +0.2 %, dead zone -0.02 %, lag -0.4 %.
         assert abs(getattr(braked, name) / getattr(truth.params, name) - 1) < 0.02, name
 
 
