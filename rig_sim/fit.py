@@ -447,7 +447,7 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
             fun.curve_weight = _curve_weight(fun)
         is_final = k >= len(stages) - n_final
         result, j, n_jac, n_sim = _least_squares(fun, ratios[fun.fitted], FINAL_TOL if is_final else STAGE_TOL,
-                                          max_iterations, jobs)
+                                                 max_iterations, jobs, jacobian_at_end=is_final)
         ratios = fun.ratios(result.x)
         iterations += n_jac
         evaluations += n_sim
@@ -491,11 +491,12 @@ def window_covariance(j: np.ndarray, residuals: np.ndarray, groups: np.ndarray) 
     return a_inv @ meat @ a_inv
 
 
-def _least_squares(fun: Residuals, x0: np.ndarray, tol: float, max_iterations: int,
-                   jobs: int) -> tuple[Any, np.ndarray, int, int]:
+def _least_squares(fun: Residuals, x0: np.ndarray, tol: float, max_iterations: int, jobs: int,
+                   jacobian_at_end: bool = True) -> tuple[Any, np.ndarray, int, int]:
     """scipy's least_squares on `fun` with the Jacobian's columns in `jobs` processes; the
-    result, the Jacobian at its solution, how many Jacobians it took and how many runs it
-    simulated. A column's part
+    result, the Jacobian at its solution (for the intervals; an empty one without
+    `jacobian_at_end`: a whole Jacobian more, a tenth of a stage's CPU), how many Jacobians
+    it took and how many runs it simulated. A column's part
     that its parameter cannot reach (Residuals.reaches) is not simulated: its difference is 0."""
     from scipy.optimize import least_squares
     global _WORKER
@@ -548,7 +549,7 @@ def _least_squares(fun: Residuals, x0: np.ndarray, tol: float, max_iterations: i
             low, high = bounds(fun.fitted)
             result = least_squares(residuals, x0, jac=jacobian, bounds=(low, high), x_scale="jac", method="trf",
                                    ftol=tol, xtol=tol, gtol=tol, max_nfev=max_iterations)
-            j = jacobian(result.x)
+            j = jacobian(result.x) if jacobian_at_end else np.zeros((0, len(x0)))
     finally:
         _WORKER = None
     return result, j, jac_calls, simulated
