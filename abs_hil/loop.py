@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 
 from firmware_protocol.bus import discard_queued
-from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender, FrameError
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 
 from .cycle import ControlCycle
@@ -61,7 +61,10 @@ class HilLoop:
         self.queued = discard_queued(bus)  # sent while this process started up: not this run's
         if self.queued:
             LOG.info("abs-hil: %d frames queued before the first cycle, read off and not used", self.queued)
-        data = b""  # the command sent in this cycle, and in the last: their echoes are not another's
+        data = b""
+        # Each cycle counter's last command: the host-local bus echoes ours, and after the loop
+        # overran (it reads nothing then) an echo comes in cycles late; none is another's.
+        sent_by_counter = [b""] * CYCLE_COUNTER_MODULO
         while True:
             # wait
             k = clock.k
@@ -70,8 +73,9 @@ class HilLoop:
                 self.late += 1
             # send: a signal during start-up makes even the first command the safe one
             stop_signal = stop["signal"] or 0
-            last_data = data
-            data = sender.encode(cycle.begin(k, stop_signal)._replace(cycle_counter=k % CYCLE_COUNTER_MODULO))
+            counter = k % CYCLE_COUNTER_MODULO
+            data = sender.encode(cycle.begin(k, stop_signal)._replace(cycle_counter=counter))
+            sent_by_counter[counter] = data
             t_sent = now()
             send(can.Message(arbitration_id=cmd_id, data=data, is_extended_id=False))
             frame(t_sent, cmd_id, data, False)
@@ -98,7 +102,7 @@ class HilLoop:
                 payload = bytes(msg.data)
                 if msg.is_extended_id:
                     fid |= EXTENDED_ID_FLAG  # never one of the contract's: counted as foreign
-                elif fid == cmd_id and (payload == data or payload == last_data):
+                elif fid == cmd_id and (payload == data or _sent_here(payload, sent_by_counter)):
                     continue  # our own frame, echoed back by the host-local bus (another's is a fault)
                 t_rx = now()
                 frame(t_rx, fid, payload, True, msg.timestamp)
@@ -144,6 +148,14 @@ class HilLoop:
         clock = self.clock
         return {"cycles": clock.k + 1, "missed_cycles": clock.missed_total, "late_cycles": self.late,
                 "queued_before_start": self.queued, "t0_unix_s": clock.t0_unix_s}
+
+
+def _sent_here(payload: bytes, sent_by_counter: list[bytes]) -> bool:
+    """Whether a BrakeCommand read from the bus is one this loop sent, by its cycle counter."""
+    try:
+        return payload == sent_by_counter[BRAKE_COMMAND.decode(payload).cycle_counter]
+    except FrameError:
+        return False
 
 
 def _innermost(exc: BaseException) -> str:

@@ -15,6 +15,9 @@ FAULT, counted in BrakeCommands with Request BRAKE handed to the bus (N of them:
   telemetry-error:N     the telemetry ring's push of a trace row raises at the N-th controller
                         update's row (a shared-memory segment gone, say)
   slow-controller:N:MS  from its N-th update on, each takes MS ms more (the loop overruns)
+  send-held:N:COUNT     the next COUNT sends after the N-th hold the loop for HELD_S once the frame
+                        is out, as a VM stall would: the reply's deadline passes before the loop
+                        reads, and its own frames' echoes come in cycles late
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.frames import Request
 
 ENOBUFS = "Failed to transmit: [Errno 105] No buffer space available"
+HELD_S = 0.0015  # past the reply deadline (0.8 ms) and into the next cycle
 
 
 def _brakes_sent(data: bytes) -> bool:
@@ -56,7 +60,13 @@ def wrap_bus(kind: str, after: int, count: int):
                 raise can.CanOperationError(ENOBUFS)
             if msg.arbitration_id == BRAKE_COMMAND.frame_id and _brakes_sent(bytes(msg.data)):
                 state["brakes"] += 1
-            return send(msg, timeout)
+            sent = send(msg, timeout)
+            if kind == "send-held" and state["brakes"] >= after and state["left"]:
+                state["left"] -= 1
+                end = time.perf_counter() + HELD_S
+                while time.perf_counter() < end:
+                    pass
+            return sent
 
         def faulty_recv(timeout=None):
             if kind == "recv-error" and state["brakes"] >= after and state["left"]:
@@ -108,7 +118,7 @@ def wrap_telemetry(after: int) -> None:
 def inject(spec: str) -> None:
     kind, *numbers = spec.split(":")
     after = int(numbers[0])
-    if kind in ("send-error", "send-error-ctrl-c", "recv-error"):
+    if kind in ("send-error", "send-error-ctrl-c", "recv-error", "send-held"):
         wrap_bus(kind, after, int(numbers[1]) if len(numbers) > 1 else 1)
     elif kind == "send-dead":
         wrap_bus(kind, after, 1)

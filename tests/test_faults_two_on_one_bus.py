@@ -1,10 +1,11 @@
 """Two controllers, or two rigs, on one bus: the second run on a host-local bus is refused
 before it sends anything, naming the first (firmware_protocol/bus_lock.py); a BrakeCommand
 that this run did not send, as another host's controller would put on a real bus, ends the
-run with the safe command (abs_hil/cycle.py)."""
+run with the safe command (abs_hil/cycle.py); its own, echoed back late, does not."""
 
 import json
 import subprocess
+import sys
 import time
 
 import can
@@ -17,7 +18,7 @@ from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 from firmware_protocol.frames import Request
 
-from helpers import BIN, ROOT, Client, free_port, hil_config, record_fault, rig_ended_safe, run_cli
+from helpers import BIN, ROOT, Client, free_port, hil_config, realtime_run, record_fault, rig_ended_safe, run_cli
 
 pytestmark = pytest.mark.realtime
 
@@ -118,3 +119,24 @@ def test_a_brake_command_this_run_did_not_send_ends_it_with_the_safe_command(tmp
                  "FAULT second_controller in the cycle it is read, safe command, exit 1; replays the same",
                  f"FAULT in cycle {fault_cycle}, then 5 RELEASE and nothing else; {rig}; exit 1; "
                  "abs-hil replay: every command identical, the same fault")
+
+
+def test_its_own_commands_echoed_back_cycles_late_are_not_another_controller(tmp_path):
+    # The loop held up after each of 20 sends mid-brake, past the reply deadline: it reads
+    # nothing in those cycles, and the host-local bus's echoes of its commands are read
+    # cycles later (a realtime identify's coast-down once stopped on them after a 50 ms stall).
+    attempt = iter(range(2))
+
+    def start():
+        run_dir = tmp_path / f"attempt{next(attempt)}"
+        out = run_dir / "run"
+        result = subprocess.run([sys.executable, str(ROOT / "tests/inject.py"), "send-held:300:20", "--", "run",
+                                 "--config", str(hil_config(run_dir)), "--quiet", "--rerun", "off", "--out", str(out)],
+                                cwd=ROOT, capture_output=True, text=True, timeout=120)
+        return result, json.loads((out / "summary.json").read_text())
+
+    result, summary = realtime_run("own echoes read late", start)  # again once only on a proven stall
+    assert summary["frames"]["foreign_commands"] == 0 and summary["fault"] is None, summary["fault"]
+    assert result.returncode == 0 and summary["result"] == "STOPPED", result.stderr
+    # The holds did cost the loop cycles (measured 49-146 missed of them, the rest the machine's)
+    assert summary["missed_cycles"] >= 10
