@@ -62,7 +62,7 @@ class BusRecord:
 def read_bus_record(path: Path) -> BusRecord:
     if not path.is_dir():
         raise BadRunFolder(f"{path}: not a folder (give the run folders of abs-hil identify)")
-    program, thresholds = _run_config(path)
+    program, thresholds, lockstep = _run_config(path)
     log = path / CAN_LOG
     try:
         text = log.read_text()
@@ -94,19 +94,26 @@ def read_bus_record(path: Path) -> BusRecord:
     if len(replies) < MIN_REPLIES:
         raise BadRunFolder(f"{log}: {len(replies)} answered BrakeCommands, at least {MIN_REPLIES} needed")
     index = np.array(sorted(replies), dtype=np.int64)
-    cycles = _unwrap_cycles([c.cycle_counter for _, c in sent])
+    # What the firmware's times follow, to within far less than SampleTime's wrap: in lockstep
+    # the cycles (the firmware's time is theirs; the host's is not), in realtime the host's send
+    # stamps: a command the loop sent late, after a stall, is sampled late, by more than half
+    # the wrap (4.096 ms) past its cycle.
+    if lockstep:
+        grid_s = _unwrap_cycles([c.cycle_counter for _, c in sent]) * PERIOD_S
+    else:
+        grid_s = np.array([t for t, _ in sent]) - sent[0][0]
     rows = [replies[i] for i in index]
-    sample_us = _unwrap_sample_times(cycles[index], np.array([r[3] for r in rows]))
-    # A command without a reply: placed by its cycle between the answered ones around it.
-    t = np.interp(cycles, cycles[index], sample_us * 1e-6)
-    outside = (cycles < cycles[index[0]]) | (cycles > cycles[index[-1]])
-    nearest = np.where(cycles < cycles[index[0]], index[0], index[-1])
-    t[outside] = t[nearest[outside]] + (cycles[outside] - cycles[nearest[outside]]) * PERIOD_S
-    return BusRecord(path, program, *thresholds, t - t[0], tuple(c for _, c in sent), index,
+    sample_us = _unwrap_sample_times(grid_s[index] * 1e6, np.array([r[3] for r in rows]))
+    # A command without a reply: placed on that grid between the answered ones around it.
+    times = np.interp(grid_s, grid_s[index], sample_us * 1e-6)
+    outside = (grid_s < grid_s[index[0]]) | (grid_s > grid_s[index[-1]])
+    nearest = np.where(grid_s < grid_s[index[0]], index[0], index[-1])
+    times[outside] = times[nearest[outside]] + (grid_s[outside] - grid_s[nearest[outside]])
+    return BusRecord(path, program, *thresholds, times - times[0], tuple(c for _, c in sent), index,
                      _unwrap_counts([r[1] for r in rows]), _unwrap_counts([r[2] for r in rows]))
 
 
-def _run_config(path: Path) -> tuple[str, tuple[float, float, float]]:
+def _run_config(path: Path) -> tuple[str, tuple[float, float, float], bool]:
     cfg_path = path / RUN_CONFIG
     try:
         cfg = yaml.safe_load(cfg_path.read_text())
@@ -127,7 +134,9 @@ def _run_config(path: Path) -> tuple[str, tuple[float, float, float]]:
                                                                  "overspeed_kmh"))
     except (KeyError, TypeError, ValueError):
         raise BadRunFolder(f"{cfg_path}: experiment thresholds missing or not numbers") from None
-    return program, (spin_up, minimum, over)
+    emulator = cfg.get("emulator")
+    lockstep = isinstance(emulator, dict) and emulator.get("clock") == "lockstep"  # the run's --clock
+    return program, (spin_up, minimum, over), lockstep
 
 
 def _unwrap_cycles(counters: list[int]) -> np.ndarray:
@@ -136,12 +145,11 @@ def _unwrap_cycles(counters: list[int]) -> np.ndarray:
     return np.concatenate(([0], np.cumsum(steps, dtype=np.int64)))
 
 
-def _unwrap_sample_times(cycles: np.ndarray, sample_us: np.ndarray) -> np.ndarray:
-    """SampleTime (mod SAMPLE_TIME_MODULO_US) made continuous: whole periods by the cycle
-    count, the rest from SampleTime, as ControlCycle resolves the wrap (any jitter below
-    half of it)."""
+def _unwrap_sample_times(nominal_us: np.ndarray, sample_us: np.ndarray) -> np.ndarray:
+    """SampleTime (mod SAMPLE_TIME_MODULO_US) made continuous: each step the nominal one, as
+    close as SampleTime's own step allows (any difference below half the wrap)."""
     wrap = SAMPLE_TIME_MODULO_US
-    nominal = np.diff(cycles) * (PERIOD_S * 1e6)
+    nominal = np.diff(nominal_us)
     delta = (np.diff(sample_us) - nominal) % wrap
     steps = nominal + np.where(delta >= wrap // 2, delta - wrap, delta)
     return np.concatenate(([0.0], np.cumsum(np.round(steps)))) + sample_us[0]
