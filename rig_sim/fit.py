@@ -166,8 +166,11 @@ def measured_speeds(rec: BusRecord, span: int = RESET_SPAN) -> tuple[np.ndarray,
     idx = np.arange(n)
     hi, lo = np.minimum(idx + span, n - 1), np.maximum(idx - span, 0)
     dt = t[hi] - t[lo]
-    return ((rec.wheel_counts[hi] - rec.wheel_counts[lo]) * RAD_PER_COUNT / dt,
-            (rec.road_counts[hi] - rec.road_counts[lo]) * RAD_PER_COUNT / dt)
+    # 0 where the replies around all share one sample time: a realtime run's first commands,
+    # queued before the rig listened, are answered at once (at rest)
+    wheel, road = (np.divide((c[hi] - c[lo]) * RAD_PER_COUNT, dt, out=np.zeros(n), where=dt > 0)
+                   for c in (rec.wheel_counts, rec.road_counts))
+    return wheel, road
 
 
 @dataclass(frozen=True)
@@ -195,6 +198,7 @@ def starts(rec: BusRecord, index: np.ndarray) -> Starts:
     many counts averages their noise out. The count itself, less its noise, anchors the
     window's angles."""
     t = rec.reply_t_s
+    differences = measured_speeds(rec)
     out = np.zeros((4, len(index)))
     for k, i in enumerate(index.tolist()):
         for m, counts in enumerate((rec.wheel_counts, rec.road_counts)):
@@ -202,15 +206,19 @@ def starts(rec: BusRecord, index: np.ndarray) -> Starts:
             for span in START_SPANS:
                 lo, hi = max(i - span, 0), min(i + span + 1, len(t))
                 dt, c = t[lo:hi] - t[i], counts[lo:hi] - counts[i]
+                if len(np.unique(dt)) < 3:
+                    continue  # replies answered at once (a realtime run's first): no quadratic in time
                 coef, res, *_ = np.polyfit(dt, c, 2, full=True)
                 rms = math.sqrt(float(res[0]) / len(dt)) if len(res) else 0.0
                 floor = max(rms, COUNT_NOISE) if floor is None else floor
                 if rms > START_SLACK * floor:
                     break
                 best = coef
-            assert best is not None  # noqa: S101 - the shortest span is always taken
-            out[m, k] = counts[i] + best[2]
-            out[m + 2, k] = best[1] * RAD_PER_COUNT
+            if best is None:
+                out[m, k], out[m + 2, k] = counts[i], differences[m][i]
+            else:
+                out[m, k] = counts[i] + best[2]
+                out[m + 2, k] = best[1] * RAD_PER_COUNT
     return Starts(index, out[0], out[1], out[2], out[3])
 
 

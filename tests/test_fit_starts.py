@@ -1,6 +1,7 @@
 """A window's start (rig_sim.fit.starts): the wheels' speeds where the fit's simulated windows
 begin, from the counts around it, which a window's residuals then carry to its end."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -56,3 +57,17 @@ def test_a_start_just_after_a_step_of_the_deceleration_takes_the_short_span():
     # Measured: a quadratic over +-200 ms across the step is off by 1.3 and 0.8 rad/s; the span
     # taken stops short of the step's kink: 0.024 and 0.028 rad/s off.
     assert np.max(np.abs(fitted.wheel_radps - speed[at])) < 0.06
+
+
+def test_replies_answered_at_once_at_the_start_give_a_start_at_rest_not_a_crash():
+    # A realtime run's first commands, queued before the rig listened, are answered at once:
+    # 30 replies with one sample time (rig-sim fit raised LinAlgError on such a run).
+    angle = np.concatenate((np.zeros(500), 20.0 * np.arange(2500) * 1e-3))
+    rec = record(angle, angle, 0)
+    t = rec.command_t_s.copy()
+    t[:30] = 0.0
+    rec = dataclasses.replace(rec, command_t_s=t)
+    fitted = starts(rec, np.array([0, 10, 600]))
+    assert np.all(np.isfinite(fitted.wheel_radps)) and np.all(np.isfinite(fitted.wheel_counts))
+    assert fitted.wheel_radps[0] == 0.0 and abs(fitted.wheel_radps[2] - 20.0) < 0.01
+    assert np.all(np.isfinite(measured_speeds(rec)[0]))
