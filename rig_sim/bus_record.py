@@ -4,8 +4,9 @@
 the BrakeCommands the controller sent (can.log, direction T) and the WheelEncoders
 replies it received (R), each reply paired with its command by the cycle echo. Each
 command is placed at the firmware time it was answered at (the reply's SampleTime,
-unwrapped by the cycle count), where the firmware sampled the encoders and then applied
-it; a command whose reply was lost is placed by its cycle between the answered ones. The
+unwrapped by the cycle count in lockstep, by the host's send stamps in realtime), where the
+firmware sampled the encoders and then applied it; a command whose reply was lost is placed
+on the same grid between the answered ones. The
 encoder counts are unwrapped from their low bits. Never truth.csv: a real rig has none.
 
 A folder that is not an identification run, or whose can.log cannot be read, raises

@@ -569,9 +569,12 @@ def _cpu_s() -> float:
 
 
 def speeds(angles_counts: np.ndarray, t_s: np.ndarray) -> np.ndarray:
-    """Speeds [rad/s] from angles by a central difference over SPEED_SPAN replies each side."""
+    """Speeds [rad/s] from angles by a central difference over SPEED_SPAN replies each side
+    (0 where those replies share one sample time, as in measured_speeds)."""
     n = SPEED_SPAN
-    return (angles_counts[2 * n:] - angles_counts[:-2 * n]) * RAD_PER_COUNT / (t_s[2 * n:] - t_s[:-2 * n])
+    dt = t_s[2 * n:] - t_s[:-2 * n]
+    return np.divide((angles_counts[2 * n:] - angles_counts[:-2 * n]) * RAD_PER_COUNT, dt, out=np.zeros(len(dt)),
+                     where=dt > 0)
 
 
 def fit_percent(measured: np.ndarray, model: np.ndarray) -> float:

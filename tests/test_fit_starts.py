@@ -9,7 +9,7 @@ import numpy as np
 from firmware_protocol.encoder import RAD_PER_COUNT
 from firmware_protocol.frames import BrakeCommand, Request
 from rig_sim.bus_record import BusRecord
-from rig_sim.fit import measured_speeds, starts
+from rig_sim.fit import measured_speeds, speeds, starts
 
 
 def record(wheel_rad: np.ndarray, road_rad: np.ndarray, jitter: int = 0, seed: int = 3) -> BusRecord:
@@ -71,3 +71,4 @@ def test_replies_answered_at_once_at_the_start_give_a_start_at_rest_not_a_crash(
     assert np.all(np.isfinite(fitted.wheel_radps)) and np.all(np.isfinite(fitted.wheel_counts))
     assert fitted.wheel_radps[0] == 0.0 and abs(fitted.wheel_radps[2] - 20.0) < 0.01
     assert np.all(np.isfinite(measured_speeds(rec)[0]))
+    assert np.all(np.isfinite(speeds(rec.wheel_counts, rec.reply_t_s)))  # the held-out run's fit in percent
