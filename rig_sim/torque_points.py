@@ -46,6 +46,9 @@ MU_SPAN_S = 0.061          # the local fit's window: 61 samples ...
 MU_ORDER = 4               # ... of this order (module docstring)
 MU_MIN_SPEED_MPS = 1.5     # above the model's friction fade (1 m/s), with margin for the window
 BRAKE_MIN_RADPS = 10.0     # the brake's torque shows only while the wheel turns (s1 = 1)
+# A gap between replies longer than this (three lost in a row, or a stall of a realtime loop)
+# is a straight line on the grid, over a deceleration that is not: no point's window spans one.
+MAX_GAP_S = 0.004
 BRAKE_SCAN_STRIDE = 10     # the dead zone's scan: every tenth duty used, then each near the best
 BRAKE_LAG_RANGE_PER_S = (1.0, 200.0)
 # Points within one window share their samples, and so their errors: the fit's intervals
@@ -85,6 +88,7 @@ class Kinematics:
     road_accel: np.ndarray
     drive_duty: np.ndarray
     brake_duty: np.ndarray      # as the firmware applies it: its 12-bit register, 0 unless braking
+    measured: np.ndarray        # no gap of MAX_GAP_S within the sample's window
 
     def slip(self, params: RigParams) -> np.ndarray:
         v1, v2 = self.wheel_radps * params.wheel_radius_m, self.road_radps * params.road_radius_m
@@ -116,7 +120,10 @@ def kinematics(rec: BusRecord) -> Kinematics:
     brake = np.array([quantise_duty(c.brake_duty) if c.request in (Request.BRAKE, Request.FULL_BRAKE) else 0.0
                       for c in rec.commands])[in_force]
     wheel_radps, wheel_accel, road_radps, road_accel = kin
-    return Kinematics(wheel_radps, wheel_accel, road_radps, road_accel, drive, brake)
+    after = np.clip(np.searchsorted(t, grid), 1, len(t) - 1)
+    gap = (t[after] - t[after - 1]) > MAX_GAP_S
+    spans_gap = np.convolve(gap.astype(float), np.ones(span), mode="same") > 0
+    return Kinematics(wheel_radps, wheel_accel, road_radps, road_accel, drive, brake, ~spans_gap)
 
 
 def curve_samples(rec: BusRecord, params: RigParams) -> CurveSamples:
@@ -124,7 +131,8 @@ def curve_samples(rec: BusRecord, params: RigParams) -> CurveSamples:
     MU_MIN_SPEED_MPS, the road wheel ahead of the upper one (braking)."""
     k = kinematics(rec)
     slip = k.slip(params)
-    use = (k.drive_duty == 0.0) & (k.road_radps * params.road_radius_m > MU_MIN_SPEED_MPS) & (slip > 0.0)
+    use = (k.drive_duty == 0.0) & (k.road_radps * params.road_radius_m > MU_MIN_SPEED_MPS) & (slip > 0.0) \
+        & k.measured
     return CurveSamples(slip[use], k.wheel_radps[use], k.wheel_accel[use], k.road_radps[use], k.road_accel[use],
                         np.flatnonzero(use) // MU_GROUP)
 
@@ -155,7 +163,7 @@ class BrakeSamples:
 
 def brake_samples(rec: BusRecord) -> BrakeSamples:
     k = kinematics(rec)
-    turning = (k.wheel_radps > BRAKE_MIN_RADPS) & (k.drive_duty == 0.0)
+    turning = (k.wheel_radps > BRAKE_MIN_RADPS) & (k.drive_duty == 0.0) & k.measured
     return BrakeSamples(k, np.flatnonzero(turning))
 
 
