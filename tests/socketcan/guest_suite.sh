@@ -115,8 +115,8 @@ nice -n -10 candump -L -r 8388608 vcan0 > "$d/candump.log" & dump=$!
 "$BIN/rig-sim" --interface socketcan --channel vcan0 --clock lockstep --out "$d/emulator" \
   > "$d/emulator.log" 2>&1 & emu=$!
 sleep 1
-"$BIN/python" tests/inject.py send-error:300 -- run --config configs/vcan0.yaml --clock lockstep --quiet \
-  --rerun off --out "$d/run" > "$d/stdout.txt" 2> "$d/stderr.txt"; echo $? > "$d/rc"
+"$BIN/python" tests/inject.py send-error:300 -- run --config configs/vcan0.yaml --clock lockstep \
+  --set emulator.start=false --quiet --rerun off --out "$d/run" > "$d/stdout.txt" 2> "$d/stderr.txt"; echo $? > "$d/rc"
 sleep 0.2
 kill -TERM "$emu"; wait "$emu"; echo $? > "$d/emulator.rc"
 quietly_stop "$dump"
