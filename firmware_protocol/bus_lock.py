@@ -36,8 +36,9 @@ class BusInUse(BusUnavailable):
 
 
 def lock_path(config: BusConfig, role: Role) -> Path:
-    """The lock file of this bus and role: interface, channel and (udp_multicast) port."""
-    where = [config.interface, config.channel] + ([str(config.port)] if config.interface == "udp_multicast" else [])
+    """The lock file of this bus and role: interface, channel and (udp_multicast, hop_limit 0) port."""
+    host_local = config.interface == "udp_multicast"  # hop_limit 0: BusConfig refuses any other
+    where = [config.interface, config.channel] + ([str(config.port)] if host_local else [])
     return LOCK_DIR / ("abs-hil-bus-" + re.sub(r"[^A-Za-z0-9.]+", "_", "-".join(where)) + f"-{role}.lock")
 
 
@@ -61,8 +62,8 @@ class BusLock:
         except BlockingIOError:
             holder = os.read(fd, 4096).decode(errors="replace").strip() or "a process that has not said"
             os.close(fd)
-            hint = " or give this one another bus.port (--set bus.port=N)" if self.config.interface == "udp_multicast" \
-                else ""
+            host_local = self.config.interface == "udp_multicast"  # hop_limit 0
+            hint = " or give this one another bus.port (--set bus.port=N)" if host_local else ""
             raise BusInUse(f"another {_WHO[self.role]} is on {self.config.describe()}: {holder}; two on one bus hear "
                            f"each other's frames: stop that one{hint}") from None
         os.ftruncate(fd, 0)

@@ -69,7 +69,7 @@ def test_a_second_run_or_emulator_on_the_same_bus_is_refused_before_it_sends_any
             first.wait()
     assert second.returncode == 4, second.stderr
     assert second.stderr.count("\n") == 1, second.stderr  # one line
-    assert f"another controller (abs-hil) is on udp_multicast {bus.channel} port {port}" in second.stderr
+    assert f"another controller (abs-hil) is on udp_multicast {bus.channel} port {port}" in second.stderr  # hop_limit 0
     assert f"pid {first.pid} (abs-hil run" in second.stderr and "--set bus.port=N" in second.stderr
     assert not (tmp_path / "second").exists()  # refused before its folder, its emulator and its first command
     assert emulator.returncode == 1 and "another rig emulator (rig-sim) is on" in emulator.stderr, emulator.stderr
