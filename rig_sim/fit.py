@@ -96,7 +96,9 @@ FITTED = (
 def plant_with(base: Plant, ratios: Sequence[float] | np.ndarray) -> Plant:
     """`base` with each FITTED parameter multiplied by its ratio."""
     changes: dict[str, dict[str, Any]] = {"rig": {}, "drive": {}, "surface": {}}
-    for p, v, r in zip(FITTED, values(base), ratios, strict=True):
+    # Plain floats: numpy's scalars would make every operation of the physics' hot path
+    # twice as slow (0.47 s against 0.20 s for one run of the PRBS).
+    for p, v, r in zip(FITTED, values(base).tolist(), ratios, strict=True):
         changes[p.section][p.name] = v * float(r)
     rig = changes["rig"]
     jump = rig.pop(JUMP)

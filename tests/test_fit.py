@@ -224,3 +224,13 @@ def test_plant_with_moves_only_the_fitted_parameters():
         assert getattr(moved.params, fixed) == getattr(manual.params, fixed)
     assert moved.surface.c2 == manual.surface.c2
     assert json.dumps([p.name for p in FITTED])  # a fixed, named list (docs/model.md)
+
+
+def test_plant_with_gives_plain_floats_that_the_physics_runs_at_full_speed():
+    # numpy's float64 scalars made every candidate's simulation 2.4 times slower (measured:
+    # 0.47 s against 0.20 s for the PRBS run); the fit simulates some 1 400 of them.
+    moved = plant_with(load_plant("manual"), np.full(len(FITTED), 1.1))
+    for section in (moved.params, moved.drive, moved.surface):
+        for field in dataclasses.fields(section):
+            value = getattr(section, field.name)
+            assert not isinstance(value, np.generic), (field.name, type(value))
