@@ -26,6 +26,13 @@ from .plant import Plant, load_plant
 
 _ACTIVE = (FirmwareState.SPIN_UP, FirmwareState.BRAKING, FirmwareState.FULL_BRAKE)
 _COUNT_MASK = (1 << WHEEL_ENCODERS.signal_bits["wheel_count"]) - 1  # WheelEncoders carries the low bits
+# A span to integrate that is a little over a period is one step, not a period and a sliver:
+# rig-sim fit replays a realtime run's commands at the times they were answered, which jitter
+# about the period (99 % of the gaps under 1.34 ms here), and each sliver cost a whole RK4
+# step (1.48 steps a command, against 1.00 in lockstep). The emulator's own spans, tick to
+# command to tick, are never over a period, so it steps as before.
+STEP_SLACK = 0.5
+_ONE_STEP_S = (1.0 + STEP_SLACK) * PERIOD_S
 
 
 class RigFirmware:
@@ -59,11 +66,22 @@ class RigFirmware:
 
     # -- time ---------------------------------------------------------------------------
     def advance_to(self, t_s: float) -> None:
-        """Integrate the physics to t_s with the outputs in force, checking limits each ms."""
-        while self.time_s < t_s - 1e-12:
-            dt = min(t_s - self.time_s, PERIOD_S)
+        """Integrate the physics to t_s with the outputs in force, in equal steps of at most
+        (1 + STEP_SLACK) periods, checking limits after each."""
+        t0 = self.time_s
+        span = t_s - t0
+        if span <= 1e-12:
+            return
+        if span <= _ONE_STEP_S:  # nearly always: a command or a tick a period or less after the last
+            self.physics.step(span, self.brake_target_nm, self.applied_drive_duty)
+            self.time_s = t_s
+            self._check_limits()
+            return
+        steps = math.ceil(span / PERIOD_S - STEP_SLACK)
+        dt = span / steps
+        for k in range(1, steps + 1):
             self.physics.step(dt, self.brake_target_nm, self.applied_drive_duty)
-            self.time_s += dt
+            self.time_s = t_s if k == steps else t0 + k * dt
             self._check_limits()
 
     def _check_limits(self) -> None:

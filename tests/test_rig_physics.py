@@ -84,3 +84,23 @@ def test_one_rk4_step_per_period_matches_tenth_millisecond_sub_steps_in_open_loo
         for col in (1, 2, 3, 6):  # wheel and road speed, brake torque, road distance
             scale = max(abs(r[col]) for r in fine)
             assert max(abs(a[col] - b[col]) for a, b in zip(coarse, fine, strict=False)) <= 0.005 * scale, (run, col)
+
+
+def test_a_span_a_little_over_a_period_is_one_step_and_a_long_one_equal_steps():
+    # rig-sim fit replays a realtime run's commands at jittered times: a span of 1.3 periods is
+    # one RK4 step, not a period and a sliver (two); 5.2 periods are five steps of 1.04 ms.
+    from rig_sim.config import EmulatorConfig
+    from rig_sim.firmware import RigFirmware
+
+    def spinning() -> RigFirmware:
+        fw = RigFirmware(EmulatorConfig())
+        fw.physics.reset(150.0, 150.0 * 0.99)
+        return fw
+
+    for span_s, steps in ((1.3e-3, 1), (5.2e-3, 5)):
+        fw, reference = spinning(), spinning()
+        fw.advance_to(span_s)
+        for _ in range(steps):
+            reference.physics.step(span_s / steps, 0.0, 0.0)
+        assert fw.physics.state == reference.physics.state, span_s
+        assert fw.time_s == span_s
