@@ -35,9 +35,16 @@ class BrakeActuator:
         self._config = config
         self._pipeline: deque[float] = deque([0.0] * config.dead_time_ms)
         self.applied_duty = 0.0
+        # The last command and its torque: a duty held for many periods (rig-sim fit replays
+        # runs of them) is mapped once. Not with a dead time: each command moves its pipeline.
+        self._last: tuple[float, float] | None = None
 
     def command(self, duty: float) -> float:
         """Take this period's duty command; return the target torque b(u) [N m] now in force."""
+        last = self._last
+        if last is not None and last[0] == duty:
+            return last[1]
+        commanded = duty
         duty = min(max(duty, 0.0), self._config.duty_clamp)
         if self._config.quantise:
             duty = quantise_duty(duty)
@@ -45,4 +52,7 @@ class BrakeActuator:
             self._pipeline.append(duty)
             duty = self._pipeline.popleft()
         self.applied_duty = duty
-        return self._params.brake_torque_nm(duty)
+        torque = self._params.brake_torque_nm(duty)
+        if not self._pipeline:
+            self._last = (commanded, torque)
+        return torque

@@ -46,3 +46,13 @@ def test_count_delta_is_signed_across_the_wrap():
     assert count_delta(3, 2**32 - 2) == 5
     assert count_delta(2**32 - 2, 3) == -5
     assert count_delta(100, 40) == 60
+
+
+def test_a_held_duty_maps_as_a_fresh_actuator_maps_it_and_a_new_one_is_mapped_anew():
+    # The actuator keeps its last command's torque (rig-sim fit replays long holds): every
+    # command must still give what an actuator that never saw the ones before gives.
+    held = BrakeActuator(MANUAL, BrakeActuatorConfig(duty_clamp=0.7))
+    for duty in (0.5, 0.5, 0.6, 0.6, 0.5, 0.0, 0.0, 0.9, 0.9, 0.5):
+        fresh = BrakeActuator(MANUAL, BrakeActuatorConfig(duty_clamp=0.7))
+        assert held.command(duty) == fresh.command(duty), duty
+        assert held.applied_duty == fresh.applied_duty, duty
