@@ -164,15 +164,17 @@ def measured_speeds(rec: BusRecord, span: int = RESET_SPAN) -> tuple[np.ndarray,
     """Both wheels' speeds [rad/s] at each reply, by a central difference of the counts over
     `span` replies each side (one-sided at the ends); exact for a constant deceleration."""
     t = rec.reply_t_s
-    n = len(t)
-    idx = np.arange(n)
-    hi, lo = np.minimum(idx + span, n - 1), np.maximum(idx - span, 0)
-    dt = t[hi] - t[lo]
-    # 0 where the replies around all share one sample time: a realtime run's first commands,
-    # queued before the rig listened, are answered at once (at rest)
-    wheel, road = (np.divide((c[hi] - c[lo]) * RAD_PER_COUNT, dt, out=np.zeros(n), where=dt > 0)
-                   for c in (rec.wheel_counts, rec.road_counts))
+    idx = np.arange(len(t))
+    hi, lo = np.minimum(idx + span, len(t) - 1), np.maximum(idx - span, 0)
+    wheel, road = (_rate(c[hi] - c[lo], t[hi] - t[lo]) for c in (rec.wheel_counts, rec.road_counts))
     return wheel, road
+
+
+def _rate(delta_counts: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
+    """Speeds [rad/s] from counts turned in each interval; 0 where an interval is empty: the
+    replies at both ends share one sample time (a realtime run's first commands, queued
+    before the rig listened, are answered at once, at rest)."""
+    return np.divide(delta_counts * RAD_PER_COUNT, dt_s, out=np.zeros(len(dt_s)), where=dt_s > 0)
 
 
 @dataclass(frozen=True)
@@ -200,7 +202,7 @@ def starts(rec: BusRecord, index: np.ndarray) -> Starts:
     many counts averages their noise out. The count itself, less its noise, anchors the
     window's angles."""
     t = rec.reply_t_s
-    differences = measured_speeds(rec)
+    differences: tuple[np.ndarray, np.ndarray] | None = None  # the fallback's, computed if one is needed
     out = np.zeros((4, len(index)))
     for k, i in enumerate(index.tolist()):
         for m, counts in enumerate((rec.wheel_counts, rec.road_counts)):
@@ -217,6 +219,7 @@ def starts(rec: BusRecord, index: np.ndarray) -> Starts:
                     break
                 best = coef
             if best is None:
+                differences = differences or measured_speeds(rec)
                 out[m, k], out[m + 2, k] = counts[i], differences[m][i]
             else:
                 out[m, k] = counts[i] + best[2]
@@ -571,12 +574,9 @@ def _cpu_s() -> float:
 
 
 def speeds(angles_counts: np.ndarray, t_s: np.ndarray) -> np.ndarray:
-    """Speeds [rad/s] from angles by a central difference over SPEED_SPAN replies each side
-    (0 where those replies share one sample time, as in measured_speeds)."""
+    """Speeds [rad/s] from angles by a central difference over SPEED_SPAN replies each side."""
     n = SPEED_SPAN
-    dt = t_s[2 * n:] - t_s[:-2 * n]
-    return np.divide((angles_counts[2 * n:] - angles_counts[:-2 * n]) * RAD_PER_COUNT, dt, out=np.zeros(len(dt)),
-                     where=dt > 0)
+    return _rate(angles_counts[2 * n:] - angles_counts[:-2 * n], t_s[2 * n:] - t_s[:-2 * n])
 
 
 def fit_percent(measured: np.ndarray, model: np.ndarray) -> float:
