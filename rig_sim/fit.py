@@ -42,7 +42,7 @@ from .config import EmulatorConfig, ThresholdConfig
 from .firmware import RigFirmware
 from .friction import RigCurve, peak
 from .plant import Plant
-from .torque_points import brake_samples, curve_samples, fit_brake, joined
+from .torque_points import UNSTABLE_SLIP, brake_samples, curve_samples, fit_brake, joined
 
 WINDOW_S = 0.5
 DECIMATE = 5
@@ -54,8 +54,7 @@ JUMP_BOUNDS = (0.01, 50.0)  # ... the brake's jump from its floor up to 2.5 N m
 JUMP_DIFF_STEP = 0.05
 MAX_CI = 0.10           # a fitted parameter's 95 % interval must be within 10 % of its value
 RESET_SPAN = 20         # replies each side of the difference that tells where a window may start
-UNSTABLE_SLIP = 0.25    # beyond the rig curve's peak (0.19; 0.21 on the recovery test's plant) ...
-LOCKED_SLIP = 0.95      # ... and short of a locked wheel, no residual is taken
+LOCKED_SLIP = 0.95      # beyond UNSTABLE_SLIP and short of a locked wheel, no residual is taken
 SMOOTH_RADPS = 0.5      # a window starts only where the two differences agree within this ...
 MOVING_RADPS = 2.0      # ... and both wheels turn faster than this
 SPEED_SPAN = 10         # replies each side of the central difference that gives speeds (20 ms)

@@ -49,6 +49,16 @@ BRAKE_MIN_RADPS = 10.0     # the brake's torque shows only while the wheel turns
 # A gap between replies longer than this (three lost in a row, or a stall of a realtime loop)
 # is a straight line on the grid, over a deceleration that is not: no point's window spans one.
 MAX_GAP_S = 0.004
+# Beyond the rig curve's peak (0.19; 0.21 on the recovery test's plant) the curve is unstable:
+# a wheel there locks within milliseconds, so every point of that side is a transient.
+UNSTABLE_SLIP = 0.25
+# On the stable side a point is taken only where the slip is steady over its window (its
+# spread, the standard deviation there, under this): through a transient the slip changes
+# faster than the window's polynomial follows, and the curve bends, so the window's mean mu is
+# not mu at its mean slip. That bias, all on the curve's rise, made a +1.5 to +3.5 % at the
+# true wheels (docs/results.md). The stable side has steady points aplenty (the steps and the
+# PRBS hold a slip); the unstable side has only transients, all kept.
+STEADY_SLIP_SPREAD = 0.01
 BRAKE_SCAN_STRIDE = 10     # the dead zone's scan: every tenth duty used, then each near the best
 BRAKE_LAG_RANGE_PER_S = (1.0, 200.0)
 # Points within one window share their samples, and so their errors: the fit's intervals
@@ -128,13 +138,25 @@ def kinematics(rec: BusRecord) -> Kinematics:
 
 def curve_samples(rec: BusRecord, params: RigParams) -> CurveSamples:
     """Run `rec`'s points of the curve, one a millisecond: drive off, road speed above
-    MU_MIN_SPEED_MPS, the road wheel ahead of the upper one (braking)."""
+    MU_MIN_SPEED_MPS, the road wheel ahead of the upper one (braking), and on the curve's
+    stable side a steady slip (STEADY_SLIP_SPREAD)."""
     k = kinematics(rec)
     slip = k.slip(params)
+    steady = (slip >= UNSTABLE_SLIP) | (window_spread(slip, MU_GROUP) < STEADY_SLIP_SPREAD)
     use = (k.drive_duty == 0.0) & (k.road_radps * params.road_radius_m > MU_MIN_SPEED_MPS) & (slip > 0.0) \
-        & k.measured
+        & k.measured & steady
     return CurveSamples(slip[use], k.wheel_radps[use], k.wheel_accel[use], k.road_radps[use], k.road_accel[use],
                         np.flatnonzero(use) // MU_GROUP)
+
+
+def window_spread(x: np.ndarray, span: int) -> np.ndarray:
+    """The standard deviation of x over the `span` samples centred on each (the ends' windows
+    padded with the end value)."""
+    half = span // 2
+    padded = np.pad(x, half, mode="edge")
+    box = np.ones(2 * half + 1) / (2 * half + 1)
+    mean = np.convolve(padded, box, mode="valid")
+    return np.sqrt(np.maximum(np.convolve(padded ** 2, box, mode="valid") - mean ** 2, 0.0))
 
 
 @dataclass(frozen=True)

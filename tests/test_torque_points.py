@@ -31,3 +31,25 @@ def test_no_point_of_the_curve_is_taken_across_a_stall_of_the_replies():
     # the window of each point is MU_GROUP samples: those within half of it of the gap go
     assert len(gap) + MU_GROUP - 2 <= lost <= len(gap) + MU_GROUP + 2
     assert len(whole) > 2500
+
+
+def test_points_on_the_curves_rise_come_from_a_steady_slip_and_past_its_peak_from_any():
+    # The slip holds 0.05, steps to 0.15 over 30 ms, holds, then locks up through 0.3-0.9 in
+    # 50 ms. Through the first step the window's mean mu is not mu at its mean slip (the curve
+    # bends there); past the peak every point is such a transient, and all are kept.
+    params = param_set("manual")
+    t = np.arange(4000) * 1e-3
+    slip = np.interp(t, [0.0, 1.0, 1.03, 2.0, 2.05, 4.0], [0.05, 0.05, 0.15, 0.15, 0.9, 0.9])
+    road_radps = 100.0 - 2.0 * t
+    wheel_radps = road_radps * params.road_radius_m / params.wheel_radius_m * (1.0 - slip)
+    angles = [np.concatenate(([0.0], np.cumsum(w[:-1]) * 1e-3)) for w in (wheel_radps, road_radps)]
+    points = curve_samples(record(*angles), params)
+    in_the_step = (points.slip > 0.07) & (points.slip < 0.13)
+    in_the_lock_up = (points.slip > 0.3) & (points.slip < 0.85)
+    assert not in_the_step.any()
+    # Derived: 50 ms through 0.3-0.85 of 0.05-0.9 is about 32 points (measured 38: the window
+    # stretches the slip it measures there).
+    assert in_the_lock_up.sum() > 25
+    # the holds themselves, each 970 ms less the windows around the steps (measured 983, 923)
+    assert np.sum(np.abs(points.slip - 0.05) < 0.002) > 800
+    assert np.sum(np.abs(points.slip - 0.15) < 0.002) > 800
