@@ -15,7 +15,7 @@ from rig_sim.bus_record import BadRunFolder, read_bus_record
 from rig_sim.fit import BRAKE, CURVE, FITTED, Residuals, peak_of, plant_with, values
 from rig_sim.plant import load_plant
 from rig_sim.torque_points import brake_samples, curve_samples, fit_brake, joined
-from tests.helpers import ROOT, hil_config, run_cli, yaml_config
+from tests.helpers import ROOT, hil_config, realtime_run, run_cli, yaml_config
 
 pytestmark = pytest.mark.slow
 MOVED_RIG = ROOT / "tests" / "data" / "moved_rig.yaml"
@@ -135,6 +135,46 @@ def test_the_fit_recovers_a_brake_map_it_does_not_know_within_two_percent(moved_
     assert wheel >= 98.0 and road >= 98.0  # measured 99.94 and 99.94
 
 
+@pytest.mark.realtime
+def test_a_realtime_identification_gives_the_brake_back_within_two_percent(tmp_path):
+    # Realtime is identify's default and a rig's only clock: commands at jittered times, sent
+    # late after this VM's stalls, replies lost meanwhile. The smaller budget of its figure
+    # (the whole one: identify_bench --clock realtime, docs/results.md): the three braking
+    # runs and the held-out one, about 105 s of rig time, then the brake alone.
+    emulator = yaml_config(tmp_path, "configs/emulator.yaml", "emulator.yaml", rig__params=str(MOVED_RIG))
+    attempts = []
+
+    def identify():
+        out = tmp_path / f"id{len(attempts)}"
+        attempts.append(out)
+        result = run_cli("abs-hil", "identify", "--config", str(hil_config(tmp_path)), "--set",
+                         f"emulator.config={emulator}", "--clock", "realtime", "--rerun", "off", "--quiet",
+                         "--experiments", ",".join(BRAKE_RUNS_AND_HELD_OUT), "--out", str(out), timeout=600)
+        runs = json.loads((out / "identify.json").read_text())["runs"] if (out / "identify.json").exists() else []
+        ended = next((r for r in runs if r["result"] != "STOPPED"), None)
+        summary = json.loads((out / ended["folder"] / "summary.json").read_text()) if ended else {"result": "STOPPED"}
+        return result, summary, out
+
+    result, summary, out = realtime_run("a realtime identification", identify,
+                                        rerun_if=lambda summary: summary["result"] != "STOPPED")
+    assert result.returncode == 0 and summary["result"] == "STOPPED", result.stderr[-2000:]
+    params = tmp_path / "params.yaml"
+    fit = run_cli("rig-sim", "fit", *(str(out / n) for n in BRAKE_RUNS_AND_HELD_OUT), "--from",
+                  str(brake_unknown(tmp_path)), "--only", ",".join(BRAKE_NAMES), "--out", str(params), timeout=900)
+    assert fit.returncode == 0, fit.stdout + fit.stderr
+    fitted, truth = load_plant(str(params)), load_plant(str(MOVED_RIG))
+    for name in BRAKE_NAMES:
+        f, t = (values(x)[[q.name for q in FITTED].index(name)] for x in (fitted, truth))
+        # Measured: gain -0.09 %, offset -0.11 %, jump +0.50 %, lag -0.24 % (103 s of rig time)
+        assert abs(f / t - 1) < 0.02, (name, f, t)
+    wheel, road = (float(x) for x in re.search(r"wheel speed ([\d.]+) %, road speed ([\d.]+) %",
+                                               fit.stdout).groups())
+    assert wheel >= 98.0 and road >= 98.0
+
+
+BRAKE_RUNS_AND_HELD_OUT = ("brake_steps", "brake_prbs", "brake_ramps", "validation")
+
+
 BRAKING_RUNS = ("brake_steps", "brake_prbs", "brake_ramps")
 
 
@@ -145,11 +185,13 @@ def test_the_curves_points_from_both_wheels_decelerations_lie_on_it_both_sides_o
     peak_slip, _ = peak_of(truth)
     past = samples.slip > peak_slip + 0.03
     assert past.sum() > 1000  # measured 1 541 ms past slip 0.25: the ramps' spin-backs from a lock
-    for band in ((0.0, 0.05), (0.05, 0.15), (0.15, 0.25), (0.25, 0.5), (0.5, 0.9), (0.9, 1.01)):
+    # Near the peak (0.15-0.25) the rig holds no slip: a wheel there is on its way to a lock,
+    # and on the rise only steady points are taken (rig_sim/torque_points.py)
+    for band in ((0.0, 0.05), (0.05, 0.15), (0.25, 0.5), (0.5, 0.9), (0.9, 1.01)):
         inside = (samples.slip > band[0]) & (samples.slip <= band[1])
-        # Measured: bias at most 0.0007 (0.05-0.25, where the slip moves fastest through the
-        # window; 0.0017 with a quadratic over 31 ms), spread 0.0026-0.0057 of mu 0.13-0.34.
-        assert abs(error[inside].mean()) < 0.0012 and error[inside].std() < 0.008, band
+        # Measured: 378-32 523 points a band, bias at most 0.0003 (0.0007 with the rise's
+        # transients, 0.0017 with a quadratic over 31 ms), spread 0.0026-0.0056 of mu 0.13-0.34.
+        assert inside.sum() > 300 and abs(error[inside].mean()) < 0.0008 and error[inside].std() < 0.008, band
 
 
 def test_the_curve_fitted_to_its_points_has_the_plants_peak(moved_identification):
@@ -161,8 +203,8 @@ def test_the_curve_fitted_to_its_points_has_the_plants_peak(moved_identification
     points.start[list(CURVE)] = 1.0  # the curve from the manual set's, the wheels the truth's
     fitted = plant_with(manual, points.ratios(least_squares(points, np.ones(len(CURVE)), x_scale="jac").x))
     (slip, mu), (true_slip, true_mu) = peak_of(fitted), peak_of(truth)
-    # Measured: peak slip +0.0009, mu -0.03 %; c1 -0.6 %, c4 -0.04 %, a +1.5 %, p -0.2 % (with
-    # a quadratic over 31 ms for the decelerations c1 was -3.1 %, a +1.9 %).
+    # Measured: peak slip +0.0004, mu -0.04 %; c1 -0.75 %, c4 -0.07 %, a -0.3 %, p +0.03 % (with
+    # the rise's transients a was +1.5 %; with a quadratic over 31 ms c1 was -3.1 %, a +1.9 %).
     assert abs(slip - true_slip) < 0.005 and abs(mu / true_mu - 1) < 0.005
     for name in ("c1", "c4", "a", "p"):
         assert abs(getattr(fitted.surface, name) / getattr(truth.surface, name) - 1) < 0.02, name
