@@ -32,7 +32,6 @@ _COUNT_MASK = (1 << WHEEL_ENCODERS.signal_bits["wheel_count"]) - 1  # WheelEncod
 # step (1.48 steps a command, against 1.00 in lockstep). The emulator's own spans, tick to
 # command to tick, are never over a period, so it steps as before.
 STEP_SLACK = 0.5
-_ONE_STEP_S = (1.0 + STEP_SLACK) * PERIOD_S
 
 
 class RigFirmware:
@@ -72,12 +71,7 @@ class RigFirmware:
         span = t_s - t0
         if span <= 1e-12:
             return
-        if span <= _ONE_STEP_S:  # nearly always: a command or a tick a period or less after the last
-            self.physics.step(span, self.brake_target_nm, self.applied_drive_duty)
-            self.time_s = t_s
-            self._check_limits()
-            return
-        steps = math.ceil(span / PERIOD_S - STEP_SLACK)
+        steps = max(1, math.ceil(span / PERIOD_S - STEP_SLACK))  # nearly always one
         dt = span / steps
         for k in range(1, steps + 1):
             self.physics.step(dt, self.brake_target_nm, self.applied_drive_duty)
