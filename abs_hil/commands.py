@@ -12,11 +12,12 @@ from pathlib import Path
 from firmware_protocol.bus import BusUnavailable
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.realtime import RealtimeSetupError
-from firmware_protocol.yamlconfig import ConfigError, load_with_sets
+from firmware_protocol.yamlconfig import ConfigError
 
-from . import hil
+from . import hil, plugins
 from .arming import ArmRefused, Clearance, clear
 from .config import RUN_CONFIG, HilConfig
+from .config import load as load_config
 from .emulator_child import EmulatorConfigError
 from .exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
 from .junit import Case, cases_of_folders, cases_of_run, write_junit
@@ -32,14 +33,17 @@ def resolve(args: argparse.Namespace, adjust: Callable[[HilConfig], HilConfig] |
     config), --clock and --controller where the command has them, then the command's own
     `adjust`ments. Raises ConfigError or ArmRefused; nothing has started yet."""
     config_file = getattr(args, "config", None)
-    cfg = load_with_sets(HilConfig, config_file, getattr(args, "set", ()))
+    cfg = load_config(config_file, getattr(args, "set", ()))
     if getattr(args, "clock", None):
         cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, clock=args.clock))
     cfg = with_controller_mode(cfg, getattr(args, "controller", None))
     if adjust is not None:
         cfg = adjust(cfg)
-    return clear(cfg, getattr(args, "arm", False), (config_file or "the built-in config")
-                 + (" with --set" if getattr(args, "set", None) else ""))
+    source = (config_file or "the built-in config") + (" with --set" if getattr(args, "set", None) else "")
+    check_emulator = plugins.find("emulator_config")  # rig-sim's schema, without importing it
+    if cfg.emulator.start and check_emulator is not None:
+        check_emulator(cfg, source)
+    return clear(cfg, getattr(args, "arm", False), source)
 
 
 def _resolved(command: str, args: argparse.Namespace,

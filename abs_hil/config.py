@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 from firmware_protocol.bus import BusConfig
 from firmware_protocol.contract import (
@@ -20,7 +21,7 @@ from firmware_protocol.contract import (
 )
 from firmware_protocol.identification import EXPERIMENTS
 from firmware_protocol.realtime import RealtimeConfig
-from firmware_protocol.yamlconfig import check_range, load_with_sets
+from firmware_protocol.yamlconfig import build, check_range, load_yaml, merged, with_sets
 
 from .brake_map import BrakeMap
 from .controller import ControllerConfig, NFFCConfig
@@ -67,8 +68,18 @@ class ExperimentConfig:
         return self.slip_ref if braking_s < self.step_after_s else self.slip_ref_stepped
 
 
+# The sections of the emulator's own config (rig-sim's: configs/emulator.yaml) that a HIL
+# config's `emulator:` takes beside the launch keys; tests/test_set_option.py holds them to
+# rig_sim.config.EmulatorConfig's fields (abs_hil does not import the emulator).
+EMULATOR_SECTIONS = ("rig", "thresholds", "faults")
+
+
 @dataclass(frozen=True)
 class EmulatorLaunch:
+    """The emulator `abs-hil` starts: how it is launched, and its own config. Its sections
+    (EMULATOR_SECTIONS, rig-sim's keys) are taken over those of the file `config` names,
+    key by key; `clock` is the run's, the loop's and the emulator's alike (load() says the
+    precedence)."""
     start: bool = True                    # start rig-sim as a child process (not for the real rig)
     config: str | None = None             # its config file (default: rig-sim's built-in defaults)
     clock: Literal["realtime", "lockstep"] = "realtime"
@@ -80,10 +91,23 @@ class EmulatorLaunch:
     # Lockstep: how long the loop waits for a reply before it counts as lost. The in-process
     # experiment answers inside send(), so there a reply that is not back at once never comes.
     lockstep_reply_timeout_s: float = LOCKSTEP_REPLY_TIMEOUT_S
+    # rig-sim's own sections, checked by its schema when the run starts (before anything is sent)
+    rig: dict[str, Any] = field(default_factory=dict)
+    thresholds: dict[str, Any] = field(default_factory=dict)
+    faults: dict[str, Any] = field(default_factory=dict)
+
+    REFUSED_KEYS: ClassVar[dict[str, str]] = {
+        "bus": "the emulator joins the run's own bus, the HIL config's bus: (bus.interface, bus.channel, "
+               "bus.port); it has none of its own"}
 
     def __post_init__(self) -> None:
         check_range("fifo_priority", self.fifo_priority, 0, 99)
         check_range("lockstep_reply_timeout_s", self.lockstep_reply_timeout_s, 0.0, 60.0, low_open=True)
+
+    def emulator_data(self) -> dict[str, Any]:
+        """The emulator's own config as rig-sim reads it (no bus: abs-hil gives it the run's)."""
+        sections = {name: getattr(self, name) for name in EMULATOR_SECTIONS if getattr(self, name)}
+        return {"clock": self.clock, **sections}
 
 
 @dataclass(frozen=True)
@@ -138,12 +162,30 @@ class HilConfig:
         return PERIOD_S
 
 
-def load(path: str) -> HilConfig:
-    return load_with_sets(HilConfig, path)
+def load(path: str | None, sets: Sequence[tuple[str, Any]] = ()) -> HilConfig:
+    """A command's config: the HIL config file (None: the built-in one) with --set, its
+    `emulator:` over the emulator's file that `emulator.config` names. Precedence, first
+    wins: --set, the HIL config's keys, that file's keys, rig-sim's defaults; the file's
+    `clock` too (the run's clock), and its `bus` never (the run's bus is the HIL config's)."""
+    source = (str(path) if path else "the built-in config") + (" with --set" if sets else "")
+    return build(HilConfig, with_emulator_file(with_sets(load_yaml(path) if path else {}, sets, source)), source)
+
+
+def with_emulator_file(data: dict[str, Any]) -> dict[str, Any]:
+    """A HIL config's data with its `emulator:` over the keys of the emulator's file that
+    `emulator.config` names (its sections and its clock; not its bus)."""
+    section = data.get("emulator")
+    if not (isinstance(section, dict) and isinstance(section.get("config"), str)):
+        return data
+    own = load_yaml(section["config"])
+    named = {k: v for k, v in own.items() if k in EMULATOR_SECTIONS or k == "clock"}
+    return {**data, "emulator": merged(named, section)}
 
 
 RUN_CONFIG = "config.yaml"  # a run's effective config, in its folder: what replay and summarize rebuild
 
 
 def load_run_config(run_dir: Path) -> HilConfig:
-    return load(str(run_dir / RUN_CONFIG))
+    """A run's recorded config as it ran: the emulator's file already merged into it."""
+    path = run_dir / RUN_CONFIG
+    return build(HilConfig, load_yaml(path), str(path))

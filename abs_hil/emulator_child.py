@@ -8,7 +8,10 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
+
+import yaml
 
 from firmware_protocol.bus import BusUnavailable
 from firmware_protocol.process import NotReady, start_ready
@@ -30,10 +33,13 @@ class EmulatorProcess:
     def __init__(self, cfg: HilConfig, run_dir: Path, rerun: RerunOptions):
         exe = shutil.which("rig-sim", path=os.path.dirname(sys.executable)) or shutil.which("rig-sim")
         cmd = [exe] if exe else [sys.executable, "-m", "rig_sim.cli"]
-        if cfg.emulator.config:
-            cmd += ["--config", cfg.emulator.config]
-        cmd += ["--interface", cfg.bus.interface, "--channel", cfg.bus.channel, "--clock", cfg.emulator.clock,
-                "--out", str(run_dir), "--stop-with-parent"]
+        # Its config: the HIL config's emulator sections, which already hold those of the file
+        # emulator.config names (abs_hil/config.py load), passed as a file of their own.
+        own = tempfile.NamedTemporaryFile("w", prefix="abs-hil-emulator-", suffix=".yaml", delete=False)
+        with own:
+            own.write(yaml.safe_dump(cfg.emulator.emulator_data(), sort_keys=False))
+        cmd += ["--config", own.name, "--interface", cfg.bus.interface, "--channel", cfg.bus.channel,
+                "--clock", cfg.emulator.clock, "--out", str(run_dir), "--stop-with-parent"]
         if cfg.bus.interface == "udp_multicast":  # host-local (hop_limit 0): buses differ by port too
             cmd += ["--port", str(cfg.bus.port)]
         # Lockstep has no deadlines: at FIFO, an emulator answering as fast as the loop asks
@@ -55,10 +61,12 @@ class EmulatorProcess:
             with open(self.log_path, "w") as log:
                 self.proc = start_ready(cmd, stderr=log, new_session=True)
         except NotReady as exc:
-            said = " ".join(f"{exc.output}\n{self.log_path.read_text()}".split())
+            said = " ".join(f"{exc.output}\n{self.log_path.read_text()}".split()).replace(own.name, "emulator")
             if exc.returncode == RIG_SIM_EXIT_USAGE:
                 raise EmulatorConfigError(f"the emulator refused its config: {said}") from None
             raise BusUnavailable(f"the emulator did not start: {said}") from None
+        finally:
+            os.unlink(own.name)  # read once rig-sim is ready, or not needed
 
     def stop(self) -> int:
         """Stop it (again: a no-op) and return its exit code."""

@@ -66,6 +66,10 @@ def build(cls: type, data: Any, source: str, where: str = "", base: Any = None) 
         raise ConfigError(f"{source}: {label}: expected a mapping, got {_kind(data)}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    refused: dict[str, str] = getattr(cls, "REFUSED_KEYS", {})  # a key some user will try, and why not
+    for name in data:
+        if name in refused:
+            raise ConfigError(f"{source}: {_join(where, str(name))}: {refused[name]}")
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(f"{source}: {_join(where, str(unknown[0]))}: unknown key, "
@@ -112,6 +116,11 @@ def _convert(hint: Any, value: Any, source: str, key: str, base: Any = None) -> 
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{source}: {key}: expected a mapping, got {_kind(value)}")
+        if args[1] is Any:  # a section another program's schema checks (the emulator's, in a HIL config)
+            bad = next((k for k in value if not isinstance(k, str)), None)
+            if bad is not None:
+                raise ConfigError(f"{source}: {key}: {bad!r}: a key must be a name")
+            return copy.deepcopy(value)
         return {_convert(args[0], k, source, key): _convert(args[1], v, source, f"{key}.{k}")
                 for k, v in value.items()}
     if hint is float:
@@ -191,6 +200,17 @@ def with_sets(data: dict[str, Any], sets: Sequence[tuple[str, Any]], source: str
     out = copy.deepcopy(data)
     for key, value in sets:
         set_key(out, key, value, source)
+    return out
+
+
+def merged(low: dict[str, Any], high: dict[str, Any]) -> dict[str, Any]:
+    """`high` over `low`: mappings merged key by key, anything else (a value, a list) replaced."""
+    out = copy.deepcopy(low)
+    for key, value in high.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merged(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
     return out
 
 

@@ -302,10 +302,10 @@ def _run_emulator(args: argparse.Namespace) -> int:
     live = None
     if args.rerun_recording_id:
         from .live_truth import LiveTruth, LiveTruthUnavailable
-        from .params import param_set
+        from .plant import load_plant
         try:
             live = LiveTruth(args.rerun_recording_id, Path(args.out) / "truth.rrd", args.rerun_url,
-                             param_set(cfg.rig.params).wheel_radius_m)
+                             load_plant(cfg.rig.params).params.wheel_radius_m)
         except LiveTruthUnavailable as exc:
             print(f"rig-sim: {exc}", file=sys.stderr)
             return EXIT_FAILURE

@@ -27,11 +27,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from abs_hil.config import HilConfig
+from abs_hil.config import HilConfig, with_emulator_file
 from firmware_protocol.yamlconfig import ConfigError, build, load_yaml, set_key
 from rig_sim.config import EmulatorConfig
 
 from .config import SilConfig
+from .emulator_config import emulator_config
 
 KINDS = ("sil", "experiment")
 _TOP_KEYS = ("name", "kind", "base", "emulator", "grid", "runs", "expect")
@@ -111,7 +112,8 @@ def build_sil_config(data: dict, where: str = "campaign run") -> SilConfig:
 
 def build_experiment_configs(data: dict, where: str = "campaign run") -> tuple[HilConfig, EmulatorConfig]:
     """An `experiment` run's config objects."""
-    return build(HilConfig, data["hil"], where + ": hil"), build(EmulatorConfig, data["emulator"], where + ": emulator")
+    hil = build(HilConfig, with_emulator_file(data["hil"]), where + ": hil")
+    return hil, emulator_config(hil, where, below=data["emulator"])
 
 
 def _base(raw: dict, kind: str, source: str) -> dict:

@@ -197,15 +197,14 @@ def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -
 
 
 def _experiment_from_args(args: argparse.Namespace) -> int:
-    from abs_hil.config import HilConfig
+    from abs_hil.config import load as load_hil
     from abs_hil.summary import format_hil_summary
-    from rig_sim.config import EmulatorConfig
-    from rig_sim.config import load as load_emulator
 
+    from .emulator_config import emulator_config
     from .experiment import run_experiment
     try:
-        cfg = load_with_sets(HilConfig, args.config, args.set)
-        emu = load_emulator(cfg.emulator.config) if cfg.emulator.config else EmulatorConfig()
+        cfg = load_hil(args.config, args.set)
+        emu = emulator_config(cfg, (args.config or "the built-in config") + (" with --set" if args.set else ""))
     except ConfigError as exc:
         print(f"abs-hil simulate: {exc}", file=sys.stderr)
         return EXIT_USAGE
