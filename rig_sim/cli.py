@@ -157,12 +157,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "docs/model.md lists (\"Identifying your rig\"): the upper wheel's inertia, both wheels' "
                     "viscous and static friction, the brake map and its lag, the drive motor, the friction "
                     "curve; geometry, the road wheel's inertia and the normal load stay at --from's. Prints "
-                    "each value with its 95 % confidence interval and the fit in percent (normalised RMSE of "
-                    "wheel and road speed, as MATLAB's compare) on the held-out validation run, and writes "
-                    "--out, which rig-sim --params, open-loop, abs-hil simulate and campaigns take. Never reads "
-                    "truth.csv. Exit 0 written; 1 not converged or an interval wider than 10 % (named; nothing "
-                    "written); 2 a bad folder, a run of another experiment, no held-out run, or an --out that "
-                    "exists (nothing written).")
+                    "each value with its 95 % confidence interval, the fit in percent (normalised RMSE of "
+                    "wheel and road speed, as MATLAB's compare) on the held-out validation run, where each of "
+                    "its starts ended and the residual against the counts' own noise floor, and writes --out, "
+                    "which rig-sim --params, open-loop, abs-hil simulate and campaigns take. Never reads "
+                    "truth.csv. Exit 0 written (a parameter the runs pin only loosely, or a residual well above "
+                    "the floor, is said and noted in the file); 1 not converged, or starts that end as low as "
+                    "the result put parameters outside its intervals (named; nothing written); 2 a bad folder, "
+                    "a run of another experiment, no held-out run, or an --out that exists (nothing written).")
     fit.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
                      help="run folders of abs-hil identify, or its folder (all its runs)")
     fit.add_argument("--out", dest="params_out", required=True, metavar="PARAMS.yaml",
@@ -179,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "service, from the last fit's file)")
     fit.add_argument("--jobs", type=int, default=2, metavar="N",
                      help="processes for the Jacobian's columns (default 2)")
+    fit.add_argument("--json", default=None, metavar="FILE",
+                     help="also write every figure of the report here as JSON (written whether or not the "
+                          "parameter file is)")
 
     roads = sub.add_parser("roads", help="list friction curves with their peak (reference) slip")
     roads.add_argument("--speeds", type=_non_negative, nargs="+", default=[0, 5, 10, 15, 20, 25],

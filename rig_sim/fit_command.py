@@ -1,24 +1,28 @@
 """`rig-sim fit RUN_DIR... --out params.yaml`: arguments in, a parameter file and an exit code out.
 
-Exit 0: written. 1: the fit did not converge, or some interval is wider than MAX_CI (the
-parameters named; nothing written). 2: a bad folder, a run of another experiment, no
+Exit 0: written (a parameter with an interval wider than MAX_CI, or a residual well above
+the counts' noise floor, is said, and written into the file's header). 1: the fit did not
+converge, or starts that end as low as the result put parameters outside its intervals
+(named; nothing written). 2: a bad folder, a run of another experiment, no
 held-out run, or an --out that exists (nothing written).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
 import yaml
 
-from firmware_protocol.files import AtomicFile
+from firmware_protocol.files import AtomicFile, write_text_atomic
 from firmware_protocol.identification import HELD_OUT
 
 from .bus_record import RUN_CONFIG, BadRunFolder, BusRecord, read_bus_record
-from .fit import FITTED, MAX_CI, FitResult, fit, peak_of, validate, values
+from .fit import FITTED, JUMP_INDEX, MAX_CI, WEAK, FitResult, fit, peak_of, validate, values
 from .plant import PARAM_FILE_SUFFIXES, Plant, load_plant
+from .replay_c import engine
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -66,33 +70,87 @@ def fit_command(args: argparse.Namespace) -> int:
     result = fit(base, fitted, max_iterations=args.max_iterations, jobs=args.jobs, only=only)
     fits = [validate(result.plant, r) for r in held]
     print(report(base, result, fits))
+    refusal = None
     if not result.converged:
-        print(f"rig-sim fit: did not converge within {args.max_iterations} evaluations a stage ({result.message}); "
-              f"no parameter file written", file=sys.stderr)
+        refusal = (f"did not converge within {args.max_iterations} evaluations a stage ({result.message}); "
+                   "no parameter file written")
+    elif result.disagree:
+        refusal = (f"starts that end as low as the result put {', '.join(result.disagree)} outside its 95 % "
+                   "intervals: these runs do not pin one minimum; no parameter file written")
+    if args.json:
+        write_text_atomic(Path(args.json), json.dumps(result_json(base, result, fits, refusal), indent=2) + "\n")
+    if refusal:
+        print(f"rig-sim fit: {refusal}", file=sys.stderr)
         return EXIT_FAILED
-    wide = result.too_wide()
-    if wide:
-        print(f"rig-sim fit: confidence intervals wider than {MAX_CI:.0%}: {', '.join(wide)} (not identifiable "
-              f"from these runs); no parameter file written", file=sys.stderr)
-        return EXIT_FAILED
+    for line in warnings(result):
+        print(f"rig-sim fit: {line}", file=sys.stderr)
     write_params(out, args.start, result, fits, records)
     print(f"wrote {out}: rig-sim --params {out}, abs-hil compare --params {out}")
     return EXIT_OK
 
 
+def result_json(base: Plant, result: FitResult, fits: list[tuple[float, float]], refusal: str | None) -> dict:
+    """What --json writes: every figure the report prints, for other tools (and the bench)."""
+    return {
+        "written": refusal is None, "refusal": refusal,
+        "parameters": {p.name: {"section": p.section, "start": float(v0), "fitted": float(v),
+                                "ci": float(result.ci[i]) if i in result.fitted else None,
+                                "ci_unit": "N m" if i == JUMP_INDEX else "fraction of the value"}
+                       for i, (p, v0, v) in enumerate(zip(FITTED, values(base), values(result.plant), strict=True))},
+        "brake_dead_zone_duty": result.plant.params.brake_dead_zone_duty,
+        "held_out_fit_percent": [list(f) for f in fits],
+        "rms_counts": result.cost_counts, "floor_counts": result.floor_counts, "above_floor": result.above_floor,
+        "starts": [{"rms_counts": o.cost_counts, "converged": o.converged, "local_minimum": o.local_minimum,
+                    "apart": list(o.apart)} for o in result.starts],
+        "disagree": list(result.disagree), "warnings": warnings(result), "converged": result.converged,
+        "cpu_s": result.cpu_s, "wall_s": result.wall_s, "engine": engine(),
+    }
+
+
+FLOOR_WARN = 1.5  # a final residual this many times the counts' noise floor is said
+
+
+def warnings(result: FitResult) -> list[str]:
+    """What a file is written with but its user must know: parameters the runs do not pin,
+    and a residual well above what the counts' noise allows."""
+    out = []
+    wide = result.too_wide()
+    if wide:
+        out.append(f"{', '.join(wide)}: 95 % intervals wider than {MAX_CI:.0%}: not pinned by these runs (written "
+                   "with their intervals; docs/model.md says which the programs pin weakly and why)")
+    if result.above_floor > FLOOR_WARN:
+        out.append(f"RMS residual {result.cost_counts:.2f} counts, {result.above_floor:.1f} times the "
+                   f"{result.floor_counts:.2f} counts the counts' noise allows: the model does not follow this rig "
+                   "everywhere (its structure, or a run disturbed)")
+    return out
+
+
 def report(base: Plant, result: FitResult, fits: list[tuple[float, float]]) -> str:
     start = values(base)
+    widened = {name for o in result.starts for name in o.apart} & set(WEAK)
     lines = [f"{'parameter':22s} {'start':>12s} {'fitted':>12s} {'95% CI':>8s}"]
-    for i, (p, v0, v, ci) in enumerate(zip(FITTED, start, values(result.plant), result.ci_rel, strict=True)):
-        interval = f"{100 * ci:7.2f}%" if i in result.fitted else "   fixed"
-        lines.append(f"{p.section + '.' + p.name:30s} {v0:12.5g} {v:12.5g} {interval}")
+    for i, (p, v0, v) in enumerate(zip(FITTED, start, values(result.plant), strict=True)):
+        interval = f"{interval_text(i, result.ci[i]):>8s}" if i in result.fitted else "   fixed"
+        note = "  (as wide as the starts: their split is weakly pinned)" if p.name in widened else ""
+        lines.append(f"{p.section + '.' + p.name:30s} {v0:12.5g} {v:12.5g} {interval}{note}")
+    rig = result.plant.params
+    zero = rig.brake_offset_nm / rig.brake_gain_nm
+    lines.append(f"brake map: starts at duty {max(rig.brake_dead_zone_duty, zero):.4f} "
+                 f"(dead zone {rig.brake_dead_zone_duty:.4f}, offset / gain {zero:.4f})")
     slip, mu = peak_of(result.plant)
     lines.append(f"friction curve peak: mu {mu:.4f} at slip {slip:.4f}")
     for wheel, road in fits:
         lines.append(f"fit on the held-out run: wheel speed {wheel:.2f} %, road speed {road:.2f} %")
-    lines.append(f"RMS residual {result.cost_counts:.2f} counts; Jacobian rank {result.rank} of {len(result.fitted)}, "
+    for k, o in enumerate(result.starts):
+        state = ("a local minimum" if o.local_minimum else "as low" + (f", apart on {', '.join(o.apart)}"
+                                                                         if o.apart else ", the same values"))
+        lines.append(f"start {k + 1} of {len(result.starts)}: RMS {o.cost_counts:.4f} counts, "
+                     f"{'converged' if o.converged else 'not converged'}, {state}")
+    columns = sum(len(v) for v in result.singular_values)
+    lines.append(f"RMS residual {result.cost_counts:.2f} counts, {result.above_floor:.2f} x the counts' noise floor "
+                 f"({result.floor_counts:.2f}); Jacobian rank {result.rank} of {columns}, "
                  f"condition {result.condition:.3g}; {result.iterations} Jacobians, {result.evaluations} "
-                 f"runs simulated, CPU {result.cpu_s:.0f} s, wall {result.wall_s:.0f} s")
+                 f"runs simulated ({engine()}), CPU {result.cpu_s:.0f} s, wall {result.wall_s:.0f} s")
     return "\n".join(lines)
 
 
@@ -106,8 +164,11 @@ def write_params(out: Path, start: str, result: FitResult, fits: list[tuple[floa
         sections[name] = {k: float(v) for k, v in vars(obj).items() if k != "name"}
     header = [f"# rig-sim fit from {start}: {len(records)} runs ({', '.join(sorted({r.program for r in records}))})",
               *(f"# fit on the held-out run: wheel {w:.2f} %, road {r:.2f} %" for w, r in fits),
-              "# fitted (95 % interval): " + ", ".join(f"{FITTED[i].name} {100 * result.ci_rel[i]:.2g} %"
-                                                      for i in result.fitted)]
+              "# fitted (95 % interval): " + ", ".join(f"{FITTED[i].name} {interval_text(i, result.ci[i])}"
+                                                      for i in result.fitted),
+              f"# RMS residual {result.cost_counts:.3f} counts, {result.above_floor:.2f} x the counts' noise floor "
+              f"({result.floor_counts:.3f} counts)",
+              *(f"# warning: {line}" for line in warnings(result))]
     text = "\n".join(header) + "\n" + yaml.safe_dump(
         {"base": start if start in ("manual", "maker") else "maker", **sections}, sort_keys=False)
     with AtomicFile(out) as fh:
@@ -117,6 +178,11 @@ def write_params(out: Path, start: str, result: FitResult, fits: list[tuple[floa
     except Exception:
         out.unlink()
         raise
+
+
+def interval_text(i: int, ci: float) -> str:
+    """A 95 % interval's half-width as printed: in percent of the value, the jump's in N m."""
+    return f"{ci:.3g}Nm" if i == JUMP_INDEX else f"{100 * ci:.2f}%"
 
 
 def _usage(text: str) -> int:

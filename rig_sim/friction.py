@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class RigCurve:
@@ -20,6 +22,12 @@ class RigCurve:
     def mu(self, slip: float, speed_mps: float = 0.0) -> float:
         lp = slip ** self.p
         return self.c4 * lp / (self.a + lp) + ((self.c3 * slip + self.c2) * slip + self.c1) * slip
+
+    def slope(self, slip: np.ndarray) -> np.ndarray:
+        """dmu/dslip at each slip (> 0)."""
+        lp = slip ** self.p
+        return (self.c4 * self.p * self.a * lp / slip / (self.a + lp) ** 2
+                + (3.0 * self.c3 * slip + 2.0 * self.c2) * slip + self.c1)
 
 
 @dataclass(frozen=True)

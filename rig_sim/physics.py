@@ -20,7 +20,7 @@ from .drive import DriveMotor
 from .friction import BurckhardtCurve, RigCurve
 from .params import RigParams
 
-_MIN_SPEED_MPS = 1e-9  # only guards the slip division at exact standstill
+MIN_SPEED_MPS = 1e-9  # only guards the slip division at exact standstill
 
 
 @dataclass
@@ -48,16 +48,16 @@ def rig_derivatives(params: RigParams, drive: DriveMotor, direct_brake: bool) ->
     lever, sin_phi, cos_phi = p.lever_length_m, p.sin_phi, p.cos_phi
     inv_j1, inv_j2 = 1.0 / p.wheel_inertia_kgm2, 1.0 / p.road_inertia_kgm2
     lag = 0.0 if direct_brake else p.brake_lag_per_s
-    drive_torque, hypot, tanh = drive.torque_nm, math.hypot, math.tanh
+    drive_torque, sqrt, tanh = drive.torque_nm, math.sqrt, math.tanh
 
     def f(x1: float, x2: float, m1: float, mu: Friction, brake_target_nm: float,
           drive_duty: float) -> tuple[float, float, float]:
         v1, v2 = r1 * x1, r2 * x2
         if v2 >= v1:   # mu(0) = 0, so the switch of s is continuous
-            s, slip = 1.0, (v2 - v1) / (v2 if v2 > _MIN_SPEED_MPS else _MIN_SPEED_MPS)
+            s, slip = 1.0, (v2 - v1) / (v2 if v2 > MIN_SPEED_MPS else MIN_SPEED_MPS)
         else:
-            s, slip = -1.0, (v1 - v2) / (v1 if v1 > _MIN_SPEED_MPS else _MIN_SPEED_MPS)
-        norm = hypot(v1, v2) * inv_fade
+            s, slip = -1.0, (v1 - v2) / (v1 if v1 > MIN_SPEED_MPS else MIN_SPEED_MPS)
+        norm = sqrt(v1 * v1 + v2 * v2) * inv_fade  # not hypot: its rounding is CPython's own (c/replay.c)
         fade = (3.0 - 2.0 * norm) * norm * norm if norm < 1.0 else 1.0
         smu = s * mu(slip * fade, v2) * fade
         s1 = tanh(x1 * inv_eps)
@@ -134,7 +134,7 @@ class RigPhysics:
     def slip(self) -> float:
         """True slip: positive while braking (road faster), negative while driving, eq. (5)."""
         v1, v2 = self.wheel_speed_mps, self.road_speed_mps
-        return (v2 - v1) / max(v1, v2, _MIN_SPEED_MPS)
+        return (v2 - v1) / max(v1, v2, MIN_SPEED_MPS)
 
     @property
     def road_distance_m(self) -> float:

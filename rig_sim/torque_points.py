@@ -29,6 +29,7 @@ parameters being fitted.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -39,6 +40,7 @@ from firmware_protocol.frames import Request
 from firmware_protocol.pwm import quantise_duty
 
 from .bus_record import BusRecord
+from .friction import RigCurve
 from .params import RigParams
 
 GRID_S = 1e-3
@@ -64,6 +66,22 @@ BRAKE_LAG_RANGE_PER_S = (1.0, 200.0)
 # Points within one window share their samples, and so their errors: the fit's intervals
 # take each window of points as one group (rig_sim.fit.window_covariance).
 MU_GROUP = round(MU_SPAN_S / GRID_S)
+COUNT_NOISE = 1.0 / math.sqrt(12.0)  # a count's floor quantisation [counts RMS]
+# A point's errors in both coordinates, from the counts' quantisation through the local fit
+# (white noise: only their ratio is used, which is the fit's own): the slip's from the two
+# speeds, mu's from the road wheel's deceleration. On the curve's rise, where it is steep,
+# the slip's error is most of a point's error in mu: weighed by the effective variance, the
+# steep points no longer pull the rise to the side their slips scatter to (errors in the
+# variables: a +3 to +28 % at the true wheels, docs/results.md). EV_CAP bounds how far a
+# point is weighed down (5 times), or the fit could make the curve a step to weigh them all out.
+EV_CAP = 25.0
+
+
+@functools.lru_cache(maxsize=2)
+def _savgol_gain(deriv: int) -> float:
+    from scipy.signal import savgol_coeffs
+    span = 2 * (MU_GROUP // 2) + 1
+    return float(np.linalg.norm(savgol_coeffs(span, MU_ORDER, deriv=deriv, delta=GRID_S)))
 
 
 @dataclass(frozen=True)
@@ -79,6 +97,16 @@ class CurveSamples:
 
     def __len__(self) -> int:
         return len(self.slip)
+
+    def weights(self, p: RigParams, curve: RigCurve) -> np.ndarray:
+        """1 / each point's error in mu with the slip's error as the curve's slope carries it,
+        relative to mu's own (the effective variance; at most EV_CAP)."""
+        speed_noise = COUNT_NOISE * RAD_PER_COUNT * _savgol_gain(1)
+        slip_noise = math.hypot(p.wheel_radius_m, p.road_radius_m) * speed_noise / (self.road_radps * p.road_radius_m)
+        mu_noise = (p.road_inertia_kgm2 * COUNT_NOISE * RAD_PER_COUNT * _savgol_gain(2) / p.road_radius_m
+                    * p.lever_length_m * p.sin_phi / p.gravity_moment_nm)
+        ratio = curve.slope(self.slip) * slip_noise / mu_noise
+        return 1.0 / np.sqrt(1.0 + np.minimum(ratio * ratio, EV_CAP))
 
     def mu(self, p: RigParams) -> np.ndarray:
         """mu at each point, from both wheels' equations with these parameters (module docstring)."""

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from rig_sim.bus_record import BadRunFolder, read_bus_record
-from rig_sim.fit import BRAKE, CURVE, FITTED, Residuals, peak_of, plant_with, values
+from rig_sim.fit import BRAKE, CURVE, FITTED, JUMP_INDEX, Residuals, coordinates, peak_of, plant_with, values
 from rig_sim.plant import load_plant
 from rig_sim.torque_points import brake_samples, curve_samples, fit_brake, joined
 from tests.helpers import ROOT, hil_config, realtime_run, run_cli, yaml_config
@@ -48,12 +48,12 @@ def test_the_residuals_are_at_the_noise_floor_at_the_truth_and_far_above_it_else
     records = [read_bus_record(moved_identification / n) for n in ("coast_down", "brake_steps")]
     manual = load_plant("manual")
     fun = Residuals(manual, records)
-    truth = values(load_plant(str(MOVED_RIG))) / values(manual)
+    truth = coordinates(load_plant(str(MOVED_RIG)), manual)
     rms_truth = float(np.sqrt(np.mean(fun(truth) ** 2)))
-    rms_manual = float(np.sqrt(np.mean(fun(np.ones(len(FITTED))) ** 2)))
-    # Measured: 0.98 counts at the truth (the window starts' speeds from counts; 2.3 with a
-    # difference of counts), 333 at manual.
-    assert rms_truth < 1.5 and rms_manual > 100 * rms_truth
+    rms_manual = float(np.sqrt(np.mean(fun(coordinates(manual, manual)) ** 2)))
+    # Measured: 0.28 counts at the truth, the counts' quantisation 1/sqrt(12) = 0.289, with each
+    # window's start taken out (0.98 with the starts' speeds from the counts), 96 at manual.
+    assert rms_truth < 0.32 and rms_manual > 100 * rms_truth
 
 
 def test_the_fit_never_opens_the_emulators_truth(moved_identification, tmp_path):
@@ -199,9 +199,9 @@ def test_the_curve_fitted_to_its_points_has_the_plants_peak(moved_identification
     truth, manual = load_plant(str(MOVED_RIG)), load_plant("manual")
     records = [read_bus_record(moved_identification / n) for n in BRAKING_RUNS]
     points = Residuals(manual, records, CURVE, curve=True, counts=False)
-    points.start = values(truth) / values(manual)
+    points.start = coordinates(truth, manual)
     points.start[list(CURVE)] = 1.0  # the curve from the manual set's, the wheels the truth's
-    fitted = plant_with(manual, points.ratios(least_squares(points, np.ones(len(CURVE)), x_scale="jac").x))
+    fitted = plant_with(manual, points.coords(least_squares(points, np.ones(len(CURVE)), x_scale="jac").x))
     (slip, mu), (true_slip, true_mu) = peak_of(fitted), peak_of(truth)
     # Measured: peak slip +0.0004, mu -0.04 %; c1 -0.75 %, c4 -0.07 %, a -0.3 %, p +0.03 % (with
     # the rise's transients a was +1.5 %; with a quadratic over 31 ms c1 was -3.1 %, a +1.9 %).
@@ -224,13 +224,13 @@ def test_a_parameter_that_cannot_reach_a_part_leaves_it_unchanged(moved_identifi
     # What lets the Jacobian skip those columns' simulations: it must be exact.
     records = [read_bus_record(moved_identification / n) for n in ("coast_down", "brake_steps")]
     fun = Residuals(load_plant("manual"), records, curve=True)
-    ones = np.ones(len(FITTED))
+    ones = coordinates(load_plant("manual"), load_plant("manual"))
     at_start = [fun.part(ones, k) for k in range(fun.parts)]
     unreached = [(i, k) for i in range(len(FITTED)) for k in range(fun.parts) if not fun.reaches(i, k)]
     assert (BRAKE[0], 0) in unreached and (BRAKE[0], 1) not in unreached  # the coast-down never brakes
     for i, k in unreached:
         moved = ones.copy()
-        moved[i] = 1.1
+        moved[i] *= 1.1
         assert np.array_equal(fun.part(moved, k), at_start[k]), (FITTED[i].name, k)
 
 
@@ -260,8 +260,12 @@ def test_read_bus_record_names_the_folder_it_cannot_use(tmp_path):
 
 def test_plant_with_moves_only_the_fitted_parameters():
     manual = load_plant("manual")
-    moved = plant_with(manual, np.full(len(FITTED), 1.1))
+    moved = plant_with(manual, 1.1 * coordinates(manual, manual))
     assert np.allclose(values(moved) / values(manual), 1.1)
+    no_jump = coordinates(manual, manual)
+    no_jump[JUMP_INDEX] = 0.0  # a jump of zero, which a ratio could not give: the map's start at offset / gain
+    p = plant_with(manual, no_jump).params
+    assert p.brake_dead_zone_duty == pytest.approx(p.brake_offset_nm / p.brake_gain_nm)
     for fixed in ("wheel_radius_m", "road_radius_m", "road_inertia_kgm2", "gravity_moment_nm", "lever_angle_deg"):
         assert getattr(moved.params, fixed) == getattr(manual.params, fixed)
     assert moved.surface.c2 == manual.surface.c2
@@ -271,8 +275,41 @@ def test_plant_with_moves_only_the_fitted_parameters():
 def test_plant_with_gives_plain_floats_that_the_physics_runs_at_full_speed():
     # numpy's float64 scalars made every candidate's simulation 2.4 times slower (measured:
     # 0.47 s against 0.20 s for the PRBS run); the fit simulates some 1 400 of them.
-    moved = plant_with(load_plant("manual"), np.full(len(FITTED), 1.1))
+    moved = plant_with(load_plant("manual"), 1.1 * coordinates(load_plant("manual"), load_plant("manual")))
     for section in (moved.params, moved.drive, moved.surface):
         for field in dataclasses.fields(section):
             value = getattr(section, field.name)
             assert not isinstance(value, np.generic), (field.name, type(value))
+
+
+def test_a_parameter_the_runs_cannot_pin_is_named_and_the_file_still_written(moved_identification, tmp_path):
+    # The coast-down alone never brakes: the brake's four parameters have no residual to move.
+    out, report = tmp_path / "params.yaml", tmp_path / "fit.json"
+    result = run_cli("rig-sim", "fit", str(moved_identification / "coast_down"),
+                     str(moved_identification / "validation"), "--from", "manual", "--out", str(out), "--json",
+                     str(report), timeout=900)
+    assert result.returncode == 0, result.stdout + result.stderr
+    said = json.loads(report.read_text())
+    named = next(w for w in said["warnings"] if "not pinned by these runs" in w)
+    for name in ("brake_gain_nm", "brake_offset_nm", "brake_lag_per_s"):
+        assert name in named and name in result.stderr
+    assert "not pinned by these runs" in out.read_text()  # said in the file's header too
+    assert said["written"] and load_plant(str(out)).params.brake_gain_nm == load_plant("manual").params.brake_gain_nm
+
+
+def test_a_residual_above_the_counts_noise_floor_is_said_in_the_output_and_the_file(tmp_path):
+    # A rig the model does not quite describe: its brake acts 4 ms late, a dead time rig-sim fit
+    # does not model.
+    out_id = tmp_path / "id"
+    ident = run_cli("abs-hil", "identify", "--config", str(hil_config(tmp_path)), "--clock", "lockstep", "--rerun",
+                    "off", "--quiet", "--experiments", "brake_prbs,validation", "--set", "emulator.rig.dead_time_ms=4",
+                    "--out", str(out_id), timeout=600)
+    assert ident.returncode == 0, ident.stderr[-2000:]
+    out, report = tmp_path / "params.yaml", tmp_path / "fit.json"
+    result = run_cli("rig-sim", "fit", str(out_id), "--only", "brake_lag_per_s", "--out", str(out), "--json",
+                     str(report), timeout=900)
+    assert result.returncode == 0, result.stdout + result.stderr
+    said = json.loads(report.read_text())
+    # Measured: 0.6 counts, about 2 times the floor of 0.28 (the maker plant without the dead time: 1.0 times)
+    assert said["above_floor"] > 1.5 and "times the" in result.stderr and "counts' noise allows" in result.stderr
+    assert "# warning: RMS residual" in out.read_text()
