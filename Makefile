@@ -85,9 +85,11 @@ bench-codec: $(STAMP)
 bench-export: $(STAMP)
 	$(BIN)/python -m abs_hil.export_bench
 
-# abs-hil identify + rig-sim fit on tests/data/moved_rig.yaml, clean and noisy: each parameter's error.
+# abs-hil identify + rig-sim fit on 20 plants drawn at random (a new seed each time, printed;
+# SEED=N for a given one), 2 of them in realtime: each parameter's worst and median error and
+# how often its interval holds the truth. About an hour on the 2-core VM.
 bench-identify: $(STAMP)
-	$(BIN)/python -m sil_harness.identify_bench
+	$(BIN)/python -m sil_harness.identify_bench $(if $(SEED),--seed $(SEED))
 
 c-code: $(STAMP)
 	$(BIN)/python -m firmware_protocol.generate_c

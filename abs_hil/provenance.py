@@ -30,6 +30,18 @@ def provenance() -> dict:
 
 
 def machine_line() -> str:
-    """A bench's machine, in one line."""
-    return (f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores, Linux {platform.release()}, "
-            f"Python {platform.python_version()}")
+    """A bench's machine, in one line, its CPU's model named: a run's CPU share differs by
+    1.5-1.8 times between machines of one kind here (Intel Xeon, AMD EPYC)."""
+    return (f"{platform.node()} {platform.machine()} ({cpu_model()}), {os.cpu_count()} cores, "
+            f"Linux {platform.release()}, Python {platform.python_version()}")
+
+
+def cpu_model() -> str:
+    """The CPU's model name as the kernel gives it (/proc/cpuinfo), or the platform's word."""
+    try:
+        for line in open("/proc/cpuinfo", encoding="utf-8"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "CPU unknown"

@@ -1,15 +1,21 @@
-"""`make bench-identify`: the identification's figures (issue 28) on a plant the fit does
-not know (tests/data/moved_rig.yaml): `abs-hil identify` against the emulator running
-it, `rig-sim fit` from the manual set, and each fitted value against the truth; clean,
-and with 2 % of the rig's frames lost and a one-count jitter on both encoders. The
-commands as a user types them; the truth is read only here, to score the fit.
+"""`make bench-identify`: `abs-hil identify` and `rig-sim fit` on plants nobody chose
+(sil_harness/random_plants.py), drawn from a seed it prints, each scored against its truth
+(sil_harness/fit_score.py): per parameter the worst and the median error, how many plants are
+within the tolerance, and how often the fit's printed 95 % interval holds the truth.
+
+Each plant is identified against the emulator running it, in lockstep (the last --realtime
+of them in realtime, as a rig is), and fitted from the maker set, with the commands as a user
+types them; the truth is read only here. The goals (issue 36): every parameter within its
+tolerance on all but one plant in twenty, and the intervals holding the truth for at least
+COVERAGE_GOAL of the (plant, parameter) pairs fitted.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import re
+import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -19,89 +25,141 @@ from pathlib import Path
 import yaml
 
 from abs_hil.provenance import code_commit, machine_line
-from rig_sim.fit import FITTED, peak_of, values
+from rig_sim.fit import FITTED
 from rig_sim.plant import load_plant
 
+from .fit_score import BRAKE_START, score
+from .random_plants import describe, draw_plants, param_file_data
+
 BIN = Path(sys.executable).parent
-ROOT = Path(__file__).resolve().parent.parent
-MOVED_RIG = ROOT / "tests" / "data" / "moved_rig.yaml"
-CASES = {"clean": {}, "noisy": {"drop_tx": 0.02, "encoder_jitter_counts": 1, "seed": 7}}
+COVERAGE_GOAL = 0.90
+MISSES_ALLOWED_PER_20 = 1
+# --noisy: 2 % of the rig's frames lost and a count of jitter on both encoders
+NOISY = {"drop_tx": 0.02, "encoder_jitter_counts": 1, "seed": 7}
 # A lockstep loop waits this long for a reply the emulator dropped (its default, 0.5 s, made
-# the noisy case's 1 600 lost replies of the coast-down alone 13 minutes); the emulator on
-# this host answers within a millisecond.
+# the 1 600 lost replies of a noisy coast-down 13 minutes); the emulator answers within a ms.
 LOST_REPLY_WAIT_S = 0.02
+BUS_PORT = 43290  # a port of the bench's own on the host-local bus
 
 
-def _emulator_config(tmp: Path, faults: dict, clock: str) -> Path:
-    data = yaml.safe_load((ROOT / "configs" / "emulator.yaml").read_text())
-    data["rig"]["params"] = str(MOVED_RIG)
-    data["clock"] = clock
-    data["faults"].update(faults)
-    path = tmp / "emulator.yaml"
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    return path
-
-
-def run_case(name: str, faults: dict, clock: str, tmp: Path) -> dict:
-    case = tmp / name
-    case.mkdir()
-    emulator = _emulator_config(case, faults, clock)
-    ident = subprocess.run([str(BIN / "abs-hil"), "identify", "--clock", clock, "--rerun", "off", "--quiet",
-                            "--set", f"emulator.config={emulator}", "--set",
-                            f"emulator.lockstep_reply_timeout_s={LOST_REPLY_WAIT_S}", "--out", str(case / "id")],
-                           capture_output=True, text=True)
+def run_plant(k: int, plant_file: Path, clock: str, noisy: bool, case: Path) -> dict:
+    """Identify and fit one plant; its fit's JSON report, with the commands' exit codes and times."""
+    sets = ["--set", f"bus.port={BUS_PORT}", "--set", f"emulator.rig.params={plant_file}",
+            "--set", f"emulator.lockstep_reply_timeout_s={LOST_REPLY_WAIT_S}"]
+    for key, value in (NOISY.items() if noisy else ()):
+        sets += ["--set", f"emulator.faults.{key}={value}"]
+    t0 = time.monotonic()
+    ident = subprocess.run([str(BIN / "abs-hil"), "identify", "--clock", clock, "--rerun", "off", "--quiet", *sets,
+                            "--out", str(case / "id")], capture_output=True, text=True)
+    out: dict = {"plant": k, "clock": clock, "identify_exit": ident.returncode,
+                 "identify_wall_s": round(time.monotonic() - t0, 1)}
     if ident.returncode != 0:
-        raise SystemExit(f"identify-bench: abs-hil identify ({name}) failed: {ident.stderr[-500:]}")
-    rig_time = json.loads((case / "id" / "identify.json").read_text())["rig_time_s"]
-    start = time.monotonic()
-    fit = subprocess.run([str(BIN / "rig-sim"), "fit", str(case / "id"), "--from", "manual", "--out",
-                          str(case / "params.yaml")], capture_output=True, text=True)
-    wall = time.monotonic() - start
-    cpu = re.search(r"CPU (\d+) s", fit.stdout)
-    fits = re.findall(r"wheel speed ([\d.-]+) %, road speed ([\d.-]+) %", fit.stdout)
-    result = {"case": name, "faults": faults, "rig_time_s": rig_time, "fit_exit": fit.returncode,
-              "fit_wall_s": round(wall, 1), "fit_cpu_s": int(cpu.group(1)) if cpu else None,
-              "fit_percent": [float(x) for x in fits[0]] if fits else None, "fit_output": fit.stdout}
-    # Scored from the values it printed: a fit that wrote no file (exit 1) is scored too.
-    printed = dict(re.findall(r"^\w+\.(\w+) +\S+ +(\S+) ", fit.stdout, re.MULTILINE))
-    if len(printed) == len(FITTED):
-        truth = load_plant(str(MOVED_RIG))
-        result["error_percent"] = {p.name: round(100 * (float(printed[p.name]) / t - 1), 3)
-                                   for p, t in zip(FITTED, values(truth), strict=True)}
-        peak = re.search(r"peak: mu ([\d.]+) at slip ([\d.]+)", fit.stdout)
-        ts, tm = peak_of(truth)
-        if peak:
-            result["peak_slip_error"] = round(float(peak.group(2)) - ts, 4)
-            result["peak_mu_error_percent"] = round(100 * (float(peak.group(1)) / tm - 1), 3)
-    return result
+        out["identify_error"] = ident.stderr.strip().splitlines()[-1:] or ["?"]
+        return out
+    out["rig_time_s"] = json.loads((case / "id" / "identify.json").read_text())["rig_time_s"]
+    report = case / "fit.json"
+    fit = subprocess.run([str(BIN / "rig-sim"), "fit", str(case / "id"), "--from", "maker", "--out",
+                          str(case / "fitted.yaml"), "--json", str(report)], capture_output=True, text=True)
+    out.update(fit_exit=fit.returncode, fit_output=fit.stdout + fit.stderr)
+    if report.exists():
+        out["fit"] = json.loads(report.read_text())
+    return out
+
+
+def scored(result: dict, truth_file: Path, case: Path) -> dict:
+    """The plant's score from its fit's report (every parameter, whether or not a file was written)."""
+    fit = result.get("fit")
+    if fit is None:
+        return {}
+    values = {name: p["fitted"] for name, p in fit["parameters"].items()}
+    fitted = case / "as_fitted.yaml"
+    data = param_file_data(load_plant(str(truth_file)))  # the truth's every other value: only FITTED move
+    for p in FITTED:
+        if p.name != "brake_jump_nm":
+            data[p.section][p.name] = values[p.name]
+    data["rig"]["brake_dead_zone_duty"] = fit["brake_dead_zone_duty"]
+    fitted.write_text(yaml.safe_dump(data))
+    ci = {name: p["ci"] for name, p in fit["parameters"].items() if p["ci"] is not None}
+    s = score(load_plant(str(fitted)), load_plant(str(truth_file)), ci)
+    return {p.name: {"error": p.error, "tolerance": p.tolerance, "within": p.within, "covered": p.covered}
+            for p in s.params}
+
+
+def summary(results: list[dict]) -> tuple[str, bool]:
+    """The per-parameter table and whether the goals are met."""
+    names = [p.name for p in FITTED] + [BRAKE_START]
+    rows = [f"{'parameter':24s} {'worst':>10s} {'median':>10s} {'within':>8s} {'covered':>8s}  (errors: relative, "
+            "the jump in N m, the start in PWM steps)"]
+    scored_plants = [r["score"] for r in results if r.get("score")]
+    n = len(results)
+    allowed = MISSES_ALLOWED_PER_20 * n // 20
+    ok = len(scored_plants) == n
+    covered = total = 0
+    for name in names:
+        errors = [abs(s[name]["error"]) for s in scored_plants]
+        within = sum(s[name]["within"] for s in scored_plants)
+        cov = [s[name]["covered"] for s in scored_plants if s[name]["covered"] is not None]
+        covered, total = covered + sum(cov), total + len(cov)
+        fmt = (lambda x: f"{x:+.3%}") if name not in ("brake_jump_nm", BRAKE_START) else (lambda x: f"{x:.4f}")
+        rows.append(f"{name:24s} {fmt(max(errors)) if errors else '-':>10s} "
+                    f"{fmt(statistics.median(errors)) if errors else '-':>10s} {within:>4d}/{n:<3d} "
+                    f"{(str(sum(cov)) + '/' + str(len(cov))) if cov else '-':>8s}")
+        ok &= n - within <= allowed
+    share = covered / total if total else 0.0
+    ok &= share >= COVERAGE_GOAL
+    written = sum(r.get("fit", {}).get("written", False) for r in results)
+    rows.append(f"intervals hold the truth for {covered} of {total} (plant, parameter) pairs: {share:.1%} "
+                f"(goal {COVERAGE_GOAL:.0%}); parameter files written for {written} of {n} plants")
+    rows.append(f"goals ({n - allowed} of {n} within tolerance for every parameter, coverage): "
+                f"{'met' if ok else 'NOT met'}")
+    return "\n".join(rows), ok
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sil_harness.identify_bench", description=__doc__)
-    parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
-                        help="the identification's clock (realtime: 3.3 min of rig time a case)")
-    parser.add_argument("--cases", default=",".join(CASES), help=f"which of {', '.join(CASES)}")
-    parser.add_argument("--json", default=None, metavar="FILE", help="also write the figures here")
+    parser = argparse.ArgumentParser(prog="python -m sil_harness.identify_bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seed", type=int, default=None, help="the plants' seed (default: a new one, printed)")
+    parser.add_argument("--plants", type=int, default=20, help="how many plants (default 20)")
+    parser.add_argument("--realtime", type=int, default=2,
+                        help="the last N plants identified in realtime, as a rig is (default 2)")
+    parser.add_argument("--noisy", action="store_true", help=f"the emulator's faults on every plant: {NOISY}")
+    parser.add_argument("--json", default=None, metavar="FILE", help="also write every plant's figures here")
+    parser.add_argument("--keep", default=None, metavar="DIR", help="keep every plant's runs and fit in DIR")
     args = parser.parse_args(argv)
-    print(f"identify-bench: {machine_line()}, commit {code_commit()}, clock {args.clock}")
+    seed = args.seed if args.seed is not None else int.from_bytes(os.urandom(4), "little")
+    print(f"identify-bench: {machine_line()}, commit {code_commit()}, seed {seed}, {args.plants} plants "
+          f"({args.realtime} in realtime){', noisy' if args.noisy else ''}", flush=True)
+    maker = load_plant("maker")
+    drawn = draw_plants(seed, args.plants, maker)
     results = []
     with tempfile.TemporaryDirectory(prefix="identify-bench-") as tmp:
-        for name in args.cases.split(","):
-            r = run_case(name, CASES[name], args.clock, Path(tmp))
+        root = Path(args.keep) if args.keep else Path(tmp)
+        for k, d in enumerate(drawn):
+            case = root / f"plant{k:02d}"
+            case.mkdir(parents=True, exist_ok=False)
+            truth_file = case / "truth.yaml"
+            truth_file.write_text(yaml.safe_dump(param_file_data(d.plant), sort_keys=False))
+            clock = "realtime" if k >= args.plants - args.realtime else "lockstep"
+            r = run_plant(k, truth_file, clock, args.noisy, case)
+            r["drawn"] = describe(d.plant, maker)
+            r["score"] = scored(r, truth_file, case)
             results.append(r)
-            print(f"\n{name} ({r['faults'] or 'no faults'}): rig time {r['rig_time_s']:.0f} s, fit exit "
-                  f"{r['fit_exit']}, {r['fit_wall_s']:.0f} s wall, {r['fit_cpu_s']} s CPU, fit on the held-out run "
-                  f"{r['fit_percent']}")
-            for key, err in r.get("error_percent", {}).items():
-                print(f"  {key:24s} {err:+8.3f} %")
-            if "peak_slip_error" in r:
-                print(f"  peak slip error {r['peak_slip_error']:+.4f}, "
-                      f"peak mu error {r['peak_mu_error_percent']:+.3f} %")
-            else:
-                print(r["fit_output"][-1500:])
+            fit = r.get("fit", {})
+            misses = [f"{name} {s['error']:+.4g}" for name, s in r["score"].items() if not s["within"]]
+            print(f"plant {k:2d} ({clock}): {r['drawn']}", flush=True)
+            if "fit" not in r:
+                print(f"  identify exit {r['identify_exit']}, fit exit {r.get('fit_exit')}: "
+                      f"{r.get('identify_error') or r.get('fit_output', '')[-500:]}", flush=True)
+                continue
+            print(f"  fit exit {r['fit_exit']}, RMS {fit['rms_counts']:.3f} counts ({fit['above_floor']:.2f} x the "
+                  f"floor), CPU {fit['cpu_s']:.0f} s; outside tolerance: {', '.join(misses) or 'none'}"
+                  + (f"; refused: {fit['refusal']}" if fit.get("refusal") else ""), flush=True)
+    text, ok = summary(results)
+    print(f"\nseed {seed}:\n{text}")
     if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
-    return 0
+        Path(args.json).write_text(json.dumps({"seed": seed, "machine": machine_line(), "commit": code_commit(),
+                                               "results": results}, indent=2, default=str) + "\n")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
