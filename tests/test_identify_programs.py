@@ -127,3 +127,95 @@ def test_a_lock_that_lets_go_in_time_is_no_fault():
     for k in range(5 * LIMITS.max_lock_cycles):
         sup.note_slip(1.0 if k % LIMITS.max_lock_cycles else 0.2)
     assert sup.phase is Phase.ABS
+
+
+# The supervisor's identification guards at their boundaries (make mutation's selection:
+# each assertion pins one comparison, sign or index of abs_hil/supervisor.py).
+
+def test_only_a_slip_beyond_locked_counts_as_locked_and_only_while_braking():
+    sup = braking_supervisor()
+    for _ in range(2 * LIMITS.max_lock_cycles):
+        sup.note_slip(LOCKED_SLIP)  # at the boundary: not locked
+    assert sup.phase is Phase.ABS and sup.lock_streak == 0
+    sup.note_slip(LOCKED_SLIP + 1e-9)
+    sup.note_slip(LOCKED_SLIP + 1e-9)
+    assert sup.lock_streak == 2  # one a cycle
+    sup.note_slip(0.5)
+    assert sup.lock_streak == 0  # a wheel that turns again starts the count over
+    spinning = Supervisor(LIMITS)
+    for _ in range(2 * LIMITS.max_lock_cycles):
+        spinning.note_slip(1.0)  # not braking (RESTART): a slip there is no lock
+    assert spinning.lock_streak == 0 and spinning.fault is None
+
+
+def test_the_wheel_lock_fault_says_how_long_and_what_to_check_and_is_off_without_a_limit():
+    sup = braking_supervisor()
+    for _ in range(LIMITS.max_lock_cycles + 1):
+        sup.note_slip(1.0)
+    assert sup.fault.kind is FaultKind.WHEEL_LOCK
+    assert f"for {LIMITS.max_lock_cycles + 1} ms" in sup.fault.detail and "check the brake" in sup.fault.detail
+    assert f"slip above {LOCKED_SLIP:g}" in sup.fault.detail
+    import dataclasses
+    off = Supervisor(dataclasses.replace(LIMITS, max_lock_cycles=0))
+    off.note_reply(True)
+    off.step(0, 0.0, FirmwareState.IDLE, True, True)
+    off.step(1, 20.0, FirmwareState.BRAKING, True, True)
+    for _ in range(5000):
+        off.note_slip(1.0)
+    assert off.phase is Phase.ABS and off.fault is None
+
+
+def test_a_coast_is_asked_only_while_braking_and_starts_its_hold_afresh():
+    sup = Supervisor(LIMITS)
+    sup.coast()
+    assert sup.phase is Phase.RESTART  # not braking: nothing to coast from
+    sup = braking_supervisor()
+    sup.standstill_streak = 7
+    sup._hold_counts = (1, 1)
+    sup.coast()
+    assert sup.phase is Phase.COAST and sup.standstill_streak == 0 and sup._hold_counts is None
+    sup.coast()  # again: already coasting, nothing changes
+    assert sup.phase is Phase.COAST
+
+
+def test_the_counters_are_watched_only_in_a_coast_and_a_move_of_the_dither_is_no_move():
+    sup = braking_supervisor()
+    sup.note_counts(100, 100, BITS)  # braking, not coasting: not watched
+    assert sup._hold_counts is None
+    sup.coast()
+    sup.note_counts(100, 200, BITS)
+    assert sup._hold_counts == (100, 200)
+    sup.standstill_streak = 9
+    for wheel, road in ((100 + STANDSTILL_COUNTS, 200), (100, 200 - STANDSTILL_COUNTS),
+                        (100 - STANDSTILL_COUNTS, 200 + STANDSTILL_COUNTS)):
+        sup.note_counts(wheel, road, BITS)  # within the dither, either way, either counter
+        assert sup._hold_counts == (100, 200) and sup.standstill_streak == 9
+    sup.note_counts(100, 200 + STANDSTILL_COUNTS + 1, BITS)  # the road wheel alone moved beyond it
+    assert sup._hold_counts == (100, 200 + STANDSTILL_COUNTS + 1) and sup.standstill_streak == 0
+    sup.standstill_streak = 9
+    sup.note_counts(100 - STANDSTILL_COUNTS - 1, 200 + STANDSTILL_COUNTS + 1, BITS)  # the upper wheel, backwards
+    assert sup._hold_counts == (100 - STANDSTILL_COUNTS - 1, 200 + STANDSTILL_COUNTS + 1)
+    assert sup.standstill_streak == 0
+
+
+def test_a_coast_counts_its_hold_only_once_the_counters_have_been_seen():
+    sup = braking_supervisor()
+    sup.coast()
+    for k in range(3):
+        sup.step(2 + k, 0.0, FirmwareState.IDLE, True, True)
+    assert sup.standstill_streak == 0  # no counts yet: no hold
+    sup.note_counts(5, 5, BITS)
+    sup.step(5, 0.0, FirmwareState.IDLE, True, True)
+    assert sup.standstill_streak == 1
+
+
+def test_the_spin_up_and_the_brake_are_timed_from_the_cycles_they_began():
+    sup = Supervisor(LIMITS)
+    assert sup.seconds_spinning_up(500, 0.001) == 0.0 and sup.seconds_braking(500, 0.001) == 0.0
+    sup.note_reply(True)
+    sup.step(10, 0.0, FirmwareState.IDLE, True, True)  # connected and IDLE: SPIN_UP from cycle 10
+    assert sup.phase is Phase.SPIN_UP and sup.spin_up_start_cycle == 10
+    assert sup.seconds_spinning_up(260, 0.001) == pytest.approx(0.25)
+    assert sup.seconds_spinning_up(260, 0.002) == pytest.approx(0.5)
+    sup.step(300, 20.0, FirmwareState.BRAKING, True, True)
+    assert sup.seconds_braking(450, 0.001) == pytest.approx(0.15)
