@@ -13,12 +13,17 @@ SampleTime the firmware stamps; neither is differentiated through.
 Besides the runs, the torques that the wheels' decelerations give (rig_sim/torque_points.py):
 points of the friction curve, which fit it, and of the brake's torque, which start it.
 
-scipy's least_squares fits the parameters of FITTED (docs/model.md, "Identifying your
-rig", says why each is identifiable and why the others stay fixed) as ratios to the
-start set, in the stages fit() lists, with a finite-difference Jacobian whose columns are
-computed in parallel. The confidence intervals come from the last stages' Jacobians, as a
-sandwich over windows (window_covariance); the fit in percent is MATLAB compare's
-normalised RMSE, on wheel and road speed, of a held-out run.
+The parameters of FITTED (docs/model.md, "Identifying your rig", says why each is
+identifiable and why the others stay fixed) are fitted in the coordinates `coordinates()`
+gives (ratios to the start set, the brake's jump in N m), by a Levenberg-Marquardt of our
+own (levenberg_marquardt) with a finite-difference Jacobian whose columns are computed in
+parallel, in the stages fit() lists, the last from several starts; the jump, which no
+gradient sees, by a scan of the duties used (scan_dead_zone). The runs are replayed in C
+(rig_sim/replay_c.py; the Python firmware and physics where no compiler is). The confidence
+intervals come from the best start's Jacobian, as a sandwich over windows
+(window_covariance), at least INTERVAL_FLOORS, and as wide as the starts that end as low
+disagree; the fit in percent is MATLAB compare's normalised RMSE, on wheel and road speed,
+of a held-out run.
 """
 
 from __future__ import annotations
