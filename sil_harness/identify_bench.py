@@ -42,9 +42,9 @@ LOST_REPLY_WAIT_S = 0.02
 BUS_PORT = 43290  # a port of the bench's own on the host-local bus
 
 
-def run_plant(k: int, plant_file: Path, clock: str, noisy: bool, case: Path) -> dict:
+def run_plant(k: int, plant_file: Path, clock: str, noisy: bool, case: Path, port: int = BUS_PORT) -> dict:
     """Identify and fit one plant; its fit's JSON report, with the commands' exit codes and times."""
-    sets = ["--set", f"bus.port={BUS_PORT}", "--set", f"emulator.rig.params={plant_file}",
+    sets = ["--set", f"bus.port={port}", "--set", f"emulator.rig.params={plant_file}",
             "--set", f"emulator.lockstep_reply_timeout_s={LOST_REPLY_WAIT_S}"]
     for key, value in (NOISY.items() if noisy else ()):
         sets += ["--set", f"emulator.faults.{key}={value}"]
@@ -122,25 +122,37 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plants", type=int, default=20, help="how many plants (default 20)")
     parser.add_argument("--realtime", type=int, default=2,
                         help="the last N plants identified in realtime, as a rig is (default 2)")
+    parser.add_argument("--plant", type=int, default=None, metavar="K",
+                        help="only plant K (0-based) of the seed's draw, as the whole bench would run it: "
+                             "to rerun one that missed (the goals are then that plant's)")
     parser.add_argument("--noisy", action="store_true", help=f"the emulator's faults on every plant: {NOISY}")
+    parser.add_argument("--port", type=int, default=BUS_PORT,
+                        help=f"the host-local bus's port (default {BUS_PORT}; another for a second bench beside it)")
     parser.add_argument("--json", default=None, metavar="FILE", help="also write every plant's figures here")
     parser.add_argument("--keep", default=None, metavar="DIR", help="keep every plant's runs and fit in DIR")
     args = parser.parse_args(argv)
+    if args.plants < 1 or args.realtime < 0:
+        parser.error(f"--plants {args.plants}, --realtime {args.realtime}: at least 1 plant, 0 or more in realtime")
+    if args.plant is not None and not 0 <= args.plant < args.plants:
+        parser.error(f"--plant {args.plant}: the seed's plants are 0 to {args.plants - 1} (--plants {args.plants})")
     seed = args.seed if args.seed is not None else int.from_bytes(os.urandom(4), "little")
     print(f"identify-bench: {machine_line()}, commit {code_commit()}, seed {seed}, {args.plants} plants "
-          f"({args.realtime} in realtime){', noisy' if args.noisy else ''}", flush=True)
+          f"({args.realtime} in realtime){', noisy' if args.noisy else ''}"
+          + (f", only plant {args.plant}" if args.plant is not None else ""), flush=True)
     maker = load_plant("maker")
     drawn = draw_plants(seed, args.plants, maker)
     results = []
     with tempfile.TemporaryDirectory(prefix="identify-bench-") as tmp:
         root = Path(args.keep) if args.keep else Path(tmp)
         for k, d in enumerate(drawn):
+            if args.plant is not None and k != args.plant:
+                continue
             case = root / f"plant{k:02d}"
             case.mkdir(parents=True, exist_ok=False)
             truth_file = case / "truth.yaml"
             truth_file.write_text(yaml.safe_dump(param_file_data(d.plant), sort_keys=False))
             clock = "realtime" if k >= args.plants - args.realtime else "lockstep"
-            r = run_plant(k, truth_file, clock, args.noisy, case)
+            r = run_plant(k, truth_file, clock, args.noisy, case, args.port)
             r["drawn"] = describe(d.plant, maker)
             r["score"] = scored(r, truth_file, case)
             results.append(r)
