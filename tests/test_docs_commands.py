@@ -1,0 +1,220 @@
+"""The commands the docs give are run as written: every line of every ```sh block of
+README.md and docs/*.md (an unmarked block is sample output), each block in a folder of its
+own, in order, with the project's .venv, configs, examples and tests beside it as in a
+clone. A command is run as written unless NOT_RUN says why not (the real rig, the 30-run
+bench, the 30-minute soak) or RUN_AS says what runs in its place and why (a short
+duration or lockstep where the text allows it, a placeholder filled in); a command that
+runs until it is stopped (SERVICES) is started, must come up, and must stop cleanly on
+SIGTERM. A quickstart that fails fails here."""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import signal
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from helpers import ROOT
+
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]
+
+DOCS = (ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")))
+LINKED = (".venv", "configs", "examples", "tests", "Makefile", "pyproject.toml")  # a clone's, beside each block
+
+MOVED_RIG = "tests/data/moved_rig.yaml"
+NOT_RUN = {
+    "make run": "its set-up is make test's own; what it runs is `abs-hil run`, the next block's first line",
+    "make test": "the suite itself",
+    "make bench": "the 30-run bench (its --runs 2 form runs below)",
+    ".venv/bin/abs-hil run --config configs/rig.yaml --arm": "--arm: the real rig on can0",
+    ".venv/bin/abs-hil run --config configs/vcan0.yaml": "SocketCAN vcan0, which this kernel lacks; "
+                                                         "tests/test_socketcan.py runs it in the guest",
+    ".venv/bin/abs-hil identify --config configs/rig.yaml --arm --out runs/id": "--arm: the real rig on can0",
+    ".venv/bin/abs-hil soak --minutes 30": "the 30-minute soak (its lockstep form runs below)",
+    ".venv/bin/abs-hil soak --minutes 30 --config configs/rig.yaml --arm": "--arm: the real rig on can0",
+    ".venv/bin/abs-hil campaign FILE --cluster tcp://10.0.0.5:8786": "an example address of a Dask scheduler",
+    ".venv/bin/abs-hil compare --cluster tcp://10.0.0.5:8786": "an example address of a Dask scheduler",
+    ".venv/bin/rig-sim --interface socketcan --channel vcan0": "SocketCAN vcan0, which this kernel lacks; "
+                                                              "tests/test_socketcan.py runs rig-sim there",
+    "canplayer -I DIR/can.log vcan0=can0": "SocketCAN vcan0, which this kernel lacks; tests/test_socketcan.py "
+                                           "replays a run with canplayer there",
+    "make c-code": "it rewrites the clone's firmware_protocol/c/; tests/test_protocol_c.py checks that what is "
+                   "committed is what it generates",
+}
+RUN_AS = {  # (what runs instead, why)
+    ".venv/bin/abs-hil bench --runs 10 --hog": (".venv/bin/abs-hil bench --runs 2 --hog --floor-cycles 3000",
+                                                "2 runs and a 3 s cyclictest floor, not 10 and 30 s"),
+    ".venv/bin/abs-hil bench --runs 10 --fifo 0": (".venv/bin/abs-hil bench --runs 2 --fifo 0 --floor-cycles 3000",
+                                                   "2 runs and a 3 s cyclictest floor, not 10 and 30 s"),
+    ".venv/bin/abs-hil bench --runs 30": (".venv/bin/abs-hil bench --runs 2 --floor-cycles 3000",
+                                          "2 runs and a 3 s cyclictest floor: make bench has the 30"),
+    ".venv/bin/abs-hil soak --minutes 3 --clock lockstep": (".venv/bin/abs-hil soak --minutes 0.5 --clock lockstep",
+                                                            "half a minute of it, not 3"),
+    ".venv/bin/abs-hil identify --out runs/id": (".venv/bin/abs-hil identify --clock lockstep --out runs/id",
+                                                 "lockstep, as the line's comment offers"),
+    "abs-hil identify --out runs/id": ("abs-hil identify --clock lockstep --out runs/id",
+                                       "lockstep, as the line's comment offers"),
+    ".venv/bin/abs-hil campaign configs/campaigns/retune_on_plant.yaml --set emulator.rig.params=my_rig.yaml": (
+        f".venv/bin/abs-hil campaign configs/campaigns/retune_on_plant.yaml --set emulator.rig.params={MOVED_RIG}",
+        "a fitted plant's file of the tests' own: this block has no identification of its own"),
+    ".venv/bin/abs-hil campaign configs/campaigns/gain_sweep.yaml --out DIR": (
+        ".venv/bin/abs-hil campaign configs/campaigns/gain_sweep.yaml --out runs/sweep", "DIR filled in"),
+    ".venv/bin/abs-hil campaign --report DIR": (".venv/bin/abs-hil campaign --report runs/sweep",
+                                                "DIR: the sweep's folder above"),
+    "log2asc -I DIR/can.log can0 > run.asc": ("log2asc -I runs/one/can.log -O run.asc can0",
+                                              "DIR: a run of this block's own (runs/one); -O for the redirection"),
+    ".venv/bin/python -m can.logconvert DIR/can.log run.blf": (
+        ".venv/bin/python -m can.logconvert runs/one/can.log run.blf", "DIR: a run of this block's own"),
+    ".venv/bin/abs-hil simulate --config configs/paper_sim.yaml --controller nffc+pd --out DIR": (
+        ".venv/bin/abs-hil simulate --config configs/paper_sim.yaml --controller nffc+pd --out runs/nffc",
+        "DIR filled in"),
+    ".venv/bin/abs-hil simulate --config configs/paper_sim.yaml --controller pd --out DIR": (
+        ".venv/bin/abs-hil simulate --config configs/paper_sim.yaml --controller pd --out runs/pd", "DIR filled in"),
+    ".venv/bin/abs-hil simulate --config configs/rig_sim.yaml --out DIR": (
+        ".venv/bin/abs-hil simulate --config configs/rig_sim.yaml --out runs/rig", "DIR filled in"),
+}
+# Blocks that need a run folder of their own first (runs/one): the first line of the block
+# they begin with, and how it is made.
+PREPARE = {"canplayer -I DIR/can.log vcan0=can0": ".venv/bin/abs-hil run --clock lockstep --rerun off --out runs/one"}
+# Commands that run until stopped (Ctrl-C, SIGTERM): started, up after SERVICE_UP_S, then
+# stopped by SIGTERM, which must end them cleanly, before the next line. A line that ends in
+# " &" is started the same way and left running for the rest of its block.
+SERVICES = {".venv/bin/rig-sim --config configs/emulator.yaml", ".venv/bin/rig-sim --clock lockstep --out runs/emu",
+            ".venv/bin/rig-sim --channel 239.74.163.3", ".venv/bin/rig-sim --set rig.params=manual --set "
+            "faults.drop_rx=0.02"}
+SERVICE_UP_S = 3.0       # a service still running after this long is up (rig-sim exits at once on a bad start)
+TIMEOUT_S = 1800         # any one command (the identification's fit is the longest)
+
+
+@dataclass(frozen=True)
+class Block:
+    doc: str
+    line: int
+    commands: tuple[str, ...]   # as written, comments removed
+
+    @property
+    def id(self) -> str:
+        return f"{self.doc}:{self.line}"
+
+
+def _without_comment(line: str) -> str:
+    return re.sub(r"\s+#\s.*$", "", line).strip()
+
+
+def blocks() -> list[Block]:
+    found = []
+    for doc in DOCS:
+        lines = doc.read_text().splitlines()
+        start = None
+        for n, line in enumerate(lines, start=1):
+            if start is None and line.strip() == "```sh":
+                start, commands = n, []
+            elif start is not None and line.strip() == "```":
+                found.append(Block(str(doc.relative_to(ROOT)), start, tuple(commands)))
+                start = None
+            elif start is not None and line.strip() and not line.lstrip().startswith("#"):
+                commands.append(_without_comment(line))
+    return found
+
+
+BLOCKS = blocks()
+
+
+def test_the_docs_have_command_blocks_and_every_exception_is_still_in_them():
+    written = {c for b in BLOCKS for c in b.commands}
+    assert len(BLOCKS) >= 10
+    stale = sorted((set(NOT_RUN) | set(RUN_AS) | set(PREPARE)) - written)
+    assert not stale, f"exceptions for commands no doc gives any more: {stale}"
+    assert not set(NOT_RUN) & set(RUN_AS)
+
+
+@pytest.fixture(scope="module")
+def clone(tmp_path_factory):
+    return tmp_path_factory.mktemp("docs")
+
+
+def _workspace(clone: Path, block: Block) -> Path:
+    ws = clone / block.id.replace("/", "_").replace(":", "_")
+    ws.mkdir()
+    for name in LINKED:
+        (ws / name).symlink_to(ROOT / name)
+    return ws
+
+
+def _run(command: str, ws: Path) -> subprocess.CompletedProcess:
+    if command.startswith("make "):
+        command = f"make -C {ROOT} {command[5:]}"
+    return subprocess.run(shlex.split(command), cwd=ws, capture_output=True, text=True, timeout=TIMEOUT_S,
+                          env={**os.environ, "PATH": f"{ROOT / '.venv' / 'bin'}:{os.environ['PATH']}"})
+
+
+def _service(command: str, ws: Path) -> subprocess.Popen:
+    proc = subprocess.Popen(shlex.split(command), cwd=ws, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(SERVICE_UP_S)
+    if proc.poll() is not None:
+        out, err = proc.communicate()
+        pytest.fail(f"{command}: exited {proc.returncode} instead of running: {err[-1000:]}")
+    return proc
+
+
+def _stop(proc: subprocess.Popen, command: str) -> None:
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, f"{command}: exit {proc.returncode} on SIGTERM: {err[-1000:]}"
+
+
+@pytest.mark.parametrize("block", BLOCKS, ids=[b.id for b in BLOCKS])
+def test_a_command_block_runs_as_written(block, clone):
+    ws = _workspace(clone, block)
+    services: list[tuple[subprocess.Popen, str]] = []
+    skipped = []
+    try:
+        if block.commands and block.commands[0] in PREPARE:
+            done = _run(PREPARE[block.commands[0]], ws)
+            assert done.returncode == 0, done.stderr[-2000:]
+        for written in block.commands:
+            if written in NOT_RUN:
+                skipped.append(f"{written}: {NOT_RUN[written]}")
+                continue
+            command = RUN_AS.get(written, (written, ""))[0]
+            if command in SERVICES:
+                _stop(_service(command, ws), command)
+                continue
+            if command.endswith(" &"):
+                command = command[:-2]
+                services.append((_service(command, ws), command))
+                continue
+            done = _run(command, ws)
+            assert done.returncode == 0, f"{command}: exit {done.returncode}: {done.stderr[-2000:]}"
+            check = CHECKS.get(command)
+            if check is not None:
+                check(ws, done)
+        for proc, command in services:
+            _stop(proc, command)
+        services.clear()
+    finally:
+        for proc, _ in services:
+            proc.kill()
+            proc.wait()
+    if skipped and len(skipped) == len(block.commands):
+        pytest.skip("; ".join(skipped))
+    for line in skipped:
+        print(f"not run: {line}")
+
+
+def _fitted_within_tolerance(ws: Path, done: subprocess.CompletedProcess) -> None:
+    """The quickstart's fit on the default emulator (the maker set) is within the bench's tolerances."""
+    from rig_sim.plant import load_plant
+    from sil_harness.fit_score import score
+    misses = score(load_plant(str(ws / "my_rig.yaml")), load_plant("maker")).misses()
+    assert not misses, misses
+
+
+CHECKS = {"rig-sim fit runs/id --out my_rig.yaml": _fitted_within_tolerance,
+          ".venv/bin/rig-sim fit runs/id --from maker --out my_rig.yaml": _fitted_within_tolerance}
