@@ -760,16 +760,27 @@ FLOOR_SPAN = 21  # replies of the local quadratic whose residual is the counts' 
 
 def noise_floor_counts(records: Sequence[BusRecord]) -> float:
     """The RMS residual that the counts' own noise leaves a perfect model [counts]: each
-    run's counts less a local quadratic in time over FLOOR_SPAN replies (the quantisation, an
-    encoder's jitter), corrected for the quadratic's three degrees of freedom, over all runs
-    and both wheels. A fit far above it has not found the model the counts follow."""
-    from scipy.signal import savgol_filter
+    run's counts less a local quadratic in the firmware's time over FLOOR_SPAN replies (the
+    quantisation, an encoder's jitter), corrected for the quadratic's three degrees of freedom,
+    over all runs and both wheels. In time, not in reply number: in realtime the replies come
+    at jittered times and a stall loses some, and a quadratic by number is off by the
+    deceleration over each gap (it put the floor at 0.75-1.3 counts, 3-5 times the fit's residual). A fit far
+    above it has not found the model the counts follow."""
     total, n = 0.0, 0
+    half = FLOOR_SPAN // 2
     for rec in records:
+        if len(rec.reply_t_s) < FLOOR_SPAN:
+            continue
+        t = np.lib.stride_tricks.sliding_window_view(rec.reply_t_s, FLOOR_SPAN)
+        tau = t - t[:, half:half + 1]
+        x = np.stack([np.ones_like(tau), tau, tau * tau], axis=-1)       # windows x replies x 3
+        xtx = np.einsum("wki,wkj->wij", x, x)
+        ok = np.linalg.cond(xtx) < 1e12  # a window of repeated times cannot fit a quadratic
         for counts in (rec.wheel_counts, rec.road_counts):
-            if len(counts) <= FLOOR_SPAN:
-                continue
-            r = counts - savgol_filter(counts.astype(float), FLOOR_SPAN, 2)
+            y = np.lib.stride_tricks.sliding_window_view(counts.astype(float), FLOOR_SPAN)
+            y = y - y[:, half:half + 1]
+            coef = np.linalg.solve(xtx[ok], np.einsum("wki,wk->wi", x[ok], y[ok])[..., None])[..., 0]
+            r = -coef[:, 0]  # the centre's residual: its count (0 here) less the quadratic there
             total += float(r @ r) * FLOOR_SPAN / (FLOOR_SPAN - 3)
             n += len(r)
     return math.sqrt(total / n) if n else 0.0

@@ -72,3 +72,22 @@ def test_replies_answered_at_once_at_the_start_give_a_start_at_rest_not_a_crash(
     assert fitted.wheel_radps[0] == 0.0 and abs(fitted.wheel_radps[2] - 20.0) < 0.01
     assert np.all(np.isfinite(measured_speeds(rec)[0]))
     assert np.all(np.isfinite(speeds(rec.wheel_counts, rec.reply_t_s)))  # the held-out run's fit in percent
+
+
+def test_the_counts_noise_floor_is_their_quantisation_also_at_jittered_times_with_gaps():
+    """rig_sim.fit.noise_floor_counts: a decelerating wheel's counts, floor()ed, leave the
+    quantisation, 1/sqrt(12) = 0.289 counts, whether the replies come every ms (lockstep) or at
+    jittered times with stalls that lose replies (realtime)."""
+    from rig_sim.fit import noise_floor_counts
+    rng = np.random.default_rng(11)
+    every_ms = np.arange(20000) * 1e-3
+    jittered = np.cumsum(1e-3 + rng.uniform(-3e-4, 3e-4, 20000))
+    for k in rng.choice(20000, 40, replace=False):  # 40 stalls of 20-70 ms
+        jittered[k:] += rng.uniform(0.02, 0.07)
+    for t in (every_ms, jittered):
+        angle = 150.0 * t - 3.0 * t * t
+        rec = dataclasses.replace(record(angle, 0.9 * angle), command_t_s=t - t[0])
+        # Measured: 0.2945 both ways (the correction for the quadratic's freedom is the
+        # window's mean, not the centre's); by reply number, the fit's floor before 2026-12-22,
+        # the jittered replies gave 129 counts.
+        assert abs(noise_floor_counts([rec]) - 1 / np.sqrt(12)) < 0.01
