@@ -33,7 +33,7 @@ class ParamScore:
 
     @property
     def within(self) -> bool:
-        return abs(self.error) <= self.tolerance
+        return bool(abs(self.error) <= self.tolerance)  # a plain bool: the bench's JSON has it
 
 
 @dataclass(frozen=True)
@@ -62,11 +62,12 @@ def score(fitted: Plant, truth: Plant, ci: dict[str, float] | None = None) -> Sc
         half = None if ci is None else ci.get(p.name)
         if i == JUMP_INDEX:
             step_nm = truth.params.brake_gain_nm * PWM_STEP
-            out.append(ParamScore(p.name, fv - tv, DEAD_ZONE_TOL_STEPS * step_nm,
-                                  None if half is None else abs(fv - tv) <= half))
+            out.append(ParamScore(p.name, float(fv - tv), float(DEAD_ZONE_TOL_STEPS * step_nm),
+                                  None if half is None else bool(abs(fv - tv) <= half)))
             continue
-        error = fv / tv - 1.0
-        out.append(ParamScore(p.name, error, REL_TOL, None if half is None else abs(fv - tv) <= half * abs(fv)))
-    start_error = (brake_start_duty(fitted.params) - brake_start_duty(truth.params)) / PWM_STEP
+        error = float(fv / tv - 1.0)
+        out.append(ParamScore(p.name, error, REL_TOL,
+                              None if half is None else bool(abs(fv - tv) <= half * abs(fv))))
+    start_error = float((brake_start_duty(fitted.params) - brake_start_duty(truth.params)) / PWM_STEP)
     out.append(ParamScore(BRAKE_START, start_error, DEAD_ZONE_TOL_STEPS, None))
     return Score(tuple(out))
