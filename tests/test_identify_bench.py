@@ -13,9 +13,10 @@ from sil_harness.fit_score import BRAKE_START
 from tests.helpers import ROOT, free_port
 
 # Plant PLANT of seed SEED's draw of PLANTS (the bench's seed of 2026-12-22, docs/results.md),
-# chosen for its margins there: every parameter within half its tolerance.
-SEED, PLANTS, PLANT = 537445712, 20, 0
-# Measured on that plant (AMD EPYC VM, 2026-12-22): RMS 1.02 times the counts' noise floor.
+# chosen for its margins there: every parameter within 0.3 of its tolerance (the viscous
+# split's the most), so that a machine's last bits do not decide it.
+SEED, PLANTS, PLANT = 537445712, 20, 16
+# Measured on that plant (AMD EPYC VM, 2026-12-22): RMS 1.019 times the counts' noise floor.
 ABOVE_FLOOR_AT_MOST = 1.2
 
 
