@@ -107,7 +107,10 @@ def result_json(base: Plant, result: FitResult, fits: list[tuple[float, float]],
     }
 
 
-FLOOR_WARN = 1.5  # a final residual this many times the counts' noise floor is said
+# A final residual this many times the counts' noise floor is said. On the bench's 20 random
+# plants of 2026-12-22 the 19 fits that found the truth's valley ended at 1.02-1.05 times it;
+# the one that stopped elsewhere (J1 -9 %, a +20 %, every start there or worse) at 1.31.
+FLOOR_WARN = 1.15
 
 
 def warnings(result: FitResult) -> list[str]:
@@ -119,9 +122,9 @@ def warnings(result: FitResult) -> list[str]:
         out.append(f"{', '.join(wide)}: 95 % intervals wider than {MAX_CI:.0%}: not pinned by these runs (written "
                    "with their intervals; docs/model.md says which the programs pin weakly and why)")
     if result.above_floor > FLOOR_WARN:
-        out.append(f"RMS residual {result.cost_counts:.2f} counts, {result.above_floor:.1f} times the "
+        out.append(f"RMS residual {result.cost_counts:.2f} counts, {result.above_floor:.2f} times the "
                    f"{result.floor_counts:.2f} counts the counts' noise allows: the model does not follow this rig "
-                   "everywhere (its structure, or a run disturbed)")
+                   "everywhere (its structure, a run disturbed, or a minimum the starts did not leave)")
     return out
 
 
