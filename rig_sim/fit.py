@@ -533,13 +533,15 @@ START_COST_SLACK = 0.02     # a start that ends this much above the best RMS end
 WEAK = ("wheel_viscous_nms", "road_viscous_nms")
 # Each interval at least what `make bench-identify` measured: the 95th percentile of each
 # parameter's error over 20 plants nobody chose (seed 301, commit b4298ad and this fit;
-# docs/results.md), relative, the jump's in N m. The Jacobian's interval (the sandwich over
-# windows) holds the truth for 64 % of those pairs alone: the counts' quantisation is no
-# white noise, and the runs pin some parameters (the upper wheel's inertia, its static
-# friction, the viscous split, the curve's a and c1) more loosely than its curvature says.
+# docs/results.md), relative, the jump's in N m; the lag's and the jump's over 40 (seed 301 and
+# the bench of 2026-12-22, seed 537445712, where 0.1 % for the lag refused two good fits). The
+# Jacobian's interval (the sandwich over windows) holds the truth for 64 % of those pairs alone:
+# the counts' quantisation is no white noise, and the runs pin some parameters (the upper
+# wheel's inertia, its static friction, the viscous split, the curve's a and c1) more loosely
+# than its curvature says.
 INTERVAL_FLOORS = {
     "wheel_inertia_kgm2": 0.04, "wheel_viscous_nms": 0.25, "road_viscous_nms": 0.15, "wheel_static_nm": 0.055,
-    "road_static_nm": 0.0065, "brake_gain_nm": 0.0095, "brake_offset_nm": 0.01, JUMP: 0.01, "brake_lag_per_s": 0.001,
+    "road_static_nm": 0.0065, "brake_gain_nm": 0.0095, "brake_offset_nm": 0.01, JUMP: 0.0115, "brake_lag_per_s": 0.002,
     "stall_torque_nm": 0.007, "no_load_speed_radps": 0.00015, "c1": 0.025, "c4": 0.0025, "a": 0.035, "p": 0.005}
 WEAK_SPLIT = (0.7, 1.4)     # the upper wheel's viscous friction times these, the sum kept
 
@@ -736,23 +738,34 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
         ci[JUMP_INDEX] = jump_half
     floors = np.array([INTERVAL_FLOORS[p.name] for p in FITTED])
     ci[fitted_all] = np.maximum(ci[fitted_all], floors[fitted_all])
-    summaries = []
-    for res, _, rms, c, _ in outcomes:
-        local = rms > cost * (1.0 + START_COST_SLACK)
-        apart = [] if local else [i for i in fitted_all if abs(c[i] - best_coords[i]) > ci[i] * (
-            1.0 if i == JUMP_INDEX else abs(best_coords[i]))]
-        # The split of the viscous frictions: their interval is what as good a start found
-        for i in apart:
-            if FITTED[i].name in WEAK:
-                ci[i] = max(ci[i], abs(c[i] - best_coords[i]) / abs(best_coords[i]))
-        summaries.append(StartOutcome(c, rms, res.status > 0, local, tuple(FITTED[i].name for i in apart)))
-    disagree = tuple(sorted({name for o in summaries for name in o.apart} - set(WEAK)))
+    summaries, disagree = compare_starts([(c, rms, res.status > 0) for res, _, rms, c, _ in outcomes], best_coords,
+                                         cost, ci, fitted_all)
     final.fitted = fitted_all
     singular = (np.linalg.svd(j, compute_uv=False),)
     return FitResult(plant_with(base, best_coords), best_coords, ci, outcomes[best][0].status > 0,
                      result.message, iterations, evaluations, cost, singular, _cpu_s() - cpu0,
                      time.monotonic() - wall0, tuple(final.fitted), tuple(summaries), disagree,
                      noise_floor_counts(records))
+
+
+def compare_starts(ends: Sequence[tuple[np.ndarray, float, bool]], best: np.ndarray, best_rms: float,
+                   ci: np.ndarray, fitted: Sequence[int]) -> tuple[list[StartOutcome], tuple[str, ...]]:
+    """Where each start ended (its coordinates, RMS and whether it converged) against the
+    result (`best`, `best_rms`, its intervals `ci`, widened here in place): a start more than
+    START_COST_SLACK above the result ended in a local minimum; one as low puts the parameters
+    further from the result than its interval `apart`. For the viscous split (WEAK) that
+    distance becomes its interval; any other parameter apart is returned, by name: the runs
+    do not pin one minimum, and the fit is refused."""
+    summaries = []
+    for c, rms, converged in ends:
+        local = rms > best_rms * (1.0 + START_COST_SLACK)
+        apart = [] if local else [i for i in fitted if abs(c[i] - best[i]) > ci[i] * (
+            1.0 if i == JUMP_INDEX else abs(best[i]))]
+        for i in apart:
+            if FITTED[i].name in WEAK:
+                ci[i] = max(ci[i], abs(c[i] - best[i]) / abs(best[i]))
+        summaries.append(StartOutcome(c, rms, converged, local, tuple(FITTED[i].name for i in apart)))
+    return summaries, tuple(sorted({name for o in summaries for name in o.apart} - set(WEAK)))
 
 
 FLOOR_SPAN = 21  # replies of the local quadratic whose residual is the counts' noise

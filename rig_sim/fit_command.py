@@ -20,7 +20,7 @@ from firmware_protocol.files import AtomicFile, write_text_atomic
 from firmware_protocol.identification import HELD_OUT
 
 from .bus_record import RUN_CONFIG, BadRunFolder, BusRecord, read_bus_record
-from .fit import FITTED, JUMP_INDEX, MAX_CI, WEAK, FitResult, fit, peak_of, validate, values
+from .fit import FITTED, JUMP_INDEX, MAX_CI, WEAK, FitResult, fit, peak_of, plant_with, validate, values
 from .plant import PARAM_FILE_SUFFIXES, Plant, load_plant
 from .replay_c import engine
 
@@ -101,7 +101,9 @@ def result_json(base: Plant, result: FitResult, fits: list[tuple[float, float]],
         "held_out_fit_percent": [list(f) for f in fits],
         "rms_counts": result.cost_counts, "floor_counts": result.floor_counts, "above_floor": result.above_floor,
         "starts": [{"rms_counts": o.cost_counts, "converged": o.converged, "local_minimum": o.local_minimum,
-                    "apart": list(o.apart)} for o in result.starts],
+                    "apart": list(o.apart), "values": dict(zip(
+                        (p.name for p in FITTED), (float(v) for v in values(plant_with(base, o.coords))), strict=True))}
+                   for o in result.starts],
         "disagree": list(result.disagree), "warnings": warnings(result), "converged": result.converged,
         "cpu_s": result.cpu_s, "wall_s": result.wall_s, "engine": engine(),
     }

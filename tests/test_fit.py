@@ -295,6 +295,9 @@ def test_a_parameter_the_runs_cannot_pin_is_named_and_the_file_still_written(mov
         assert name in named and name in result.stderr
     assert "not pinned by these runs" in out.read_text()  # said in the file's header too
     assert said["written"] and load_plant(str(out)).params.brake_gain_nm == load_plant("manual").params.brake_gain_nm
+    # Each start's values, as the result's: where the starts ended can be read back
+    best = min(said["starts"], key=lambda s: s["rms_counts"])
+    assert {n: v for n, v in best["values"].items()} == {n: p["fitted"] for n, p in said["parameters"].items()}
 
 
 def test_a_residual_above_the_counts_noise_floor_is_said_in_the_output_and_the_file(tmp_path):

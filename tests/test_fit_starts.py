@@ -5,6 +5,7 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from firmware_protocol.encoder import RAD_PER_COUNT
 from firmware_protocol.frames import BrakeCommand, Request
@@ -91,3 +92,30 @@ def test_the_counts_noise_floor_is_their_quantisation_also_at_jittered_times_wit
         # window's mean, not the centre's); by reply number, the fit's floor before 2026-12-22,
         # the jittered replies gave 129 counts.
         assert abs(noise_floor_counts([rec]) - 1 / np.sqrt(12)) < 0.01
+
+
+def test_starts_that_end_as_low_but_apart_refuse_the_fit_naming_the_parameters():
+    """rig_sim.fit.compare_starts: a start that ends as low as the result with a parameter
+    further from it than its interval names that parameter (the fit writes nothing); the
+    viscous split's interval widens to the distance instead; a start that ended well above the
+    result is a local minimum, and says nothing of the intervals."""
+    from rig_sim.fit import FITTED, INTERVAL_FLOORS, JUMP_INDEX, START_COST_SLACK, compare_starts
+    index = {p.name: i for i, p in enumerate(FITTED)}
+    best = np.ones(len(FITTED))
+    best[JUMP_INDEX] = 0.3
+    ci = np.array([INTERVAL_FLOORS[p.name] for p in FITTED])
+    fitted = list(range(len(FITTED)))
+    lag, d1, jump = index["brake_lag_per_s"], index["wheel_viscous_nms"], index["brake_jump_nm"]
+    within, apart, split, local = best.copy(), best.copy(), best.copy(), best.copy()
+    within[lag] = 1 + 0.99 * ci[lag]
+    apart[lag] = 1 + 1.01 * ci[lag]
+    apart[jump] = 0.3 + 1.01 * ci[jump]  # the jump's interval is in N m
+    split[d1] = 1.4
+    local[index["a"]] = 2.0
+    summaries, disagree = compare_starts([(best, 0.28, True), (within, 0.28, True), (apart, 0.281, True),
+                                          (split, 0.28, True), (local, 0.28 * (1 + 2 * START_COST_SLACK), True)],
+                                         best, 0.28, ci, fitted)
+    assert disagree == ("brake_jump_nm", "brake_lag_per_s")
+    assert [s.apart for s in summaries] == [(), (), ("brake_jump_nm", "brake_lag_per_s"), ("wheel_viscous_nms",), ()]
+    assert [s.local_minimum for s in summaries] == [False, False, False, False, True]
+    assert ci[d1] == pytest.approx(0.4) and ci[lag] == INTERVAL_FLOORS["brake_lag_per_s"]
