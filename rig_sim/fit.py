@@ -524,7 +524,11 @@ FINAL_STARTS = 4            # the whole fit from the stages' values and from thr
 START_SPREAD = 0.15         # the last moves each parameter by up to this ratio of its value ...
 START_JUMP_SPREAD_NM = 0.1  # ... the jump by up to this
 START_SEED = 36             # fixed: a fit of the same runs is the same fit
-START_COST_SLACK = 0.02     # a start that ends this much above the best RMS ended in a local minimum
+# A start that ends this much above the best RMS ended in a local minimum. Measured on the
+# benches of 2026-12-22 (30 fits, 120 starts): starts in the result's valley ended within
+# 0.18 % of its RMS (most within 0.01 %); the nearest other minima 0.84-1.55 % above it, which
+# 2 % took for as low, and so refused three good fits on their values.
+START_COST_SLACK = 0.004
 # While the wheels roll together the runs see only r2² d1 / r1 + r1 d2, their viscous
 # frictions' sum at the tyre; each one alone only in the last metre a second of the
 # coast-down and in the upper wheel's 1 % share of the torque while braking. So their split

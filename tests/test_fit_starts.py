@@ -112,7 +112,7 @@ def test_starts_that_end_as_low_but_apart_refuse_the_fit_naming_the_parameters()
     apart[jump] = 0.3 + 1.01 * ci[jump]  # the jump's interval is in N m
     split[d1] = 1.4
     local[index["a"]] = 2.0
-    summaries, disagree = compare_starts([(best, 0.28, True), (within, 0.28, True), (apart, 0.281, True),
+    summaries, disagree = compare_starts([(best, 0.28, True), (within, 0.28, True), (apart, 0.2801, True),
                                           (split, 0.28, True), (local, 0.28 * (1 + 2 * START_COST_SLACK), True)],
                                          best, 0.28, ci, fitted)
     assert disagree == ("brake_jump_nm", "brake_lag_per_s")
