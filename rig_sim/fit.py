@@ -28,12 +28,13 @@ of a held-out run.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import multiprocessing
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -459,8 +460,20 @@ def bounds(fitted: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _part(args: tuple[np.ndarray, int]) -> np.ndarray:
-    assert _WORKER is not None  # set by fit() before the pool forks
+    assert _WORKER is not None  # set by _pool() before the pool forks
     return _WORKER.part(*args)
+
+
+@contextlib.contextmanager
+def _pool(fun: Residuals, jobs: int) -> Iterator[Any]:
+    """`jobs` forked processes whose tasks (_part: coordinates, a part index) are `fun`'s parts."""
+    global _WORKER
+    _WORKER = fun
+    try:
+        with multiprocessing.get_context("fork").Pool(jobs) as pool:
+            yield pool
+    finally:
+        _WORKER = None
 
 
 @dataclass(frozen=True)
@@ -621,13 +634,8 @@ def scan_dead_zone(fun: Residuals, coords: np.ndarray, duties: np.ndarray, jobs:
             c = coords.copy()
             c[JUMP_INDEX] = max(gain * u - offset, 0.0)
             trials.append(c)
-        global _WORKER
-        _WORKER = fun
-        try:
-            with multiprocessing.get_context("fork").Pool(jobs) as pool:
-                got = pool.map(_part, [(c, k) for c in trials for k in parts], chunksize=1)
-        finally:
-            _WORKER = None
+        with _pool(fun, jobs) as pool:
+            got = pool.map(_part, [(c, k) for c in trials for k in parts], chunksize=1)
         simulated += len(trials) * len(braking)
         for n, u in enumerate(todo):
             r = np.concatenate(got[n * len(parts):(n + 1) * len(parts)])
@@ -843,61 +851,55 @@ def _least_squares(fun: Residuals, x0: np.ndarray, tol: float, max_iterations: i
     `jacobian_at_end`: a whole Jacobian more, a tenth of a stage's CPU), how many Jacobians
     it took and how many runs it simulated. A column's part
     that its parameter cannot reach (Residuals.reaches) is not simulated: its difference is 0."""
-    global _WORKER
-    _WORKER = fun
     jac_calls = simulated = 0
     cache: dict[bytes, list[np.ndarray]] = {}
-    ctx = multiprocessing.get_context("fork")
     everything = list(range(fun.parts))
-    try:
-        with ctx.Pool(jobs) as pool:
-            def evaluate(points: list[tuple[np.ndarray, list[int]]]) -> list[dict[int, np.ndarray]]:
-                """The parts asked for at each point, every part of every point a task of the pool."""
-                nonlocal simulated
-                tasks = [(k, i) for k, (_, parts) in enumerate(points) for i in parts]
-                simulated += sum(i < len(fun.records) for _, i in tasks)
-                done = pool.map(_part, [(fun.coords(points[k][0]), i) for k, i in tasks], chunksize=1)
-                out: list[dict[int, np.ndarray]] = [{} for _ in points]
-                for (k, i), r in zip(tasks, done, strict=True):
-                    out[k][i] = r
-                return out
+    with _pool(fun, jobs) as pool:
+        def evaluate(points: list[tuple[np.ndarray, list[int]]]) -> list[dict[int, np.ndarray]]:
+            """The parts asked for at each point, every part of every point a task of the pool."""
+            nonlocal simulated
+            tasks = [(k, i) for k, (_, parts) in enumerate(points) for i in parts]
+            simulated += sum(i < len(fun.records) for _, i in tasks)
+            done = pool.map(_part, [(fun.coords(points[k][0]), i) for k, i in tasks], chunksize=1)
+            out: list[dict[int, np.ndarray]] = [{} for _ in points]
+            for (k, i), r in zip(tasks, done, strict=True):
+                out[k][i] = r
+            return out
 
-            def parts_at(x: np.ndarray) -> list[np.ndarray]:
-                key = x.tobytes()
-                if key not in cache:
-                    cache.clear()
-                    got = evaluate([(x, everything)])[0]
-                    cache[key] = [got[i] for i in everything]
-                return cache[key]
+        def parts_at(x: np.ndarray) -> list[np.ndarray]:
+            key = x.tobytes()
+            if key not in cache:
+                cache.clear()
+                got = evaluate([(x, everything)])[0]
+                cache[key] = [got[i] for i in everything]
+            return cache[key]
 
-            def residuals(x: np.ndarray) -> np.ndarray:
-                return np.concatenate(parts_at(x))
+        def residuals(x: np.ndarray) -> np.ndarray:
+            return np.concatenate(parts_at(x))
 
-            def jacobian(x: np.ndarray) -> np.ndarray:
-                nonlocal jac_calls
-                jac_calls += 1
-                f0 = parts_at(x)
-                steps = [JUMP_DIFF_STEP_NM if i == JUMP_INDEX else DIFF_STEP * max(abs(v), 1.0)
-                         for i, v in zip(fun.fitted, x, strict=True)]
-                # A step that would cross a bound goes the other way
-                low, high = bounds(fun.fitted)
-                points, spans = [], []
-                for i, h in enumerate(steps):
-                    moved = x.copy()
-                    moved[i] = x[i] + h if x[i] + h <= high[i] else x[i] - h
-                    points.append((moved, [k for k in everything if fun.reaches(fun.fitted[i], k)]))
-                    spans.append(moved[i] - x[i])
-                columns = []
-                for got, span in zip(evaluate(points), spans, strict=True):
-                    columns.append(np.concatenate([(got[k] - f0[k]) / span if k in got else np.zeros_like(f0[k])
-                                                   for k in everything]))
-                return np.column_stack(columns)
-
+        def jacobian(x: np.ndarray) -> np.ndarray:
+            nonlocal jac_calls
+            jac_calls += 1
+            f0 = parts_at(x)
+            steps = [JUMP_DIFF_STEP_NM if i == JUMP_INDEX else DIFF_STEP * max(abs(v), 1.0)
+                     for i, v in zip(fun.fitted, x, strict=True)]
+            # A step that would cross a bound goes the other way
             low, high = bounds(fun.fitted)
-            result = levenberg_marquardt(residuals, jacobian, x0, low, high, tol, max_iterations)
-            j = jacobian(result.x) if jacobian_at_end else np.zeros((0, len(x0)))
-    finally:
-        _WORKER = None
+            points, spans = [], []
+            for i, h in enumerate(steps):
+                moved = x.copy()
+                moved[i] = x[i] + h if x[i] + h <= high[i] else x[i] - h
+                points.append((moved, [k for k in everything if fun.reaches(fun.fitted[i], k)]))
+                spans.append(moved[i] - x[i])
+            columns = []
+            for got, span in zip(evaluate(points), spans, strict=True):
+                columns.append(np.concatenate([(got[k] - f0[k]) / span if k in got else np.zeros_like(f0[k])
+                                               for k in everything]))
+            return np.column_stack(columns)
+
+        low, high = bounds(fun.fitted)
+        result = levenberg_marquardt(residuals, jacobian, x0, low, high, tol, max_iterations)
+        j = jacobian(result.x) if jacobian_at_end else np.zeros((0, len(x0)))
     return result, j, jac_calls, simulated
 
 

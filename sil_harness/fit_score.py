@@ -15,8 +15,9 @@ from dataclasses import dataclass
 
 from firmware_protocol.pwm import PWM_LEVELS
 from rig_sim.fit import FITTED, JUMP_INDEX, values
-from rig_sim.params import RigParams
 from rig_sim.plant import Plant
+
+from .random_plants import brake_start_duty
 
 REL_TOL = 0.02
 DEAD_ZONE_TOL_STEPS = 1.0
@@ -44,14 +45,6 @@ class Score:
         """The parameters outside their tolerance, each with its error."""
         return [f"{p.name} {p.error:+.4g}" for p in self.params if not p.within]
 
-    def by_name(self) -> dict[str, ParamScore]:
-        return {p.name: p for p in self.params}
-
-
-def brake_start_duty(p: RigParams) -> float:
-    """The duty at which the brake map first gives torque: its dead zone, or offset / gain above it."""
-    return max(p.brake_dead_zone_duty, p.brake_offset_nm / p.brake_gain_nm)
-
 
 def score(fitted: Plant, truth: Plant, ci: dict[str, float] | None = None) -> Score:
     """Each FITTED parameter's error (the jump as the map's start and jump); `ci`: the fit's
@@ -68,6 +61,6 @@ def score(fitted: Plant, truth: Plant, ci: dict[str, float] | None = None) -> Sc
         error = float(fv / tv - 1.0)
         out.append(ParamScore(p.name, error, REL_TOL,
                               None if half is None else bool(abs(fv - tv) <= half * abs(fv))))
-    start_error = float((brake_start_duty(fitted.params) - brake_start_duty(truth.params)) / PWM_STEP)
+    start_error = float((brake_start_duty(fitted) - brake_start_duty(truth)) / PWM_STEP)
     out.append(ParamScore(BRAKE_START, start_error, DEAD_ZONE_TOL_STEPS, None))
     return Score(tuple(out))

@@ -25,7 +25,7 @@ from pathlib import Path
 import yaml
 
 from abs_hil.provenance import code_commit, machine_line
-from rig_sim.fit import FITTED
+from rig_sim.fit import FITTED, JUMP
 from rig_sim.plant import load_plant
 
 from .fit_score import BRAKE_START, score
@@ -75,7 +75,7 @@ def scored(result: dict, truth_file: Path, case: Path) -> dict:
     fitted = case / "as_fitted.yaml"
     data = param_file_data(load_plant(str(truth_file)))  # the truth's every other value: only FITTED move
     for p in FITTED:
-        if p.name != "brake_jump_nm":
+        if p.name != JUMP:
             data[p.section][p.name] = values[p.name]
     data["rig"]["brake_dead_zone_duty"] = fit["brake_dead_zone_duty"]
     fitted.write_text(yaml.safe_dump(data))
@@ -100,7 +100,7 @@ def summary(results: list[dict]) -> tuple[str, bool]:
         within = sum(s[name]["within"] for s in scored_plants)
         cov = [s[name]["covered"] for s in scored_plants if s[name]["covered"] is not None]
         covered, total = covered + sum(cov), total + len(cov)
-        fmt = (lambda x: f"{x:+.3%}") if name not in ("brake_jump_nm", BRAKE_START) else (lambda x: f"{x:.4f}")
+        fmt = (lambda x: f"{x:+.3%}") if name not in (JUMP, BRAKE_START) else (lambda x: f"{x:.4f}")
         rows.append(f"{name:24s} {fmt(max(errors)) if errors else '-':>10s} "
                     f"{fmt(statistics.median(errors)) if errors else '-':>10s} {within:>4d}/{n:<3d} "
                     f"{(str(sum(cov)) + '/' + str(len(cov))) if cov else '-':>8s}")

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from abs_hil.programs import GUARD_SLIP, PROGRAMS, RAMP_END_SLIP
 from firmware_protocol.contract import KMH, MIN_SPEED_KMH, PERIOD_S, SPIN_UP_SPEED_KMH
 from rig_sim.actuator import BrakeActuator
-from rig_sim.fit import FITTED, JUMP
+from rig_sim.fit import FITTED, JUMP, JUMP_INDEX, brake_jump_nm, coordinates
 from rig_sim.friction import peak
 from rig_sim.physics import RigPhysics
 from rig_sim.plant import Plant
@@ -180,13 +180,11 @@ def param_file_data(plant: Plant) -> dict:
 
 def describe(plant: Plant, base: Plant) -> str:
     """Each drawn value as a percent of the base's, one line."""
-    from rig_sim.fit import coordinates
     ratios = coordinates(plant, base)
-    jump = next(i for i, p in enumerate(FITTED) if p.name == JUMP)
     parts = [f"{p.name} {100 * (r - 1):+.0f}%" for i, (p, r) in enumerate(zip(FITTED, ratios, strict=True))
-             if i != jump]
+             if i != JUMP_INDEX]
     start = brake_start_duty(plant)
-    jump_nm = plant.params.brake_gain_nm * plant.params.brake_dead_zone_duty - plant.params.brake_offset_nm
+    jump_nm = brake_jump_nm(plant)
     slip, mu = peak(plant.surface)
     return (", ".join(parts) + f"; brake starts at {start:.4f} (jump {max(jump_nm, 0.0):.3f} N m), "
             f"peak mu {mu:.3f} at slip {slip:.3f}")
