@@ -62,6 +62,10 @@ class FrameCodec:
                              f"{frame_type.__name__} fields {sorted(frame_type._fields)}")
         self.signal_bits = {f: sig.length for f, sig in by_field.items()}
         self.resolution = {f: sig.scale for f, sig in by_field.items()}  # one step of each signal, in its unit
+        # (start bit, width) of each field, in the frame type's order: raw integers, as an
+        # integer-only firmware packs them (pack_raw, unpack_raw)
+        self.layout = tuple((by_field[f].start, by_field[f].length) for f in frame_type._fields)
+        self._start = crc8_prefix(self.data_id)
         self.source = _generate(message.name, self.length, frame_type, by_field)
         namespace: dict[str, Any] = {"T": CRC8_TABLE, "START": crc8_prefix(self.data_id), "FrameError": FrameError,
                      "make": frame_type._make, "out_of_range": out_of_range,
@@ -71,6 +75,23 @@ class FrameCodec:
         self.encode: Callable[..., bytes] = namespace["encode"]   # (frame, counter_override=None)
         self.decode: Callable[[bytes | bytearray], Any] = namespace["decode"]  # a frame_type
         self.crc_ok: Callable[[bytes | bytearray], bool] = namespace["crc_ok"]
+
+
+    def unpack_raw(self, data: bytes | bytearray) -> tuple[int, ...]:
+        """Every signal's raw value, in the frame type's field order (no range or length check)."""
+        v = int.from_bytes(data, "little")
+        return tuple(v >> start & ((1 << length) - 1) for start, length in self.layout)
+
+    def pack_raw(self, raw: tuple[int, ...]) -> bytes:
+        """Raw values in field order (the CRC's is ignored, computed) -> the protected frame."""
+        v = 0
+        for value, (start, length) in zip(raw, self.layout, strict=True):
+            v |= (value & ((1 << length) - 1)) << start
+        b = v.to_bytes(self.length, "little")
+        s = self._start
+        for i in range(1, self.length):
+            s = CRC8_TABLE[s ^ b[i]]
+        return bytes((s ^ 0xFF,)) + b[1:]
 
 
 class FreshnessRule(NamedTuple):

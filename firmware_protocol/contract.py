@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from fractions import Fraction
 
 from .codec import BRAKE_COMMAND, CODECS, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
+from .encoder import RAD_PER_COUNT, count_delta
+from .pwm import PWM_LEVELS
 
 PERIOD_S = 0.001                 # the controller sends BrakeCommand(k) at t0 + k * PERIOD_S
 # The wraps of the counters on the wire, from their widths in the DBC.
@@ -32,8 +36,11 @@ SPIN_UP_SPEED_KMH = 70.0         # drive off, braking starts
 MIN_SPEED_KMH = 10.8             # 3 m/s: below it full brake, no ABS
 OVERSPEED_TRIP_RPM = 2344.0      # the real rig's hardware trip (road wheel, 87 km/h)
 RIG_DUTY_CLAMP = 0.7             # the real rig's brake driver: its power supply's current limit
-STOPPED_SPEED_RADPS = 0.01 * RPM # road wheel below 0.01 rpm ...
-STOPPED_HOLD_S = 0.5                             # ... for this long: STOPPED
+# What a firmware sees of the wheels is its two 32-bit encoder counters and its 1 ms tick;
+# every speed it decides on is counts over a window of ticks (README: the firmware's rules).
+SPEED_WINDOW_TICKS = 10          # thresholds and trip: road counts over the last 10 ticks
+STANDSTILL_MAX_COUNTS = 2        # standing: the road counter within 2 counts of where it stood ...
+STANDSTILL_TICKS = 500           # ... for 500 ticks (0.5 s): STOPPED, and the trip's latch released
 
 
 def check_speed_thresholds(spin_up_speed_kmh: float, min_speed_kmh: float) -> None:
@@ -75,19 +82,81 @@ def bus_load(bitrate_bps: int) -> float:
 
 
 class Standstill:
-    """The STOPPED criterion, one home for the firmware and the SIL harness: the road wheel
-    below STOPPED_SPEED_RADPS for STOPPED_HOLD_S without a break."""
+    """The STOPPED criterion on a counter, one home for the firmware, the controller's
+    coast-down end and the SIL harness: updated once a tick, True once the counter has stayed
+    within STANDSTILL_MAX_COUNTS of where it stood for STANDSTILL_TICKS. A one-count dither (a
+    real encoder at rest) never moves it further; 0.5 s cannot resolve a speed below a few
+    counts per second (one count is 1.53 mrad), so no speed rule could do better."""
 
     def __init__(self) -> None:
-        self.since_s: float | None = None   # when the wheel came to rest; None while it turns
+        self.anchor: int | None = None  # where the counter stood when the hold began
+        self.held_ticks = 0
 
     def reset(self) -> None:
-        self.since_s = None
+        self.anchor = None
+        self.held_ticks = 0
 
-    def update(self, t_s: float, road_omega_radps: float) -> bool:
-        """True once the wheel has been at rest for the hold time, up to t_s."""
-        if road_omega_radps < STOPPED_SPEED_RADPS:
-            self.since_s = t_s if self.since_s is None else self.since_s
-            return t_s - self.since_s >= STOPPED_HOLD_S
-        self.since_s = None
-        return False
+    def update(self, count: int) -> bool:
+        """This tick's counter (any width that wraps at 32 bits or wider)."""
+        if self.anchor is None or abs(count_delta(count, self.anchor)) > STANDSTILL_MAX_COUNTS:
+            self.anchor, self.held_ticks = count, 0
+            return False
+        self.held_ticks = min(self.held_ticks + 1, STANDSTILL_TICKS)  # saturates: a firmware's counter is finite
+        return self.held_ticks >= STANDSTILL_TICKS
+
+
+SPEED_WINDOW_S = SPEED_WINDOW_TICKS * PERIOD_S
+# A threshold's speed as the firmware applies it is a whole number of counts per window;
+# so the speed it reports (0.4 rad/s steps) is within half a step and one count per window
+# of the speed asked for. The controller's check of RigThresholds allows exactly that.
+THRESHOLD_TOLERANCE_RADPS = RIG_THRESHOLDS.resolution["spin_up_speed_radps"] / 2 + RAD_PER_COUNT / SPEED_WINDOW_S
+
+
+def counts_per_window(omega_radps: float) -> float:
+    """A road-wheel speed as counts over SPEED_WINDOW_TICKS."""
+    return omega_radps * SPEED_WINDOW_S / RAD_PER_COUNT
+
+
+def window_speed_radps(counts: int) -> float:
+    return counts * RAD_PER_COUNT / SPEED_WINDOW_S
+
+
+@dataclass(frozen=True)
+class FirmwareLimits:
+    """The firmware's thresholds, trip and clamp as the integers it compares with, converted
+    once from speeds and a duty (Python, for the emulator's core and the generated header).
+
+    Rounding, stated: "at or above" and "below" a speed compare a whole count with the
+    speed's counts rounded up, "above" with them rounded down, so each integer rule holds
+    exactly where the rule on the real-valued counts would; the clamp rounds down
+    (0.7 x 4095 = 2866.5 -> 2866: never above the duty asked for). The reported (raw DBC)
+    values are the speeds the integers stand for, rounded to the signal's step."""
+    spin_up_counts: int     # SPIN_UP ends when the window's road counts reach this
+    min_speed_counts: int   # BRAKING below this: full brake
+    overspeed_counts: int   # above this: the trip
+    brake_clamp_pwm: int    # the largest brake PWM it applies, of PWM_LEVELS
+    spin_up_raw: int        # RigThresholds' raw values
+    min_speed_raw: int
+    overspeed_raw: int
+    brake_clamp_raw: int
+
+    @classmethod
+    def from_speeds(cls, spin_up_radps: float, min_speed_radps: float, overspeed_radps: float,
+                    duty_clamp: float) -> FirmwareLimits:
+        spin_up = math.ceil(counts_per_window(spin_up_radps))
+        minimum = math.ceil(counts_per_window(min_speed_radps))
+        over = math.floor(counts_per_window(overspeed_radps))
+        clamp = math.floor(Fraction(duty_clamp) * PWM_LEVELS)
+        res = RIG_THRESHOLDS.resolution
+
+        def raw(counts: int) -> int:
+            return min(round(window_speed_radps(counts) / res["spin_up_speed_radps"]),
+                       (1 << RIG_THRESHOLDS.signal_bits["spin_up_speed_radps"]) - 1)
+        clamp_levels = (1 << RIG_THRESHOLDS.signal_bits["brake_duty_clamp"]) - 1
+        return cls(spin_up, minimum, over, clamp, raw(spin_up), raw(minimum), raw(over),
+                   round(Fraction(clamp * clamp_levels, PWM_LEVELS)))
+
+    def check(self) -> None:
+        if not 0 < self.min_speed_counts < self.spin_up_counts <= self.overspeed_counts:
+            raise ValueError(f"firmware limits out of order: 0 < min {self.min_speed_counts} < spin-up "
+                             f"{self.spin_up_counts} <= overspeed {self.overspeed_counts} counts per window")

@@ -11,11 +11,7 @@ RIG_SIM_REPLAY=python, the fit simulates in Python and says so: nothing else cha
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -24,12 +20,12 @@ from firmware_protocol.contract import PERIOD_S, STOPPED_HOLD_S, STOPPED_SPEED_R
 from firmware_protocol.frames import BrakeCommand
 from firmware_protocol.pwm import PWM_LEVELS
 
+from .cbuild import build_shared
 from .friction import RigCurve
 from .physics import MIN_SPEED_MPS
 
 C_DIR = Path(__file__).resolve().parent / "c"
 PROTOCOL_C_DIR = Path(__file__).resolve().parent.parent / "firmware_protocol" / "c"  # abs_rig.h: the DBC's enums
-SOURCES = ("replay.c", "replay.h")
 # C11 as the project's C is; no contraction of a * b + c into one rounding (Python rounds each).
 FLAGS = ("-std=c11", "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra",
          "-Wpedantic", "-Werror")
@@ -71,31 +67,11 @@ def _load() -> ctypes.CDLL | None:
     if os.environ.get(ENGINE_ENV) == "python":
         _why_not = f"{ENGINE_ENV}=python"
         return None
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        _why_not = "no C compiler (cc) on this machine: about 50 times slower"
+    lib, why = build_shared("rig_replay", (C_DIR / "replay.c",), (C_DIR / "replay.h", PROTOCOL_C_DIR / "abs_rig.h"),
+                            (PROTOCOL_C_DIR,), FLAGS)
+    if lib is None:
+        _why_not = f"{why}: about 50 times slower" if "compiler" in why else why
         return None
-    key = hashlib.sha256()
-    for name in SOURCES:
-        key.update((C_DIR / name).read_bytes())
-    key.update((PROTOCOL_C_DIR / "abs_rig.h").read_bytes())
-    key.update(" ".join((compiler, *FLAGS)).encode())
-    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "abs-hil"
-    lib = cache / f"rig_replay-{key.hexdigest()[:16]}.so"
-    if not lib.exists():
-        try:
-            cache.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=cache) as tmp:
-                out = Path(tmp) / lib.name
-                built = subprocess.run([compiler, *FLAGS, f"-I{PROTOCOL_C_DIR}", "-o", str(out),
-                                        str(C_DIR / "replay.c"), "-lm"], capture_output=True, text=True)
-                if built.returncode != 0:
-                    _why_not = f"{compiler} could not build rig_sim/c/replay.c: {' '.join(built.stderr.split())[:300]}"
-                    return None
-                os.replace(out, lib)  # whole or not at all, should two fits build it at once
-        except OSError as exc:
-            _why_not = f"cannot build into {cache}: {exc.strerror}"
-            return None
     library = ctypes.CDLL(str(lib))
     library.rig_replay_init.argtypes = [ctypes.POINTER(_State)]
     library.rig_replay.restype = ctypes.c_int64

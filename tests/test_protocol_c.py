@@ -2,6 +2,7 @@
 Python, and its receiver checks (sequence, stale commands) classifying as Python does."""
 
 import random
+import re
 import shutil
 import subprocess
 
@@ -13,7 +14,7 @@ from firmware_protocol.codec import CODECS
 from firmware_protocol.contract import cycle_is_newer
 from firmware_protocol.e2e import E2EChecker
 from firmware_protocol.frames import FirmwareState, Request
-from firmware_protocol.generate_c import C_DIR, GENERATED, generate
+from firmware_protocol.generate_c import C_DIR, FIRMWARE_CODEC_DIR, FIRMWARE_GENERATED, GENERATED, generate
 
 gcc = shutil.which("gcc")
 
@@ -23,6 +24,14 @@ def test_generated_c_files_are_up_to_date_with_the_dbc(tmp_path):
     for name in GENERATED:
         assert (tmp_path / name).read_text() == (C_DIR / name).read_text(), (
             f"{name} is out of date with abs_rig.dbc: run 'python -m firmware_protocol.generate_c'")
+    generate(tmp_path / "fw", floating_point=False)
+    for name in FIRMWARE_GENERATED:
+        text = (tmp_path / "fw" / name).read_text()
+        assert text == (FIRMWARE_CODEC_DIR / name).read_text(), (
+            f"firmware/codec/{name} is out of date with abs_rig.dbc: run 'python -m firmware_protocol.generate_c'")
+        # No scaled encode or decode: raw integers only (cantools still declares its unused
+        # is_in_phys_range(double) checks, which a board's link drops with --gc-sections)
+        assert not re.search(r"^\S.*_(en|de)code\(", text, re.MULTILINE)
 
 
 def compile_driver(tmp_path_factory, root, driver: str, *sources: str):
