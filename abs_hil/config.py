@@ -72,6 +72,8 @@ class ExperimentConfig:
 # config's `emulator:` takes beside the launch keys; tests/test_set_option.py holds them to
 # rig_sim.config.EmulatorConfig's fields (abs_hil does not import the emulator).
 EMULATOR_SECTIONS = ("rig", "thresholds", "faults")
+EMULATOR_SCALARS = ("clock", "firmware")  # its top-level keys the HIL config's `emulator:` takes too
+FIRMWARES = ("c", "python")  # rig-sim's firmware cores (rig_sim.config.EmulatorConfig.firmware)
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,8 @@ class EmulatorLaunch:
     start: bool = True                    # start rig-sim as a child process (not for the real rig)
     config: str | None = None             # its config file (default: rig-sim's built-in defaults)
     clock: Literal["realtime", "lockstep"] = "realtime"
+    # The firmware core it runs: c (firmware/core/, the code a rig runs) or python, its twin.
+    firmware: Literal["c", "python"] = "c"
     # SCHED_FIFO for the emulator, best effort (0: normal). At 1, the lowest real-time
     # priority, the loop's wake-up cannot preempt the emulator inside its reply's sendto:
     # its reply latency p99 fell to well under half, and both use less CPU (docs/results.md).
@@ -107,7 +111,7 @@ class EmulatorLaunch:
     def emulator_data(self) -> dict[str, Any]:
         """The emulator's own config as rig-sim reads it (no bus: abs-hil gives it the run's)."""
         sections = {name: getattr(self, name) for name in EMULATOR_SECTIONS if getattr(self, name)}
-        return {"clock": self.clock, **sections}
+        return {"clock": self.clock, "firmware": self.firmware, **sections}
 
 
 @dataclass(frozen=True)
@@ -166,7 +170,7 @@ def load(path: str | None, sets: Sequence[tuple[str, Any]] = ()) -> HilConfig:
     """A command's config: the HIL config file (None: the built-in one) with --set, its
     `emulator:` over the emulator's file that `emulator.config` names. Precedence, first
     wins: --set, the HIL config's keys, that file's keys, rig-sim's defaults; the file's
-    `clock` too (the run's clock), and its `bus` never (the run's bus is the HIL config's)."""
+    `clock` and `firmware` too (the run's clock), and its `bus` never (the run's bus is the HIL config's)."""
     source = (str(path) if path else "the built-in config") + (" with --set" if sets else "")
     return build(HilConfig, with_emulator_file(with_sets(load_yaml(path) if path else {}, sets, source)), source)
 
@@ -178,7 +182,7 @@ def with_emulator_file(data: dict[str, Any]) -> dict[str, Any]:
     if not (isinstance(section, dict) and isinstance(section.get("config"), str)):
         return data
     own = load_yaml(section["config"])
-    named = {k: v for k, v in own.items() if k in EMULATOR_SECTIONS or k == "clock"}
+    named = {k: v for k, v in own.items() if k in EMULATOR_SECTIONS or k in EMULATOR_SCALARS}
     return {**data, "emulator": merged(named, section)}
 
 

@@ -16,7 +16,13 @@ from __future__ import annotations
 import signal
 
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
-from firmware_protocol.contract import CYCLE_COUNTER_MODULO, FIRMWARE_REPLY_BUDGET_US, KMH, SAMPLE_TIME_MODULO_US
+from firmware_protocol.contract import (
+    CYCLE_COUNTER_MODULO,
+    FIRMWARE_REPLY_BUDGET_US,
+    KMH,
+    SAMPLE_TIME_MODULO_US,
+    THRESHOLD_TOLERANCE_RADPS,
+)
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigThresholds, WheelEncoders
 from firmware_protocol.receiver import StreamReceiver
 
@@ -263,8 +269,10 @@ class ControlCycle:
         ex, r2 = self.config.experiment, self.config.estimator.road_radius_m
         for name, fw_radps, kmh in (("spin-up", reported.spin_up_speed_radps, ex.spin_up_speed_kmh),
                                     ("minimum", reported.min_speed_radps, ex.min_speed_kmh)):
+            # The firmware applies a threshold as whole counts per window and reports it in
+            # steps of the signal: within THRESHOLD_TOLERANCE_RADPS of the speed asked for.
             expected = kmh * KMH / r2
-            if abs(fw_radps - expected) > 0.01 * expected + 0.1:
+            if abs(fw_radps - expected) > THRESHOLD_TOLERANCE_RADPS:
                 return (f"the firmware's {name} speed threshold is {fw_radps * r2 / KMH:.1f} km/h, "
                         f"the experiment expects {kmh:g} km/h")
         step = RIG_THRESHOLDS.resolution

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 
+from firmware_protocol.contract import STANDSTILL_MAX_COUNTS, STANDSTILL_TICKS
 from firmware_protocol.encoder import count_delta
 from firmware_protocol.frames import FirmwareState, Request
 
@@ -70,11 +71,12 @@ class Limits:
 REPLY_WINDOW_CYCLES = 500  # half a second: a VM stall or a burst of late replies is no steady loss
 LOCKED_SLIP = 0.95
 # A coast-down ends when neither counter has moved more than STANDSTILL_COUNTS from where it
-# stood STANDSTILL_CYCLES ago. Judged on the counts, not on the speed estimates: a one-count
-# dither (a real encoder at rest, or rig-sim's jitter fault) keeps an estimate above any small
-# speed, but never moves a counter more than two counts from where it was.
-STANDSTILL_COUNTS = 2
-STANDSTILL_CYCLES = 500    # the firmware's STOPPED_HOLD_S
+# stood STANDSTILL_CYCLES ago: the firmware's own STOPPED rule (contract.Standstill), one
+# cycle a tick. Judged on the counts, not on the speed estimates: a one-count dither (a real
+# encoder at rest, or rig-sim's jitter fault) keeps an estimate above any small speed, but
+# never moves a counter more than two counts from where it was.
+STANDSTILL_COUNTS = STANDSTILL_MAX_COUNTS
+STANDSTILL_CYCLES = STANDSTILL_TICKS
 
 
 class Supervisor:

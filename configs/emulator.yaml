@@ -4,12 +4,12 @@ bus:
   channel: 239.74.163.2
   port: 43113
 clock: realtime              # or lockstep: one physics period per BrakeCommand, reproducible
+firmware: c                  # the firmware core a rig runs (firmware/core/), or python: its twin
 
 rig:
   params: maker              # the maker's simulation model; 'manual' for the paper's Table 2
   road: rig                  # the rig's own surface, paper eq. (6)
   duty_clamp: 1.0            # brake driver clamp: 1.0 as the maker's simulation, 0.7 the real rig
-  quantise_duty: true        # 12-bit PWM
   dead_time_ms: 0
 
 thresholds:

@@ -106,6 +106,9 @@ class Standstill:
 
 
 SPEED_WINDOW_S = SPEED_WINDOW_TICKS * PERIOD_S
+# The fastest a wheel can turn steadily and still be standing by that rule (6.1 mrad/s): a
+# model that has speeds, not counts (rig_sim/ideal.py), takes this as stopped.
+STANDSTILL_SPEED_RADPS = STANDSTILL_MAX_COUNTS * RAD_PER_COUNT / (STANDSTILL_TICKS * PERIOD_S)
 # A threshold's speed as the firmware applies it is a whole number of counts per window;
 # so the speed it reports (0.4 rad/s steps) is within half a step and one count per window
 # of the speed asked for. The controller's check of RigThresholds allows exactly that.

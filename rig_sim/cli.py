@@ -17,7 +17,7 @@ from firmware_protocol.realtime import RealtimeConfig
 from firmware_protocol.yamlconfig import ConfigError, add_set_option, load_with_sets
 
 from .actuator import SIMULATION_DUTY_CLAMP
-from .config import EmulatorConfig
+from .config import FIRMWARE_DEFAULT, EmulatorConfig
 from .faults import FaultEvent
 from .friction import ROADS, peak, reference_table
 from .open_loop import OpenLoopRun, simulate, write_csv
@@ -88,6 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the rig's parameters: manual, maker or a parameter file (overrides rig.params)")
     parser.add_argument("--clock", choices=("realtime", "lockstep"),
                         help="realtime: physics on the host clock; lockstep: one period per command")
+    parser.add_argument("--firmware", choices=("c", "python"),
+                        help=f"the firmware core to run: c, the code a rig runs (firmware/core/, built on first use "
+                             f"with cc), or python, its twin, equal byte for byte (default {FIRMWARE_DEFAULT}; "
+                             "docs/firmware.md)")
     parser.add_argument("--out", metavar="DIR", help="write the truth trace (truth.csv) and "
                         "emulator.json here on exit")
     _add_duration(parser, "duration", None, "stop by itself after S seconds of firmware time")
@@ -213,6 +217,8 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
             raise ConfigError(f"command line: {exc}") from None
     if args.clock:
         cfg = dataclasses.replace(cfg, clock=args.clock)
+    if args.firmware:
+        cfg = dataclasses.replace(cfg, firmware=args.firmware)
     if args.emulator_params:
         try:
             cfg = dataclasses.replace(cfg, rig=dataclasses.replace(cfg.rig, params=args.emulator_params))
@@ -314,10 +320,16 @@ def _run_emulator(args: argparse.Namespace) -> int:
         except LiveTruthUnavailable as exc:
             print(f"rig-sim: {exc}", file=sys.stderr)
             return EXIT_FAILURE
+    from .firmware_c import FirmwareUnavailable
     try:
         return Emulator(cfg, Path(args.out) if args.out else None, args.duration,
                         parent_pid=os.getppid() if args.stop_with_parent else None, live=live,
                         realtime=rt).run()
+    except FirmwareUnavailable as exc:
+        if live is not None:
+            live.close()
+        print(f"rig-sim: {exc}; --firmware python runs its Python twin", file=sys.stderr)
+        return EXIT_FAILURE
     except BusUnavailable as exc:
         if live is not None:
             live.close()

@@ -12,6 +12,7 @@ from firmware_protocol.contract import (
     OVERSPEED_TRIP_RPM,
     RPM,
     SPIN_UP_SPEED_KMH,
+    FirmwareLimits,
     check_speed_thresholds,
 )
 from firmware_protocol.yamlconfig import check_range, load_with_sets
@@ -27,8 +28,7 @@ class RigConfig:
     params: str = "maker"            # a published set (manual, maker) or a parameter file (rig_sim/plant.py)
     road: str = "rig"
     duty_clamp: float = SIMULATION_DUTY_CLAMP  # brake driver clamp; the real rig's: contract.RIG_DUTY_CLAMP
-    quantise_duty: bool = True       # 12-bit PWM
-    dead_time_ms: int = 0
+    dead_time_ms: int = 0            # the brake driver's extra delay, whole ticks (the firmware does not see it)
     # A road change mid-brake: after the road wheel has covered this far in BRAKING, the
     # surface becomes road_after (None: the road stays as it is).
     road_after: str | None = None
@@ -67,17 +67,30 @@ class ThresholdConfig:
         return spin_up, minimum, over
 
 
+FIRMWARE_DEFAULT: Literal["c", "python"] = "c"
+
+
 @dataclass(frozen=True)
 class EmulatorConfig:
     bus: BusConfig = field(default_factory=BusConfig)
     # realtime: physics follows the host's monotonic clock. lockstep: one period per command.
     clock: Literal["realtime", "lockstep"] = "realtime"
+    # The firmware core the emulator runs: firmware/core/abs_rig_fw.c, the code a rig runs, or
+    # its Python twin (rig_sim/firmware_core.py); equal byte for byte (docs/firmware.md).
+    firmware: Literal["c", "python"] = FIRMWARE_DEFAULT
     rig: RigConfig = field(default_factory=RigConfig)
     thresholds: ThresholdConfig = field(default_factory=ThresholdConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
 
     def __post_init__(self) -> None:
-        self.thresholds.road_omegas_radps(load_plant(self.rig.params).params.road_radius_m)
+        self.limits()
+
+    def limits(self) -> FirmwareLimits:
+        """The firmware's integer limits for this rig (its road radius) and thresholds."""
+        speeds = self.thresholds.road_omegas_radps(load_plant(self.rig.params).params.road_radius_m)
+        limits = FirmwareLimits.from_speeds(*speeds, self.rig.duty_clamp)
+        limits.check()
+        return limits
 
 
 def load(path: str) -> EmulatorConfig:

@@ -1,7 +1,13 @@
-"""`rig-sim`: the emulator process on the bus, behaving like the rig firmware.
+"""`rig-sim`: the emulator process on the bus, running the rig's firmware core.
+
+The firmware core (firmware/core/abs_rig_fw.c, or its Python twin) decides everything a
+rig's firmware decides; this is the hardware around it: the bus, the 1 ms timer, the clock
+in microseconds, the encoders and the physics they read (rig_sim/hardware.py), and the
+faults injected on the wire. Every call reaches the core in time order.
 
 realtime: a 1 ms firmware tick on the host's monotonic clock integrates the physics; a
-BrakeCommand is answered at once with encoders sampled at its arrival, then applied.
+BrakeCommand is handed to the core as it arrives, after the ticks due before it, with the
+encoders sampled at its arrival, and the core's reply is sent at once.
 lockstep: the physics advances exactly one period per cycle of BrakeCommand received
 (by its CycleCounter), nothing depends on the wall clock, and a run repeats bit for bit.
 """
@@ -26,47 +32,51 @@ import can
 
 from firmware_protocol.bus import open_bus
 from firmware_protocol.bus_lock import BusLock
-from firmware_protocol.codec import (
-    BRAKE_COMMAND,
-    RIG_STATUS,
-    RIG_THRESHOLDS,
-    RIG_TIMING,
-    WHEEL_ENCODERS,
-    E2ESender,
-    FrameError,
-)
+from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.contract import (
+    COMMAND_MAX_STEP,
     CYCLE_COUNTER_MODULO,
     FIRMWARE_REPLY_BUDGET_US,
     PERIOD_S,
-    REPLIES_MODULO,
-    REPLY_DELAY_MAX_US,
-    SAMPLE_TIME_MODULO_US,
     WATCHDOG_TIMEOUT_S,
-    cycle_is_newer,
 )
-from firmware_protocol.e2e import E2EStatus
 from firmware_protocol.files import write_text_atomic
-from firmware_protocol.frames import BrakeCommand, RigTiming, WheelEncoders
+from firmware_protocol.frames import FirmwareState
 from firmware_protocol.process import READY
 from firmware_protocol.realtime import RealtimeConfig, apply, release
-from firmware_protocol.receiver import StreamReceiver
 from firmware_protocol.truth import TRUTH_CSV
 
 from .config import EmulatorConfig
 from .faults import FaultInjector
-from .firmware import RigFirmware
+from .firmware_core import FirmwareCore, Output
+from .hardware import RigHardware
 from .live_truth import LiveTruth
 from .truth import ROAD_INDEX, TruthRow, TruthTrace
 
 LOG = logging.getLogger(__name__)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PARENT_CHECK_TICKS = 500
+# Lockstep has no clock of its own: after this much silence on the wall clock (longer than
+# any pause of a lockstep controller) the firmware's time moves on by a watchdog and a tick,
+# as a rig's would while nobody talks to it, so that the next controller starts a new session.
 LOCKSTEP_SESSION_GAP_S = 1.0
+LOCKSTEP_GAP_TICKS = round(WATCHDOG_TIMEOUT_S / PERIOD_S) + 2
 TICK_SLACK_S = 0.0009
-STATUS_EVERY = round(RIG_STATUS.cycle_time_s / PERIOD_S)
 WINDING_DOWN_S = WATCHDOG_TIMEOUT_S + 2 * RIG_STATUS.cycle_time_s
-THRESHOLDS_EVERY = round(RIG_THRESHOLDS.cycle_time_s / PERIOD_S)
+U32 = 0xFFFFFFFF
+
+
+def firmware_core(config: EmulatorConfig) -> FirmwareCore:
+    """The core the config names, with its limits (a CFirmwareCore has the same interface)."""
+    if config.firmware == "c":
+        from .firmware_c import CFirmwareCore
+        return CFirmwareCore(config.limits())  # type: ignore[return-value]  # the same interface
+    return FirmwareCore(config.limits())
+
+
+def time_us(t_s: float) -> int:
+    """The hardware's microsecond clock (32 bits, wrapping) at firmware time t_s."""
+    return round(t_s * 1e6) & U32
 
 
 class Emulator:
@@ -82,30 +92,21 @@ class Emulator:
         self.duration_s = duration_s
         # The start handshake (firmware_protocol/process.py): its first stdout line.
         self.on_ready: Callable[[str], None] = on_ready or (lambda line: print(line, flush=True))
-        self.fw = RigFirmware(config)
+        self.core = firmware_core(config)
+        self.hw = RigHardware(config)
+        self.state = FirmwareState.IDLE   # the core's, after its last call
         self.faults = FaultInjector(config.faults)
-        self.rx = StreamReceiver(BRAKE_COMMAND, is_current=self._is_newer)
-        self.reply_tx = E2ESender(WHEEL_ENCODERS)
-        self.status_tx = E2ESender(RIG_STATUS)
-        self.thresholds_tx = E2ESender(RIG_THRESHOLDS)
-        self.timing_tx = E2ESender(RIG_TIMING)
         self.truth = TruthTrace()
-        self.reply_delay_last_us = 0
         self.reply_delay_max_us = 0
         self._reply_latency_us = math.nan
-        # What the two clocks do differently, decided once. Realtime: the reply comes before
-        # the due ticks (encoders extrapolated), fault delays are queued on the wall clock,
-        # a silence longer than the watchdog starts a new session. Lockstep: the physics
-        # reaches the command's instant before the reply, nothing waits or reads the wall
-        # clock, so a run repeats byte for byte (CPU time, a realtime figure, is nan).
+        # What the two clocks do differently, decided once. Realtime: fault delays are queued
+        # on the wall clock. Lockstep: nothing waits or reads the wall clock, so a run repeats
+        # byte for byte (CPU time, a realtime figure, is nan).
         self._wall_clock = wall_clock = config.clock == "realtime"
-        self._catch_up = self._no_catch_up if wall_clock else self._run_ticks_to
         self._cpu_s = time.process_time if wall_clock else (lambda: math.nan)
-        self._session_gap_s = WATCHDOG_TIMEOUT_S if wall_clock else LOCKSTEP_SESSION_GAP_S
         self._t0 = 0.0
-        self.last_cycle: int | None = None
-        self._new_session = True          # the next good command starts the sequence afresh
-        self._last_accept_wall = 0.0
+        self.last_cycle: int | None = None   # of the last command the core took (lockstep's time)
+        self._last_accept_wall = time.monotonic()
         self.ticks = 0
         self.late_ticks = 0
         self.replies = 0
@@ -129,7 +130,7 @@ class Emulator:
         """Realtime, asked to stop while spinning up or braking: go on, as the rig would, until
         the firmware is out of its active states (the last RELEASE taken, or its watchdog),
         at most a watchdog and two status periods; so that its truth shows how the rig ended."""
-        return self.fw.active and time.monotonic() - self._stop_at < WINDING_DOWN_S
+        return self.state in _ACTIVE and time.monotonic() - self._stop_at < WINDING_DOWN_S
 
     def run(self) -> int:
         in_main = threading.current_thread() is threading.main_thread()
@@ -169,7 +170,7 @@ class Emulator:
         self._cpu0 = resource.getrusage(resource.RUSAGE_SELF)
         self._wall0 = time.monotonic()
         self.on_ready(f"rig-sim {READY}: {self.config.bus.describe()}, clock {self.config.clock}, "
-                      f"params {self.config.rig.params}")
+                      f"params {self.config.rig.params}, firmware {self.config.firmware}")
 
     def close(self) -> None:
         """Leave the bus and write truth.csv and emulator.json."""
@@ -187,7 +188,6 @@ class Emulator:
         clock = time.monotonic
         t0 = self._t0 = clock()
         wall_minus_mono = time.time() - clock()  # to read the kernel's receive stamps on this clock
-        cmd_id = BRAKE_COMMAND.frame_id
         catching_up = False  # a command read well after its arrival: others may be queued behind it
         while not self._stop or self._winding_down():
             # A due tick waits up to TICK_SLACK_S for the next command, so that one wake-up
@@ -208,19 +208,15 @@ class Emulator:
                 # the clock moves on, as a firmware that takes them by interrupt would, so
                 # its watchdog does not trip on commands that did arrive.
                 received = min(msg.timestamp - wall_minus_mono - t0, now) if msg.timestamp else now
-                arrival = max(received, self.fw.time_s)  # the firmware cannot act before the time it has reached
+                arrival = max(received, self.hw.time_s)  # the firmware cannot act before the time it has reached
                 catching_up = now - arrival > PERIOD_S
-                if msg.arbitration_id == cmd_id and not msg.is_extended_id:
+                if self._for_core(msg):
+                    # The ticks before its arrival run first, with the outputs then in force.
+                    if self._run_ticks_to(arrival, now):
+                        return
                     # Its reply's latency counts from the kernel's stamp: this process's own
                     # wake-up delay, after the frame had come, is part of it.
-                    cmd = self._on_command(bytes(msg.data), arrival, received)
-                    if cmd is not None:
-                        # The ticks before its arrival run with the outputs then in force.
-                        if self._run_ticks_to(arrival, now):
-                            return
-                        self._apply(cmd, arrival)
-                elif msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
-                    self.other_frames += 1
+                    self._on_frame(msg, arrival, received)
             self._send_due(now)
             if not catching_up and self._run_ticks_to(now, now):
                 return
@@ -231,7 +227,7 @@ class Emulator:
         while t >= (tick := (self.ticks + 1) * PERIOD_S) - 1e-9:
             if now is not None and now - tick > PERIOD_S:
                 self.late_ticks += 1
-            self.fw.advance_to(tick)
+            self.hw.advance_to(tick)
             self._tick(tick)
             if self.duration_s is not None and self.ticks * PERIOD_S >= self.duration_s - 1e-9:
                 return True
@@ -244,98 +240,82 @@ class Emulator:
             msg = recv(0.05)
             if msg is None:
                 self._check_parent()
+                self._lockstep_silence()
             elif self.on_lockstep_frame(msg):
                 break
+
+    def _lockstep_silence(self) -> None:
+        """A long silence: the firmware's clock moves on by a watchdog and a tick (once)."""
+        if self.last_cycle is not None and time.monotonic() - self._last_accept_wall > LOCKSTEP_SESSION_GAP_S:
+            self._run_ticks_to(self.hw.time_s + LOCKSTEP_GAP_TICKS * PERIOD_S)
+            self.last_cycle = None
 
     def on_lockstep_frame(self, msg: can.Message) -> bool:
         """One frame read in lockstep; True once the run's duration is reached."""
         self.frames_read += 1
-        if msg.arbitration_id != BRAKE_COMMAND.frame_id or msg.is_extended_id:
-            if msg.is_extended_id or msg.arbitration_id not in _OWN_IDS:
-                self.other_frames += 1
+        if not self._for_core(msg):
             return False
-        # A command's time is set by its CycleCounter (stall and drop windows use it).
-        data = bytes(msg.data)
-        t_cmd = (self.ticks + self._periods_to(data)) * PERIOD_S
-        cmd = self._on_command(data, t_cmd, t_cmd)
-        if cmd is not None:
-            self._apply(cmd, t_cmd)
-        return self.duration_s is not None and self.fw.time_s >= self.duration_s
+        # A command's time is set by its CycleCounter (stall and drop windows use it): the
+        # ticks up to it run first.
+        t_cmd = (self.ticks + self._periods_to(bytes(msg.data))) * PERIOD_S
+        if self._run_ticks_to(t_cmd):
+            return True
+        self._on_frame(msg, t_cmd, t_cmd)
+        return self.duration_s is not None and self.hw.time_s >= self.duration_s
+
+    def _periods_to(self, data: bytes) -> int:
+        """Periods from the last command the core took to this one: 0 if it cannot be read or
+        is not ahead by 1..COMMAND_MAX_STEP (the core will not take it; time stays)."""
+        if self.last_cycle is None or len(data) != BRAKE_COMMAND.length or not BRAKE_COMMAND.crc_ok(data):
+            return 0
+        step = (BRAKE_COMMAND.unpack_raw(data)[1] - self.last_cycle) % CYCLE_COUNTER_MODULO
+        return step if step <= COMMAND_MAX_STEP else 0
 
     # -- shared -------------------------------------------------------------------------
-    def _on_command(self, data: bytes, t: float, received_s: float) -> BrakeCommand | None:
-        """A BrakeCommand that arrived at firmware time t, received (the kernel's stamp) at
-        received_s: answered before anything else, with the encoders sampled at t
-        (extrapolated from the last integrated instant, normally at most about a period
-        back). Returns it when usable, to be applied once the ticks due before it have run."""
+    def _for_core(self, msg: can.Message) -> bool:
+        """The frames the board's CAN filter passes to the core: every 11-bit frame but the
+        rig's own (the host-local bus loops them back); an extended one is counted here."""
+        if msg.is_extended_id:
+            self.other_frames += 1
+            return False
+        return msg.arbitration_id not in _OWN_IDS
+
+    def _on_frame(self, msg: can.Message, t: float, received_s: float) -> None:
+        """A frame that arrived at firmware time t, received (the kernel's stamp) at
+        received_s, handed to the core with the encoders sampled at t (extrapolated from the
+        last integrated instant, normally at most about a period back); its reply goes at once."""
         faults = self.faults
-        if faults.stalled(t) or faults.drop_incoming(t):
-            return None
-        cmd = self._accept(data)
-        if cmd is None:
-            return None
-        self._catch_up(t)
-        wheel, road = self.fw.encoder_counts(t, faults.glitch(t), faults.jitter())
-        self._send(WHEEL_ENCODERS.frame_id, self.reply_tx.encode(
-            WheelEncoders(cmd.cycle_counter, wheel, road, round(t * 1e6) % SAMPLE_TIME_MODULO_US)), t)
-        self._note_reply(self._reply_latency_us_since(received_s))
-        return cmd
+        if msg.arbitration_id == BRAKE_COMMAND.frame_id and (faults.stalled(t) or faults.drop_incoming(t)):
+            return
+        hw = self.hw
+        hw.advance_to(t)
+        glitch, (jitter_wheel, jitter_road) = faults.glitch(t), faults.jitter()  # the reply's sample only
+        wheel, road = hw.counts(t, glitch + jitter_wheel, jitter_road)
+        out = self.core.on_frame(msg.arbitration_id, bytes(msg.data), time_us(t), wheel, road)
+        if msg.arbitration_id != BRAKE_COMMAND.frame_id:
+            self.other_frames += 1
+        if out.frames:  # a reply: the core took the command
+            self._send_frames(out, t)
+            self._note_reply(self._reply_latency_us_since(received_s))
+            self.last_cycle = WHEEL_ENCODERS.unpack_raw(out.frames[0][1])[0]
+            self._last_accept_wall = time.monotonic()
+        self._set_outputs(out)
 
-    def _apply(self, cmd: BrakeCommand, t: float) -> None:
-        self.fw.advance_to(t)
-        self.fw.on_command(cmd)
-        self.last_cycle = cmd.cycle_counter
-
-    @staticmethod
-    def _no_catch_up(t: float) -> None:
-        """Realtime: the due ticks run after the reply."""
+    def _set_outputs(self, out: Output) -> None:
+        self.state = out.state
+        self.hw.set_outputs(out.brake_pwm, out.drive_pwm, out.state)
 
     def _reply_latency_us_since(self, received_s: float) -> int:
         """Command received (the kernel's stamp) to reply sent, on the firmware's clock (0 in
         lockstep: no clock)."""
         return min(round((time.monotonic() - self._t0 - received_s) * 1e6), 65535) if self._wall_clock else 0
 
-    def _periods_to(self, data: bytes) -> int:
-        """Periods from the last accepted command to this one (0 if it cannot be read)."""
-        if self.last_cycle is None or len(data) != BRAKE_COMMAND.length or not BRAKE_COMMAND.crc_ok(data):
-            return 0
-        try:
-            cycle = BRAKE_COMMAND.decode(data).cycle_counter
-        except FrameError:
-            return 0
-        return (cycle - self.last_cycle) % CYCLE_COUNTER_MODULO
-
-    # -- shared -------------------------------------------------------------------------
     def _note_reply(self, delay_us: int) -> None:
         self.replies += 1
         self.replies_over_budget += delay_us > FIRMWARE_REPLY_BUDGET_US
         self._reply_latency_us = delay_us
-        self.reply_delay_last_us = delay_us
         self.reply_delay_max_us = max(self.reply_delay_max_us, delay_us)
-
-    def _accept(self, data: bytes) -> BrakeCommand | None:
-        """The command if it is usable; bad ones are counted where the firmware reports them.
-
-        A command must be newer than the last one accepted, so a stale replay (an old
-        RESET mid-brake, say) is never acted on. After a silence longer than the watchdog
-        (lockstep: LOCKSTEP_SESSION_GAP_S, longer than any pause of a lockstep controller)
-        the next good command starts a new session (a new controller counts from 0).
-        """
-        wall = time.monotonic()
-        if wall - self._last_accept_wall > self._session_gap_s and not self._new_session:
-            self._new_session = True
-            self.rx.e2e.reset()
-        cmd = self.rx.accept(data)
-        if cmd is None:
-            if self.rx.status is E2EStatus.WRONG_CRC:  # length, CRC or value: a corrupt frame
-                self.fw.on_bad_frame()
-            return None
-        self._new_session = False
-        self._last_accept_wall = wall
-        return cmd
-
-    def _is_newer(self, cmd: BrakeCommand) -> bool:
-        return self._new_session or self.last_cycle is None or cycle_is_newer(cmd.cycle_counter, self.last_cycle)
+        self.core.note_reply_delay(delay_us)
 
     def _check_parent(self) -> None:
         """A child emulator stops once the process that started it is gone, in realtime only
@@ -343,38 +323,36 @@ class Emulator:
         mid-brake must still find the rig SAFE, as a real rig would be)."""
         if self.parent_pid is None or os.getppid() == self.parent_pid:
             return
-        if self._wall_clock and self.fw.active:
+        if self._wall_clock and self.state in _ACTIVE:
             return  # the watchdog trips within 50 ms; a later check stops it
         LOG.warning("rig-sim: the process that started it is gone; stopping")
         self._stop = True
 
     def _tick(self, t: float) -> None:
-        """The firmware's 1 ms tick: truth row, and the periodic status frames."""
+        """The firmware's 1 ms tick: the core's, then the truth row, then its frames."""
         self.ticks += 1
         if self.ticks % PARENT_CHECK_TICKS == 0:
             self._check_parent()
-        fw = self.fw
-        st = fw.physics.state
+        hw = self.hw
+        hw.tick()
+        out = self.core.tick(time_us(t), *hw.counts(t))
+        self._set_outputs(out)
+        phys = hw.physics
+        st = phys.state
         row = TruthRow(
-            t, -1 if self.last_cycle is None else self.last_cycle, fw.state, ROAD_INDEX[fw.road], st.wheel_omega_radps,
-            st.road_omega_radps, fw.physics.slip, st.brake_torque_nm, fw.actuator.applied_duty,
-            fw.applied_drive_duty, fw.physics.road_speed_mps, fw.physics.road_distance_m, self._reply_latency_us,
-            self._cpu_s())
+            t, -1 if self.last_cycle is None else self.last_cycle, out.state, ROAD_INDEX[hw.road],
+            st.wheel_omega_radps, st.road_omega_radps, phys.slip, st.brake_torque_nm, hw.brake_duty, hw.drive_duty,
+            phys.road_speed_mps, phys.road_distance_m, self._reply_latency_us, self._cpu_s())
         self.truth.append(row)
         self._reply_latency_us = math.nan
         if self.live is not None:
             self.live.push(row)  # into a ring: the live-truth process does the Rerun work
-        if self.faults.stalled(t):
-            return
-        if self.ticks % STATUS_EVERY == 0:
-            self._send(RIG_STATUS.frame_id, self.status_tx.encode(fw.take_status()), t)
-            self._send(RIG_TIMING.frame_id, self.timing_tx.encode(RigTiming(
-                min(self.reply_delay_last_us, REPLY_DELAY_MAX_US), min(self.reply_delay_max_us, REPLY_DELAY_MAX_US),
-                self.replies % REPLIES_MODULO, fw.firmware_time_ms)), t)
-            self.reply_delay_max_us = 0
-        if self.ticks % THRESHOLDS_EVERY == 0:
-            self._send(RIG_THRESHOLDS.frame_id,
-                       self.thresholds_tx.encode(fw.thresholds(self.ticks // THRESHOLDS_EVERY - 1)), t)
+        if out.frames and not self.faults.stalled(t):
+            self._send_frames(out, t)
+
+    def _send_frames(self, out: Output, t: float) -> None:
+        for frame_id, data in out.frames:
+            self._send(frame_id, data, t)
 
     def _send(self, frame_id: int, data: bytes, t: float) -> None:
         for delay, payload in self.faults.outgoing(t, data):
@@ -411,8 +389,9 @@ class Emulator:
             # The plant, for the ideal stop a run is measured against (rig_sim/ideal.py).
             "plant": {**dataclasses.asdict(self.config.rig), "min_speed_kmh": self.config.thresholds.min_speed_kmh},
             "late_ticks": self.late_ticks, "replies": self.replies,
-            "replies_over_budget": self.replies_over_budget, "final_state": self.fw.state.name,
-            "bad_frames": self.fw.bad_frames, "brake_command_rx": self.rx.summary(),
+            "replies_over_budget": self.replies_over_budget, "final_state": self.state.name,
+            "firmware": self.config.firmware, "reply_delay_max_us": self.reply_delay_max_us,
+            "bad_frames": self.core.bad_frames, "brake_command_rx": self.core.rx_summary(),
             "other_frames": self.other_frames, "frames_read": self.frames_read, "send_failures": self.send_failures,
             "faults_injected": self.faults.injected, "live_truth": self.live_stats,
             "cpu_s": round(self.cpu_s, 3), "wall_s": round(self.wall_s, 3),
@@ -420,4 +399,5 @@ class Emulator:
         write_text_atomic(self.out_dir / "emulator.json", json.dumps(summary, indent=2) + "\n")
 
 
+_ACTIVE = (FirmwareState.SPIN_UP, FirmwareState.BRAKING, FirmwareState.FULL_BRAKE)
 _OWN_IDS = frozenset((WHEEL_ENCODERS.frame_id, RIG_STATUS.frame_id, RIG_TIMING.frame_id, RIG_THRESHOLDS.frame_id))

@@ -1,7 +1,7 @@
 """`rig-sim fit`: the rig model fitted to what an identification's runs received on the bus.
 
 Each run (rig_sim/bus_record.py) is re-run through the emulator's own firmware and
-physics (RigFirmware, RigPhysics) with candidate parameters: its BrakeCommands applied at
+physics (ReplayModel, RigPhysics) with candidate parameters: its BrakeCommands applied at
 the firmware times they were answered at, the encoders sampled there. The residuals are
 the model's unquantised wheel angles against the encoder counts received, both wheels,
 taken over windows of WINDOW_S from each window's first sample, every DECIMATE-th reply.
@@ -47,9 +47,9 @@ from firmware_protocol.frames import Request
 from . import replay_c
 from .bus_record import BusRecord
 from .config import EmulatorConfig, ThresholdConfig
-from .firmware import RigFirmware
 from .friction import RigCurve, peak
 from .plant import Plant
+from .replay_model import ReplayModel
 from .torque_points import COUNT_NOISE, UNSTABLE_SLIP, brake_samples, curve_samples, fit_brake, joined
 
 WINDOW_S = 0.5
@@ -157,7 +157,7 @@ def simulate(plant: Plant, rec: BusRecord, resets: Starts | None = None,
     of the commands alone, and the firmware's state go on across them. `until`: the last
     reply wanted (default all).
     """
-    fw = RigFirmware(EmulatorConfig(thresholds=ThresholdConfig(rec.spin_up_speed_kmh, rec.min_speed_kmh)), plant)
+    fw = ReplayModel(EmulatorConfig(thresholds=ThresholdConfig(rec.spin_up_speed_kmh, rec.min_speed_kmh)), plant)
     last = len(rec.reply_index) - 1 if until is None else until
     reset_at = dict(zip(resets.index.tolist(), zip(resets.wheel_radps.tolist(), resets.road_radps.tolist(),
                                                    strict=True), strict=True)) if resets is not None else {}

@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from firmware_protocol.contract import STOPPED_SPEED_RADPS
+from firmware_protocol.contract import STANDSTILL_SPEED_RADPS
 
 from .friction import BurckhardtCurve, RigCurve
 from .params import RigParams
@@ -47,7 +47,7 @@ def ideal_stop(params: RigParams, roads: RoadSchedule | RigCurve | BurckhardtCur
     t = 0.0
     while t < max_time_s:
         st = rig.state
-        if st.road_omega_radps < STOPPED_SPEED_RADPS:
+        if st.road_omega_radps <= STANDSTILL_SPEED_RADPS:
             return IdealStop(rig.road_distance_m, t)
         if schedule is not None:
             schedule.update(t, rig.road_distance_m)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_protocol.contract import PERIOD_S, STOPPED_HOLD_S, STOPPED_SPEED_RADPS, WATCHDOG_TIMEOUT_S
+from firmware_protocol.contract import PERIOD_S, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import BrakeCommand
 from firmware_protocol.pwm import PWM_LEVELS
 
@@ -92,11 +92,11 @@ class CommandArrays:
 
 
 def bind(firmware: object) -> _Plant | None:
-    """The C plant of a fresh RigFirmware (its physics bound as rig_derivatives binds them), or
+    """The C plant of a fresh ReplayModel (its physics bound as rig_derivatives binds them), or
     None where the replay cannot mirror it (another road than the rig's own curve, a brake
     dead time)."""
-    from .firmware import STEP_SLACK, RigFirmware
-    assert isinstance(firmware, RigFirmware)
+    from .replay_model import STEP_SLACK, STOPPED_HOLD_S, STOPPED_SPEED_RADPS, ReplayModel
+    assert isinstance(firmware, ReplayModel)
     physics, actuator = firmware.physics, firmware.actuator
     surface = physics.road
     if not isinstance(surface, RigCurve) or actuator._config.dead_time_ms or physics.substeps != 1 \

@@ -87,8 +87,8 @@ def run(cfg: SilConfig) -> tuple[dict, Trace]:
                             st.wheel_omega_radps, st.road_omega_radps, road_speed, rig.road_speed_mps, rig.slip,
                             slip, slip_ref, duty, st.brake_torque_nm, rig.road_distance_m,
                             *controller_fields(controller, abs_on)))
-        if standstill.update(t, rig.state.road_omega_radps):  # the rig's STOPPED criterion
-            stop_time = standstill.since_s
+        if standstill.update(encoder_count(rig.state.road_angle_rad)):  # the rig's STOPPED criterion
+            stop_time = t - standstill.held_ticks * period  # when the wheel came to rest
             break
         if not sc.run_to_standstill and t + period > sc.duration_s + 1e-9:
             break

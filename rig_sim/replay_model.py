@@ -1,23 +1,18 @@
-"""The rig firmware's behaviour (the contract's state machine) around the rig physics.
+"""rig-sim fit's model of a rig: the firmware's output rules and the physics, replayed at
+the times a run's commands were answered (rig_sim/c/replay.c is the same in C).
 
-No I/O here: the emulator feeds it commands and time, and sends what it returns.
+Not the firmware the emulator runs (rig_sim/firmware_core.py, firmware/core/): a fit replays
+commands, not ticks, and decides from the model's own speeds, with the firmware's
+thresholds as speeds and STOPPED as a speed held for a time. What the fit needs of the
+firmware is which outputs each state applies; docs/firmware.md says what this leaves out.
 """
 
 from __future__ import annotations
 
 import math
 
-from firmware_protocol.codec import WHEEL_ENCODERS
-from firmware_protocol.contract import (
-    FIRMWARE_TIME_MODULO_MS,
-    PERIOD_S,
-    STOPPED_SPEED_RADPS,
-    THRESHOLDS_SEQUENCE_MODULO,
-    WATCHDOG_TIMEOUT_S,
-    Standstill,
-)
-from firmware_protocol.encoder import COUNTER_BITS, RAD_PER_COUNT
-from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigStatus, RigThresholds
+from firmware_protocol.contract import PERIOD_S, RPM, WATCHDOG_TIMEOUT_S
+from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 
 from .actuator import BrakeActuator, BrakeActuatorConfig
 from .config import EmulatorConfig
@@ -25,7 +20,10 @@ from .physics import RigPhysics
 from .plant import Plant, load_plant
 
 _ACTIVE = (FirmwareState.SPIN_UP, FirmwareState.BRAKING, FirmwareState.FULL_BRAKE)
-_COUNT_MASK = (1 << WHEEL_ENCODERS.signal_bits["wheel_count"]) - 1  # WheelEncoders carries the low bits
+# The model's STOPPED: the road wheel below this speed for this long (the firmware's rule is on
+# counts, contract.Standstill; at the end of a run nothing a fit uses depends on the difference).
+STOPPED_SPEED_RADPS = 0.01 * RPM
+STOPPED_HOLD_S = 0.5
 # A span to integrate that is a little over a period is one step, not a period and a sliver:
 # rig-sim fit replays a realtime run's commands at the times they were answered, which jitter
 # about the period (99 % of the gaps under 1.34 ms here), and each sliver cost a whole RK4
@@ -34,7 +32,22 @@ _COUNT_MASK = (1 << WHEEL_ENCODERS.signal_bits["wheel_count"]) - 1  # WheelEncod
 STEP_SLACK = 0.5
 
 
-class RigFirmware:
+class _SpeedStandstill:
+    def __init__(self) -> None:
+        self.since_s: float | None = None
+
+    def reset(self) -> None:
+        self.since_s = None
+
+    def update(self, t_s: float, road_omega_radps: float) -> bool:
+        if road_omega_radps < STOPPED_SPEED_RADPS:
+            self.since_s = t_s if self.since_s is None else self.since_s
+            return t_s - self.since_s >= STOPPED_HOLD_S
+        self.since_s = None
+        return False
+
+
+class ReplayModel:
     def __init__(self, config: EmulatorConfig, plant: Plant | None = None):
         """`plant`: in place of the config's parameter set (rig-sim fit's candidates)."""
         rig = config.rig
@@ -42,7 +55,7 @@ class RigFirmware:
         self.params = self.plant.params
         self.physics = RigPhysics(self.params, self.plant.curve(rig.road), self.plant.drive, substeps=1)
         self.actuator = BrakeActuator(self.params, BrakeActuatorConfig(
-            duty_clamp=rig.duty_clamp, quantise=rig.quantise_duty, dead_time_ms=rig.dead_time_ms))
+            duty_clamp=rig.duty_clamp, quantise=True, dead_time_ms=rig.dead_time_ms))
         self.duty_clamp = rig.duty_clamp
         self.spin_up_radps, self.min_speed_radps, self.overspeed_radps = \
             config.thresholds.road_omegas_radps(self.params.road_radius_m)
@@ -57,7 +70,7 @@ class RigFirmware:
         self.commanded_drive_duty = 0.0
         self.brake_target_nm = 0.0
         self.applied_drive_duty = 0.0
-        self._standstill = Standstill()
+        self._standstill = _SpeedStandstill()
         self.road = rig.road
         self._road_after = rig.road_after
         self._road_change_at_m: float | None = None   # road distance where it changes, set at BRAKING
@@ -163,29 +176,3 @@ class RigFirmware:
     def active(self) -> bool:
         """Spinning up or braking: the watchdog is armed."""
         return self.state in _ACTIVE
-
-    # -- what the firmware reports -----------------------------------------------------
-    def encoder_counts(self, t_s: float, glitch: int = 0, jitter: tuple[int, int] = (0, 0)) -> tuple[int, int]:
-        """Low bits of both counters at t_s >= time_s (speed-extrapolated within the step); `glitch`
-        and `jitter` are counts a fault adds (to the wheel; to each)."""
-        st = self.physics.state
-        dt = max(t_s - self.time_s, 0.0)
-        wrap = 1 << COUNTER_BITS
-        wheel = math.floor((st.wheel_angle_rad + st.wheel_omega_radps * dt) / RAD_PER_COUNT) % wrap
-        road = math.floor((st.road_angle_rad + st.road_omega_radps * dt) / RAD_PER_COUNT) % wrap
-        return (wheel + glitch + jitter[0]) & _COUNT_MASK, (road + jitter[1]) & _COUNT_MASK
-
-    def take_status(self) -> RigStatus:
-        """The RigStatus to send now; it clears the bad-frames flag, which says "since the last status"."""
-        bad = self.bad_frames_since_status
-        self.bad_frames_since_status = False
-        return RigStatus(self.state, int(self.fault_watchdog), int(self.fault_overspeed), int(bad), 0,
-                         self.bad_frames, self.actuator.applied_duty, self.applied_drive_duty, self.firmware_time_ms)
-
-    @property
-    def firmware_time_ms(self) -> int:
-        return round(self.time_s * 1000) % FIRMWARE_TIME_MODULO_MS
-
-    def thresholds(self, frames_sent: int) -> RigThresholds:
-        return RigThresholds(frames_sent % THRESHOLDS_SEQUENCE_MODULO, self.spin_up_radps, self.min_speed_radps,
-                             self.overspeed_radps, self.duty_clamp)
