@@ -202,6 +202,7 @@ def settle_rows(report, results: Path = FAULT_RESULTS) -> None:
 # run is run again once and listed with its evidence, in the test output and in
 # docs/fault-matrix.md; more than one in a suite fails the suite (pytest_sessionfinish).
 EXCUSED_RUNS: list[str] = []
+FIRMWARE_NAME = {"c": "C firmware", "python": "Python firmware"}  # in the fault matrix's rows
 MAX_EXCUSED_RUNS = 1
 WITNESS_DIR = ROOT / "test-output" / "stall-witness"
 WITNESS_SLACK_S = 0.005  # the witness's 2 ms period and both records' 1 ms rounding

@@ -22,8 +22,8 @@ MUTMUT = str(Path(sys.executable).with_name("mutmut"))
 WHOLE_FILES = ("abs_hil.supervisor", "firmware_protocol.e2e", "firmware_protocol.receiver")
 SAFETY_FUNCTIONS = {
     "abs_hil.cycle.xǁControlCycleǁ": ("begin", "_check_thresholds", "_duty_in_range", "force_safe", "fail_internal"),
-    "rig_sim.firmware.xǁRigFirmwareǁ": ("_check_limits", "on_command", "_apply_outputs", "_enter_safe",
-                                         "_outputs_off", "_enter_full_brake", "on_bad_frame"),
+    "rig_sim.firmware_core.xǁFirmwareCoreǁ": ("on_frame", "tick", "_command", "_apply_outputs", "_enter_safe",
+                                              "_enter_full_brake", "_bad_frame"),
     "firmware_protocol.contract.xǁStandstillǁ": ("__init__", "reset", "update"),  # the STOPPED criterion
 }
 PATTERNS = [f"{m}*" for m in WHOLE_FILES] + [f"{cls}{f}__*" for cls, fs in SAFETY_FUNCTIONS.items() for f in fs]

@@ -1,4 +1,5 @@
-"""docs/architecture.md names every module of the four packages, and only modules that exist."""
+"""docs/architecture.md names every module of the four packages and every C file of the
+firmware, and only ones that exist."""
 
 import re
 
@@ -9,12 +10,17 @@ DOC = ROOT / "docs/architecture.md"
 
 
 def _modules() -> set[str]:
-    return {str(p.relative_to(ROOT)) for pkg in PACKAGES for p in (ROOT / pkg).glob("*.py")
-            if p.name != "__init__.py"}
+    python = {str(p.relative_to(ROOT)) for pkg in PACKAGES for p in (ROOT / pkg).glob("*.py")
+              if p.name != "__init__.py"}
+    firmware = {str(p.relative_to(ROOT)) for p in (ROOT / "firmware").rglob("*.[ch]")}
+    assert firmware, "no C file under firmware/"  # the walk found the room, or the doc's test proves nothing
+    return python | firmware
 
 
 def _named_in_doc() -> set[str]:
-    return set(re.findall(r"`((?:%s)/[a-z_0-9]+\.py)`" % "|".join(PACKAGES), DOC.read_text()))
+    text = DOC.read_text()
+    return (set(re.findall(r"`((?:%s)/[a-z_0-9]+\.py)`" % "|".join(PACKAGES), text))
+            | set(re.findall(r"`(firmware/[a-z_0-9/]+\.[ch])`", text)))
 
 
 def test_the_architecture_doc_names_every_module():

@@ -9,7 +9,7 @@ import json
 import pytest
 import yaml
 
-from abs_hil.config import EMULATOR_SECTIONS, load
+from abs_hil.config import EMULATOR_SCALARS, EMULATOR_SECTIONS, FIRMWARES, EmulatorLaunch, load
 from firmware_protocol.yamlconfig import ConfigError
 from rig_sim.config import EmulatorConfig
 from sil_harness.emulator_config import emulator_config
@@ -21,8 +21,11 @@ MOVED_RIG = ROOT / "tests" / "data" / "moved_rig.yaml"
 
 def test_the_hil_configs_emulator_sections_are_the_emulators_own():
     # abs_hil does not import rig_sim, so its list of rig-sim's sections is held to rig-sim's here.
-    own = {f.name for f in dataclasses.fields(EmulatorConfig)} - {"bus", "clock"}
+    own = {f.name for f in dataclasses.fields(EmulatorConfig)} - {"bus", *EMULATOR_SCALARS}
     assert set(EMULATOR_SECTIONS) == own
+    assert {"clock", "firmware"} <= {f.name for f in dataclasses.fields(EmulatorConfig)}
+    # one default for the firmware core on both sides
+    assert EmulatorLaunch().firmware == EmulatorConfig().firmware and set(FIRMWARES) == {"c", "python"}
 
 
 def _files(tmp_path, hil_changes=None, emulator_changes=None):

@@ -10,8 +10,18 @@ import pytest
 from abs_hil.supervisor import FaultKind
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
+from rig_sim.config import FIRMWARE_DEFAULT
 
-from helpers import free_port, hil_config, realtime_run, record_fault, rig_ended_safe, run_cli, yaml_config
+from helpers import (
+    FIRMWARE_NAME,
+    free_port,
+    hil_config,
+    realtime_run,
+    record_fault,
+    rig_ended_safe,
+    run_cli,
+    yaml_config,
+)
 
 pytestmark = pytest.mark.realtime
 # How the controller gives up on a link that loses too much.
@@ -23,7 +33,7 @@ STREAMS = {"wheel_encoders": WHEEL_ENCODERS, "rig_status": RIG_STATUS, "rig_timi
 BY_ID = {codec.frame_id: codec for codec in STREAMS.values()}
 
 
-def run_with_faults(tmp_path, faults: dict, expect_fault: bool = False):
+def run_with_faults(tmp_path, faults: dict, expect_fault: bool = False, firmware: str = FIRMWARE_DEFAULT):
     """One realtime run with the emulator injecting `faults`. A run ended by a proven external
     stall is counted and run again (conftest), unless the run may end in a fault and the
     controller gave up itself: the firmware's watchdog then tripped first only if it stalled."""
@@ -32,7 +42,8 @@ def run_with_faults(tmp_path, faults: dict, expect_fault: bool = False):
     def start():
         run_dir = tmp_path / f"attempt{next(attempt)}"
         port = free_port()
-        emu = yaml_config(run_dir, "configs/emulator.yaml", "emulator.yaml", bus__port=port, faults=faults)
+        emu = yaml_config(run_dir, "configs/emulator.yaml", "emulator.yaml", bus__port=port, faults=faults,
+                          firmware=firmware)
         cfg = hil_config(run_dir, port, emulator__config=str(emu))
         out = run_dir / "run"
         result = run_cli("abs-hil", "run", "--config", str(cfg), "--quiet", "--rerun", "off", "--out", str(out),
@@ -163,13 +174,15 @@ def test_every_reply_delayed_within_the_deadline_is_still_used(tmp_path):
     assert worst_slip_rms(s) < 0.0039  # 3 x the worst of 5 runs, 0.0013 (2026-12-17)
 
 
-def test_a_30_ms_firmware_stall_mid_brake_is_ridden_out(tmp_path):
+@pytest.mark.parametrize("firmware", ["c", "python"])
+def test_a_30_ms_firmware_stall_mid_brake_is_ridden_out(tmp_path, firmware):
     result, s, injected, out = run_with_faults(tmp_path, {"seed": 0, "timeline": [
-        {"at_s": 5.3, "kind": "stall", "for_s": 0.030}]})
+        {"at_s": 5.3, "kind": "stall", "for_s": 0.030}]}, firmware=firmware)
     # The gap of the stall (the firmware's 5.3 s is the controller's cycle 5300 within a few
     # cycles), not the run's longest: a machine stall in the spin-up once left a longer one.
     gap, phase = longest_gap(out / "trace.csv", within_k=(5250, 5400))
-    record_fault("stall", "firmware stalled 30 ms mid-brake", "ridden out (give-up is 40 cycles); STOPPED",
+    record_fault("stall", f"firmware stalled 30 ms mid-brake, {FIRMWARE_NAME[firmware]}",
+                 "ridden out (give-up is 40 cycles); STOPPED",
                  f"{s['result'].split(';')[0]}; longest gap {gap} cycles, in {phase}; "
                  f"slip RMS {worst_slip_rms(s):.4f}", gap=gap)
     assert result.returncode == 0, s["result"]

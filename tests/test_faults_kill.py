@@ -24,27 +24,38 @@ from firmware_protocol.contract import (
 )
 from firmware_protocol.frames import FirmwareState
 from firmware_protocol.truth import TRUTH_CSV
+from rig_sim.config import FIRMWARE_DEFAULT
 
-from helpers import BIN, ROOT, counted_external_stall, free_port, hil_config, record_fault, telemetry_lost_nothing
+from helpers import (
+    BIN,
+    FIRMWARE_NAME,
+    ROOT,
+    counted_external_stall,
+    free_port,
+    hil_config,
+    record_fault,
+    telemetry_lost_nothing,
+)
 
 pytestmark = pytest.mark.realtime
 
 
-def start_run(tmp_path, port):
+def start_run(tmp_path, port, firmware: str = FIRMWARE_DEFAULT):
     cfg = hil_config(tmp_path, port)
     out = tmp_path / "run"
-    proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(cfg), "--quiet", "--out", str(out)],
+    proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(cfg), "--quiet", "--out", str(out),
+                             "--set", f"emulator.firmware={firmware}"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return proc, out
 
 
-def braking_run(tmp_path, what: str):
+def braking_run(tmp_path, what: str, firmware: str = FIRMWARE_DEFAULT):
     """A run that is braking now (5.5 s in; the spin-up takes about 4.5 s). One that ended
     before is run again once, and counted, only if a proven external stall ended it; else,
     or a second time, the test fails: it never passes with nothing tested."""
     for attempt in range(2):
         port = free_port()
-        proc, out = start_run(tmp_path / f"a{attempt}", port)
+        proc, out = start_run(tmp_path / f"a{attempt}", port, firmware)
         time.sleep(5.5)
         if proc.poll() is None:
             return proc, out, port
@@ -87,8 +98,9 @@ def test_emulator_killed_mid_brake_is_detected_and_the_run_folder_is_complete(tm
     assert safe_ms <= CONTROLLER_MAX_MISSED_REPLIES + 15  # cycles of 1 ms, a few of them overrun
 
 
-def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tmp_path):
-    proc, out, port = braking_run(tmp_path, "controller kill")
+@pytest.mark.parametrize("firmware", ["c", "python"])
+def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tmp_path, firmware):
+    proc, out, port = braking_run(tmp_path, "controller kill", firmware)
     rig = None
     try:
         rig = emulator_pid(port)
@@ -125,7 +137,8 @@ def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tm
         # The watchdog trips 50 ms after the last command, and RigStatus says so within a
         # status period; one firmware tick on each, as the rig counts time in ticks.
         assert latency <= WATCHDOG_TIMEOUT_S + RIG_STATUS.cycle_time_s + 2 * PERIOD_S, latency
-        record_fault("kill", "controller killed (SIGKILL) mid-brake", f"rig SAFE (its watchdog) within "
+        record_fault("kill", f"controller killed (SIGKILL) mid-brake, {FIRMWARE_NAME[firmware]}",
+                     f"rig SAFE (its watchdog) within "
                      f"{WATCHDOG_TIMEOUT_S * 1000:.0f} ms plus one status period of the last command; files "
                      "finished, nothing lost", f"RigStatus SAFE {latency * 1000:.1f} ms after the last command "
                      f"(frame stamps); trace.csv and can.log finished by the orphaned logger; rig-sim gone "

@@ -1,4 +1,4 @@
-"""rig_sim/c/replay.c against the Python it mirrors (rig_sim/fit.py simulate: RigFirmware,
+"""rig_sim/c/replay.c against the Python it mirrors (rig_sim/fit.py simulate: ReplayModel,
 its actuator and RigPhysics): the same angles, bit for bit, for plants and command streams
 drawn by hypothesis (every request in every state, jittered times, speed resets, watchdog
 gaps, the thresholds crossed), through ctypes as rig-sim fit runs it and through a driver
@@ -17,8 +17,8 @@ from firmware_protocol.frames import BrakeCommand, Request
 from rig_sim import fit, replay_c
 from rig_sim.bus_record import BusRecord
 from rig_sim.config import EmulatorConfig, ThresholdConfig
-from rig_sim.firmware import RigFirmware
 from rig_sim.plant import load_plant
+from rig_sim.replay_model import ReplayModel
 
 gcc = shutil.which("gcc")
 MAKER = load_plant("maker")
@@ -134,7 +134,7 @@ def sanitized_driver(tmp_path_factory, root):
 
 
 def _driver_input(plant, rec, resets) -> str:
-    bound = replay_c.bind(RigFirmware(EmulatorConfig(thresholds=ThresholdConfig(rec.spin_up_speed_kmh,
+    bound = replay_c.bind(ReplayModel(EmulatorConfig(thresholds=ThresholdConfig(rec.spin_up_speed_kmh,
                                                                                  rec.min_speed_kmh)), plant))
     fields = [name for name, _ in replay_c._Plant._fields_]
     values = [getattr(bound, f) for f in fields]
@@ -173,7 +173,7 @@ def test_a_whole_cycle_to_stopped_and_an_overspeed_trip_replay_alike():
     phases = [(Request.RESET, 20, 0.0, 0.0), (Request.SPIN_UP, 1500, 0.0, 0.9), (Request.BRAKE, 1500, 0.6, 0.0),
               (Request.FULL_BRAKE, 4000, 1.0, 0.0), (Request.RESET, 20, 0.0, 0.0), (Request.SPIN_UP, 1000, 0.0, 1.0)]
     rec, _ = record_from(phases, np.random.default_rng(7), 10.0, 2.0, 0.5, 0)
-    fw = RigFirmware(EmulatorConfig(thresholds=ThresholdConfig(10.0, 2.0)), MAKER)
+    fw = ReplayModel(EmulatorConfig(thresholds=ThresholdConfig(10.0, 2.0)), MAKER)
     states = set()
     for t, cmd in zip(rec.command_t_s.tolist(), rec.commands, strict=True):
         fw.advance_to(t)

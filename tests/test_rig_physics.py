@@ -90,10 +90,10 @@ def test_a_span_a_little_over_a_period_is_one_step_and_a_long_one_equal_steps():
     # rig-sim fit replays a realtime run's commands at jittered times: a span of 1.3 periods is
     # one RK4 step, not a period and a sliver (two); 5.2 periods are five steps of 1.04 ms.
     from rig_sim.config import EmulatorConfig
-    from rig_sim.firmware import RigFirmware
+    from rig_sim.replay_model import ReplayModel
 
-    def spinning() -> RigFirmware:
-        fw = RigFirmware(EmulatorConfig())
+    def spinning() -> ReplayModel:
+        fw = ReplayModel(EmulatorConfig())
         fw.physics.reset(150.0, 150.0 * 0.99)
         return fw
 

@@ -5,6 +5,7 @@ fast, so that mutation testing (make mutation) can judge them; docs/results.md h
 and every mutant that survives."""
 
 import dataclasses
+import math
 
 import pytest
 
@@ -12,13 +13,24 @@ from abs_hil.config import HilConfig, load
 from abs_hil.cycle import SAFE_COMMAND, ControlCycle
 from abs_hil.supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, FreshnessRule
-from firmware_protocol.contract import KMH, OVERSPEED_TRIP_RPM, RPM, WATCHDOG_TIMEOUT_S
+from firmware_protocol.contract import (
+    KMH,
+    OVERSPEED_TRIP_RPM,
+    RPM,
+    STANDSTILL_MAX_COUNTS,
+    STANDSTILL_TICKS,
+    THRESHOLD_TOLERANCE_RADPS,
+    FirmwareLimits,
+    Standstill,
+    counts_per_window,
+)
 from firmware_protocol.e2e import COUNTER_MODULO, CRC8_TABLE, E2EChecker, E2EStatus, _table, crc8_prefix
-from firmware_protocol.frames import BrakeCommand, FirmwareState, Request, RigThresholds
+from firmware_protocol.frames import FirmwareState, Request, RigThresholds
 from firmware_protocol.receiver import Freshness, StreamReceiver
 from rig_sim.config import EmulatorConfig
-from rig_sim.firmware import RigFirmware
+from rig_sim.firmware_core import WATCHDOG_US
 
+from firmware_harness import CORES, CoreRig
 from helpers import ROOT
 
 # -- E2E -----------------------------------------------------------------------------------
@@ -301,22 +313,28 @@ def _reported(cfg: HilConfig, **changes) -> RigThresholds:
                          cfg.controller.brake.duty_clamp)._replace(**changes)
 
 
-def test_the_thresholds_must_match_within_1_percent_and_a_tenth_of_a_rad_per_s():
+def test_the_thresholds_must_match_within_half_a_step_and_one_count_per_window():
     cfg = HilConfig()
     cycle = ControlCycle(cfg)
     r2 = cfg.estimator.road_radius_m
     spin_up = cfg.experiment.spin_up_speed_kmh * KMH / r2
     minimum = cfg.experiment.min_speed_kmh * KMH / r2
-    allowed = 0.01 * spin_up + 0.1
+    allowed = THRESHOLD_TOLERANCE_RADPS  # 0.2 rad/s (half a DBC step) + 0.153 rad/s (a count per 10 ms)
+    assert allowed == pytest.approx(0.2 + 2 * math.pi / 4096 / 0.010)
     assert cycle._check_thresholds(_reported(cfg)) == ""
     assert cycle._check_thresholds(_reported(cfg, spin_up_speed_radps=spin_up + allowed * 0.999)) == ""
     assert cycle._check_thresholds(_reported(cfg, spin_up_speed_radps=spin_up - allowed * 0.999)) == ""
     assert cycle._check_thresholds(_reported(cfg, spin_up_speed_radps=spin_up + allowed * 1.001)) == (
         f"the firmware's spin-up speed threshold is {(spin_up + allowed * 1.001) * r2 / KMH:.1f} km/h, the "
         "experiment expects 70 km/h")
-    low = minimum - (0.01 * minimum + 0.1) * 1.001
+    low = minimum - allowed * 1.001
     assert cycle._check_thresholds(_reported(cfg, min_speed_radps=low)) == (
         f"the firmware's minimum speed threshold is {low * r2 / KMH:.1f} km/h, the experiment expects 10.8 km/h")
+    # what the firmware reports for the experiment's own thresholds passes
+    lim = FirmwareLimits.from_speeds(spin_up, minimum, OVERSPEED_TRIP_RPM * RPM, 1.0)
+    step = RIG_THRESHOLDS.resolution["spin_up_speed_radps"]
+    assert cycle._check_thresholds(_reported(cfg, spin_up_speed_radps=lim.spin_up_raw * step,
+                                             min_speed_radps=lim.min_speed_raw * step)) == ""
 
 
 def test_the_rigs_clamp_and_trip_are_judged_one_sided_within_one_dbc_step():
@@ -354,208 +372,205 @@ def test_a_bad_report_is_a_thresholds_fault_in_the_cycle_it_comes_and_the_comman
 
 
 # -- the firmware ---------------------------------------------------------------------------
+# Each rule of the firmware core, at its edges, on both cores (the C one a rig runs and its
+# Python twin) through the core's own interface: ticks, a microsecond clock, counters, frames.
 
-def firmware(**rig) -> RigFirmware:
-    cfg = EmulatorConfig()
-    return RigFirmware(dataclasses.replace(cfg, rig=dataclasses.replace(cfg.rig, **rig)) if rig else cfg)
-
-
-def command(request: Request, brake: float = 0.0, drive: float = 0.0) -> BrakeCommand:
-    return BrakeCommand(request, 0, brake, drive)
+@pytest.fixture(params=sorted(CORES))
+def core(request):
+    return request.param
 
 
-def spun_up(fw: RigFirmware) -> RigFirmware:
-    """Firmware in SPIN_UP, then BRAKING at its threshold (commands every ms, drive 1.0)."""
-    fw.on_command(command(Request.RESET))
-    fw.on_command(command(Request.SPIN_UP, drive=1.0))
-    assert fw.state is FirmwareState.SPIN_UP
-    for _ in range(10_000):                  # the spin-up takes about 4.5 s
-        fw.advance_to(fw.time_s + 0.001)
-        fw.on_command(command(Request.SPIN_UP, drive=1.0))
-        if fw.state is not FirmwareState.SPIN_UP:
-            break
-    assert fw.state is FirmwareState.BRAKING and fw.applied_drive_duty == 0.0
-    return fw
+def settle(rig: CoreRig, window: int) -> None:
+    """Ten ticks whose road counts add up to `window`: the speed window then holds exactly it."""
+    q, r = divmod(window, 10)
+    for k in range(10):
+        rig.road_per_tick = q + (k >= 10 - r)
+        rig.tick()
+    assert rig.field("road_speed_counts") == window
 
 
-def test_the_watchdog_trips_more_than_50_ms_after_the_last_command_and_latches_safe():
-    fw = spun_up(firmware())
-    last = fw.time_s
-    fw.advance_to(last + WATCHDOG_TIMEOUT_S)                           # exactly 50 ms: not yet
-    assert fw.state is FirmwareState.BRAKING and not fw.fault_watchdog
-    fw.advance_to(last + WATCHDOG_TIMEOUT_S + 0.001)
-    assert fw.state is FirmwareState.SAFE and fw.fault_watchdog and fw.brake_target_nm == fw.actuator.command(0.0)
-    fw.on_command(command(Request.SPIN_UP, drive=1.0))                 # latched: only RESET leaves SAFE
-    assert fw.state is FirmwareState.SAFE and fw.applied_drive_duty == 0.0
-    fw.on_command(command(Request.RESET))
-    assert fw.state is FirmwareState.IDLE and not fw.fault_watchdog and fw.bad_frames == 0
+def test_the_watchdog_trips_more_than_50_ms_after_the_last_command_and_latches_safe(core):
+    rig = CoreRig(core)
+    rig.spin_up()
+    last = rig.field("last_command_us")
+    assert rig.core.tick(last + WATCHDOG_US, rig.wheel, rig.road).state is FirmwareState.BRAKING  # exactly 50 ms
+    rig.t_us = last + WATCHDOG_US + 1
+    rig.out = rig.core.tick(rig.t_us, rig.wheel, rig.road)
+    assert rig.state is FirmwareState.SAFE and rig.field("fault_watchdog") and rig.out.brake_pwm == 0
+    rig.command(Request.SPIN_UP, drive_raw=4095)                      # latched: only RESET leaves SAFE
+    assert rig.state is FirmwareState.SAFE and rig.out.drive_pwm == 0
+    rig.command(Request.RESET)
+    assert rig.state is FirmwareState.IDLE and not rig.field("fault_watchdog") and rig.field("bad_frames") == 0
 
 
-def test_an_idle_firmware_has_no_watchdog_to_trip():
-    fw = firmware()
-    fw.on_command(command(Request.RESET))
-    fw.advance_to(1.0)
-    assert fw.state is FirmwareState.IDLE and not fw.fault_watchdog
+def test_an_idle_firmware_has_no_watchdog_to_trip(core):
+    rig = CoreRig(core)
+    rig.command(Request.RESET)
+    rig.tick(1000)
+    assert rig.state is FirmwareState.IDLE and not rig.field("fault_watchdog")
 
 
-def test_the_overspeed_trip_zeroes_the_outputs_and_refuses_reset_until_the_road_wheel_stops():
-    fw = firmware()
-    fw.on_command(command(Request.RESET))
-    fw.on_command(command(Request.SPIN_UP, drive=1.0))
-    fw.spin_up_radps = 1e9                                             # as if it had spun past every threshold
-    fw.physics.state.road_omega_radps = fw.physics.state.wheel_omega_radps = fw.overspeed_radps - 0.2
-    fw.advance_to(fw.time_s + 0.001)                                   # just below the trip: nothing
-    assert fw.state is FirmwareState.SPIN_UP and not fw.fault_overspeed
-    fw.physics.state.road_omega_radps = fw.physics.state.wheel_omega_radps = fw.overspeed_radps + 0.5
-    fw.advance_to(fw.time_s + 0.001)
-    assert fw.fault_overspeed and fw.state is FirmwareState.SAFE and fw.applied_drive_duty == 0.0
-    assert fw.brake_target_nm == fw.actuator.command(0.0)              # the brake released too
-    fw.on_command(command(Request.RESET))
-    assert fw.state is FirmwareState.SAFE                              # refused while it turns
-    fw.physics.state.road_omega_radps = fw.physics.state.wheel_omega_radps = 0.0
-    fw.advance_to(fw.time_s + 0.001)
-    assert not fw.fault_overspeed
-    fw.on_command(command(Request.RESET))
-    assert fw.state is FirmwareState.IDLE
+def test_the_overspeed_trip_zeroes_the_outputs_and_refuses_reset_until_the_road_wheel_stands(core):
+    rig = CoreRig(core)
+    rig.command(Request.RESET)
+    rig.command(Request.SPIN_UP, drive_raw=4095)
+    over = rig.limits.overspeed_counts
+    settle(rig, over)                                                 # at the trip: not above it
+    assert rig.state is FirmwareState.BRAKING and not rig.field("fault_overspeed")
+    rig.command(Request.BRAKE, brake_raw=1000, tick=False)
+    rig.road_per_tick = over // 10 + 1
+    rig.tick(10)                                                      # one count a tick above it
+    assert rig.field("fault_overspeed") and rig.state is FirmwareState.SAFE
+    assert rig.out.brake_pwm == 0 and rig.out.drive_pwm == 0          # drive off, brake released
+    rig.road_per_tick = 0
+    rig.tick(11)
+    rig.command(Request.RESET)
+    assert rig.state is FirmwareState.SAFE                            # refused until it has stood 0.5 s
+    rig.tick(STANDSTILL_TICKS - 13)
+    assert rig.field("fault_overspeed")
+    rig.tick(1)
+    assert not rig.field("fault_overspeed")
+    rig.command(Request.RESET)
+    assert rig.state is FirmwareState.IDLE
 
 
-def test_braking_ends_in_full_brake_below_the_minimum_and_stopped_after_half_a_second_still():
-    fw = spun_up(firmware())
-    fw.physics.state.road_omega_radps = fw.min_speed_radps + 0.01
-    fw.physics.state.wheel_omega_radps = 0.9 * fw.physics.state.road_omega_radps
-    fw.on_command(command(Request.BRAKE, brake=0.3))
-    assert fw.brake_target_nm == fw.actuator.command(0.3)              # BRAKING applies the controller's duty
-    fw.physics.state.road_omega_radps = fw.min_speed_radps - 0.01
-    fw.advance_to(fw.time_s + 0.001)
-    assert fw.state is FirmwareState.FULL_BRAKE and fw.brake_target_nm == fw.actuator.command(fw.duty_clamp)
-    fw.on_command(command(Request.BRAKE, brake=0.1, drive=1.0))        # full brake, no drive, whatever is asked
-    assert fw.brake_target_nm == fw.actuator.command(fw.duty_clamp) and fw.applied_drive_duty == 0.0
-    fw.physics.state.road_omega_radps = fw.physics.state.wheel_omega_radps = 0.0
-    start = fw.time_s
-    for _ in range(1000):
-        fw.advance_to(fw.time_s + 0.001)
-        fw.on_command(command(Request.FULL_BRAKE))
-        if fw.state is not FirmwareState.FULL_BRAKE:
-            break
-    assert fw.state is FirmwareState.STOPPED and fw.time_s - start == pytest.approx(0.5, abs=0.0015)
-    assert fw.brake_target_nm == fw.actuator.command(0.0) and fw.applied_drive_duty == 0.0
+def test_braking_ends_in_full_brake_below_the_minimum_and_stopped_after_half_a_second_standing(core):
+    rig = CoreRig(core)
+    rig.spin_up()
+    minimum = rig.limits.min_speed_counts
+    settle(rig, minimum)                                              # at the minimum: still BRAKING
+    assert rig.state is FirmwareState.BRAKING
+    rig.command(Request.BRAKE, brake_raw=1000, tick=False)
+    assert rig.out.brake_pwm == 1000                                  # BRAKING applies the controller's duty
+    settle(rig, minimum - 1)
+    assert rig.state is FirmwareState.FULL_BRAKE and rig.out.brake_pwm == rig.limits.brake_clamp_pwm
+    rig.command(Request.BRAKE, brake_raw=100, drive_raw=4095)         # full brake, no drive, whatever is asked
+    assert rig.out.brake_pwm == rig.limits.brake_clamp_pwm and rig.out.drive_pwm == 0
+    rig.road_per_tick = 0                                             # it stands from the last tick that moved
+    held = 0
+    while rig.state is FirmwareState.FULL_BRAKE and held <= STANDSTILL_TICKS:
+        rig.command(Request.FULL_BRAKE)
+        held += 1
+    assert rig.state is FirmwareState.STOPPED and held == STANDSTILL_TICKS  # 500 ticks after it
+    assert rig.out.brake_pwm == 0 and rig.out.drive_pwm == 0
 
 
-def test_requests_act_only_in_the_states_that_allow_them():
-    fw = firmware()
-    fw.on_command(command(Request.FULL_BRAKE, brake=1.0))             # IDLE: nothing to fully brake
-    assert fw.state is FirmwareState.IDLE and fw.brake_target_nm == fw.actuator.command(0.0)
-    fw.on_command(command(Request.RELEASE))
-    assert fw.state is FirmwareState.IDLE
-    fw.on_command(command(Request.SPIN_UP, drive=0.4))
-    assert fw.state is FirmwareState.SPIN_UP and fw.applied_drive_duty == 0.4
-    fw.on_command(command(Request.SPIN_UP, drive=0.6))                 # the duty follows the command
-    assert fw.applied_drive_duty == 0.6
-    fw.on_command(command(Request.FULL_BRAKE, brake=1.0))              # not while spinning up
-    assert fw.state is FirmwareState.SPIN_UP
-    fw.on_command(command(Request.RELEASE))                            # RELEASE ends every active state
-    assert fw.state is FirmwareState.IDLE and fw.applied_drive_duty == 0.0
-    braking = spun_up(firmware())
-    braking.on_command(command(Request.FULL_BRAKE))
+def test_the_spin_up_ends_at_its_threshold_exactly(core):
+    rig = CoreRig(core)
+    rig.command(Request.SPIN_UP, drive_raw=2000)
+    assert rig.out.drive_pwm == 2000
+    settle(rig, rig.limits.spin_up_counts - 1)
+    assert rig.state is FirmwareState.SPIN_UP
+    rig.road_per_tick = rig.field("road_speed_counts") // 10 + 1
+    rig.tick(10)
+    assert rig.state is FirmwareState.BRAKING and rig.out.drive_pwm == 0
+
+
+def test_requests_act_only_in_the_states_that_allow_them(core):
+    rig = CoreRig(core)
+    rig.command(Request.FULL_BRAKE, brake_raw=4095)                  # IDLE: nothing to fully brake
+    assert rig.state is FirmwareState.IDLE and rig.out.brake_pwm == 0
+    rig.command(Request.RELEASE)
+    assert rig.state is FirmwareState.IDLE
+    rig.command(Request.SPIN_UP, drive_raw=1600)
+    assert rig.state is FirmwareState.SPIN_UP and rig.out.drive_pwm == 1600
+    rig.command(Request.SPIN_UP, drive_raw=2400)                      # the duty follows the command
+    assert rig.out.drive_pwm == 2400
+    rig.command(Request.FULL_BRAKE, brake_raw=4095)                  # not while spinning up
+    assert rig.state is FirmwareState.SPIN_UP
+    rig.command(Request.RELEASE)                                      # RELEASE ends every active state
+    assert rig.state is FirmwareState.IDLE and rig.out.drive_pwm == 0
+    braking = CoreRig(core)
+    braking.spin_up()
+    braking.command(Request.FULL_BRAKE)
     assert braking.state is FirmwareState.FULL_BRAKE
-    braking.on_command(command(Request.RESET))                         # RESET from an active state: IDLE
-    assert braking.state is FirmwareState.IDLE and braking.brake_target_nm == braking.actuator.command(0.0)
+    braking.command(Request.RESET)                                    # RESET from an active state: IDLE
+    assert braking.state is FirmwareState.IDLE and braking.out.brake_pwm == 0
 
 
-def test_bad_frames_are_counted_up_to_255_and_flagged_once_per_status():
-    fw = firmware()
-    for _ in range(300):
-        fw.on_bad_frame()
-    assert fw.bad_frames == 255 and fw.bad_frames_since_status
-    assert fw.take_status().fault_bad_frames == 1 and fw.take_status().fault_bad_frames == 0
+def test_the_brake_duty_is_clamped_whatever_the_controller_sends(core):
+    rig = CoreRig(core)
+    rig.spin_up()
+    clamp = rig.limits.brake_clamp_pwm
+    assert clamp == 2866                                               # 0.7 x 4095 = 2866.5, rounded down
+    for raw in (clamp - 1, clamp, clamp + 1, 4095):
+        rig.command(Request.BRAKE, brake_raw=raw)
+        assert rig.out.brake_pwm == min(raw, clamp)
 
 
-def test_each_limit_of_the_firmware_acts_at_its_value_exactly():
-    fw = spun_up(firmware())
-    st = fw.physics.state
-    st.road_omega_radps = fw.overspeed_radps                          # at the trip: not above it
-    fw._check_limits()
-    assert fw.fault_overspeed is False and fw.state is FirmwareState.BRAKING
-    st.road_omega_radps = fw.min_speed_radps                          # at the minimum: still BRAKING
-    fw._check_limits()
-    assert fw.state is FirmwareState.BRAKING
-    fw.last_command_s, fw.time_s = 0.0, WATCHDOG_TIMEOUT_S            # exactly 50 ms: no trip yet
-    fw._check_limits()
-    assert fw.state is FirmwareState.BRAKING and fw.fault_watchdog is False
-    up = firmware()
-    up.on_command(command(Request.SPIN_UP, drive=1.0))
-    up.physics.state.road_omega_radps = up.spin_up_radps              # the threshold reached exactly
-    up._check_limits()
-    assert up.state is FirmwareState.BRAKING and up.applied_drive_duty == 0.0
+def test_bad_frames_are_counted_up_to_255_and_flagged_once_per_status(core):
+    rig = CoreRig(core)
+    good = BRAKE_COMMAND.pack_raw((int(Request.IDLE), 1, 0, 0, 0, 0))
+    for k in range(300):
+        rig.frame(BRAKE_COMMAND.frame_id, (good[:3], None, bytes((good[0] ^ 1,)) + good[1:])[k % 3])
+    assert rig.field("bad_frames") == 255 and rig.field("bad_since_status")
+    rig.tick(10)
+    rig.tick(10)
+    flags = [st.fault_bad_frames for st in rig.statuses()]
+    assert flags[-2:] == [1, 0] and rig.statuses()[-1].bad_frames == 255
 
 
-def test_the_overspeed_trip_holds_until_the_road_wheel_is_below_the_stopped_speed():
-    from firmware_protocol.contract import STOPPED_SPEED_RADPS
-    fw = firmware()
-    fw.fault_overspeed, fw.state = True, FirmwareState.SAFE
-    fw.physics.state.road_omega_radps = STOPPED_SPEED_RADPS           # at the stopped speed: still turning
-    fw._check_limits()
-    assert fw.fault_overspeed is True
-    fw.physics.state.road_omega_radps = 0.0
-    fw._check_limits()
-    assert fw.fault_overspeed is False
+def test_a_request_that_is_not_one_is_a_bad_frame_and_changes_nothing(core):
+    rig = CoreRig(core)
+    rig.command(Request.SPIN_UP, drive_raw=4095)
+    for value in range(len(Request), 16):                             # 6..15 fit the 4 bits
+        assert rig.command(value, brake_raw=4095).frames == ()
+    assert rig.state is FirmwareState.SPIN_UP and rig.field("rx_undefined_value") == 16 - len(Request)
+    assert rig.field("bad_frames") == 16 - len(Request)
 
 
-def test_a_full_brake_at_standstill_stops_after_exactly_the_hold_time():
-    from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS
-    fw = spun_up(firmware())
-    fw.physics.state.road_omega_radps = fw.physics.state.wheel_omega_radps = 0.0
-    fw.on_command(command(Request.FULL_BRAKE))                         # entered at a standstill
-    assert fw.state is FirmwareState.FULL_BRAKE
-    fw.time_s = 2.0
-    fw._check_limits()
-    assert fw._standstill.since_s == 2.0
-    fw.physics.state.road_omega_radps = STOPPED_SPEED_RADPS           # at the stopped speed: moving again
-    fw._check_limits()
-    assert fw._standstill.since_s is None
-    fw.physics.state.road_omega_radps = 0.0
-    fw._check_limits()
-    fw.time_s = 2.0 + STOPPED_HOLD_S
-    fw._check_limits()
-    assert fw.state is FirmwareState.STOPPED
+def test_a_stale_command_is_refused_until_a_silence_longer_than_the_watchdog_starts_a_new_session(core):
+    rig = CoreRig(core)
+    rig.command(Request.RESET)
+    last = rig.cycle
+    rig.cycle = (last - 5) % 4096                                     # five cycles back: stale
+    assert rig.command(Request.RESET).frames == () and rig.field("rx_stale") == 1
+    rig.tick(WATCHDOG_US // 1000 + 1)                                 # a silence longer than the watchdog
+    rig.cycle = 4095                                                  # a new controller, from cycle 0
+    assert len(rig.command(Request.RESET).frames) == 1 and rig.field("rx_stale") == 1
+
+
+def test_the_firmware_limits_round_so_that_each_integer_rule_holds_where_the_speed_rule_does():
+    lim = FirmwareLimits.from_speeds(196.4, 30.3, 245.5, 0.7)
+    assert lim.spin_up_counts == math.ceil(counts_per_window(196.4))   # at or above: rounded up
+    assert lim.min_speed_counts == math.ceil(counts_per_window(30.3))  # below: rounded up
+    assert lim.overspeed_counts == math.floor(counts_per_window(245.5))  # above: rounded down
+    assert lim.brake_clamp_pwm == 2866 and FirmwareLimits.from_speeds(196.4, 30.3, 245.5, 1.0).brake_clamp_pwm == 4095
+    reported = lim.spin_up_raw * RIG_THRESHOLDS.resolution["spin_up_speed_radps"]
+    assert abs(reported - 196.4) <= THRESHOLD_TOLERANCE_RADPS
+    with pytest.raises(ValueError, match="out of order"):
+        FirmwareLimits.from_speeds(30.0, 40.0, 245.5, 0.7).check()
 
 
 def test_a_road_change_comes_at_its_distance_into_braking():
-    fw = firmware(road="rig", road_after="compact_snow", road_change_after_m=4.0)
-    fw.on_command(command(Request.SPIN_UP, drive=1.0))
-    fw.physics.state.road_omega_radps = fw.spin_up_radps
-    fw.physics.state.road_angle_rad = 10.0 / fw.params.road_radius_m   # 10 m so far
-    fw._check_limits()
-    assert fw.state is FirmwareState.BRAKING and fw._road_change_at_m == pytest.approx(14.0)
-    fw.physics.state.road_angle_rad = 13.9 / fw.params.road_radius_m
-    fw._check_limits()
-    assert fw.road == "rig"
-    fw._road_change_at_m = fw.physics.road_distance_m                 # reached exactly
-    fw._check_limits()
-    assert fw.road == "compact_snow" and fw._road_change_at_m is None
-    assert fw.physics.road.mu(0.1, 10.0) == pytest.approx(
+    from rig_sim.hardware import RigHardware
+    cfg = EmulatorConfig()
+    hw = RigHardware(dataclasses.replace(cfg, rig=dataclasses.replace(
+        cfg.rig, road="rig", road_after="compact_snow", road_change_after_m=4.0)))
+    hw.physics.reset(100.0, 100.0)
+    hw.set_outputs(0, 0, FirmwareState.SPIN_UP)
+    hw.set_outputs(0, 0, FirmwareState.BRAKING)                        # from here, 4 m
+    start = hw.physics.road_distance_m
+    while hw.physics.road_distance_m - start < 3.99:
+        hw.advance_to(hw.time_s + 0.001)
+        assert hw.road == "rig"
+    while hw.road == "rig":
+        hw.advance_to(hw.time_s + 0.001)
+    assert hw.physics.road_distance_m - start == pytest.approx(4.0, abs=0.02)  # one step: 100 rad/s x 0.099 m
+    assert hw.physics.road.mu(0.1, 10.0) == pytest.approx(
         __import__("rig_sim.friction", fromlist=["road_curve"]).road_curve("compact_snow").mu(0.1, 10.0))
 
 
-def test_a_reset_clears_the_watchdog_flag_and_one_bad_frame_counts_one():
-    fw = firmware()
-    fw.fault_watchdog, fw.state = True, FirmwareState.SAFE
-    fw.on_command(command(Request.RESET))
-    assert fw.fault_watchdog is False and fw.state is FirmwareState.IDLE
-    fw.on_bad_frame()
-    assert fw.bad_frames == 1
-
-
-def test_standstill_is_the_wheel_below_the_stopped_speed_for_the_whole_hold_time():
-    from firmware_protocol.contract import STOPPED_HOLD_S, STOPPED_SPEED_RADPS, Standstill
+def test_standstill_is_the_counter_within_two_counts_for_the_whole_hold():
     still = Standstill()
-    assert still.since_s is None
-    assert not still.update(1.0, STOPPED_SPEED_RADPS)               # at the stopped speed: still turning
-    assert still.since_s is None
-    assert not still.update(1.0, 0.0) and still.since_s == 1.0       # at rest from 1.0 s
-    assert not still.update(1.0 + STOPPED_HOLD_S * 0.999, 0.0)
-    assert still.update(1.0 + STOPPED_HOLD_S, 0.0) and still.since_s == 1.0  # exactly the hold time
-    assert not still.update(2.0, STOPPED_SPEED_RADPS) and still.since_s is None  # moving again: starts over
-    still.update(2.5, 0.0)
+    assert not still.update(1000) and still.anchor == 1000             # the hold starts
+    for _ in range(STANDSTILL_TICKS - 1):
+        assert not still.update(1000 + STANDSTILL_MAX_COUNTS)          # the dither: still standing
+    assert still.update(1000 - STANDSTILL_MAX_COUNTS) and still.held_ticks == STANDSTILL_TICKS
+    assert still.update(1000) and still.held_ticks == STANDSTILL_TICKS  # saturates
+    assert not still.update(1000 + STANDSTILL_MAX_COUNTS + 1) and still.held_ticks == 0  # moved: starts over
+    assert still.anchor == 1000 + STANDSTILL_MAX_COUNTS + 1
+    still.update(0xFFFFFFFF)                                           # the counter wraps: 2 counts
+    assert still.anchor == 0xFFFFFFFF and not still.update(1) and still.held_ticks == 1
     still.reset()
-    assert still.since_s is None
+    assert still.anchor is None and still.held_ticks == 0
