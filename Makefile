@@ -4,7 +4,8 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint venv clean browser cyclictest bench fault-table socketcan-tools test-socketcan mutation
+.PHONY: run test lint venv clean browser cyclictest bench fault-table socketcan-tools test-socketcan mutation \
+        arm-tools firmware-arm
 
 venv: $(STAMP)
 
@@ -18,7 +19,7 @@ run: $(STAMP)
 	$(BIN)/abs-hil run
 
 # pytest's own JUnit XML is kept in test-output/ (CI reads it, as a lab's Jenkins would).
-test: $(STAMP) lint browser cyclictest socketcan-tools
+test: $(STAMP) lint browser cyclictest socketcan-tools arm-tools
 	$(BIN)/python -m pytest --junitxml=test-output/pytest-junit.xml
 
 # Style and static checks, as python-can and cantools run them (rules in pyproject.toml).
@@ -90,6 +91,31 @@ bench-export: $(STAMP)
 # how often its interval holds the truth. About an hour on the 2-core VM.
 bench-identify: $(STAMP)
 	$(BIN)/python -m sil_harness.identify_bench $(if $(SEED),--seed $(SEED))
+
+# The firmware for a board (docs/firmware.md): the core and the NUCLEO-F446RE port, warnings as
+# errors; prints flash and RAM. The toolchain from Debian, installed when root.
+ARM_CC    := arm-none-eabi-gcc
+ARM_FLAGS := -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -std=c11 -Os -ffreestanding \
+             -ffunction-sections -fdata-sections -Wall -Wextra -Wpedantic -Werror
+FW_BUILD  := firmware/build
+FW_PORT   := firmware/port/nucleo_f446re
+FW_SRC    := firmware/core/abs_rig_fw.c firmware/codec/abs_rig.c firmware_protocol/c/abs_rig_e2e.c \
+             $(FW_PORT)/main.c $(FW_PORT)/startup.c $(FW_PORT)/libc.c
+
+arm-tools:
+	@command -v $(ARM_CC) >/dev/null 2>&1 && [ -d /usr/lib/arm-none-eabi/newlib ] && command -v qemu-system-arm \
+	  >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+	   gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm >/dev/null) || \
+	  echo "gcc-arm-none-eabi, libnewlib-arm-none-eabi or qemu-system-arm not installed: the Cortex-M tests will skip"; }
+
+firmware-arm: $(STAMP) arm-tools
+	@mkdir -p $(FW_BUILD)
+	$(BIN)/python -m rig_sim.firmware_limits -o $(FW_BUILD)/abs_rig_fw_limits.h
+	$(ARM_CC) $(ARM_FLAGS) -Ifirmware/core -Ifirmware/codec -Ifirmware_protocol/c -I$(FW_BUILD) -I$(FW_PORT) \
+	  -nostdlib -Wl,--gc-sections -T $(FW_PORT)/stm32f446re.ld -o $(FW_BUILD)/abs_rig_fw.elf $(FW_SRC) -lgcc
+	arm-none-eabi-objcopy -O binary $(FW_BUILD)/abs_rig_fw.elf $(FW_BUILD)/abs_rig_fw.bin
+	@arm-none-eabi-size $(FW_BUILD)/abs_rig_fw.elf | awk 'NR == 2 { printf "NUCLEO-F446RE image: flash %d bytes (text %d + data %d) of 524288, RAM %d bytes (data %d + bss %d) of 131072\n", $$1 + $$2, $$1, $$2, $$2 + $$3, $$2, $$3 }'
 
 c-code: $(STAMP)
 	$(BIN)/python -m firmware_protocol.generate_c
