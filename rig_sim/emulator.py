@@ -105,7 +105,8 @@ class Emulator:
         self._wall_clock = wall_clock = config.clock == "realtime"
         self._cpu_s = time.process_time if wall_clock else (lambda: math.nan)
         self._t0 = 0.0
-        self.last_cycle: int | None = None   # of the last command the core took (lockstep's time)
+        self.last_cycle: int | None = None   # of the last command the core took (lockstep's time) ...
+        self._last_cycle_tick = 0            # ... and the tick it came at
         self._last_accept_wall = time.monotonic()
         self.ticks = 0
         self.late_ticks = 0
@@ -255,9 +256,10 @@ class Emulator:
         self.frames_read += 1
         if not self._for_core(msg):
             return False
-        # A command's time is set by its CycleCounter (stall and drop windows use it): the
-        # ticks up to it run first.
-        t_cmd = (self.ticks + self._periods_to(bytes(msg.data))) * PERIOD_S
+        # A command's time is set by its CycleCounter, counted from the last command the core
+        # took (stall and drop windows use it): the ticks up to it run first.
+        step = self._periods_to(bytes(msg.data))
+        t_cmd = max(self._last_cycle_tick + step if step else 0, self.ticks) * PERIOD_S
         if self._run_ticks_to(t_cmd):
             return True
         self._on_frame(msg, t_cmd, t_cmd)
@@ -298,6 +300,7 @@ class Emulator:
             self._send_frames(out, t)
             self._note_reply(self._reply_latency_us_since(received_s))
             self.last_cycle = WHEEL_ENCODERS.unpack_raw(out.frames[0][1])[0]
+            self._last_cycle_tick = self.ticks
             self._last_accept_wall = time.monotonic()
         self._set_outputs(out)
 

@@ -35,7 +35,8 @@ class Segment:
     fault: str               # what happens to the commands in it
 
 
-FAULTS = ("none", "lost", "late", "duplicate", "corrupt", "replay", "length", "other_id", "counter_jump", "cycle_jump")
+FAULTS = ("none", "lost", "late", "duplicate", "corrupt", "replay", "length", "other_id", "counter_jump", "cycle_jump",
+          "counter_stuck")
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,8 @@ def events(stream: Stream) -> Iterator[Event]:
             raw = (seg.request, cycle, seg.brake_raw, seg.drive_raw, counter, 0)
             if fault == "counter_jump":
                 counter = (counter + 5) % COUNTER_MODULO
-            counter = (counter + 1) % COUNTER_MODULO
+            if fault != "counter_stuck":  # stuck: the next command carries the same counter (REPEATED)
+                counter = (counter + 1) % COUNTER_MODULO
             data = BRAKE_COMMAND.pack_raw(raw)
             sent.append(data)
             arrive = (t + seg.offset_us) & U32

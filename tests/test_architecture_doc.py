@@ -12,7 +12,8 @@ DOC = ROOT / "docs/architecture.md"
 def _modules() -> set[str]:
     python = {str(p.relative_to(ROOT)) for pkg in PACKAGES for p in (ROOT / pkg).glob("*.py")
               if p.name != "__init__.py"}
-    firmware = {str(p.relative_to(ROOT)) for p in (ROOT / "firmware").rglob("*.[ch]")}
+    firmware = {str(p.relative_to(ROOT)) for p in (ROOT / "firmware").rglob("*.[ch]")
+                if "build" not in p.relative_to(ROOT).parts}  # make firmware-arm's output, not in git
     assert firmware, "no C file under firmware/"  # the walk found the room, or the doc's test proves nothing
     return python | firmware
 

@@ -39,7 +39,7 @@ def _independent_ideal_stop_m(p, curve, v0, ref_of_t, v_min, full_nm, h=1e-4) ->
     wheel's deceleration solved from both wheels' equations under r1 x1 = (1 - ref) r2 x2 and
     integrated continuously (midpoint, 0.1 ms; rig_sim/ideal.py holds it step by step, 1 ms,
     setting the upper wheel on it each step); below v_min full torque to the stop."""
-    from firmware_protocol.contract import STOPPED_SPEED_RADPS
+    from firmware_protocol.contract import STANDSTILL_SPEED_RADPS
     from rig_sim.physics import RigPhysics
     rig = RigPhysics(p, curve)
     f, mu, r1, r2 = rig.derivatives, curve.mu, p.wheel_radius_m, p.road_radius_m
@@ -55,7 +55,7 @@ def _independent_ideal_stop_m(p, curve, v0, ref_of_t, v_min, full_nm, h=1e-4) ->
 
     t = distance = 0.0
     holding = None
-    while st.road_omega_radps >= STOPPED_SPEED_RADPS:
+    while st.road_omega_radps > STANDSTILL_SPEED_RADPS:  # the firmware's standing, as rig_sim/ideal.py
         above_min = r2 * st.road_omega_radps >= v_min
         ref = ref_of_t(t)
         if above_min and holding == ref:
