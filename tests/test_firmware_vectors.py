@@ -1,12 +1,14 @@
-"""The C firmware core as a standalone program built with -fsanitize=address,undefined,
-fed hypothesis-made streams (tests/firmware_streams.py) as text: every answer and state
-equal to the Python core's, and no finding (a frame buffer is exactly its length on the
-heap, so a read past it is one). And the image for a board builds warning-free and says
-its flash and RAM (make firmware-arm)."""
+"""Hypothesis-made streams (tests/firmware_streams.py) recorded once to a file and replayed
+by a standalone C harness (tests/c/replay_vectors.c) on x86-64 under
+-fsanitize=address,undefined, and on an emulated Cortex-M4 (qemu-system-arm mps2-an386,
+semihosting): both print the Python core's answers and state, byte for byte, with no
+sanitizer finding (a frame buffer is exactly its length on the heap, so a read past it is
+one). And the image for a board builds warning-free and says its flash and RAM."""
 
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -59,20 +61,67 @@ def as_text(stream) -> tuple[str, list[str]]:
     return "\n".join(lines) + "\n", expected
 
 
-def test_the_c_core_under_the_sanitizers_answers_as_the_python_one(replay):
-    @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-                                                                     HealthCheck.data_too_large])
-    @given(streams())
-    def one(stream):
-        text, expected = as_text(stream)
-        got = subprocess.run([str(replay)], input=text, capture_output=True, text=True, timeout=60)
-        assert got.returncode == 0 and not got.stderr, got.stderr[-2000:]
-        lines = got.stdout.splitlines()
-        assert len(lines) == len(expected)
-        for n, (a, b) in enumerate(zip(lines, expected, strict=True)):
-            assert a == b, f"call {n}: C {a}\nPython {b}"
+RECORDED_STREAMS = 150
+ARM_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16", "-std=c11", "-O2", "-Wall",
+             "-Wextra", "-Wpedantic", "-Werror", "--specs=rdimon.specs")
 
-    one()
+
+@pytest.fixture(scope="module")
+def vectors(tmp_path_factory):
+    """RECORDED_STREAMS hypothesis-made streams, recorded once to a file, with the Python
+    core's answers: what both C builds must print."""
+    texts, expected = [], []
+
+    @settings(max_examples=RECORDED_STREAMS, deadline=None, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @given(streams())
+    def record(stream):
+        text, answers = as_text(stream)
+        texts.append(text)
+        expected.append(answers)
+
+    record()
+    path = tmp_path_factory.mktemp("vectors") / "vectors.txt"
+    path.write_text("#\n".join(texts))
+    return path, [line for i, answers in enumerate(expected) for line in ((["#"] if i else []) + answers)]
+
+
+def compare(got: list[str], expected: list[str], what: str) -> None:
+    assert len(got) == len(expected), f"{what}: {len(got)} answers, Python {len(expected)}"
+    for n, (a, b) in enumerate(zip(got, expected, strict=True)):
+        assert a == b, f"{what}, answer {n} (stream {got[:n].count('#')}): {a}\nPython {b}"
+
+
+def test_the_recorded_vectors_give_pythons_answers_on_x86_64_under_the_sanitizers(replay, vectors):
+    path, expected = vectors
+    out = path.with_name("x86_64.txt")
+    got = subprocess.run([str(replay), str(path), str(out)], capture_output=True, text=True, timeout=300)
+    assert got.returncode == 0 and not got.stderr, got.stderr[-2000:]  # no sanitizer finding
+    compare(out.read_text().splitlines(), expected, "x86-64")
+
+
+def test_the_recorded_vectors_give_the_same_bytes_on_an_emulated_cortex_m4(vectors, replay):
+    missing = [tool for tool in ("arm-none-eabi-gcc", "qemu-system-arm") if shutil.which(tool) is None]
+    if missing or not Path("/usr/lib/arm-none-eabi/newlib").is_dir():
+        pytest.skip(f"{', '.join(missing) or 'libnewlib-arm-none-eabi'} not installed (make test installs them "
+                    "when root)")
+    path, expected = vectors
+    elf = path.with_name("replay_vectors.elf")
+    built = subprocess.run(["arm-none-eabi-gcc", *ARM_FLAGS, *(f"-I{d}" for d in INCLUDE_DIRS), "-T",
+                            str(ROOT / "tests/c/mps2_an386.ld"), "-o", str(elf), str(ROOT / "tests/c/mps2_vectors.c"),
+                            str(ROOT / "tests/c/replay_vectors.c"), *map(str, SOURCES)], capture_output=True, text=True)
+    assert built.returncode == 0, built.stderr
+    # system mode, semihosting: the harness opens both files on the host (qemu's working directory)
+    ran = subprocess.run(["qemu-system-arm", "-M", "mps2-an386", "-nographic", "-monitor", "none", "-serial", "none",
+                          "-semihosting-config", "enable=on,target=native,arg=replay,arg=vectors.txt,arg=arm.txt",
+                          "-kernel", str(elf)], cwd=path.parent, capture_output=True, text=True, timeout=900)
+    assert ran.returncode == 0, ran.stderr[-2000:]
+    arm = path.with_name("arm.txt").read_text()
+    compare(arm.splitlines(), expected, "Cortex-M4 (qemu mps2-an386)")
+    x86 = path.with_name("x86_64.txt")
+    if x86.exists():  # written by the x86-64 test in this session: byte for byte the same file
+        assert arm == x86.read_text()
+    print(f"{RECORDED_STREAMS} streams, {len(expected)} answers: the same on x86-64 and the emulated Cortex-M4")
 
 
 def test_the_board_image_builds_warning_free_and_says_its_flash_and_ram():

@@ -143,6 +143,8 @@ def test_the_rig_settings_on_vcan0_hold_the_clamp_on_both_sides(scenarios):
     assert max(duties) == pytest.approx(0.7, abs=lsb) and all(0.0 <= u <= 0.7 + lsb for u in duties)
     truth = read_csv(d / "emulator" / "truth.csv")
     assert max(truth["brake_duty"]) <= 0.7 + lsb  # and the firmware applied no more
+    # the braking run on vcan0 ran the C firmware core, the code a rig runs
+    assert json.loads((d / "emulator" / "emulator.json").read_text())["firmware"] == "c"
     config = (d / "run" / "config.yaml").read_text()
     assert "overspeed_kmh: 80.0" in config and "duty_clamp: 0.7" in config
     assert max(truth["road_speed_mps"]) * 3.6 < 80.0  # the run never came near the controller's overspeed limit
