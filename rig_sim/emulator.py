@@ -211,16 +211,41 @@ class Emulator:
                 received = min(msg.timestamp - wall_minus_mono - t0, now) if msg.timestamp else now
                 arrival = max(received, self.hw.time_s)  # the firmware cannot act before the time it has reached
                 catching_up = now - arrival > PERIOD_S
-                if self._for_core(msg):
-                    # The ticks before its arrival run first, with the outputs then in force.
-                    if self._run_ticks_to(arrival, now):
-                        return
-                    # Its reply's latency counts from the kernel's stamp: this process's own
-                    # wake-up delay, after the frame had come, is part of it.
-                    self._on_frame(msg, arrival, received)
+                # Its reply's latency counts from the kernel's stamp: this process's own
+                # wake-up delay, after the frame had come, is part of it.
+                if self._for_core(msg) and self._tick_then_frame(msg, arrival, received, now):
+                    return
             self._send_due(now)
             if not catching_up and self._run_ticks_to(now, now):
                 return
+
+    def _tick_then_frame(self, msg: can.Message, arrival: float, received: float, now: float) -> bool:
+        """Realtime: the ticks due before the frame's arrival, then the frame; True at the run's end.
+
+        The core gets them in time order. When one tick is due (the usual case: a due tick
+        waits for the command), the core's tick and the frame are both taken on counts
+        extrapolated from the physics' last instant, and the reply is sent before the
+        physics, the truth row and the frames of that tick are done: so the reply waits for
+        two calls of the core, not for a physics step and a truth row."""
+        tick = (self.ticks + 1) * PERIOD_S
+        if arrival >= tick + PERIOD_S - 1e-9 or arrival < tick - 1e-9:
+            if self._run_ticks_to(arrival, now):  # none due, or a catch-up of several
+                return True
+            self.hw.advance_to(arrival)
+            self._on_frame(msg, arrival, received)
+            return False
+        if now - tick > PERIOD_S:
+            self.late_ticks += 1
+        hw = self.hw
+        tick_out = self.core.tick(time_us(tick), *hw.counts(tick))
+        frame_out = self._frame_to_core(msg, arrival, received)
+        hw.advance_to(tick)
+        hw.tick()
+        self._after_tick(tick, tick_out)
+        hw.advance_to(arrival)
+        if frame_out is not None:
+            self._set_outputs(frame_out)
+        return self.duration_s is not None and self.ticks * PERIOD_S >= self.duration_s - 1e-9
 
     def _run_ticks_to(self, t: float, now: float | None = None) -> bool:
         """The firmware ticks due by t (now: the wall-clock time, to count late ticks);
@@ -262,6 +287,7 @@ class Emulator:
         t_cmd = max(self._last_cycle_tick + step if step else 0, self.ticks) * PERIOD_S
         if self._run_ticks_to(t_cmd):
             return True
+        self.hw.advance_to(t_cmd)
         self._on_frame(msg, t_cmd, t_cmd)
         return self.duration_s is not None and self.hw.time_s >= self.duration_s
 
@@ -283,16 +309,21 @@ class Emulator:
         return msg.arbitration_id not in _OWN_IDS
 
     def _on_frame(self, msg: can.Message, t: float, received_s: float) -> None:
+        """A frame at firmware time t, the physics integrated up to it."""
+        out = self._frame_to_core(msg, t, received_s)
+        if out is not None:
+            self._set_outputs(out)
+
+    def _frame_to_core(self, msg: can.Message, t: float, received_s: float) -> Output | None:
         """A frame that arrived at firmware time t, received (the kernel's stamp) at
         received_s, handed to the core with the encoders sampled at t (extrapolated from the
-        last integrated instant, normally at most about a period back); its reply goes at once."""
+        last integrated instant, normally at most about a period back); its reply goes at
+        once. The core's answer, or None for a frame lost before it (a fault)."""
         faults = self.faults
         if msg.arbitration_id == BRAKE_COMMAND.frame_id and (faults.stalled(t) or faults.drop_incoming(t)):
-            return
-        hw = self.hw
-        hw.advance_to(t)
+            return None
         glitch, (jitter_wheel, jitter_road) = faults.glitch(t), faults.jitter()  # the reply's sample only
-        wheel, road = hw.counts(t, glitch + jitter_wheel, jitter_road)
+        wheel, road = self.hw.counts(t, glitch + jitter_wheel, jitter_road)
         out = self.core.on_frame(msg.arbitration_id, bytes(msg.data), time_us(t), wheel, road)
         if msg.arbitration_id != BRAKE_COMMAND.frame_id:
             self.other_frames += 1
@@ -302,7 +333,7 @@ class Emulator:
             self.last_cycle = WHEEL_ENCODERS.unpack_raw(out.frames[0][1])[0]
             self._last_cycle_tick = self.ticks
             self._last_accept_wall = time.monotonic()
-        self._set_outputs(out)
+        return out
 
     def _set_outputs(self, out: Output) -> None:
         self.state = out.state
@@ -333,12 +364,15 @@ class Emulator:
 
     def _tick(self, t: float) -> None:
         """The firmware's 1 ms tick: the core's, then the truth row, then its frames."""
+        self.hw.tick()
+        self._after_tick(t, self.core.tick(time_us(t), *self.hw.counts(t)))
+
+    def _after_tick(self, t: float, out: Output) -> None:
+        """What follows the core's tick, the physics integrated up to it."""
         self.ticks += 1
         if self.ticks % PARENT_CHECK_TICKS == 0:
             self._check_parent()
         hw = self.hw
-        hw.tick()
-        out = self.core.tick(time_us(t), *hw.counts(t))
         self._set_outputs(out)
         phys = hw.physics
         st = phys.state
