@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
 .PHONY: run test lint venv clean browser cyclictest bench fault-table socketcan-tools test-socketcan mutation \
-        arm-tools firmware-arm
+        arm-tools firmware-arm bench-firmware
 
 venv: $(STAMP)
 
@@ -71,7 +71,9 @@ clean:
 # not part of make test. About a minute on the 2-core VM; at least 90 % killed or exit 1.
 mutation: $(STAMP)
 	$(BIN)/pip install --quiet -e '.[test,export,mutation]'
-	$(BIN)/python tests/mutation_score.py run
+	@# both scores, reported apart; either below its share fails the target
+	$(BIN)/python tests/mutation_score.py run; python=$$?; $(BIN)/python tests/c_mutation_score.py; c=$$?; \
+	  exit $$(( python || c ))
 
 # SIL and in-process experiment speed, and a campaign of 200 SIL runs on 1 and on 2 workers.
 .PHONY: bench-sil
@@ -99,6 +101,7 @@ ARM_FLAGS := -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -std=c11
              -ffunction-sections -fdata-sections -Wall -Wextra -Wpedantic -Werror
 FW_BUILD  := firmware/build
 FW_PORT   := firmware/port/nucleo_f446re
+FW_LIMITS ?=   # e.g. "--set thresholds.overspeed_rpm=60 ..." for the bring-up's lowered trip (docs/firmware.md)
 FW_SRC    := firmware/core/abs_rig_fw.c firmware/codec/abs_rig.c firmware_protocol/c/abs_rig_e2e.c \
              $(FW_PORT)/main.c $(FW_PORT)/startup.c $(FW_PORT)/libc.c
 
@@ -111,11 +114,15 @@ arm-tools:
 
 firmware-arm: $(STAMP) arm-tools
 	@mkdir -p $(FW_BUILD)
-	$(BIN)/python -m rig_sim.firmware_limits -o $(FW_BUILD)/abs_rig_fw_limits.h
+	$(BIN)/python -m rig_sim.firmware_limits $(FW_LIMITS) -o $(FW_BUILD)/abs_rig_fw_limits.h
 	$(ARM_CC) $(ARM_FLAGS) -Ifirmware/core -Ifirmware/codec -Ifirmware_protocol/c -I$(FW_BUILD) -I$(FW_PORT) \
 	  -nostdlib -Wl,--gc-sections -T $(FW_PORT)/stm32f446re.ld -o $(FW_BUILD)/abs_rig_fw.elf $(FW_SRC) -lgcc
 	arm-none-eabi-objcopy -O binary $(FW_BUILD)/abs_rig_fw.elf $(FW_BUILD)/abs_rig_fw.bin
 	@arm-none-eabi-size $(FW_BUILD)/abs_rig_fw.elf | awk 'NR == 2 { printf "NUCLEO-F446RE image: flash %d bytes (text %d + data %d) of 524288, RAM %d bytes (data %d + bss %d) of 131072\n", $$1 + $$2, $$1, $$2, $$2 + $$3, $$2, $$3 }'
+
+# The firmware core's cost per tick (docs/results.md).
+bench-firmware: $(STAMP)
+	$(BIN)/python -m rig_sim.firmware_bench
 
 c-code: $(STAMP)
 	$(BIN)/python -m firmware_protocol.generate_c

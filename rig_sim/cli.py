@@ -62,6 +62,17 @@ def _counts(text: str) -> int:
     return int(text)
 
 
+def _checked_list(allowed: tuple[str, ...]) -> Callable[[str], tuple[str, ...]]:
+    def parse(text: str) -> tuple[str, ...]:
+        items = tuple(x.strip() for x in text.split(","))
+        bad = [x for x in items if x not in allowed]
+        if bad or not items:
+            raise argparse.ArgumentTypeError(f"{', '.join(bad) or text!r}: allowed {', '.join(allowed)}, "
+                                             "comma-separated")
+        return items
+    return parse
+
+
 _positive = _checked(lambda v: v > 0, "must be > 0")
 _non_negative = _checked(lambda v: v >= 0, "must be >= 0")
 _duty = _checked(lambda v: 0.0 <= v <= 1.0, "is not a duty, allowed [0, 1]")
@@ -153,6 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
                                        "with 1 ms commands; prints reply latency p50/p99, clock drift "
                                        "and CPU use.")
     _add_duration(bench, "bench_duration", 60.0, "run length (default 60 s)")
+    bench.add_argument("--firmwares", default=FIRMWARE_DEFAULT, metavar="LIST",
+                       type=_checked_list(("c", "python")),
+                       help="the firmware cores to run, one run each in this order, e.g. c,python,c,python "
+                            f"(an interleaved A/B; default {FIRMWARE_DEFAULT})")
 
     fit = sub.add_parser(
         "fit", help="fit the rig model to identification runs (abs-hil identify): a parameter file",
@@ -250,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"not of '{args.command}'")
     if args.command == "bench":
         from .reply_bench import main as bench_main
-        return bench_main(args.bench_duration)
+        return bench_main(args.bench_duration, args.firmwares)
     if args.command == "open-loop":
         duty = 1.0 if args.brake_duty is None and args.brake_torque is None else args.brake_duty
         run = OpenLoopRun(params=args.params, road=args.road, omega0_radps=args.omega0,

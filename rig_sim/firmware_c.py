@@ -8,6 +8,7 @@ here decides anything: every rule is the C core's.
 from __future__ import annotations
 
 import ctypes
+import os
 from pathlib import Path
 
 from firmware_protocol.contract import FirmwareLimits
@@ -24,6 +25,9 @@ SOURCES = (CORE_DIR / "abs_rig_fw.c", CODEC_DIR / "abs_rig.c", E2E_DIR / "abs_ri
 HEADERS = (CORE_DIR / "abs_rig_fw.h", CODEC_DIR / "abs_rig.h", E2E_DIR / "abs_rig_e2e.h", E2E_DIR / "abs_rig_e2e_ids.h")
 INCLUDE_DIRS = (CORE_DIR, CODEC_DIR, E2E_DIR)
 FLAGS = ("-std=c11", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
+# A build of the core to load in place of the one built from firmware/core/ (make mutation's
+# mutants: tests/c_mutation_score.py); never set in a run.
+LIBRARY_ENV = "ABS_RIG_FW_LIBRARY"
 
 
 class Limits(ctypes.Structure):
@@ -52,7 +56,8 @@ def load(flags: tuple[str, ...] = FLAGS, name: str = "abs_rig_fw") -> ctypes.CDL
     global _library
     if _library is not None and flags == FLAGS:
         return _library
-    lib_path, why = build_shared(name, SOURCES, HEADERS, INCLUDE_DIRS, flags)
+    given = os.environ.get(LIBRARY_ENV)
+    lib_path, why = (Path(given), "") if given else build_shared(name, SOURCES, HEADERS, INCLUDE_DIRS, flags)
     if lib_path is None:
         raise FirmwareUnavailable(f"the C firmware core: {why}")
     lib = ctypes.CDLL(str(lib_path))

@@ -14,6 +14,7 @@ import json
 import os
 import platform
 import signal
+import statistics
 import sys
 import tempfile
 import time
@@ -33,6 +34,8 @@ from firmware_protocol.contract import (
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 from firmware_protocol.process import start_ready
 
+from .config import FIRMWARE_DEFAULT
+
 SPIN_S = 150e-6  # the client sleeps until this long before a deadline, then spins: on time, to time the emulator
 
 
@@ -40,9 +43,10 @@ def percentile(sorted_values: list[float], q: float) -> float:
     return sorted_values[min(len(sorted_values) - 1, int(q * len(sorted_values)))]
 
 
-def run(duration_s: float, port: int) -> dict:
+def run(duration_s: float, port: int, firmware: str = FIRMWARE_DEFAULT) -> dict:
     out = Path(tempfile.mkdtemp(prefix="rig-sim-bench-"))
-    child = start_ready([sys.executable, "-m", "rig_sim.cli", "--port", str(port), "--out", str(out)], stderr=None)
+    child = start_ready([sys.executable, "-m", "rig_sim.cli", "--port", str(port), "--out", str(out),
+                         "--firmware", firmware], stderr=None)
     bus = open_bus(BusConfig(port=port))
     sender = E2ESender(BRAKE_COMMAND)
     reply_delays, round_trips, fw_clock = [], [], []
@@ -120,12 +124,26 @@ def _drift_ms(samples: list[tuple[float, int]]) -> float:
     return last[len(last) // 2] - first[len(first) // 2]
 
 
-def main(duration_s: float) -> int:
+def main(duration_s: float, firmwares: tuple[str, ...] = (FIRMWARE_DEFAULT,)) -> int:
+    """One run per firmware, in the order given (c,python,c,python interleaves an A/B)."""
     port = 45000 + os.getpid() % 1000
-    r = run(duration_s, port)
     print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}")
-    print(f"realtime emulator, {duration_s:g} s, {r['commands']} commands, {r['replies']} replies in time")
+    shares: dict[str, list[float]] = {}
+    for firmware in firmwares:
+        r = run(duration_s, port, firmware)
+        shares.setdefault(firmware, []).append(r["emulator_cpu_share"])
+        _print(r, duration_s, firmware)
+    if len(shares) > 1:
+        print("emulator CPU by firmware (median of its runs): " + ", ".join(
+            f"{f} {100 * statistics.median(v):.1f} % ({len(v)} runs: {', '.join(f'{100 * x:.1f}' for x in v)})"
+            for f, v in shares.items()))
+    return 0
+
+
+def _print(r: dict, duration_s: float, firmware: str) -> None:
+    print(f"realtime emulator, {firmware} firmware, {duration_s:g} s, {r['commands']} commands, "
+          f"{r['replies']} replies in time")
     d, rt = r["reply_delay_us"], r["round_trip_us"]
     print(f"firmware reply latency (RigTiming): p50 {d['p50']} us, p99 {d['p99']} us, max {d['max']} us; "
           f"{r['replies_over_budget']} of {r['replies_sent']} replies over the {FIRMWARE_REPLY_BUDGET_US} us budget")
@@ -133,4 +151,3 @@ def main(duration_s: float) -> int:
     print(f"emulator clock drift vs host over the run: {r['drift_ms']:+.1f} ms "
           f"(status frames carry whole ms); late ticks {r['late_ticks']} of {r['ticks']}")
     print(f"emulator CPU: {100 * r['emulator_cpu_share']:.1f} % of one core")
-    return 0

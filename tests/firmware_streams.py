@@ -17,6 +17,7 @@ from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS
 from firmware_protocol.contract import FirmwareLimits
 from firmware_protocol.e2e import COUNTER_MODULO
 from firmware_protocol.frames import Request
+from rig_sim.firmware_core import FirmwareCore
 
 U32 = 0xFFFFFFFF
 TICK_US = 1000
@@ -35,8 +36,10 @@ class Segment:
     fault: str               # what happens to the commands in it
 
 
-FAULTS = ("none", "lost", "late", "duplicate", "corrupt", "replay", "length", "other_id", "counter_jump", "cycle_jump",
-          "counter_stuck")
+FAULTS = ("none", "lost", "late", "duplicate", "corrupt", "replay", "length", "long", "other_id", "counter_jump",
+          "cycle_jump", "counter_stuck")
+# IDs of frames that are not BrakeCommand: the rig's own, below and above 0x100, the largest 11-bit and 29-bit ones
+OTHER_IDS = (RIG_STATUS.frame_id, 0x000, 0x0FF, 0x101, 0x7FF, 0x1FFFFFFF)
 
 
 @dataclass(frozen=True)
@@ -73,8 +76,9 @@ def limits(draw: st.DrawFn) -> FirmwareLimits:
 def segments(draw: st.DrawFn) -> Segment:
     return Segment(
         ticks=draw(st.integers(1, 120)),
-        road_per_tick=draw(st.one_of(st.just(0), st.integers(0, 250))),
-        wheel_per_tick=draw(st.integers(0, 250)),
+        # 0 standing; a few counts back (a wheel rocking at rest, or turning backwards); up to the trip and beyond
+        road_per_tick=draw(st.one_of(st.just(0), st.integers(-5, 250), st.integers(-250, 0))),
+        wheel_per_tick=draw(st.integers(-250, 250)),
         request=draw(st.one_of(st.sampled_from([int(r) for r in Request]), st.integers(0, 15))),
         brake_raw=draw(st.integers(0, 4095)),
         drive_raw=draw(st.integers(0, 4095)),
@@ -131,9 +135,11 @@ def events(stream: Stream) -> Iterator[Event]:
                 data = bytes((data[0], data[1] ^ 0x10, *data[2:]))
             elif fault == "length":
                 data = data[: 1 + seg.offset_us % 7] if seg.offset_us % 9 else b""
+            elif fault == "long":  # more than a classic frame holds: refused whole, never read as 8
+                data = data + bytes(1 + seg.offset_us % 8)
             elif fault == "replay" and len(sent) > 3:
                 data = sent[-1 - (seg.offset_us % (len(sent) - 1))]
-            frame_id = RIG_STATUS.frame_id if fault == "other_id" else BRAKE_COMMAND.frame_id
+            frame_id = OTHER_IDS[seg.offset_us % len(OTHER_IDS)] if fault == "other_id" else BRAKE_COMMAND.frame_id
             if fault == "late":  # it comes after the next tick, which then runs first
                 t = (t + TICK_US) & U32
                 wheel = (wheel + seg.wheel_per_tick) & U32
@@ -158,3 +164,28 @@ def drive(core: object, stream: Stream) -> Iterator[tuple[Event, tuple, tuple]]:
             core.note_reply_delay(ev[1])  # type: ignore[attr-defined]
             out = None
         yield ev, (tuple(out) if out is not None else ()), core.snapshot()  # type: ignore[attr-defined]
+
+
+def as_text(stream) -> tuple[str, list[str]]:
+    """The stream as the harness reads it, and the Python core's answers as it prints them."""
+    lim = stream.limits
+    lines = ["L " + " ".join(str(getattr(lim, f)) for f in lim.__dataclass_fields__)]
+    expected = []
+    py = FirmwareCore(lim)
+    for ev in events(stream):
+        if ev[0] == "tick":
+            lines.append("T %d %d %d" % ev[1:])
+            out = py.tick(*ev[1:])
+        elif ev[0] == "frame":
+            _, frame_id, data, t, wheel, road = ev
+            lines.append(f"F {frame_id} {0 if data is None else len(data)} {data.hex() if data else '-'} {t} {wheel} "
+                         f"{road}")
+            out = py.on_frame(*ev[1:])
+        else:
+            lines.append(f"D {ev[1]}")
+            py.note_reply_delay(ev[1])
+            continue
+        frames = "".join(f" {i:x}:{d.hex()}" for i, d in out.frames)
+        expected.append(f"O {out.brake_pwm} {out.drive_pwm} {int(out.state)}{frames} S "
+                        + " ".join(map(str, py.snapshot())))
+    return "\n".join(lines) + "\n", expected

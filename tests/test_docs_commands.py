@@ -87,7 +87,7 @@ PREPARE = {"canplayer -I DIR/can.log vcan0=can0": ".venv/bin/abs-hil run --clock
 # " &" is started the same way and left running for the rest of its block.
 SERVICES = {".venv/bin/rig-sim --config configs/emulator.yaml", ".venv/bin/rig-sim --clock lockstep --out runs/emu",
             ".venv/bin/rig-sim --channel 239.74.163.3", ".venv/bin/rig-sim --set rig.params=manual --set "
-            "faults.drop_rx=0.02"}
+            "faults.drop_rx=0.02", ".venv/bin/rig-sim --firmware python --clock lockstep --out runs/emu-py"}
 SERVICE_UP_S = 3.0       # a service still running after this long is up (rig-sim exits at once on a bad start)
 TIMEOUT_S = 1800         # any one command (the identification's fit is the longest)
 

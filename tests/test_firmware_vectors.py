@@ -8,15 +8,15 @@ one). And the image for a board builds warning-free and says its flash and RAM."
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 
 from rig_sim.firmware_c import HEADERS, INCLUDE_DIRS, SOURCES
-from rig_sim.firmware_core import FirmwareCore
 
-from firmware_streams import events, streams
+from firmware_streams import as_text, streams
 from helpers import ROOT
 
 gcc = shutil.which("gcc")
@@ -34,31 +34,6 @@ def replay(tmp_path_factory):
     assert built.returncode == 0, built.stderr
     assert HEADERS  # the same files the emulator's library is built from
     return exe
-
-
-def as_text(stream) -> tuple[str, list[str]]:
-    """The stream as the harness reads it, and the Python core's answers as it prints them."""
-    lim = stream.limits
-    lines = ["L " + " ".join(str(getattr(lim, f)) for f in lim.__dataclass_fields__)]
-    expected = []
-    py = FirmwareCore(lim)
-    for ev in events(stream):
-        if ev[0] == "tick":
-            lines.append("T %d %d %d" % ev[1:])
-            out = py.tick(*ev[1:])
-        elif ev[0] == "frame":
-            _, frame_id, data, t, wheel, road = ev
-            lines.append(f"F {frame_id} {0 if data is None else len(data)} {data.hex() if data else '-'} {t} {wheel} "
-                         f"{road}")
-            out = py.on_frame(*ev[1:])
-        else:
-            lines.append(f"D {ev[1]}")
-            py.note_reply_delay(ev[1])
-            continue
-        frames = "".join(f" {i:x}:{d.hex()}" for i, d in out.frames)
-        expected.append(f"O {out.brake_pwm} {out.drive_pwm} {int(out.state)}{frames} S "
-                        + " ".join(map(str, py.snapshot())))
-    return "\n".join(lines) + "\n", expected
 
 
 RECORDED_STREAMS = 150
@@ -124,6 +99,18 @@ def test_the_recorded_vectors_give_the_same_bytes_on_an_emulated_cortex_m4(vecto
     print(f"{RECORDED_STREAMS} streams, {len(expected)} answers: the same on x86-64 and the emulated Cortex-M4")
 
 
+def test_the_c_core_refuses_null_arguments_and_limits_out_of_order_without_a_write(tmp_path):
+    if gcc is None:
+        pytest.skip("gcc is not installed")
+    exe = tmp_path / "core_edges"
+    built = subprocess.run([gcc, "-std=c11", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-Wall",
+                            "-Wextra", "-Wpedantic", "-Werror", *(f"-I{d}" for d in INCLUDE_DIRS), "-o", str(exe),
+                            str(ROOT / "tests/c/core_edges.c"), *map(str, SOURCES)], capture_output=True, text=True)
+    assert built.returncode == 0, built.stderr
+    ran = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    assert ran.returncode == 0 and not ran.stderr, f"check {ran.returncode} of tests/c/core_edges.c failed {ran.stderr}"
+
+
 def test_the_board_image_builds_warning_free_and_says_its_flash_and_ram():
     if shutil.which("arm-none-eabi-gcc") is None:
         pytest.skip("gcc-arm-none-eabi is not installed (make test installs it when root)")
@@ -136,3 +123,22 @@ def test_the_board_image_builds_warning_free_and_says_its_flash_and_ram():
     # Measured 3528 and 192 bytes (2026-12-22): the core is small; far inside the board's 512 KiB and 128 KiB
     assert 1000 < flash < 32 * 1024 and 100 < ram < 4 * 1024
     assert (ROOT / "firmware/build/abs_rig_fw.bin").stat().st_size == flash
+
+
+def test_the_limits_header_is_the_configs_limits_and_a_bad_config_writes_nothing(tmp_path):
+    from firmware_protocol.contract import RIG_DUTY_CLAMP
+    from rig_sim.config import EmulatorConfig, RigConfig
+
+    out = tmp_path / "limits.h"
+    made = subprocess.run([sys.executable, "-m", "rig_sim.firmware_limits", "-o", str(out)], cwd=ROOT,
+                          capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr
+    limits = EmulatorConfig(rig=RigConfig(duty_clamp=RIG_DUTY_CLAMP)).limits()
+    text = out.read_text()
+    for name, value in vars(limits).items():
+        assert f".{name} = {value}" in text
+    bad = tmp_path / "bad.h"
+    refused = subprocess.run([sys.executable, "-m", "rig_sim.firmware_limits", "--set",
+                              "thresholds.overspeed_rpm=100", "-o", str(bad)], cwd=ROOT, capture_output=True, text=True)
+    assert refused.returncode == 2 and not bad.exists()
+    assert len(refused.stderr.strip().splitlines()) == 1 and "overspeed" in refused.stderr

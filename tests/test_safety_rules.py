@@ -459,10 +459,9 @@ def test_the_spin_up_ends_at_its_threshold_exactly(core):
     rig = CoreRig(core)
     rig.command(Request.SPIN_UP, drive_raw=2000)
     assert rig.out.drive_pwm == 2000
-    settle(rig, rig.limits.spin_up_counts - 1)
+    settle(rig, rig.limits.spin_up_counts - 1)                       # one count short: still spinning up
     assert rig.state is FirmwareState.SPIN_UP
-    rig.road_per_tick = rig.field("road_speed_counts") // 10 + 1
-    rig.tick(10)
+    settle(rig, rig.limits.spin_up_counts)                           # the threshold exactly
     assert rig.state is FirmwareState.BRAKING and rig.out.drive_pwm == 0
 
 

@@ -57,6 +57,7 @@ int main(int argc, char **argv)
     char kind;
     while (rc == 0 && fscanf(in, " %c", &kind) == 1) {
         abs_rig_fw_output out;
+        memset(&out, 0xA5, sizeof out);  /* poisoned: every field the core answers with must be written */
         unsigned long t, wheel, road, id, len;
         if (kind == '#') {
             fprintf(out_file, "#\n");
