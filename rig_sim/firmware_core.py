@@ -205,7 +205,7 @@ class FirmwareCore:
     def _apply_outputs(self) -> None:
         state = self.state
         if state is FirmwareState.SPIN_UP:
-            self.brake_pwm, self.drive_pwm = 0, min(self.cmd_drive_raw, PWM_LEVELS)
+            self.brake_pwm, self.drive_pwm = 0, self.cmd_drive_raw  # 12 bits: never above PWM_LEVELS
         elif state is FirmwareState.BRAKING:
             self.brake_pwm, self.drive_pwm = min(self.cmd_brake_raw, self.limits.brake_clamp_pwm), 0
         elif state is FirmwareState.FULL_BRAKE:

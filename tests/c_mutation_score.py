@@ -117,8 +117,9 @@ def judge(mutant: Path, work: Path, vectors: Path, expected: str, tests: list[st
     if built.returncode:
         return "invalid", "does not compile"
     for name in objects:
-        subprocess.run(["gcc", *SANITIZE, "-o", str(work / name), objects[name], str(mutant_obj), *others[0][2:]],
-                       check=True, capture_output=True)
+        if subprocess.run(["gcc", *SANITIZE, "-o", str(work / name), objects[name], str(mutant_obj), *others[0][2:]],
+                          capture_output=True).returncode:
+            return "invalid", "does not link"
     try:
         if subprocess.run([str(work / "edges")], capture_output=True, timeout=20).returncode:
             return "killed", "edges"

@@ -1,5 +1,7 @@
 #include "abs_rig_fw.h"
 
+#include <string.h>
+
 #include "abs_rig.h"
 
 enum {
@@ -29,7 +31,6 @@ enum { TX_ENCODERS = 0, TX_STATUS = 1, TX_TIMING = 2, TX_THRESHOLDS = 3 };
 #define STANDSTILL_TICKS 500u       /* contract.STANDSTILL_TICKS */
 #define COUNTER_MODULO 15u
 #define COUNT_MASK 0x3FFFu          /* WheelEncoders carries the counters' low 14 bits */
-#define SAMPLE_TIME_MODULO_US 4096u
 #define FIRMWARE_TIME_MODULO_MS 65536u
 #define REPLIES_MODULO 4096u
 #define REPLY_DELAY_MAX_US 4095u
@@ -42,12 +43,15 @@ static bool active(uint8_t state)
     return state == ST_SPIN_UP || state == ST_BRAKING || state == ST_FULL_BRAKE;
 }
 
-/* Signed difference of two wrapping 32-bit counters, shortest way round, without the
- * implementation-defined conversion of an out-of-range unsigned value to int32_t. */
+/* Signed difference of two wrapping 32-bit counters, shortest way round: the difference's
+ * bits read as int32_t, which C11 defines as two's complement (7.20.1.1), with no
+ * implementation-defined conversion of an out-of-range unsigned value. */
 static int32_t delta32(uint32_t now, uint32_t before)
 {
     uint32_t d = now - before;
-    return d <= 0x7FFFFFFFu ? (int32_t)d : -(int32_t)(~d) - 1;
+    int32_t signed_d;
+    memcpy(&signed_d, &d, sizeof signed_d);
+    return signed_d;
 }
 
 int abs_rig_fw_init(abs_rig_fw *fw, const abs_rig_fw_limits *limits)
@@ -95,24 +99,11 @@ static abs_rig_fw_frame *add_frame(abs_rig_fw_output *out, uint32_t id)
 
 static void apply_outputs(abs_rig_fw *fw)
 {
-    switch (fw->state) {
-    case ST_SPIN_UP:
-        fw->brake_pwm = 0;
-        fw->drive_pwm = fw->cmd_drive_raw < ABS_RIG_FW_PWM_LEVELS ? fw->cmd_drive_raw : ABS_RIG_FW_PWM_LEVELS;
-        break;
-    case ST_BRAKING:
-        fw->brake_pwm = fw->cmd_brake_raw < fw->limits.brake_clamp_pwm ? fw->cmd_brake_raw : fw->limits.brake_clamp_pwm;
-        fw->drive_pwm = 0;
-        break;
-    case ST_FULL_BRAKE:
-        fw->brake_pwm = fw->limits.brake_clamp_pwm;
-        fw->drive_pwm = 0;
-        break;
-    default:
-        fw->brake_pwm = 0;
-        fw->drive_pwm = 0;
-        break;
-    }
+    /* Each output from the state alone; the drive's raw duty is 12 bits, never above the PWM's levels. */
+    uint16_t clamp = fw->limits.brake_clamp_pwm;
+    fw->drive_pwm = fw->state == ST_SPIN_UP ? fw->cmd_drive_raw : 0u;
+    fw->brake_pwm = fw->state == ST_FULL_BRAKE ? clamp
+                    : fw->state == ST_BRAKING ? (fw->cmd_brake_raw < clamp ? fw->cmd_brake_raw : clamp) : 0u;
 }
 
 static void standstill_reset(abs_rig_fw *fw)
@@ -162,23 +153,22 @@ static void bad_frame(abs_rig_fw *fw)
 
 static void command(abs_rig_fw *fw, uint8_t request, uint16_t brake_raw, uint16_t drive_raw, uint32_t t_us)
 {
-    uint8_t state = fw->state;
+    uint8_t state = fw->state;  /* each request is judged on the state it arrived in */
     fw->has_command = true;
     fw->last_command_us = t_us;
-    if (request == REQ_RESET) {
-        /* Not until the road wheel has stopped after a trip; in IDLE there is nothing to reset. */
-        if (state != ST_IDLE && !(state == ST_SAFE && fw->fault_overspeed)) {
-            fw->state = ST_IDLE;
-            fw->fault_watchdog = false;
-            fw->bad_frames = 0;
-        }
-    } else if (request == REQ_RELEASE) {
-        if (active(state)) {
-            fw->state = ST_IDLE;
-        }
-    } else if (request == REQ_SPIN_UP && state == ST_IDLE) {
+    /* RESET: not until the road wheel has stopped after a trip; in IDLE there is nothing to reset. */
+    if (request == REQ_RESET && state != ST_IDLE && !(state == ST_SAFE && fw->fault_overspeed)) {
+        fw->state = ST_IDLE;
+        fw->fault_watchdog = false;
+        fw->bad_frames = 0;
+    }
+    if (request == REQ_RELEASE && active(state)) {
+        fw->state = ST_IDLE;
+    }
+    if (request == REQ_SPIN_UP && state == ST_IDLE) {
         fw->state = ST_SPIN_UP;
-    } else if (request == REQ_FULL_BRAKE && state == ST_BRAKING) {
+    }
+    if (request == REQ_FULL_BRAKE && state == ST_BRAKING) {
         enter_full_brake(fw);
     }
     fw->cmd_brake_raw = brake_raw;
@@ -189,7 +179,7 @@ static void command(abs_rig_fw *fw, uint8_t request, uint16_t brake_raw, uint16_
 void abs_rig_fw_on_frame(abs_rig_fw *fw, uint32_t id, const uint8_t *data, size_t length, uint32_t t_us,
                          uint32_t wheel_count, uint32_t road_count, abs_rig_fw_output *out)
 {
-    if (fw == NULL || out == NULL) {
+    if (!fw || !out) {
         return;
     }
     begin(out);
@@ -202,14 +192,14 @@ void abs_rig_fw_on_frame(abs_rig_fw *fw, uint32_t id, const uint8_t *data, size_
         fw->new_session = true;
         abs_rig_e2e_checker_init(&fw->e2e, ABS_RIG_BRAKE_COMMAND_E2E_MAX_DELTA_COUNTER);
     }
-    struct abs_rig_brake_command_t cmd;
-    if (data == NULL || length != ABS_RIG_BRAKE_COMMAND_LENGTH
-        || abs_rig_brake_command_unpack(&cmd, data, length) != 0) {
+    if (!data || length != ABS_RIG_BRAKE_COMMAND_LENGTH) {
         fw->rx_wrong_length++;
         bad_frame(fw);
         finish(fw, out);
         return;
     }
+    struct abs_rig_brake_command_t cmd;
+    (void)abs_rig_brake_command_unpack(&cmd, data, length);  /* 8 bytes: it cannot fail */
     bool crc_ok = abs_rig_e2e_crc_ok(ABS_RIG_BRAKE_COMMAND_E2E_DATA_ID, data, length);
     if (crc_ok) {
         if (cmd.request >= REQUESTS) {
@@ -226,7 +216,7 @@ void abs_rig_fw_on_frame(abs_rig_fw *fw, uint32_t id, const uint8_t *data, size_
     }
     abs_rig_e2e_status status = abs_rig_e2e_check(&fw->e2e, cmd.counter, crc_ok, crc_ok);
     fw->rx_status[status]++;
-    if (status == ABS_RIG_E2E_WRONG_CRC) {
+    if (!crc_ok) {  /* WRONG_CRC */
         bad_frame(fw);
     }
     if (status != ABS_RIG_E2E_OK && status != ABS_RIG_E2E_OK_SOME_LOST) {
@@ -240,7 +230,7 @@ void abs_rig_fw_on_frame(abs_rig_fw *fw, uint32_t id, const uint8_t *data, size_
         .cycle_echo = cmd.cycle_counter,
         .wheel_count = (uint16_t)(wheel_count & COUNT_MASK),
         .road_count = (uint16_t)(road_count & COUNT_MASK),
-        .sample_time = (uint16_t)(t_us % SAMPLE_TIME_MODULO_US),
+        .sample_time = (uint16_t)t_us,  /* the pack keeps its low 12 bits: t_us mod 4096 */
     };
     abs_rig_fw_frame *frame = add_frame(out, ABS_RIG_WHEEL_ENCODERS_FRAME_ID);
     (void)abs_rig_wheel_encoders_pack(frame->data, &reply, sizeof frame->data);
@@ -309,7 +299,7 @@ void abs_rig_fw_tick(abs_rig_fw *fw, uint32_t t_us, uint32_t wheel_count, uint32
                      abs_rig_fw_output *out)
 {
     (void)wheel_count;  /* the firmware decides on the road wheel alone */
-    if (fw == NULL || out == NULL) {
+    if (!fw || !out) {
         return;
     }
     begin(out);

@@ -39,6 +39,8 @@ int main(void)
     CHECK(5, refused(lim));
     lim = GOOD; lim.min_speed_counts = lim.spin_up_counts;
     CHECK(6, refused(lim));
+    lim = GOOD; lim.min_speed_counts = lim.spin_up_counts + 1;
+    CHECK(15, refused(lim));
     lim = GOOD; lim.overspeed_counts = lim.spin_up_counts - 1;
     CHECK(7, refused(lim));
     lim = GOOD; lim.brake_clamp_pwm = 4096;
