@@ -62,6 +62,28 @@ def braking_run(limits: FirmwareLimits) -> list[Segment]:
             Segment(520, 0, 0, int(Request.FULL_BRAKE), 4095, 0, 1, 300, "none")]
 
 
+def covering_stream() -> Stream:
+    """One stream that reaches every rule, whatever hypothesis draws: a whole braking run,
+    then each fault, a trip, a silence past the watchdog, an undefined Request, the clock
+    wrapping. The differential test runs it first; its coverage check holds by it."""
+    lim = FirmwareLimits(300, 50, 600, 2866, 0, 0, 0, 0)
+    brake = int(Request.BRAKE)
+    # cycle_jump last: after it every command is stale until a silence starts a new session
+    order = sorted(FAULTS, key=lambda fault: fault == "cycle_jump")
+    faults = [Segment(12, 0, 0, brake, 4095, 0, 1, 200 + 11 * i, fault) for i, fault in enumerate(order)]
+    return Stream(lim, U32 - 5_000_000, 0, U32 - 100_000, (
+        *braking_run(lim),
+        Segment(10, 0, 0, int(Request.RESET), 0, 0, 1, 300, "none"),
+        Segment(30, 0, 0, int(Request.SPIN_UP), 0, 4095, 1, 300, "none"),
+        *faults,
+        Segment(20, 0, 0, 9, 0, 0, 1, 300, "none"),                # Requests 6..15 are not requests
+        Segment(60, 0, 0, int(Request.SPIN_UP), 0, 4095, 0, 0, "none"),  # silent: the watchdog
+        Segment(10, 0, 0, int(Request.RESET), 0, 0, 1, 300, "none"),
+        Segment(30, 70, 70, int(Request.SPIN_UP), 0, 4095, 1, 300, "none"),  # above the trip
+        Segment(5200, 0, 0, int(Request.IDLE), 0, 0, 1, 300, "none"),  # the clock wraps
+    ))
+
+
 @st.composite
 def limits(draw: st.DrawFn) -> FirmwareLimits:
     minimum = draw(st.integers(1, 300))

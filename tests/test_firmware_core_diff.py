@@ -7,13 +7,13 @@ is shrunk and printed."""
 
 from collections import Counter
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 
 from firmware_protocol.frames import FirmwareState
 from rig_sim.firmware_c import CFirmwareCore, load
 from rig_sim.firmware_core import STATE_FIELDS, FirmwareCore
 
-from firmware_streams import drive, streams
+from firmware_streams import covering_stream, drive, streams
 
 STREAMS = 500
 F = {name: i for i, name in enumerate(STATE_FIELDS)}
@@ -26,6 +26,7 @@ def test_the_c_core_and_the_python_core_answer_every_stream_alike():
     @settings(max_examples=STREAMS, deadline=None, print_blob=True,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(streams())
+    @example(covering_stream())  # every rule reached whatever is drawn: the coverage check below holds by it
     def one(stream):
         py, c = FirmwareCore(stream.limits), CFirmwareCore(stream.limits, lib)
         seen["streams"] += 1
