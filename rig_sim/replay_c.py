@@ -16,8 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_protocol.contract import PERIOD_S, SPEED_WINDOW_TICKS, WATCHDOG_TIMEOUT_S
-from firmware_protocol.encoder import RAD_PER_COUNT
+from firmware_protocol.contract import PERIOD_S, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import BrakeCommand
 from firmware_protocol.pwm import PWM_LEVELS
 
@@ -39,26 +38,17 @@ class _Plant(ctypes.Structure):
         "inv_j1", "inv_j2", "lag", "min_speed_mps", "c1", "c2", "c3", "c4", "a", "p", "stall_torque_nm",
         "no_load_speed_radps", "brake_gain_nm", "brake_offset_nm", "brake_dead_zone_duty", "duty_clamp")] + [
         ("quantise", ctypes.c_int32)] + [(name, ctypes.c_double) for name in (
-            "pwm_levels",)] + [(name, ctypes.c_int32) for name in (
-                "spin_up_counts", "min_speed_counts", "overspeed_counts")] + [(name, ctypes.c_double) for name in (
-                    "rad_per_count", "period_s", "step_slack", "watchdog_timeout_s")]
-
-
-_WINDOW: type[ctypes.Array[ctypes.c_int64]] = ctypes.c_int64 * SPEED_WINDOW_TICKS
-
-
-_STATE_FIELDS: list[tuple[str, type]] = [(name, ctypes.c_double) for name in (
-        "wheel_omega_radps", "road_omega_radps", "brake_torque_nm", "wheel_angle_rad", "road_angle_rad", "time_s",
-        "last_command_s")] + [(name, ctypes.c_int32) for name in (
-            "has_last_command", "state", "fault_watchdog", "fault_overspeed")] + [(name, ctypes.c_double) for name in (
-                "commanded_brake_duty", "commanded_drive_duty", "brake_target_nm", "applied_drive_duty")] + [
-                    ("road_window", _WINDOW), ("window_filled", ctypes.c_int32), ("window_pos", ctypes.c_int32),
-                    ("standstill_anchor", ctypes.c_int64), ("standstill_anchored", ctypes.c_int32),
-                    ("standstill_held", ctypes.c_int32)]
+            "pwm_levels", "spin_up_radps", "min_speed_radps", "overspeed_radps", "period_s", "step_slack",
+            "watchdog_timeout_s", "stopped_speed_radps", "stopped_hold_s")]
 
 
 class _State(ctypes.Structure):
-    _fields_ = _STATE_FIELDS
+    _fields_ = [(name, ctypes.c_double) for name in (
+        "wheel_omega_radps", "road_omega_radps", "brake_torque_nm", "wheel_angle_rad", "road_angle_rad", "time_s",
+        "last_command_s")] + [(name, ctypes.c_int32) for name in (
+            "has_last_command", "state", "fault_watchdog", "fault_overspeed")] + [(name, ctypes.c_double) for name in (
+                "commanded_brake_duty", "commanded_drive_duty", "brake_target_nm", "applied_drive_duty",
+                "standstill_since_s")] + [("standstill_resting", ctypes.c_int32)]
 
 
 _library: ctypes.CDLL | None = None
@@ -105,7 +95,7 @@ def bind(firmware: object) -> _Plant | None:
     """The C plant of a fresh ReplayModel (its physics bound as rig_derivatives binds them), or
     None where the replay cannot mirror it (another road than the rig's own curve, a brake
     dead time)."""
-    from .replay_model import STEP_SLACK, ReplayModel
+    from .replay_model import STEP_SLACK, STOPPED_HOLD_S, STOPPED_SPEED_RADPS, ReplayModel
     assert isinstance(firmware, ReplayModel)
     physics, actuator = firmware.physics, firmware.actuator
     surface = physics.road
@@ -122,9 +112,9 @@ def bind(firmware: object) -> _Plant | None:
         p=surface.p, stall_torque_nm=drive.stall_torque_nm, no_load_speed_radps=drive.no_load_speed_radps,
         brake_gain_nm=p.brake_gain_nm, brake_offset_nm=p.brake_offset_nm, brake_dead_zone_duty=p.brake_dead_zone_duty,
         duty_clamp=actuator._config.duty_clamp, quantise=int(actuator._config.quantise), pwm_levels=float(PWM_LEVELS),
-        spin_up_counts=firmware.limits.spin_up_counts, min_speed_counts=firmware.limits.min_speed_counts,
-        overspeed_counts=firmware.limits.overspeed_counts, rad_per_count=RAD_PER_COUNT, period_s=PERIOD_S,
-        step_slack=STEP_SLACK, watchdog_timeout_s=WATCHDOG_TIMEOUT_S)
+        spin_up_radps=firmware.spin_up_radps, min_speed_radps=firmware.min_speed_radps,
+        overspeed_radps=firmware.overspeed_radps, period_s=PERIOD_S, step_slack=STEP_SLACK,
+        watchdog_timeout_s=WATCHDOG_TIMEOUT_S, stopped_speed_radps=STOPPED_SPEED_RADPS, stopped_hold_s=STOPPED_HOLD_S)
 
 
 def replay(plant: _Plant, commands: CommandArrays, reply_index: np.ndarray,

@@ -2,20 +2,16 @@
 the times a run's commands were answered (rig_sim/c/replay.c is the same in C).
 
 Not the firmware the emulator runs (rig_sim/firmware_core.py, firmware/core/): a fit replays
-commands at the times they were answered, not ticks, and keeps only what changes the
-outputs. But it decides as the firmware does, on the model's counts: its speeds are road
-counts over the last SPEED_WINDOW_TICKS steps (one a command; in lockstep, one a tick) and
-STOPPED is the contract's Standstill, so that in lockstep a replay at the true parameters
-gives the run's counts (tests/test_fit.py).
+commands, not ticks, and decides from the model's own speeds, with the firmware's
+thresholds as speeds and STOPPED as a speed held for a time. What the fit needs of the
+firmware is which outputs each state applies; docs/firmware.md says what this leaves out.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 
-from firmware_protocol.contract import PERIOD_S, SPEED_WINDOW_TICKS, WATCHDOG_TIMEOUT_S, Standstill
-from firmware_protocol.encoder import RAD_PER_COUNT
+from firmware_protocol.contract import PERIOD_S, RPM, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 
 from .actuator import BrakeActuator, BrakeActuatorConfig
@@ -24,11 +20,31 @@ from .physics import RigPhysics
 from .plant import Plant, load_plant
 
 _ACTIVE = (FirmwareState.SPIN_UP, FirmwareState.BRAKING, FirmwareState.FULL_BRAKE)
+# The model's STOPPED: the road wheel below this speed for this long (the firmware's rule is on
+# counts, contract.Standstill; at the end of a run nothing a fit uses depends on the difference).
+STOPPED_SPEED_RADPS = 0.01 * RPM
+STOPPED_HOLD_S = 0.5
 # A span to integrate that is a little over a period is one step, not a period and a sliver:
 # rig-sim fit replays a realtime run's commands at the times they were answered, which jitter
 # about the period (99 % of the gaps under 1.34 ms here), and each sliver cost a whole RK4
-# step (1.48 steps a command, against 1.00 in lockstep).
+# step (1.48 steps a command, against 1.00 in lockstep). The emulator's own spans, tick to
+# command to tick, are never over a period, so it steps as before.
 STEP_SLACK = 0.5
+
+
+class _SpeedStandstill:
+    def __init__(self) -> None:
+        self.since_s: float | None = None
+
+    def reset(self) -> None:
+        self.since_s = None
+
+    def update(self, t_s: float, road_omega_radps: float) -> bool:
+        if road_omega_radps < STOPPED_SPEED_RADPS:
+            self.since_s = t_s if self.since_s is None else self.since_s
+            return t_s - self.since_s >= STOPPED_HOLD_S
+        self.since_s = None
+        return False
 
 
 class ReplayModel:
@@ -41,8 +57,8 @@ class ReplayModel:
         self.actuator = BrakeActuator(self.params, BrakeActuatorConfig(
             duty_clamp=rig.duty_clamp, quantise=True, dead_time_ms=rig.dead_time_ms))
         self.duty_clamp = rig.duty_clamp
-        self.limits = config.limits()
-        self._road_window: deque[int] = deque(maxlen=SPEED_WINDOW_TICKS)  # the last steps' road counts
+        self.spin_up_radps, self.min_speed_radps, self.overspeed_radps = \
+            config.thresholds.road_omegas_radps(self.params.road_radius_m)
         self.state = FirmwareState.IDLE
         self.time_s = 0.0                 # firmware clock: physics is integrated up to here
         self.last_command_s: float | None = None
@@ -54,7 +70,7 @@ class ReplayModel:
         self.commanded_drive_duty = 0.0
         self.brake_target_nm = 0.0
         self.applied_drive_duty = 0.0
-        self._standstill = Standstill()
+        self._standstill = _SpeedStandstill()
         self.road = rig.road
         self._road_after = rig.road_after
         self._road_change_at_m: float | None = None   # road distance where it changes, set at BRAKING
@@ -76,25 +92,17 @@ class ReplayModel:
             self._check_limits()
 
     def _check_limits(self) -> None:
-        """firmware_core.FirmwareCore.tick's rules, on the model's road count after each step."""
-        count = math.floor(self.physics.state.road_angle_rad / RAD_PER_COUNT)
-        window = self._road_window
-        if not window:
-            window.extend([count] * SPEED_WINDOW_TICKS)
-        speed = count - window[0]
-        window.append(count)
-        standing = self._standstill.update(count)
-        lim = self.limits
-        if speed > lim.overspeed_counts and not self.fault_overspeed:
+        road = self.physics.state.road_omega_radps
+        if road > self.overspeed_radps and not self.fault_overspeed:
             self.fault_overspeed = True
             self._enter_safe()
-        elif self.fault_overspeed and standing:
-            self.fault_overspeed = False  # the trip is latched until the road wheel stands
+        if self.fault_overspeed and road < STOPPED_SPEED_RADPS:
+            self.fault_overspeed = False  # the trip is latched until the road wheel stops
         if (self.state in _ACTIVE and self.last_command_s is not None
                 and self.time_s - self.last_command_s > WATCHDOG_TIMEOUT_S):
             self.fault_watchdog = True
             self._enter_safe()
-        if self.state is FirmwareState.SPIN_UP and speed >= lim.spin_up_counts:
+        if self.state is FirmwareState.SPIN_UP and road >= self.spin_up_radps:
             self.state = FirmwareState.BRAKING
             self.applied_drive_duty = 0.0
             if self._road_after is not None:
@@ -102,9 +110,9 @@ class ReplayModel:
         if self._road_change_at_m is not None and self.physics.road_distance_m >= self._road_change_at_m:
             self.road, self._road_change_at_m = self._road_after, None  # type: ignore[assignment]  # set with it
             self.physics.road = self.plant.curve(self.road)
-        if self.state is FirmwareState.BRAKING and speed < lim.min_speed_counts:
+        if self.state is FirmwareState.BRAKING and road < self.min_speed_radps:
             self._enter_full_brake()
-        elif self.state is FirmwareState.FULL_BRAKE and standing:
+        if self.state is FirmwareState.FULL_BRAKE and self._standstill.update(self.time_s, road):
             self.state = FirmwareState.STOPPED
             self._outputs_off()
 
@@ -158,7 +166,6 @@ class ReplayModel:
 
     def _enter_safe(self) -> None:
         self.state = FirmwareState.SAFE
-        self._standstill.reset()
         self._outputs_off()
 
     def _outputs_off(self) -> None:

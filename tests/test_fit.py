@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from firmware_protocol.contract import KMH
 from rig_sim.bus_record import BadRunFolder, read_bus_record
 from rig_sim.fit import BRAKE, CURVE, FITTED, JUMP_INDEX, Residuals, coordinates, peak_of, plant_with, values
 from rig_sim.plant import load_plant
@@ -34,13 +35,19 @@ def moved_identification(tmp_path_factory):
 
 
 def test_the_model_replays_a_run_to_within_its_counts_quantisation_on_the_plant_that_made_it(moved_identification):
-    # The emulator's own firmware and physics, fed the run's commands at the times they were
-    # answered: at the true parameters every count is the model's angle rounded down.
+    # The fit's model of the rig, fed the run's commands at the times they were answered: at
+    # the true parameters every count is the model's angle rounded down, until the firmware's
+    # first switch. There the core switches on road counts over its 10-tick window and the
+    # model on its speed, some ticks apart (docs/firmware.md): only up to it is the model exact.
     rec = read_bus_record(moved_identification / "brake_ramps")
-    from rig_sim.fit import simulate
+    from rig_sim.fit import measured_speeds, simulate
     wheel, road = simulate(load_plant(str(MOVED_RIG)), rec)
+    _, road_radps = measured_speeds(rec)
+    spin_up_radps = rec.spin_up_speed_kmh * KMH / load_plant(str(MOVED_RIG)).params.road_radius_m
+    first_switch = int(np.argmax(road_radps >= 0.95 * spin_up_radps))
+    assert first_switch > 500  # a spin-up of its own before it: at least half a second to compare
     for model, counts in ((wheel, rec.wheel_counts), (road, rec.road_counts)):
-        offset = model - counts
+        offset = (model - counts)[:first_switch]
         assert offset.min() >= -1e-6 and offset.max() < 1.0 + 1e-6
 
 

@@ -4,7 +4,6 @@ drawn by hypothesis (every request in every state, jittered times, speed resets,
 gaps, the thresholds crossed), through ctypes as rig-sim fit runs it and through a driver
 built with -fsanitize=address,undefined; warnings are errors."""
 
-import ctypes
 import shutil
 import struct
 import subprocess
@@ -137,8 +136,9 @@ def sanitized_driver(tmp_path_factory, root):
 def _driver_input(plant, rec, resets) -> str:
     bound = replay_c.bind(ReplayModel(EmulatorConfig(thresholds=ThresholdConfig(rec.spin_up_speed_kmh,
                                                                                  rec.min_speed_kmh)), plant))
-    head = [str(getattr(bound, name)) if kind is ctypes.c_int32 else float(getattr(bound, name)).hex()
-            for name, kind in replay_c._Plant._fields_]
+    fields = [name for name, _ in replay_c._Plant._fields_]
+    values = [getattr(bound, f) for f in fields]
+    head = [str(v) if f == "quantise" else float(v).hex() for f, v in zip(fields, values, strict=True)]
     lines = [" ".join(head), str(len(rec.commands))]
     lines += [f"{t.hex()} {int(c.request)} {c.brake_duty.hex()} {c.drive_duty.hex()}"
               for t, c in zip(rec.command_t_s.tolist(), rec.commands, strict=True)]

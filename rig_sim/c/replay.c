@@ -136,74 +136,56 @@ static void apply_outputs(const rig_replay_plant *p, rig_replay_state *s)
     }
 }
 
-static void standstill_reset(rig_replay_state *s)
-{
-    s->standstill_anchored = 0;
-    s->standstill_held = 0;
-}
-
 static void enter_full_brake(const rig_replay_plant *p, rig_replay_state *s)
 {
     s->state = ST_FULL_BRAKE;
-    standstill_reset(s);
+    s->standstill_resting = 0;
     apply_outputs(p, s);
 }
 
 static void enter_safe(const rig_replay_plant *p, rig_replay_state *s)
 {
     s->state = ST_SAFE;
-    standstill_reset(s);
     outputs_off(p, s);
 }
 
 /* firmware_protocol.contract.Standstill.update */
-static int standstill_update(rig_replay_state *s, int64_t count)
+static int standstill_update(const rig_replay_plant *p, rig_replay_state *s, double t_s, double road_omega_radps)
 {
-    int64_t moved = count - s->standstill_anchor;
-    if (!s->standstill_anchored || moved > RIG_REPLAY_STANDSTILL_COUNTS || moved < -RIG_REPLAY_STANDSTILL_COUNTS) {
-        s->standstill_anchored = 1;
-        s->standstill_anchor = count;
-        s->standstill_held = 0;
-        return 0;
+    if (road_omega_radps < p->stopped_speed_radps) {
+        if (!s->standstill_resting) {
+            s->standstill_since_s = t_s;
+            s->standstill_resting = 1;
+        }
+        return t_s - s->standstill_since_s >= p->stopped_hold_s;
     }
-    if (s->standstill_held < RIG_REPLAY_STANDSTILL_TICKS) {
-        s->standstill_held++;
-    }
-    return s->standstill_held >= RIG_REPLAY_STANDSTILL_TICKS;
+    s->standstill_resting = 0;
+    return 0;
 }
 
-/* replay_model.ReplayModel._check_limits (no road change): the firmware core's tick rules */
+/* firmware.RigFirmware._check_limits (no road change) */
 static void check_limits(const rig_replay_plant *p, rig_replay_state *s)
 {
-    int64_t count = (int64_t)floor(s->road_angle_rad / p->rad_per_count);
-    if (!s->window_filled) {
-        for (int i = 0; i < RIG_REPLAY_SPEED_WINDOW; i++) {
-            s->road_window[i] = count;
-        }
-        s->window_filled = 1;
-        s->window_pos = 0;
-    }
-    int64_t speed = count - s->road_window[s->window_pos];
-    s->road_window[s->window_pos] = count;
-    s->window_pos = (s->window_pos + 1) % RIG_REPLAY_SPEED_WINDOW;
-    int standing = standstill_update(s, count);
-    if (speed > p->overspeed_counts && !s->fault_overspeed) {
+    double road = s->road_omega_radps;
+    if (road > p->overspeed_radps && !s->fault_overspeed) {
         s->fault_overspeed = 1;
         enter_safe(p, s);
-    } else if (s->fault_overspeed && standing) {
+    }
+    if (s->fault_overspeed && road < p->stopped_speed_radps) {
         s->fault_overspeed = 0;
     }
     if (active(s->state) && s->has_last_command && s->time_s - s->last_command_s > p->watchdog_timeout_s) {
         s->fault_watchdog = 1;
         enter_safe(p, s);
     }
-    if (s->state == ST_SPIN_UP && speed >= p->spin_up_counts) {
+    if (s->state == ST_SPIN_UP && road >= p->spin_up_radps) {
         s->state = ST_BRAKING;
         s->applied_drive_duty = 0.0;
     }
-    if (s->state == ST_BRAKING && speed < p->min_speed_counts) {
+    if (s->state == ST_BRAKING && road < p->min_speed_radps) {
         enter_full_brake(p, s);
-    } else if (s->state == ST_FULL_BRAKE && standing) {
+    }
+    if (s->state == ST_FULL_BRAKE && standstill_update(p, s, s->time_s, road)) {
         s->state = ST_STOPPED;
         outputs_off(p, s);
     }

@@ -28,15 +28,10 @@ typedef struct {
     double brake_gain_nm, brake_offset_nm, brake_dead_zone_duty, duty_clamp;
     int32_t quantise;                     /* 12-bit PWM */
     double pwm_levels;                    /* firmware_protocol.pwm.PWM_LEVELS */
-    /* the firmware's limits (contract.FirmwareLimits: road counts over the speed window) and the contract */
-    int32_t spin_up_counts, min_speed_counts, overspeed_counts;
-    double rad_per_count;                 /* firmware_protocol.encoder.RAD_PER_COUNT */
-    double period_s, step_slack, watchdog_timeout_s;
+    /* the firmware's thresholds (config.ThresholdConfig.road_omegas_radps) and the contract */
+    double spin_up_radps, min_speed_radps, overspeed_radps;
+    double period_s, step_slack, watchdog_timeout_s, stopped_speed_radps, stopped_hold_s;
 } rig_replay_plant;
-
-#define RIG_REPLAY_SPEED_WINDOW 10        /* contract.SPEED_WINDOW_TICKS */
-#define RIG_REPLAY_STANDSTILL_COUNTS 2    /* contract.STANDSTILL_MAX_COUNTS */
-#define RIG_REPLAY_STANDSTILL_TICKS 500   /* contract.STANDSTILL_TICKS */
 
 typedef struct {
     double wheel_omega_radps, road_omega_radps, brake_torque_nm, wheel_angle_rad, road_angle_rad;
@@ -46,10 +41,8 @@ typedef struct {
     int32_t state;                        /* FirmwareState, the DBC's values (abs_rig.h) */
     int32_t fault_watchdog, fault_overspeed;
     double commanded_brake_duty, commanded_drive_duty, brake_target_nm, applied_drive_duty;
-    int64_t road_window[RIG_REPLAY_SPEED_WINDOW];  /* the last steps' road counts, oldest at window_pos */
-    int32_t window_filled, window_pos;
-    int64_t standstill_anchor;
-    int32_t standstill_anchored, standstill_held;
+    double standstill_since_s;
+    int32_t standstill_resting;           /* standstill_since_s is set */
 } rig_replay_state;
 
 /* The state a fresh RigFirmware starts in (IDLE, at rest, time 0). */

@@ -1,6 +1,6 @@
 /* rig_sim/c/replay.c driven from text, for tests/test_replay_c.py under the sanitizers.
- * stdin: the plant's fields in replay.h's order (doubles as C99 hex floats, the int32_t ones as
- * integers), then the number of commands and one line each (t request brake drive), then
+ * stdin: the plant's fields in replay.h's order (doubles as C99 hex floats, quantise as an
+ * integer), then the number of commands and one line each (t request brake drive), then
  * the number of replies wanted and one line each (index reset wheel road). stdout: one
  * line of both angles (hex floats) per reply written. No heap: the sizes are bounded. */
 #include <stdint.h>
@@ -24,8 +24,9 @@ int main(void)
                                  &p.c1, &p.c2, &p.c3, &p.c4, &p.a, &p.p, &p.stall_torque_nm,
                                  &p.no_load_speed_radps, &p.brake_gain_nm, &p.brake_offset_nm,
                                  &p.brake_dead_zone_duty, &p.duty_clamp};
-    int32_t *limits[] = {&p.spin_up_counts, &p.min_speed_counts, &p.overspeed_counts};
-    double *after_limits[] = {&p.rad_per_count, &p.period_s, &p.step_slack, &p.watchdog_timeout_s};
+    double *after_quantise[] = {&p.pwm_levels, &p.spin_up_radps, &p.min_speed_radps, &p.overspeed_radps,
+                                &p.period_s, &p.step_slack, &p.watchdog_timeout_s, &p.stopped_speed_radps,
+                                &p.stopped_hold_s};
     for (size_t i = 0; i < sizeof before_quantise / sizeof *before_quantise; i++) {
         if (scanf("%la", before_quantise[i]) != 1) {
             return 2;
@@ -34,16 +35,8 @@ int main(void)
     if (scanf("%d", &p.quantise) != 1) {
         return 2;
     }
-    if (scanf("%la", &p.pwm_levels) != 1) {
-        return 2;
-    }
-    for (size_t i = 0; i < sizeof limits / sizeof *limits; i++) {
-        if (scanf("%d", limits[i]) != 1) {
-            return 2;
-        }
-    }
-    for (size_t i = 0; i < sizeof after_limits / sizeof *after_limits; i++) {
-        if (scanf("%la", after_limits[i]) != 1) {
+    for (size_t i = 0; i < sizeof after_quantise / sizeof *after_quantise; i++) {
+        if (scanf("%la", after_quantise[i]) != 1) {
             return 2;
         }
     }
