@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
+from firmware_protocol.contract import PERIOD_S
 from firmware_protocol.encoder import COUNTER_BITS, RAD_PER_COUNT
 from firmware_protocol.frames import FirmwareState
 from firmware_protocol.pwm import PWM_LEVELS
@@ -19,10 +20,20 @@ from .physics import RigPhysics
 from .plant import Plant, load_plant
 
 _WRAP = 1 << COUNTER_BITS
-# A span to integrate that is a little over a period is one step, not a period and a sliver
-# (a realtime command answered a little after its tick); the spans are never over about a period.
+# A span to integrate that is a little over a period is one step, not a period and a sliver:
+# rig-sim fit replays a realtime run's commands at the times they were answered, which jitter
+# about the period (99 % of the gaps under 1.34 ms here), and each sliver cost a whole RK4
+# step (1.48 steps a command, against 1.00 in lockstep).
 STEP_SLACK = 0.5
-PERIOD_S = 0.001
+
+
+def steps_over(span_s: float) -> tuple[int, float]:
+    """A span to integrate as (steps, step length): equal steps of at most (1 + STEP_SLACK)
+    periods, nearly always one; (0, 0.0) for an empty span."""
+    if span_s <= 1e-12:
+        return 0, 0.0
+    steps = max(1, math.ceil(span_s / PERIOD_S - STEP_SLACK))
+    return steps, span_s / steps
 
 
 class RigHardware:
@@ -55,14 +66,9 @@ class RigHardware:
         return self.drive_pwm / PWM_LEVELS
 
     def advance_to(self, t_s: float) -> None:
-        """Integrate the physics to t_s with the outputs in force, in equal steps of at most
-        (1 + STEP_SLACK) periods."""
+        """Integrate the physics to t_s with the outputs in force, in equal steps (steps_over)."""
         t0 = self.time_s
-        span = t_s - t0
-        if span <= 1e-12:
-            return
-        steps = max(1, math.ceil(span / PERIOD_S - STEP_SLACK))  # nearly always one
-        dt = span / steps
+        steps, dt = steps_over(t_s - t0)
         for k in range(1, steps + 1):
             self.physics.step(dt, self.brake_target_nm, self.drive_duty)
             self.time_s = t_s if k == steps else t0 + k * dt

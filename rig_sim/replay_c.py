@@ -95,7 +95,8 @@ def bind(firmware: object) -> _Plant | None:
     """The C plant of a fresh ReplayModel (its physics bound as rig_derivatives binds them), or
     None where the replay cannot mirror it (another road than the rig's own curve, a brake
     dead time)."""
-    from .replay_model import STEP_SLACK, STOPPED_HOLD_S, STOPPED_SPEED_RADPS, ReplayModel
+    from .hardware import STEP_SLACK
+    from .replay_model import STOPPED_HOLD_S, STOPPED_SPEED_RADPS, ReplayModel
     assert isinstance(firmware, ReplayModel)
     physics, actuator = firmware.physics, firmware.actuator
     surface = physics.road

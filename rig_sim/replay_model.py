@@ -9,13 +9,12 @@ firmware is which outputs each state applies; docs/firmware.md says what this le
 
 from __future__ import annotations
 
-import math
-
-from firmware_protocol.contract import PERIOD_S, RPM, WATCHDOG_TIMEOUT_S
+from firmware_protocol.contract import RPM, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 
 from .actuator import BrakeActuator, BrakeActuatorConfig
 from .config import EmulatorConfig
+from .hardware import steps_over  # the one stepping rule, the emulator's
 from .physics import RigPhysics
 from .plant import Plant, load_plant
 
@@ -24,12 +23,6 @@ _ACTIVE = (FirmwareState.SPIN_UP, FirmwareState.BRAKING, FirmwareState.FULL_BRAK
 # counts, contract.Standstill; at the end of a run nothing a fit uses depends on the difference).
 STOPPED_SPEED_RADPS = 0.01 * RPM
 STOPPED_HOLD_S = 0.5
-# A span to integrate that is a little over a period is one step, not a period and a sliver:
-# rig-sim fit replays a realtime run's commands at the times they were answered, which jitter
-# about the period (99 % of the gaps under 1.34 ms here), and each sliver cost a whole RK4
-# step (1.48 steps a command, against 1.00 in lockstep). The emulator's own spans, tick to
-# command to tick, are never over a period, so it steps as before.
-STEP_SLACK = 0.5
 
 
 class _SpeedStandstill:
@@ -79,13 +72,9 @@ class ReplayModel:
     # -- time ---------------------------------------------------------------------------
     def advance_to(self, t_s: float) -> None:
         """Integrate the physics to t_s with the outputs in force, in equal steps of at most
-        (1 + STEP_SLACK) periods, checking limits after each."""
+        (hardware.steps_over), checking limits after each."""
         t0 = self.time_s
-        span = t_s - t0
-        if span <= 1e-12:
-            return
-        steps = max(1, math.ceil(span / PERIOD_S - STEP_SLACK))  # nearly always one
-        dt = span / steps
+        steps, dt = steps_over(t_s - t0)
         for k in range(1, steps + 1):
             self.physics.step(dt, self.brake_target_nm, self.applied_drive_duty)
             self.time_s = t_s if k == steps else t0 + k * dt

@@ -34,11 +34,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-
 from rig_sim.firmware_c import INCLUDE_DIRS, LIBRARY_ENV, SOURCES  # noqa: E402
 
-from firmware_streams import as_text, streams  # noqa: E402
+from firmware_streams import record_vectors  # noqa: E402
 
 CORE = ROOT / "firmware/core/abs_rig_fw.c"
 SAFETY_FUNCTIONS = ("active", "delta32", "abs_rig_fw_init", "apply_outputs", "standstill_reset", "standstill_update",
@@ -67,22 +65,6 @@ def scope_lines() -> dict[int, str]:
     if missing:
         raise SystemExit(f"c_mutation_score: not found in {CORE.name}: {', '.join(sorted(missing))}")
     return scope
-
-
-def record_vectors(path: Path) -> list[str]:
-    texts, expected = [], []
-
-    @settings(max_examples=VECTOR_STREAMS, deadline=None, database=None, derandomize=True,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-    @given(streams())
-    def record(stream):
-        text, answers = as_text(stream)
-        texts.append(text)
-        expected.append(answers)
-
-    record()
-    path.write_text("#\n".join(texts))
-    return [line for i, answers in enumerate(expected) for line in ((["#"] if i else []) + answers)]
 
 
 def boundary_tests() -> list[str]:
@@ -165,7 +147,7 @@ def main() -> int:
             print(f"c_mutation_score: mutate made no mutants: {made.stderr[-500:]}", file=sys.stderr)
             return 2
         vectors = tmp / "vectors.txt"
-        expected = "\n".join(record_vectors(vectors)) + "\n"
+        expected = "\n".join(record_vectors(vectors, VECTOR_STREAMS, derandomize=True)) + "\n"
         tests = boundary_tests()
         others = build_others(tmp)
         if not tests:

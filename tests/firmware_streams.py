@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 from hypothesis import strategies as st
 
@@ -211,3 +212,23 @@ def as_text(stream) -> tuple[str, list[str]]:
         expected.append(f"O {out.brake_pwm} {out.drive_pwm} {int(out.state)}{frames} S "
                         + " ".join(map(str, py.snapshot())))
     return "\n".join(lines) + "\n", expected
+
+
+def record_vectors(path: Path, n: int, derandomize: bool = False) -> list[str]:
+    """n hypothesis-made streams written to one file as the C harness reads them (streams
+    apart by a "#" line); returns the Python core's answers as the harness prints them."""
+    from hypothesis import HealthCheck, given, settings
+
+    texts, expected = [], []
+
+    @settings(max_examples=n, deadline=None, database=None, derandomize=derandomize,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @given(streams())
+    def record(stream: Stream) -> None:
+        text, answers = as_text(stream)
+        texts.append(text)
+        expected.append(answers)
+
+    record()
+    path.write_text("#\n".join(texts))
+    return [line for i, answers in enumerate(expected) for line in ((["#"] if i else []) + answers)]

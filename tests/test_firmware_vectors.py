@@ -12,11 +12,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
 
 from rig_sim.firmware_c import HEADERS, INCLUDE_DIRS, SOURCES
 
-from firmware_streams import as_text, streams
+from firmware_streams import record_vectors
 from helpers import ROOT
 
 gcc = shutil.which("gcc")
@@ -45,20 +44,8 @@ ARM_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d1
 def vectors(tmp_path_factory):
     """RECORDED_STREAMS hypothesis-made streams, recorded once to a file, with the Python
     core's answers: what both C builds must print."""
-    texts, expected = [], []
-
-    @settings(max_examples=RECORDED_STREAMS, deadline=None, database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-    @given(streams())
-    def record(stream):
-        text, answers = as_text(stream)
-        texts.append(text)
-        expected.append(answers)
-
-    record()
     path = tmp_path_factory.mktemp("vectors") / "vectors.txt"
-    path.write_text("#\n".join(texts))
-    return path, [line for i, answers in enumerate(expected) for line in ((["#"] if i else []) + answers)]
+    return path, record_vectors(path, RECORDED_STREAMS)
 
 
 def compare(got: list[str], expected: list[str], what: str) -> None:
