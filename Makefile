@@ -86,7 +86,7 @@ bench-codec: $(STAMP)
 
 # abs-hil export of the default run's folder: each format's wall time and peak memory.
 bench-export: $(STAMP)
-	$(BIN)/python -m abs_hil.export_bench
+	$(BIN)/python -m abs_hil.export.bench
 
 # abs-hil identify + rig-sim fit on 20 plants drawn at random (a new seed each time, printed;
 # SEED=N for a given one), 2 of them in realtime: each parameter's worst and median error and

@@ -7,6 +7,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
+from abs_hil.analysis.verdict import Expectations
+from abs_hil.control.brake_map import BrakeMap
+from abs_hil.control.controller import ControllerConfig, NFFCConfig
+from abs_hil.control.estimator import EstimatorConfig
+from abs_hil.control.lag import LagCompensation
+from abs_hil.control.learning import LearningRates
+from abs_hil.runtime.clocks import LOCKSTEP_REPLY_TIMEOUT_S
 from firmware_protocol.bus import BusConfig
 from firmware_protocol.contract import (
     CONTROLLER_MAX_MISSED_REPLIES,
@@ -23,14 +30,6 @@ from firmware_protocol.identification import EXPERIMENTS
 from firmware_protocol.realtime import RealtimeConfig
 from firmware_protocol.yamlconfig import build, check_range, load_yaml, merged, with_sets
 
-from .brake_map import BrakeMap
-from .controller import ControllerConfig, NFFCConfig
-from .estimator import EstimatorConfig
-from .lag import LagCompensation
-from .learning import LearningRates
-from .realtime import LOCKSTEP_REPLY_TIMEOUT_S
-from .verdict import Expectations
-
 
 @dataclass(frozen=True)
 class ExperimentConfig:
@@ -45,7 +44,7 @@ class ExperimentConfig:
     max_duration_s: float = 60.0          # a run that has not stopped by then is a fault
     repeat: bool = False                  # start over after STOPPED (benchmarks)
     # "abs": the slip controller brakes. An identification experiment's name
-    # (abs_hil/programs.py, `abs-hil identify`): its program drives and brakes instead.
+    # (abs_hil/safety/programs.py, `abs-hil identify`): its program drives and brakes instead.
     program: str = "abs"
     descents: int = 1                     # spin-ups and descents in one run (an identification program's)
 
@@ -151,7 +150,7 @@ class HilConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     status_line: bool = True
-    expect: Expectations = field(default_factory=Expectations)  # the run's pass or fail (abs_hil/verdict.py)
+    expect: Expectations = field(default_factory=Expectations)  # the run's pass or fail (abs_hil/analysis/verdict.py)
 
     def __post_init__(self) -> None:
         r2 = self.estimator.road_radius_m

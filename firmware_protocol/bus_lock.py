@@ -10,7 +10,7 @@ no stale lock to clear. In-process buses (python-can's `virtual`, the SIL harnes
 not shared between processes and take none.
 
 Across hosts a lock cannot see: on a real bus the controller also stops on a BrakeCommand it
-did not send (abs_hil/cycle.py, FaultKind.SECOND_CONTROLLER).
+did not send (abs_hil/safety/cycle.py, FaultKind.SECOND_CONTROLLER).
 """
 
 from __future__ import annotations

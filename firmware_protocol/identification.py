@@ -2,7 +2,7 @@
 fit` reads their run folders (docs/model.md, "Identifying your rig").
 
 A run folder's config.yaml says which experiment it is (`experiment.program`); the
-programs themselves (the duties and when) are abs_hil/programs.py's.
+programs themselves (the duties and when) are abs_hil/safety/programs.py's.
 """
 
 from __future__ import annotations

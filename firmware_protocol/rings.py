@@ -2,7 +2,7 @@
 
 The writer never blocks on them: a full ring overwrites its oldest rows, and the reader
 counts what it lost. Rows are float64. Used by the controller's loop and its telemetry
-logger (abs_hil/telemetry.py, abs_hil/logger.py) and by the emulator's firmware loop and
+logger (abs_hil/runtime/telemetry.py, abs_hil/runtime/logger.py) and by the emulator's firmware loop and
 its live-truth process (rig_sim/live_truth.py): the side that must keep time only writes.
 
 The header's three slots: rows written, the writer's "done" flag, the reader's "ready" flag.

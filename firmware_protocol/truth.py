@@ -1,7 +1,7 @@
 """The emulator's truth.csv: what the rig really did, one row per firmware tick.
 
 The schema both sides agree on, beside the DBC: rig-sim writes it (rig_sim/truth.py) and
-the controller's summary reads it (abs_hil/summary.py) by these names, through
+the controller's summary reads it (abs_hil/analysis/summary.py) by these names, through
 `TRUTH_COLUMN`, so a renamed field fails where it is read. `state` is written as the
 `FirmwareState` name, `road` as the name of the friction curve; every other field is a
 number. A real rig has no such file.

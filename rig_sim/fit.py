@@ -326,7 +326,7 @@ class Residuals:
     def part(self, coords: np.ndarray, i: int) -> np.ndarray:
         """Part i's residuals at these coordinates of every FITTED parameter."""
         if i == len(self.records):
-            assert self.curve is not None  # noqa: S101 - the last part is the curve's when there is one
+            assert self.curve is not None  # the last part is the curve's when there is one
             plant = plant_with(self.base, coords)
             model = plant.surface.mu(self.curve.slip)  # type: ignore[arg-type]  # arithmetic only: arrays work
             weights = self.curve.weights(plant.params, plant.surface)
@@ -713,7 +713,7 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
                                                  jacobian_at_end=False)
         coords = fun.coords(result.x)
         iterations, evaluations = iterations + n_jac, evaluations + n_sim
-    assert final is not None  # noqa: S101 - the last stage is a fit, never the brake's scan
+    assert final is not None  # the last stage is a fit, never the brake's scan
     final.start = coords
     if final.curve is not None and final.records:
         final.curve_weight = _curve_weight(final)

@@ -52,7 +52,7 @@ def fit_command(args: argparse.Namespace) -> int:
         base = load_plant(args.start)
     except BadRunFolder as exc:
         return _usage(str(exc))
-    except Exception as exc:  # noqa: BLE001 - a parameter file that does not load: one line
+    except Exception as exc:  # a parameter file that does not load: one line
         return _usage(f"--from {args.start}: {exc}")
     held = [r for r in records if r.program == HELD_OUT]
     fitted = [r for r in records if r.program != HELD_OUT]

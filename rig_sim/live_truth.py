@@ -17,7 +17,7 @@ as the controller's own live stream; a batch goes out every recording.BATCH_S.
 
 Two timelines: `firmware_time`, the tick's own time, and `time`, the controller's (cycle k
 at k * 1 ms). A tick tagged with command c is the rig's state at the controller's cycle
-c + 1 (as abs_hil.summary.truth_at_cycles aligns them), so the first tagged tick fixes the
+c + 1 (as abs_hil.analysis.summary.truth_at_cycles aligns them), so the first tagged tick fixes the
 offset between the clocks; the ticks before it wait for it.
 """
 
@@ -172,7 +172,7 @@ def main(ring_name: str, rows: int, recording_id: str, path: str, url: str | Non
     try:
         import rerun as rr
         sender = _Sender(rr, recording_id, Path(path), url, wheel_radius_m)
-    except Exception as exc:  # noqa: BLE001 - said on stdout, which the emulator reads when the start fails
+    except Exception as exc:  # said on stdout, which the emulator reads when the start fails
         print(f"{type(exc).__name__}: {exc}", flush=True)
         sys.exit(1)
     os.dup2(2, 1)

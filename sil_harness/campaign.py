@@ -19,10 +19,10 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
+from abs_hil.analysis.junit import Case, cases_of_run, write_junit
+from abs_hil.analysis.verdict import missed_expectations
 from abs_hil.exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
-from abs_hil.junit import Case, cases_of_run, write_junit
-from abs_hil.runs import default_run_dir
-from abs_hil.verdict import missed_expectations
+from abs_hil.records.runs import default_run_dir
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError
 

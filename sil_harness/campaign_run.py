@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from abs_hil.rerun_options import RERUN_OFF
+from abs_hil.runtime.rerun_options import RERUN_OFF
 
 from . import simulate
 from .campaign_spec import build_experiment_configs, build_sil_config

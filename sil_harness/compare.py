@@ -17,9 +17,9 @@ from pathlib import Path
 
 import yaml
 
-from abs_hil.controller import CONTROLLER_MODES
+from abs_hil.control.controller import CONTROLLER_MODES
 from abs_hil.exitcodes import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
-from abs_hil.runs import default_run_dir
+from abs_hil.records.runs import default_run_dir
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError, load_yaml
 from rig_sim.plant import check_params, is_param_file

@@ -1,6 +1,6 @@
 """The rig experiment of `abs-hil run` in one process: the HIL loop and the emulator's
 firmware in one thread on the `inline` bus (inline_bus.py), the emulator in lockstep, and
-the telemetry logger's drain in a second thread (abs_hil/telemetry.py).
+the telemetry logger's drain in a second thread (abs_hil/runtime/telemetry.py).
 
 Same code on both sides as a lockstep HIL run; only the transport differs: each
 BrakeCommand the loop sends is handed to the emulator, which answers it before send()
@@ -16,11 +16,11 @@ from pathlib import Path
 
 import can
 
-from abs_hil import hil
-from abs_hil.arming import clear
 from abs_hil.config import HilConfig
 from abs_hil.logs import quiet
-from abs_hil.rerun_options import RerunOptions
+from abs_hil.runtime import hil
+from abs_hil.runtime.rerun_options import RerunOptions
+from abs_hil.safety.arming import clear
 from firmware_protocol.bus import INLINE_INTERFACE, BusConfig
 from rig_sim.config import EmulatorConfig
 from rig_sim.emulator import Emulator

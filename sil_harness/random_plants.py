@@ -1,6 +1,6 @@
 """Plants nobody chose, for `make bench-identify`: every parameter `rig-sim fit` fits drawn
 within SPREAD of the maker set, the rest kept at the maker's, and kept to rigs the
-identification programs (abs_hil/programs.py) still do what they are for on:
+identification programs (abs_hil/safety/programs.py) still do what they are for on:
 
 - the brake acts within the steps' and the PRBS's duties: it starts (at its dead zone, or
   at offset / gain where that is higher) at or above the lowest step and below the PRBS's
@@ -30,7 +30,7 @@ import dataclasses
 import random
 from dataclasses import dataclass
 
-from abs_hil.programs import GUARD_SLIP, PROGRAMS, RAMP_END_SLIP
+from abs_hil.safety.programs import GUARD_SLIP, PROGRAMS, RAMP_END_SLIP
 from firmware_protocol.contract import KMH, MIN_SPEED_KMH, PERIOD_S, SPIN_UP_SPEED_KMH
 from rig_sim.actuator import BrakeActuator
 from rig_sim.fit import FITTED, JUMP, JUMP_INDEX, brake_jump_nm, coordinates

@@ -10,17 +10,17 @@ from pathlib import Path
 
 import numpy as np
 
-from abs_hil.controller import SlipController, departures_from_paper
-from abs_hil.estimator import SlipEstimator
+from abs_hil.analysis.figures import write_figures
+from abs_hil.analysis.metrics import segment_metrics
+from abs_hil.analysis.verdict import failed_text, missed_expectations, with_verdict
+from abs_hil.control.controller import SlipController, departures_from_paper
+from abs_hil.control.estimator import SlipEstimator
 from abs_hil.exitcodes import EXIT_EXPECTATIONS, EXIT_OK, EXIT_USAGE
-from abs_hil.figures import write_figures
-from abs_hil.metrics import segment_metrics
-from abs_hil.rerun_options import RerunOptions
-from abs_hil.rows import SilRow, controller_fields
-from abs_hil.runs import default_run_dir, format_summary, with_controller_mode
-from abs_hil.supervisor import Phase
-from abs_hil.trace import Trace
-from abs_hil.verdict import failed_text, missed_expectations, with_verdict
+from abs_hil.records.rows import SilRow, controller_fields
+from abs_hil.records.runs import default_run_dir, format_summary, with_controller_mode
+from abs_hil.records.trace import Trace
+from abs_hil.runtime.rerun_options import RerunOptions
+from abs_hil.safety.supervisor import Phase
 from firmware_protocol.contract import Standstill
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError, load_with_sets
@@ -189,7 +189,7 @@ def run_from_args(args: argparse.Namespace) -> int:
 
 def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -> None:
     """The SIL run's recording: the same dashboard as a HIL run, written once at the end."""
-    from abs_hil.dashboard import Dashboard
+    from abs_hil.runtime.dashboard import Dashboard
     cols = trace.as_columns()
     dash = Dashboard(args.rerun, out, args.rerun_url, sliding_slope_per_s=cfg.controller.sliding_slope_per_s)
     dash.send(cols)
@@ -197,8 +197,8 @@ def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -
 
 
 def _experiment_from_args(args: argparse.Namespace) -> int:
+    from abs_hil.analysis.summary import format_hil_summary
     from abs_hil.config import load as load_hil
-    from abs_hil.summary import format_hil_summary
 
     from .emulator_config import emulator_config
     from .experiment import run_experiment

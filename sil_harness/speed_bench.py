@@ -30,8 +30,8 @@ from typing import Any
 import yaml
 
 from abs_hil.config import HilConfig
-from abs_hil.loop_bench import stamp
-from abs_hil.rerun_options import RERUN_OFF
+from abs_hil.runtime.rerun_options import RERUN_OFF
+from abs_hil.series.bench import stamp
 from rig_sim.config import EmulatorConfig
 
 from . import simulate

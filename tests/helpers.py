@@ -283,7 +283,7 @@ def realtime_run(what: str, start, rerun_if=lambda summary: True):
 def rig_ended_safe(run_dir: Path) -> str:
     """Asserts that the rig, as the emulator recorded it (truth.csv), ended with drive and
     brake off and its firmware out of every active state; says how it got there."""
-    from abs_hil.trace import read_csv
+    from abs_hil.records.trace import read_csv
     truth = read_csv(run_dir / "truth.csv")
     last = str(truth["state"][-1])
     assert last in ("IDLE", "SAFE", "STOPPED"), f"the rig ended in {last}"

@@ -29,8 +29,8 @@ import time
 
 import can
 
-import abs_hil.controller
-import abs_hil.hil
+import abs_hil.control.controller
+import abs_hil.runtime.hil
 from abs_hil.cli import main
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.frames import Request
@@ -44,7 +44,7 @@ def _brakes_sent(data: bytes) -> bool:
 
 
 def wrap_bus(kind: str, after: int, count: int):
-    real_open = abs_hil.hil.open_bus
+    real_open = abs_hil.runtime.hil.open_bus
     state = {"brakes": 0, "left": count}
 
     def open_bus(config, *args, **kwargs):
@@ -77,11 +77,11 @@ def wrap_bus(kind: str, after: int, count: int):
         bus.send, bus.recv = faulty_send, faulty_recv
         return bus
 
-    abs_hil.hil.open_bus = open_bus
+    abs_hil.runtime.hil.open_bus = open_bus
 
 
 def wrap_controller(kind: str, after: int, extra_ms: float) -> None:
-    real_update = abs_hil.controller.SlipController.update
+    real_update = abs_hil.control.controller.SlipController.update
     calls = {"n": 0}
 
     def update(self, *args, **kwargs):
@@ -94,12 +94,12 @@ def wrap_controller(kind: str, after: int, extra_ms: float) -> None:
                 pass
         return real_update(self, *args, **kwargs)
 
-    abs_hil.controller.SlipController.update = update
+    abs_hil.control.controller.SlipController.update = update
 
 
 def wrap_telemetry(after: int) -> None:
-    real_update = abs_hil.controller.SlipController.update
-    real_row = abs_hil.hil.Telemetry.row
+    real_update = abs_hil.control.controller.SlipController.update
+    real_row = abs_hil.runtime.hil.Telemetry.row
     calls = {"n": 0}
 
     def update(self, *args, **kwargs):
@@ -111,8 +111,8 @@ def wrap_telemetry(after: int) -> None:
             raise OSError(9, "Bad file descriptor (injected: the trace ring's segment is gone)")
         return real_row(self, values)
 
-    abs_hil.controller.SlipController.update = update
-    abs_hil.hil.Telemetry.row = row
+    abs_hil.control.controller.SlipController.update = update
+    abs_hil.runtime.hil.Telemetry.row = row
 
 
 def inject(spec: str) -> None:

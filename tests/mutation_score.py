@@ -19,9 +19,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 MUTMUT = str(Path(sys.executable).with_name("mutmut"))
-WHOLE_FILES = ("abs_hil.supervisor", "firmware_protocol.e2e", "firmware_protocol.receiver")
+WHOLE_FILES = ("abs_hil.safety.supervisor", "firmware_protocol.e2e", "firmware_protocol.receiver")
 SAFETY_FUNCTIONS = {
-    "abs_hil.cycle.xǁControlCycleǁ": ("begin", "_check_thresholds", "_duty_in_range", "force_safe", "fail_internal"),
+    "abs_hil.safety.cycle.xǁControlCycleǁ": ("begin", "_check_thresholds", "_duty_in_range", "force_safe",
+                                             "fail_internal"),
     "rig_sim.firmware_core.xǁFirmwareCoreǁ": ("on_frame", "tick", "_command", "_apply_outputs", "_enter_safe",
                                               "_enter_full_brake", "_bad_frame"),
     "firmware_protocol.contract.xǁStandstillǁ": ("__init__", "reset", "update"),  # the STOPPED criterion

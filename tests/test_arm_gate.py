@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from abs_hil import hil
-from abs_hil.arming import ArmRefused, Clearance, arming_reason, clear, overspeed_trip_kmh
 from abs_hil.config import HilConfig, load
+from abs_hil.runtime import hil
+from abs_hil.safety.arming import ArmRefused, Clearance, arming_reason, clear, overspeed_trip_kmh
 from firmware_protocol.bus import BusConfig, hardware_reach
 from firmware_protocol.contract import RIG_DUTY_CLAMP
 
@@ -61,7 +61,7 @@ def test_an_armed_config_must_keep_within_the_rigs_clamp_and_below_its_trip():
 def test_the_loop_takes_only_the_gates_clearance_and_checks_it_where_it_opens_the_bus(tmp_path):
     with pytest.raises(TypeError, match="arm gate's Clearance"):
         hil.run(HilConfig(), tmp_path / "run")
-    with pytest.raises(TypeError, match="comes from abs_hil.arming.clear"):
+    with pytest.raises(TypeError, match="comes from abs_hil.safety.arming.clear"):
         Clearance(load(RIG), True)
     assert not (tmp_path / "run").exists()
     # A clearance whose config was swapped after the gate (object.__setattr__ on the frozen

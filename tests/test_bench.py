@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from abs_hil.cpu import cpu_shares
-from abs_hil.loop_bench import format_report, parse_histogram
+from abs_hil.runtime.cpu import cpu_shares
+from abs_hil.series.bench import format_report, parse_histogram
 
 from helpers import ROOT, run_cli
 
@@ -48,7 +48,7 @@ def test_the_report_gives_missed_cycles_over_the_floor_only_where_the_floor_saw_
 
 
 def test_the_loops_lateness_counts_each_skipped_deadline_as_cyclictest_would():
-    from abs_hil.summary import lateness_as_cyclictest_counts_it
+    from abs_hil.analysis.summary import lateness_as_cyclictest_counts_it
     k = np.array([0, 1, 2, 6, 7])               # the wake-up of cycle 6 skipped deadlines 3, 4 and 5
     lateness = np.array([10.0, 20.0, 30.0, 40.0, 15.0])
     counted = lateness_as_cyclictest_counts_it(lateness, k, 0.001)

@@ -132,7 +132,7 @@ def test_a_librarys_info_messages_stay_off_stderr_and_the_projects_stay_on():
             "show_project_logs()\n"
             "logging.getLogger('numexpr.utils').info('NumExpr defaulting to 2 threads.')\n"
             "logging.getLogger('distributed.scheduler').info('chatter')\n"
-            "logging.getLogger('abs_hil.hil').info('abs-hil: ours')\n"
+            "logging.getLogger('abs_hil.runtime.hil').info('abs-hil: ours')\n"
             "logging.getLogger('rig_sim.emulator').info('rig-sim: ours')\n"
             "logging.getLogger('numexpr.utils').warning('a library warning')\n")
     err = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stderr

@@ -9,10 +9,10 @@ import json
 import numpy as np
 import pytest
 
-from abs_hil.controller import ControllerConfig, PIDConfig, SlipController
-from abs_hil.lag import LagCompensation, LagCompensator
-from abs_hil.metrics import moving_average, segment_metrics
-from abs_hil.relay import SlipRelay
+from abs_hil.analysis.metrics import moving_average, segment_metrics
+from abs_hil.control.controller import ControllerConfig, PIDConfig, SlipController
+from abs_hil.control.lag import LagCompensation, LagCompensator
+from abs_hil.control.relay import SlipRelay
 from rig_sim.friction import road_curve
 from rig_sim.ideal import ideal_stop
 from rig_sim.params import param_set
@@ -155,7 +155,7 @@ def test_the_lockstep_experiment_stops_within_1_percent_of_the_ideal(experiment)
 
 
 def test_braking_starts_on_the_estimate_and_the_drive_stays_on_until_the_firmware_switches(experiment):
-    from abs_hil.trace import read_csv
+    from abs_hil.records.trace import read_csv
     trace = read_csv(experiment[2] / "trace.csv")
     abs_rows = [i for i, p in enumerate(trace["phase"]) if p == "ABS"]
     first = abs_rows[0]
@@ -240,7 +240,7 @@ def test_the_lag_model_follows_the_brake_through_cycles_a_late_loop_skipped():
 
 @pytest.mark.slow
 def test_compare_runs_every_controller_on_every_scenario_and_the_nffc_stops_within_1_percent_of_the_best(tmp_path):
-    from abs_hil.controller import CONTROLLER_MODES
+    from abs_hil.control.controller import CONTROLLER_MODES
     from sil_harness.compare import SCENARIOS, table
     out = tmp_path / "compare"
     result = run_cli("abs-hil", "compare", "--out", str(out), "--quiet", timeout=600)
@@ -266,7 +266,7 @@ def test_a_road_change_mid_brake_shows_in_the_emulators_truth(tmp_path):
     result = run_cli("abs-hil", "simulate", "--experiment", "--config", str(cfg), "--out", str(out),
                      "--no-figures", "--rerun", "off")
     assert result.returncode == 0, result.stderr[-2000:]
-    from abs_hil.trace import read_csv
+    from abs_hil.records.trace import read_csv
     truth = read_csv(out / "truth.csv")
     roads = truth["road"]
     change = next(i for i in range(len(roads)) if roads[i] != roads[0])

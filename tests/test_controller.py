@@ -2,9 +2,9 @@ import math
 
 import pytest
 
-from abs_hil.brake_map import BrakeMap
-from abs_hil.controller import ControllerConfig, SlipController
-from abs_hil.reference import ReferenceSlipTable
+from abs_hil.control.brake_map import BrakeMap
+from abs_hil.control.controller import ControllerConfig, SlipController
+from abs_hil.control.reference import ReferenceSlipTable
 
 
 def test_brake_map_inverts_b_of_u_above_the_dead_zone():

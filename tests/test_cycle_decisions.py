@@ -6,8 +6,8 @@ import dataclasses
 import signal
 
 from abs_hil.config import HilConfig
-from abs_hil.cycle import SAFE_COMMAND, SAFE_COMMAND_CYCLES, ControlCycle
-from abs_hil.supervisor import FaultKind, Phase
+from abs_hil.safety.cycle import SAFE_COMMAND, SAFE_COMMAND_CYCLES, ControlCycle
+from abs_hil.safety.supervisor import FaultKind, Phase
 from firmware_protocol.frames import Request
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from abs_hil.trace import read_csv
+from abs_hil.records.trace import read_csv
 from firmware_protocol.frames import FirmwareState
 
 from helpers import ROOT, RigSimProcess, free_port, hil_config, run_cli

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from abs_hil.estimator import EstimatorConfig, SlipEstimator, WheelSpeedTracker, slip_from_speeds, tracker_gains
+from abs_hil.control.estimator import EstimatorConfig, SlipEstimator, WheelSpeedTracker, slip_from_speeds, tracker_gains
 from firmware_protocol.codec import WHEEL_ENCODERS
 from firmware_protocol.encoder import RAD_PER_COUNT, count_delta
 from rig_sim.encoder import encoder_count

@@ -8,8 +8,8 @@ import time
 import psutil
 
 from abs_hil.config import HilConfig
-from abs_hil.rerun_options import RERUN_OFF
-from abs_hil.trace import read_csv
+from abs_hil.records.trace import read_csv
+from abs_hil.runtime.rerun_options import RERUN_OFF
 from rig_sim.config import EmulatorConfig
 from sil_harness.experiment import run_experiment
 
@@ -35,7 +35,7 @@ def test_the_in_process_experiment_starts_no_logger_process_and_its_files_are_wh
         done.set()
         watcher.join()
     assert code == 0
-    assert not [c for c in children if "abs_hil.logger" in c], children
+    assert not [c for c in children if "abs_hil.runtime.logger" in c], children
     out = tmp_path / "run"
     summary = json.loads((out / "summary.json").read_text())
     telemetry = json.loads((out / "telemetry.json").read_text())

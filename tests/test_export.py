@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import yaml
 
-from abs_hil.export_mat import MatTooLarge, check_fits_v5, matlab_name
-from abs_hil.rows import ENUMS
-from abs_hil.trace import read_csv
+from abs_hil.export.mat import MatTooLarge, check_fits_v5, matlab_name
+from abs_hil.records.rows import ENUMS
+from abs_hil.records.trace import read_csv
 from firmware_protocol.codec import DBC_PATH
 
 from helpers import hil_config, run_cli

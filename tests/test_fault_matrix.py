@@ -7,7 +7,7 @@ import json
 import can
 import pytest
 
-from abs_hil.supervisor import FaultKind
+from abs_hil.safety.supervisor import FaultKind
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, RIG_TIMING, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
 from rig_sim.config import FIRMWARE_DEFAULT

@@ -4,8 +4,8 @@ real rig's limits (duty clamp, overspeed) enforced by the controller itself."""
 import math
 
 from abs_hil.config import HilConfig, load
-from abs_hil.cycle import ControlCycle
-from abs_hil.supervisor import FaultKind, Phase
+from abs_hil.safety.cycle import ControlCycle
+from abs_hil.safety.supervisor import FaultKind, Phase
 from firmware_protocol.codec import RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, E2ESender
 from firmware_protocol.contract import KMH, OVERSPEED_TRIP_RPM, RPM
 from firmware_protocol.frames import FirmwareState, Request, RigStatus, RigThresholds, WheelEncoders

@@ -11,8 +11,8 @@ import can
 import numpy as np
 import pytest
 
-from abs_hil.supervisor import FaultKind
-from abs_hil.trace import read_csv
+from abs_hil.records.trace import read_csv
+from abs_hil.safety.supervisor import FaultKind
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS
 from firmware_protocol.contract import (

@@ -1,7 +1,7 @@
 """Two controllers, or two rigs, on one bus: the second run on a host-local bus is refused
 before it sends anything, naming the first (firmware_protocol/bus_lock.py); a BrakeCommand
 that this run did not send, as another host's controller would put on a real bus, ends the
-run with the safe command (abs_hil/cycle.py); its own, echoed back late, does not."""
+run with the safe command (abs_hil/safety/cycle.py); its own, echoed back late, does not."""
 
 import json
 import subprocess
@@ -11,7 +11,7 @@ import time
 import can
 import pytest
 
-from abs_hil.supervisor import FaultKind
+from abs_hil.safety.supervisor import FaultKind
 from firmware_protocol.bus import BusConfig
 from firmware_protocol.bus_lock import BusInUse, BusLock
 from firmware_protocol.codec import BRAKE_COMMAND

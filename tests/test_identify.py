@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from abs_hil.programs import PROGRAMS
+from abs_hil.safety.programs import PROGRAMS
 from firmware_protocol.identification import EXPERIMENTS
 from tests.helpers import hil_config, run_cli, yaml_config
 
@@ -55,7 +55,7 @@ def test_each_experiment_takes_about_what_its_plan_says_and_all_of_them_under_fi
 
 
 def test_the_programs_drive_only_while_spinning_up_and_brake_only_while_braking(identification):
-    from abs_hil.trace import read_csv
+    from abs_hil.records.trace import read_csv
     _, out = identification
     for name in EXPERIMENTS:
         truth = read_csv(out / name / "truth.csv")  # what the emulated firmware applied, in its states

@@ -1,10 +1,18 @@
-"""The identification programs (abs_hil/programs.py) and the supervisor's rules for them:
+"""The identification programs (abs_hil/safety/programs.py) and the supervisor's rules for them:
 what each asks of the rig, the slip guard, the coast-down's end, descents, a locked wheel."""
 
 import pytest
 
-from abs_hil.programs import COAST, GUARD_SLIP, PROGRAMS, RAMP_END_SLIP, RESUME_SLIP, Program, prbs_bits
-from abs_hil.supervisor import LOCKED_SLIP, STANDSTILL_COUNTS, STANDSTILL_CYCLES, FaultKind, Limits, Phase, Supervisor
+from abs_hil.safety.programs import COAST, GUARD_SLIP, PROGRAMS, RAMP_END_SLIP, RESUME_SLIP, Program, prbs_bits
+from abs_hil.safety.supervisor import (
+    LOCKED_SLIP,
+    STANDSTILL_COUNTS,
+    STANDSTILL_CYCLES,
+    FaultKind,
+    Limits,
+    Phase,
+    Supervisor,
+)
 from firmware_protocol.frames import FirmwareState, Request
 from firmware_protocol.identification import EXPERIMENTS
 
@@ -130,7 +138,7 @@ def test_a_lock_that_lets_go_in_time_is_no_fault():
 
 
 # The supervisor's identification guards at their boundaries (make mutation's selection:
-# each assertion pins one comparison, sign or index of abs_hil/supervisor.py).
+# each assertion pins one comparison, sign or index of abs_hil/safety/supervisor.py).
 
 def test_only_a_slip_beyond_locked_counts_as_locked_and_only_while_braking():
     sup = braking_supervisor()

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from abs_hil.learning import LearningRates, SlidingModeLearning, smooth_sign
-from abs_hil.nffc import NeuroFuzzyNetwork
+from abs_hil.control.learning import LearningRates, SlidingModeLearning, smooth_sign
+from abs_hil.control.nffc import NeuroFuzzyNetwork
 
 PERIOD = 0.001
 

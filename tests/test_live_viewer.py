@@ -11,8 +11,8 @@ import psutil
 import pytest
 from test_dashboard import series
 
-from abs_hil.dashboard import rerun_cli, viewer_warning
-from abs_hil.trace import read_csv
+from abs_hil.records.trace import read_csv
+from abs_hil.runtime.dashboard import rerun_cli, viewer_warning
 
 from helpers import BIN, fifo_allowed, free_port, hil_config, realtime_run
 

@@ -16,9 +16,9 @@ import time
 import can
 import pytest
 
-from abs_hil.cycle import SAFE_COMMAND_CYCLES
-from abs_hil.supervisor import FaultKind
-from abs_hil.trace import read_csv
+from abs_hil.records.trace import read_csv
+from abs_hil.safety.cycle import SAFE_COMMAND_CYCLES
+from abs_hil.safety.supervisor import FaultKind
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.contract import PERIOD_S, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import Request
@@ -141,7 +141,8 @@ def test_a_run_whose_logger_dies_still_ends_in_order_and_writes_its_summary(tmp_
                              "--rerun", "off", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     time.sleep(3.0)  # spinning up
-    found = subprocess.run(["pgrep", "-f", f"abs_hil.logger .*{out}"], capture_output=True, text=True).stdout.split()
+    found = subprocess.run(["pgrep", "-f", f"abs_hil.runtime.logger .*{out}"], capture_output=True,
+                           text=True).stdout.split()
     assert found, "no logger process found"
     os.kill(int(found[0]), signal.SIGKILL)
     _, err = proc.communicate(timeout=60)

@@ -90,7 +90,7 @@ def test_locking_memory_after_arrow_was_used_locks_what_is_touched_not_its_reser
     # carries over an exec, and a child started by vfork (as subprocess does) reports the
     # test process's own peak, 400 MB late in a full `make test`.
     code = ("import sys\n"
-            "from abs_hil.trace import read_csv\n"
+            "from abs_hil.records.trace import read_csv\n"
             "from firmware_protocol.realtime import RealtimeConfig, apply\n"
             "read_csv(sys.argv[1]); read_csv(sys.argv[1])\n"
             "lines = apply(RealtimeConfig(mlockall=True))\n"

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from abs_hil.supervisor import FaultKind
+from abs_hil.safety.supervisor import FaultKind
 
 from helpers import BIN, ROOT, counted_external_stall, hil_config, record_fault, run_cli, summarizes_as_it_ran
 

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from abs_hil.report import series_report
+from abs_hil.analysis.report import series_report
 
 from helpers import hil_config, run_cli
 

@@ -5,8 +5,8 @@ import json
 import pytest
 
 from abs_hil.cli import build_parser
-from abs_hil.commands import rerun_options
-from abs_hil.rerun_options import RERUN_MODES, VIEWER_GRPC_URL, RerunOptions, web_viewer_url
+from abs_hil.commands.options import rerun_options
+from abs_hil.runtime.rerun_options import RERUN_MODES, VIEWER_GRPC_URL, RerunOptions, web_viewer_url
 
 
 def test_the_options_reach_the_logger_process_unchanged_through_json():

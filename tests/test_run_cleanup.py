@@ -62,7 +62,7 @@ if sys.argv[3] == "tracker running":
     resource_tracker.ensure_running()
 sys.executable = sys.argv[1]  # as a venv whose python this user may not run (multiprocessing reads it at import)
 from pathlib import Path
-from abs_hil.telemetry import Telemetry, TelemetryUnavailable
+from abs_hil.runtime.telemetry import Telemetry, TelemetryUnavailable
 try:
     Telemetry(Path(sys.argv[2]), False, "can0")
 except TelemetryUnavailable as exc:

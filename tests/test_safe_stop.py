@@ -3,8 +3,8 @@ receiver, retried when the bus refuses one, and never a lost frame counted as se
 
 import can
 
-from abs_hil.cycle import SAFE_COMMAND, SAFE_COMMAND_CYCLES
-from abs_hil.safe_stop import SAFE_SEND_WINDOW_S, safe_frame, send_safe_commands
+from abs_hil.safety.cycle import SAFE_COMMAND, SAFE_COMMAND_CYCLES
+from abs_hil.safety.safe_stop import SAFE_SEND_WINDOW_S, safe_frame, send_safe_commands
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO, cycle_is_newer
 from firmware_protocol.e2e import COUNTER_MODULO

@@ -10,8 +10,8 @@ import math
 import pytest
 
 from abs_hil.config import HilConfig, load
-from abs_hil.cycle import SAFE_COMMAND, ControlCycle
-from abs_hil.supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
+from abs_hil.safety.cycle import SAFE_COMMAND, ControlCycle
+from abs_hil.safety.supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS, RIG_THRESHOLDS, WHEEL_ENCODERS, FreshnessRule
 from firmware_protocol.contract import (
     KMH,

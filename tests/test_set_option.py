@@ -6,7 +6,7 @@ import json
 import pytest
 import yaml
 
-from abs_hil.trace import read_csv
+from abs_hil.records.trace import read_csv
 from firmware_protocol.yamlconfig import ConfigError, parse_set
 from sil_harness.campaign_spec import load_campaign
 

@@ -9,7 +9,7 @@ import os
 
 import pytest
 
-from abs_hil.soak import report
+from abs_hil.series.soak import report
 
 from helpers import run_cli
 
@@ -66,7 +66,7 @@ def test_the_sampler_counts_the_rings_of_a_live_run_and_one_left_behind_but_not_
     foreign.write_bytes(b"\0" * 64)
     samples = tmp_path / "samples.csv"
     before = Ring(16, 4)  # a run's ring, then left behind by a run that did not clean up
-    sampler = subprocess.Popen([sys.executable, "-m", "abs_hil.sampler", str(os.getpid()), str(samples)])
+    sampler = subprocess.Popen([sys.executable, "-m", "abs_hil.series.sampler", str(os.getpid()), str(samples)])
     try:
         time.sleep(2.5)
         live = Ring(16, 4)

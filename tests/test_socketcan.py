@@ -18,7 +18,7 @@ import can
 import cantools
 import pytest
 
-from abs_hil.trace import read_csv
+from abs_hil.records.trace import read_csv
 from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS
 from firmware_protocol.frames import Request
 

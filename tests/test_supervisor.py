@@ -1,6 +1,6 @@
 """The supervisor's link rules, cycle by cycle."""
 
-from abs_hil.supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
+from abs_hil.safety.supervisor import REPLY_WINDOW_CYCLES, FaultKind, Limits, Phase, Supervisor
 from firmware_protocol.frames import FirmwareState
 
 LIMITS = Limits(min_speed_mps=3.0, overspeed_mps=23.6, max_missed_replies=40, max_overruns=25,
@@ -52,7 +52,7 @@ def test_abs_starts_when_the_estimate_reaches_the_spin_up_threshold_not_at_the_n
 def test_a_wake_up_that_skipped_cycles_counts_them_as_lateness_in_the_stall_evidence():
     import numpy as np
 
-    from abs_hil.summary import stall_evidence
+    from abs_hil.analysis.summary import stall_evidence
     k = np.array([0, 1, 2, 103, 104])            # the loop skipped 100 cycles
     lateness = np.array([10.0, 20.0, 30.0, 24.0, 15.0])
     evidence = stall_evidence(lateness, k, 0.001)
@@ -65,8 +65,8 @@ def test_a_wake_up_that_skipped_cycles_counts_them_as_lateness_in_the_stall_evid
 def test_a_stall_is_looked_for_only_inside_the_give_up_window_before_the_fault_and_never_for_an_overrun():
     import numpy as np
 
+    from abs_hil.analysis.summary import give_up_s, machine_stall
     from abs_hil.config import HilConfig
-    from abs_hil.summary import give_up_s, machine_stall
     cfg = HilConfig()
     assert give_up_s(cfg, FaultKind.REPLIES_LOST, False) == 0.041            # 40 missed + the 41st
     assert give_up_s(cfg, FaultKind.REPLY_SHARE, False) == 0.4                 # 400 of 500 without a reply

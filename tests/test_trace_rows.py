@@ -3,11 +3,11 @@
 import math
 
 from abs_hil.config import HilConfig
-from abs_hil.cycle import ControlCycle
-from abs_hil.dashboard import SERIES
-from abs_hil.loop import trace_row
-from abs_hil.rows import CONTROL_FIELDS, ENUMS, NFFC_FIELDS, HilRow, SilRow, controller_fields
-from abs_hil.supervisor import Phase
+from abs_hil.records.rows import CONTROL_FIELDS, ENUMS, NFFC_FIELDS, HilRow, SilRow, controller_fields
+from abs_hil.runtime.dashboard import SERIES
+from abs_hil.runtime.loop import trace_row
+from abs_hil.safety.cycle import ControlCycle
+from abs_hil.safety.supervisor import Phase
 from firmware_protocol.truth import TruthRow
 from rig_sim.config import EmulatorConfig
 from rig_sim.emulator import Emulator

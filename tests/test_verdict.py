@@ -7,7 +7,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from abs_hil.verdict import Expectations, checks, judge
+from abs_hil.analysis.verdict import Expectations, checks, judge
 from sil_harness.campaign import PlainProgress
 
 from helpers import ROOT, hil_config, run_cli, summarizes_as_it_ran

@@ -1,0 +1,1 @@
+"""What a run leaves: the row types and their columns, traces, the run folder read back."""

@@ -1,0 +1,1 @@
+"""Runs in a row: the identification experiments, the bench against cyclictest, the soak and its sampler."""
