@@ -7,13 +7,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
-from abs_hil.analysis.verdict import Expectations
 from abs_hil.control.brake_map import BrakeMap
 from abs_hil.control.controller import ControllerConfig, NFFCConfig
 from abs_hil.control.estimator import EstimatorConfig
 from abs_hil.control.lag import LagCompensation
 from abs_hil.control.learning import LearningRates
-from abs_hil.runtime.clocks import LOCKSTEP_REPLY_TIMEOUT_S
+from abs_hil.endings import ENDINGS
 from firmware_protocol.bus import BusConfig
 from firmware_protocol.contract import (
     CONTROLLER_MAX_MISSED_REPLIES,
@@ -28,7 +27,36 @@ from firmware_protocol.contract import (
 )
 from firmware_protocol.identification import EXPERIMENTS
 from firmware_protocol.realtime import RealtimeConfig
+from firmware_protocol.run_files import RUN_CONFIG
 from firmware_protocol.yamlconfig import build, check_range, load_yaml, merged, with_sets
+
+LOCKSTEP_REPLY_TIMEOUT_S = 0.5  # no wall-clock deadline in lockstep; only a peer that is gone
+
+
+@dataclass(frozen=True)
+class Expectations:
+    result: str | None = None                  # the run's ending (abs_hil/endings.py): STOPPED, FAULT, ...
+    slip_rms_max: float | None = None          # every reference phase's slip RMS error (second half)
+    slip_rms_max_by_phase: dict[str, float] = field(default_factory=dict)  # by phase name, over slip_rms_max
+    pd_share_max: float | None = None          # every phase's share of the PD part, sum|tau_c| / sum|tau|
+    chatter_max_nm: float | None = None        # every phase's chatter
+    stop_ratio_max: float | None = None        # stop distance over the ideal stop
+    missed_per_1000_max: float | None = None   # cycles without a usable reply, per 1000 cycles
+    faults_allowed: tuple[str, ...] | None = None  # fault kinds the run may end in (None: not checked)
+
+    def __post_init__(self) -> None:
+        if self.result is not None and self.result not in ENDINGS:
+            raise ValueError(f"expect.result: {self.result!r} is not an ending, allowed: {', '.join(ENDINGS)}")
+        for name in ("slip_rms_max", "pd_share_max", "chatter_max_nm", "stop_ratio_max", "missed_per_1000_max"):
+            value = getattr(self, name)
+            if value is not None:
+                check_range(name, value, 0.0)
+        for phase, bound in self.slip_rms_max_by_phase.items():
+            check_range(f"slip_rms_max_by_phase.{phase}", bound, 0.0)
+
+    @property
+    def empty(self) -> bool:
+        return self == Expectations()
 
 
 @dataclass(frozen=True)
@@ -150,7 +178,7 @@ class HilConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     status_line: bool = True
-    expect: Expectations = field(default_factory=Expectations)  # the run's pass or fail (abs_hil/analysis/verdict.py)
+    expect: Expectations = field(default_factory=Expectations)  # the run's pass or fail (analysis/verdict.py)
 
     def __post_init__(self) -> None:
         r2 = self.estimator.road_radius_m
@@ -185,7 +213,6 @@ def with_emulator_file(data: dict[str, Any]) -> dict[str, Any]:
     return {**data, "emulator": merged(named, section)}
 
 
-RUN_CONFIG = "config.yaml"  # a run's effective config, in its folder: what replay and summarize rebuild
 
 
 def load_run_config(run_dir: Path) -> HilConfig:

@@ -13,8 +13,6 @@ from typing import Any, NamedTuple
 
 from .frames import FirmwareState
 
-TRUTH_CSV = "truth.csv"
-
 
 class TruthRow(NamedTuple):
     t_s: float

@@ -26,9 +26,8 @@ from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S, SAMPLE_TI
 from firmware_protocol.encoder import count_delta
 from firmware_protocol.frames import BrakeCommand
 from firmware_protocol.identification import EXPERIMENTS, PROGRAM_KEY
+from firmware_protocol.run_files import CAN_LOG, RUN_CONFIG
 
-CAN_LOG = "can.log"        # a run folder's frames (candump format), abs_hil/runtime/rings.py's name for it
-RUN_CONFIG = "config.yaml"  # the run's effective config
 _COUNT_BITS = WHEEL_ENCODERS.signal_bits["wheel_count"]
 MIN_REPLIES = 1000         # a second of replies: less is no experiment
 

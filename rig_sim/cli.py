@@ -14,6 +14,7 @@ from firmware_protocol.bus import HOST_LOCAL_BUS, BusUnavailable
 from firmware_protocol.contract import RIG_DUTY_CLAMP
 from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.realtime import RealtimeConfig
+from firmware_protocol.run_files import TRUTH_RRD
 from firmware_protocol.yamlconfig import ConfigError, add_set_option, load_with_sets
 
 from .actuator import SIMULATION_DUTY_CLAMP
@@ -330,7 +331,7 @@ def _run_emulator(args: argparse.Namespace) -> int:
         from .live_truth import LiveTruth, LiveTruthUnavailable
         from .plant import load_plant
         try:
-            live = LiveTruth(args.rerun_recording_id, Path(args.out) / "truth.rrd", args.rerun_url,
+            live = LiveTruth(args.rerun_recording_id, Path(args.out) / TRUTH_RRD, args.rerun_url,
                              load_plant(cfg.rig.params).params.wheel_radius_m)
         except LiveTruthUnavailable as exc:
             print(f"rig-sim: {exc}", file=sys.stderr)

@@ -44,7 +44,7 @@ from firmware_protocol.files import write_text_atomic
 from firmware_protocol.frames import FirmwareState
 from firmware_protocol.process import READY
 from firmware_protocol.realtime import RealtimeConfig, apply, release
-from firmware_protocol.truth import TRUTH_CSV
+from firmware_protocol.run_files import EMULATOR_JSON, TRUTH_CSV
 
 from .config import EmulatorConfig
 from .faults import FaultInjector
@@ -433,7 +433,7 @@ class Emulator:
             "faults_injected": self.faults.injected, "live_truth": self.live_stats,
             "cpu_s": round(self.cpu_s, 3), "wall_s": round(self.wall_s, 3),
         }
-        write_text_atomic(self.out_dir / "emulator.json", json.dumps(summary, indent=2) + "\n")
+        write_text_atomic(self.out_dir / EMULATOR_JSON, json.dumps(summary, indent=2) + "\n")
 
 
 _ACTIVE = (FirmwareState.SPIN_UP, FirmwareState.BRAKING, FirmwareState.FULL_BRAKE)

@@ -18,8 +18,9 @@ import yaml
 
 from firmware_protocol.files import AtomicFile, write_text_atomic
 from firmware_protocol.identification import HELD_OUT
+from firmware_protocol.run_files import RUN_CONFIG
 
-from .bus_record import RUN_CONFIG, BadRunFolder, BusRecord, read_bus_record
+from .bus_record import BadRunFolder, BusRecord, read_bus_record
 from .fit import FITTED, JUMP_INDEX, MAX_CI, WEAK, FitResult, fit, peak_of, plant_with, validate, values
 from .plant import PARAM_FILE_SUFFIXES, Plant, load_plant
 from .replay_c import engine

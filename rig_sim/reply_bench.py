@@ -33,6 +33,7 @@ from firmware_protocol.contract import (
 )
 from firmware_protocol.frames import BrakeCommand, FirmwareState, Request
 from firmware_protocol.process import start_ready
+from firmware_protocol.run_files import EMULATOR_JSON
 
 from .config import FIRMWARE_DEFAULT
 
@@ -91,7 +92,7 @@ def run(duration_s: float, port: int, firmware: str = FIRMWARE_DEFAULT) -> dict:
         bus.shutdown()
         child.send_signal(signal.SIGTERM)
         child.wait(10)
-    emulator = json.loads((out / "emulator.json").read_text())
+    emulator = json.loads((out / EMULATOR_JSON).read_text())
     drift_ms = _drift_ms(fw_clock)
     reply_delays.sort()
     round_trips.sort()

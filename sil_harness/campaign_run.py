@@ -6,7 +6,6 @@ figures aside), so a run can be retried on another worker or run again alone.
 
 from __future__ import annotations
 
-import json
 import os
 import resource
 import shutil
@@ -32,8 +31,7 @@ def run_one(kind: str, data: dict) -> dict:
     hil_cfg, emulator_cfg = build_experiment_configs(data)
     folder = Path(tempfile.mkdtemp(prefix="campaign-run-"))
     try:
-        run_experiment(hil_cfg, emulator_cfg, folder, rerun=RERUN_OFF)
-        return json.loads((folder / "summary.json").read_text())
+        return run_experiment(hil_cfg, emulator_cfg, folder, rerun=RERUN_OFF).summary
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 

@@ -6,7 +6,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Literal
 
-from abs_hil.analysis.verdict import Expectations
+from abs_hil.config import Expectations
 from abs_hil.control.controller import ControllerConfig
 from abs_hil.control.estimator import EstimatorConfig
 from abs_hil.control.reference import ReferenceSlipTable
@@ -57,7 +57,7 @@ class SilConfig:
     plant: PlantConfig = field(default_factory=PlantConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
-    expect: Expectations = field(default_factory=Expectations)  # the run's pass or fail (abs_hil/analysis/verdict.py)
+    expect: Expectations = field(default_factory=Expectations)  # the run's pass or fail (analysis/verdict.py)
 
     def __post_init__(self) -> None:
         check_range("period_s", self.period_s, 1e-5, 0.1)

@@ -54,7 +54,7 @@ class InlineEmulator:
 
 
 def run_experiment(cfg: HilConfig, emulator_config: EmulatorConfig, run_dir: Path,
-                   rerun: RerunOptions | None = None) -> int:
+                   rerun: RerunOptions | None = None) -> hil.RunOutcome:
     bus = BusConfig(interface=INLINE_INTERFACE, channel=f"sil-{os.getpid()}-{id(run_dir)}")
     cfg = dataclasses.replace(cfg, bus=bus, status_line=False,
                               emulator=dataclasses.replace(cfg.emulator, start=False, clock="lockstep",

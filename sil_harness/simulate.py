@@ -23,6 +23,7 @@ from abs_hil.runtime.rerun_options import RerunOptions
 from abs_hil.safety.supervisor import Phase
 from firmware_protocol.contract import Standstill
 from firmware_protocol.files import write_text_atomic
+from firmware_protocol.run_files import SUMMARY, TRACE_CSV
 from firmware_protocol.yamlconfig import ConfigError, load_with_sets
 from rig_sim.actuator import BrakeActuator, BrakeActuatorConfig
 from rig_sim.encoder import encoder_count
@@ -158,10 +159,10 @@ def _estimator_errors(trace: Trace) -> dict:
 
 def write_run(out_dir: Path, summary: dict, trace: Trace, figures: bool = True) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
-    trace.write_csv(out_dir / "trace.csv")
+    trace.write_csv(out_dir / TRACE_CSV)
     if figures:
         write_figures(trace.as_columns(), out_dir, summary)
-    write_text_atomic(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(out_dir / SUMMARY, json.dumps(summary, indent=2) + "\n")
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -210,8 +211,8 @@ def _experiment_from_args(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     cfg = with_controller_mode(cfg, args.controller)
     out = Path(args.out) if args.out else default_run_dir("experiment")
-    code = run_experiment(cfg, emu, out, rerun=RerunOptions(mode=args.rerun, url=args.rerun_url))
-    summary = json.loads((out / "summary.json").read_text())
+    outcome = run_experiment(cfg, emu, out, rerun=RerunOptions(mode=args.rerun, url=args.rerun_url))
+    code, summary = outcome.code, outcome.summary
     print(format_hil_summary(summary))
     print(f"run folder: {out}")
     if code == EXIT_EXPECTATIONS:

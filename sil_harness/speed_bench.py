@@ -56,8 +56,7 @@ def _sil(config: str) -> Callable[[Path], tuple[float, float]]:
 
 
 def _experiment(folder: Path) -> tuple[float, float]:
-    run_experiment(HilConfig(), EmulatorConfig(), folder, rerun=RERUN_OFF)
-    summary = json.loads((folder / "summary.json").read_text())
+    summary = run_experiment(HilConfig(), EmulatorConfig(), folder, rerun=RERUN_OFF).summary
     if summary["result"] != "STOPPED":
         raise RuntimeError(f"the experiment did not stop: {summary['result']}")
     share = summary["cpu_share"]  # the process's, which includes the logger's drain thread here

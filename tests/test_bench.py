@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from abs_hil.runtime.cpu import cpu_shares
+from abs_hil.analysis.cpu import cpu_shares
 from abs_hil.series.bench import format_report, parse_histogram
 
 from helpers import ROOT, run_cli

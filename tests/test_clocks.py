@@ -4,7 +4,8 @@ import time
 
 import pytest
 
-from abs_hil.runtime.clocks import LOCKSTEP_REPLY_TIMEOUT_S, CycleClock, LockstepClock
+from abs_hil.config import LOCKSTEP_REPLY_TIMEOUT_S
+from abs_hil.runtime.clocks import CycleClock, LockstepClock
 from firmware_protocol.contract import REPLY_DEADLINE_S
 
 

@@ -30,7 +30,7 @@ def test_the_in_process_experiment_starts_no_logger_process_and_its_files_are_wh
     watcher = threading.Thread(target=watch)
     watcher.start()
     try:
-        code = run_experiment(HilConfig(), EmulatorConfig(), tmp_path / "run", rerun=RERUN_OFF)
+        code = run_experiment(HilConfig(), EmulatorConfig(), tmp_path / "run", rerun=RERUN_OFF).code
     finally:
         done.set()
         watcher.join()

@@ -23,7 +23,7 @@ from firmware_protocol.contract import (
     WATCHDOG_TIMEOUT_S,
 )
 from firmware_protocol.frames import FirmwareState
-from firmware_protocol.truth import TRUTH_CSV
+from firmware_protocol.run_files import TRUTH_CSV
 from rig_sim.config import FIRMWARE_DEFAULT
 
 from helpers import (

@@ -64,7 +64,7 @@ def test_run_folder_has_summary_traces_and_a_candump_log(default_run):
     for key in ("wake_lateness", "round_trip", "compute"):
         assert set(timing[key]) >= {"p50", "p99", "p99.9", "max"}
     assert summary["telemetry"]["trace_rows_lost"] == 0
-    # Every process's CPU per phase is measured (abs_hil.runtime.cpu), the final second included.
+    # Every process's CPU per phase is measured (abs_hil.analysis.cpu), the final second included.
     assert set(summary["cpu_share"]) == {"loop", "emulator", "logger"}
     for proc, phases in summary["cpu_share"].items():
         assert 0.0 < phases["run"] < 2.0 and "last_1s_before_STOPPED" in phases, (proc, phases)

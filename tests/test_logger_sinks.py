@@ -5,8 +5,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from abs_hil.records.frame_rows import EXTENDED_ID_FLAG, frame_row
 from abs_hil.runtime.logger import CanLog
-from abs_hil.runtime.rings import EXTENDED_ID_FLAG, frame_row
 
 frames = st.lists(st.tuples(
     st.floats(0.0, 1e4), st.sampled_from([0.0, 1.5e9]), st.integers(0, 0x7FF) | st.integers(0, 0x1FFF_FFFF).map(

@@ -3,14 +3,20 @@ fails (a fault stays 1), the figures and bounds in summary.json, and JUnit XML t
 
 import io
 import json
+import signal
+import subprocess
+import time
 import xml.etree.ElementTree as ET
 
 import pytest
 
-from abs_hil.analysis.verdict import Expectations, checks, judge
+from abs_hil.analysis.verdict import checks, judge
+from abs_hil.config import Expectations
+from abs_hil.endings import ENDINGS, Ending, ending_of
+from abs_hil.safety.supervisor import FaultKind
 from sil_harness.campaign import PlainProgress
 
-from helpers import ROOT, hil_config, run_cli, summarizes_as_it_ran
+from helpers import BIN, ROOT, hil_config, run_cli, summarizes_as_it_ran
 
 SUMMARY = {
     "result": "STOPPED", "cycles": 8000, "missed_cycles": 8, "fault": None, "stop_distance_m": 14.6,
@@ -40,9 +46,9 @@ def test_each_bound_holds_at_the_figure_and_fails_just_above_it():
 def test_a_figure_the_run_cannot_give_fails_and_says_why():
     real_rig = {**SUMMARY, "stop_distance_ratio": None, "ideal_model": None}
     assert "no ideal stop" in by_name(real_rig, stop_ratio_max=2.0)["stop_ratio"].why
-    sil = {k: v for k, v in SUMMARY.items() if k not in ("result", "missed_cycles")}
+    sil = {k: v for k, v in SUMMARY.items() if k not in ("result", "fault", "missed_cycles")}
     got = by_name(sil, result="STOPPED", missed_per_1000_max=5.0)
-    assert not got["result"].passed and "no result" in got["result"].why
+    assert not got["result"].passed and "no ending" in got["result"].why
     assert not got["missed_per_1000"].passed and "no missed cycles" in got["missed_per_1000"].why
     early = {**SUMMARY, "segments": []}
     assert not by_name(early, slip_rms_max=1.0)["slip_rms"].passed
@@ -54,6 +60,53 @@ def test_a_fault_is_allowed_only_by_its_kind_and_an_empty_block_gives_no_verdict
     assert by_name(faulted, faults_allowed=("replies_lost",))["fault"].passed
     assert not by_name(faulted, faults_allowed=("overspeed",))["fault"].passed
     assert judge(SUMMARY, Expectations()) is None
+
+
+def test_the_ending_is_judged_as_data_and_every_ending_can_be_expected():
+    # The result sentences of these endings ("interrupted by SIGINT ...", "FAULT: no STOPPED
+    # within ...") never began with the ending's name, so the first-word match could not pass.
+    for kind, ending in ((None, "STOPPED"), (FaultKind.INTERRUPTED, "INTERRUPTED"), (FaultKind.TIMEOUT, "TIMEOUT"),
+                         (FaultKind.FIRMWARE_SAFE, "FAULT")):
+        fault = None if kind is None else {"kind": kind.value, "detail": "", "cycle": 12}
+        summary = {**SUMMARY, "ending": ending, "result": "whatever the sentence says", "fault": fault}
+        assert [e for e in ENDINGS if by_name(summary, result=e)["result"].passed] == [ending]
+
+
+def test_every_fault_kind_but_interrupted_and_timeout_ends_a_run_as_fault():
+    own = {FaultKind.INTERRUPTED: Ending.INTERRUPTED, FaultKind.TIMEOUT: Ending.TIMEOUT}
+    assert {k: ending_of(k.value) for k in FaultKind} == {k: own.get(k, Ending.FAULT) for k in FaultKind}
+    assert ending_of(None) is Ending.STOPPED
+
+
+def test_a_summary_from_before_runs_had_an_ending_is_judged_on_its_fault():
+    old = {**SUMMARY, "result": "interrupted by SIGINT in BRAKING", "fault": {"kind": "interrupted"}}
+    assert "ending" not in old and by_name(old, result="INTERRUPTED")["result"].passed
+    assert not by_name(old, result="STOPPED")["result"].passed
+
+
+def test_an_expected_result_that_is_not_an_ending_is_refused_at_load_exit_2(tmp_path):
+    result = run_cli("abs-hil", "run", "--config", str(hil_config(tmp_path)), "--set", "expect.result=STOPED",
+                     "--out", str(tmp_path / "run"))
+    assert result.returncode == 2
+    line, = result.stderr.strip().splitlines()
+    assert "'STOPED' is not an ending, allowed: STOPPED, FAULT, INTERRUPTED, TIMEOUT" in line
+    assert not (tmp_path / "run").exists()  # refused before anything started
+
+
+def test_expect_interrupted_passes_on_a_sigint_run_which_still_exits_3(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(hil_config(tmp_path)), "--clock", "lockstep",
+                             "--quiet", "--rerun", "off", "--out", str(out), "--set", "expect.result=INTERRUPTED"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # start-up (about 2 s here) and well into the spin-up, which lasts about 8 s in lockstep
+    proc.send_signal(signal.SIGINT)
+    _stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 3, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    record = json.loads((out / "run.json").read_text())
+    assert summary["ending"] == record["ending"] == "INTERRUPTED" and summary["fault"]["kind"] == "interrupted"
+    assert summary["verdict"] == {"pass": True, "checks": [
+        {"name": "result", "pass": True, "figure": "INTERRUPTED", "bound": "INTERRUPTED"}]}
 
 
 def lockstep_run(tmp_path, *sets, junit=True):
@@ -98,7 +151,8 @@ def test_a_fault_stays_exit_1_whatever_the_expectations(tmp_path):
     result, out = lockstep_run(tmp_path, "experiment.max_duration_s=1", "expect.result=STOPPED")
     assert result.returncode == 1, result.stderr
     verdict = json.loads((out / "summary.json").read_text())["verdict"]
-    assert verdict["checks"][0]["name"] == "result" and verdict["checks"][0]["figure"] == "FAULT"
+    # no STOPPED within the time limit: the ending TIMEOUT, a fault's exit code
+    assert verdict["checks"][0]["name"] == "result" and verdict["checks"][0]["figure"] == "TIMEOUT"
 
 
 def test_a_sil_run_that_misses_its_expectations_exits_5(tmp_path):

@@ -7,12 +7,12 @@ the bound. Written whole or not at all (the file is renamed into place).
 
 from __future__ import annotations
 
-import json
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 from abs_hil.analysis.verdict import Check
+from abs_hil.records.run_folder import UnreadableRunFolder, read_json
 from firmware_protocol.files import write_text_atomic
 
 
@@ -43,8 +43,8 @@ def cases_of_folders(root: Path) -> list[Case]:
     cases: list[Case] = []
     for path in sorted(root.glob("**/summary.json")):
         try:
-            summary = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+            summary = read_json(path)
+        except (OSError, UnreadableRunFolder) as exc:
             cases.append(Case(str(path.parent.relative_to(root)), "run", f"summary.json unreadable: {exc}"))
             continue
         cases += cases_of_run(str(path.parent.relative_to(root)), summary)

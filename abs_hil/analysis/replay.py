@@ -11,26 +11,28 @@ controller rebuilt from the run's config.yaml must then send the same bytes.
 from __future__ import annotations
 
 import io
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import can
 
 from abs_hil.config import HilConfig, load_run_config
-from abs_hil.records.rows import TRACE_CSV
+from abs_hil.endings import ending_of, ending_of_summary
+from abs_hil.records.frame_rows import EXTENDED_ID_FLAG
+from abs_hil.records.run_folder import read_summary
 from abs_hil.records.trace import read_csv
-from abs_hil.runtime.rings import CAN_LOG, EXTENDED_ID_FLAG
 from abs_hil.safety.cycle import SAFE_COMMAND, ControlCycle
 from abs_hil.safety.supervisor import FaultKind
 from firmware_protocol.codec import BRAKE_COMMAND, E2ESender
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
+from firmware_protocol.run_files import CAN_LOG, TRACE_CSV
 
 
 @dataclass
 class ReplayReport:
     ok: bool
     text: str
+    cycles: int = 0    # the cycles replayed with identical commands
 
 
 def replay_run(run_dir: Path) -> ReplayReport:
@@ -47,8 +49,9 @@ def replay_run(run_dir: Path) -> ReplayReport:
         missing = f"it ends mid-line (line {whole_lines.count(chr(10)) + 1})" + (f", and {missing}" if missing else "")
     report = _replay(run_dir, cfg, cycles, summary if not missing else {})  # a cut log's ending is not the run's
     if missing and report.ok:
-        return ReplayReport(False, f"{report.text.split(':')[0]} of a run of {summary.get('cycles', '?')}, every "
-                                   f"BrakeCommand identical; but {log_path} is not the whole run: {missing}")
+        return ReplayReport(False, f"replayed {report.cycles} cycles of a run of {summary.get('cycles', '?')}, every "
+                                   f"BrakeCommand identical; but {log_path} is not the whole run: {missing}",
+                            report.cycles)
     return report
 
 
@@ -99,19 +102,23 @@ def _replay(run_dir: Path, cfg: HilConfig, cycles: list, summary: dict) -> Repla
         return ReplayReport(False, f"replayed {len(cycles)} cycles with identical commands, but the replay ended "
                                    f"{replayed_kind or 'without a fault'} where the run ended "
                                    f"{recorded_fault.get('kind')} (summary.json)")
+    recorded_ending, replayed_ending = ending_of_summary(summary), ending_of(replayed_kind)
+    if recorded_ending is not None and replayed_ending is not recorded_ending:
+        return ReplayReport(False, f"replayed {len(cycles)} cycles with identical commands, but the replay ended "
+                                   f"{replayed_ending.value} where the run ended {recorded_ending.value} "
+                                   "(summary.json)", len(cycles))
     ending = "STOPPED" if replayed_kind is None else f"the fault {replayed_kind}"
     if internal_at is not None:
         return ReplayReport(True, f"replayed {len(cycles) - after_error} cycles: every BrakeCommand identical to the "
                                   f"recording up to the internal error in cycle {internal_at}; the {after_error} "
-                                  "commands after it are the safe command")
+                                  "commands after it are the safe command", len(cycles) - after_error)
     unchecked = "" if summary else " (no summary.json: neither the ending nor whether can.log is whole was checked)"
     return ReplayReport(True, f"replayed {len(cycles)} cycles: every BrakeCommand identical to the recording, "
-                              f"ending in {ending} as the run did{unchecked}")
+                              f"ending in {ending} as the run did{unchecked}", len(cycles))
 
 
 def _summary(run_dir: Path) -> dict:
-    path = run_dir / "summary.json"
-    return json.loads(path.read_text()) if path.exists() else {}
+    return read_summary(run_dir) or {}
 
 
 def _missing_frames(lines: int, summary: dict) -> str:

@@ -14,15 +14,15 @@ import base64
 import datetime as dt
 import html
 import io
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from abs_hil.analysis.summary import truth_at_cycles
-from abs_hil.records.run_folder import RunFolder, RunFolderError, read_run_folder
+from abs_hil.records.run_folder import RunFolder, UnreadableRunFolder, read_json, read_run_folder
 from firmware_protocol.contract import KMH, PERIOD_S, REPLY_DEADLINE_S
+from firmware_protocol.run_files import SUMMARY
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -201,12 +201,12 @@ def series_report(folder: Path) -> str:
     campaign's own report.png where there is one."""
     rows = []
     for path in sorted(folder.glob("runs/*.json")):  # a campaign's records
-        record = json.loads(path.read_text())
+        record = read_json(path)
         rows.append((f"{record.get('label') or record['id']} {record.get('overrides') or ''}", record["summary"]))
     for path in sorted(folder.glob("*/summary.json")):  # a bench's or a soak's run folders
-        rows.append((path.parent.name, json.loads(path.read_text())))
+        rows.append((path.parent.name, read_json(path)))
     if not rows:
-        raise RunFolderError(f"{folder}: neither a run's folder (summary.json) nor a campaign's or bench's "
+        raise UnreadableRunFolder(f"{folder}: neither a run's folder (summary.json) nor a campaign's or bench's "
                              "(runs/*.json, */summary.json)")
     table = []
     for name, s in rows:
@@ -229,12 +229,12 @@ def series_report(folder: Path) -> str:
 def write_report(folder: Path, out: Path | None = None) -> Path:
     """The page for `folder` (a run's, a campaign's or a bench's), written atomically."""
     from firmware_protocol.files import write_text_atomic
-    if (folder / "summary.json").exists():
+    if (folder / SUMMARY).exists():
         text = run_report(read_run_folder(folder))
     elif folder.is_dir():
         text = series_report(folder)
     else:
-        raise RunFolderError(f"{folder}: not a folder")
+        raise UnreadableRunFolder(f"{folder}: not a folder")
     out = out or folder / REPORT_HTML
     write_text_atomic(out, text)
     return out

@@ -1,7 +1,7 @@
 """summary.json of a HIL run: result, quality against the emulator's truth, timing.
 
 Computed from the run folder alone (`summarize`), which the run writes before it: what
-only the loop knew at the end is its run.json (`run_record`), beside config.yaml, the
+only the loop knew at the end is its run.json (abs_hil/runtime/run_record.py), beside config.yaml, the
 traces and the logger's telemetry.json. So `abs-hil summarize DIR` gives, byte for byte,
 the summary.json the run wrote, and a fix to this module can be applied to old runs.
 """
@@ -14,16 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from abs_hil import plugins
+from abs_hil.analysis.cpu import cpu_shares
 from abs_hil.analysis.metrics import segment_metrics
 from abs_hil.analysis.verdict import with_verdict
 from abs_hil.config import HilConfig, load_run_config
 from abs_hil.control.controller import departures_from_paper
-from abs_hil.provenance import provenance
-from abs_hil.records.rows import TRACE_CSV
+from abs_hil.endings import ending_of
+from abs_hil.records.run_folder import read_json, read_telemetry
 from abs_hil.records.trace import read_csv
-from abs_hil.runtime.cpu import cpu_shares
-from abs_hil.runtime.telemetry import read_stats
-from abs_hil.safety.cycle import ControlCycle, signal_name
 from abs_hil.safety.supervisor import REPLY_WINDOW_CYCLES, FaultKind
 from firmware_protocol.codec import RIG_STATUS
 from firmware_protocol.contract import (
@@ -33,8 +31,8 @@ from firmware_protocol.contract import (
     WATCHDOG_TIMEOUT_S,
 )
 from firmware_protocol.frames import FirmwareState
+from firmware_protocol.run_files import EMULATOR_JSON, RUN_RECORD, TRACE_CSV, TRUTH_CSV
 from firmware_protocol.truth import TRUTH_COLUMN as T
-from firmware_protocol.truth import TRUTH_CSV
 
 
 def percentiles_us(values: np.ndarray) -> dict:
@@ -45,45 +43,10 @@ def percentiles_us(values: np.ndarray) -> dict:
             "max": round(float(values.max()), 1), "n": int(len(values))}
 
 
-RUN_RECORD = "run.json"        # what only the loop knew at the end of the run
-SUMMARY = "summary.json"
-
-
-def run_record(cycle: ControlCycle, loop: dict, result: str, emulator_rc: int | None,
-               safe_stop: dict | None = None, internal_error: dict | None = None,
-               telemetry_error: str | None = None) -> dict:
-    """run.json: the loop's counts and ending, the receivers' counts, the emulator's exit
-    code, and the code and machine that ran (everything the summary needs that is not in
-    config.yaml, the traces or telemetry.json)."""
-    fault = cycle.supervisor.fault
-    return {
-        "result": result,
-        "fault": None if fault is None else {"kind": fault.kind.value, "detail": fault.detail,
-                                             "cycle": cycle.fault_cycle},
-        "firmware_watchdog": cycle.fw_watchdog,   # why a SAFE firmware was SAFE (else its overspeed trip)
-        "loop": loop,
-        "runs_completed": cycle.supervisor.runs_completed,
-        "safe_commands_sent": cycle.safe_commands_sent,
-        "stop_signal": signal_name(cycle.stop_signal) if cycle.stop_signal else None,
-        "frames": {"wheel_encoders": cycle.replies.summary(), "rig_status": cycle.statuses.summary(),
-                   "rig_timing": cycle.timing.summary(), "rig_thresholds": cycle.thresholds.summary(),
-                   "firmware_reply_delay_max_us": cycle.firmware_reply_delay_max_us,
-                   "firmware_windows_over_reply_budget": cycle.firmware_windows_over_reply_budget,
-                   "late_frames": cycle.late_frames, "foreign_frames": cycle.foreign_frames,
-                   "foreign_commands": cycle.foreign_commands,
-                   "bad_frames": cycle.bad_frames},
-        "emulator_exit_code": emulator_rc,
-        "safe_stop": safe_stop,
-        "internal_error": internal_error,
-        "telemetry_error": telemetry_error,
-        "ran_on": provenance(),
-    }
-
-
 def summarize(run_dir: Path) -> dict:
     """summary.json's content, from the run folder alone."""
     cfg = load_run_config(run_dir)
-    record = json.loads((run_dir / RUN_RECORD).read_text())
+    record = read_json(run_dir / RUN_RECORD)
     try:
         return with_verdict(_with_safe_stop(_summary(cfg, run_dir, record), record), cfg.expect)
     except Exception as exc:  # a run always has its summary: the loop's own account
@@ -156,13 +119,15 @@ def _telemetry(run_dir: Path, record: dict) -> dict:
     """The logger's statistics as the loop got them (Telemetry.close)."""
     if record.get("telemetry_error"):
         return {"error": record["telemetry_error"]}
-    return read_stats(run_dir)
+    return read_telemetry(run_dir)
 
 
 def _loop_summary(cfg: HilConfig, record: dict, telemetry: dict) -> dict:
     """What summary.json says from the loop's own account, with no trace read."""
     loop = record["loop"]
     return {
+        # a run.json from before runs had an ending: from its fault, as abs_hil/endings.py draws the line
+        "ending": record.get("ending") or ending_of((record["fault"] or {}).get("kind")).value,
         "result": record["result"],
         "fault": record["fault"],
         "controller": cfg.controller.mode,
@@ -249,8 +214,8 @@ def _ideal(cfg: HilConfig, run_dir: Path, trace: dict, truth: dict | None, stop_
         initial_speed = float(trace["road_speed_mps"][abs_rows[0]])
     if ideal_stop is None:
         return {"ideal_stop_distance_m": None, "ideal_model": "none (the SIL harness is not installed)"}
-    emulator_json = run_dir / "emulator.json"
-    plant = json.loads(emulator_json.read_text()).get("plant") if emulator_json.exists() else None
+    emulator_json = run_dir / EMULATOR_JSON
+    plant = read_json(emulator_json).get("plant") if emulator_json.exists() else None
     ideal = ideal_stop(cfg, plant, initial_speed)
     ratio = stop_distance_m / ideal["ideal_stop_distance_m"] if stop_distance_m is not None else None
     return {**ideal, "stop_distance_ratio": round(ratio, 4) if ratio is not None else None}
@@ -353,7 +318,7 @@ def lateness_as_cyclictest_counts_it(lateness_us: np.ndarray, k: np.ndarray, per
 
 
 def _cpu(trace: dict, truth: dict | None, telemetry: dict) -> dict:
-    """User+system CPU seconds per wall second of each process, per phase (abs_hil.runtime.cpu).
+    """User+system CPU seconds per wall second of each process, per phase (abs_hil.analysis.cpu).
     The emulator's phases are its firmware states (BRAKING is the controller's ABS)."""
     shares = {"loop": cpu_shares(trace["t_s"], trace["phase"], trace["cpu_s"]) if "cpu_s" in trace else {}}
     if truth is not None and T.cpu_s in truth and not np.isnan(truth[T.cpu_s]).all():

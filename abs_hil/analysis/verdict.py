@@ -1,6 +1,6 @@
 """A run's own pass or fail: the `expect:` block of its config against its summary.
 
-`Expectations` is the block (every bound optional; an empty block expects nothing);
+`Expectations` (abs_hil/config.py) is the block (every bound optional; an empty block expects nothing);
 `judge(summary, expect)` is pure: each expectation with the figure, the bound and whether
 it held. A figure the run cannot give (the ideal stop of a real rig, the missed cycles of
 a SIL run) fails, saying why: an expectation is never passed by default.
@@ -8,34 +8,11 @@ a SIL run) fails, saying why: an expectation is never passed by default.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
-from firmware_protocol.yamlconfig import check_range
-
-
-@dataclass(frozen=True)
-class Expectations:
-    result: str | None = None                  # the result's first word: STOPPED, FAULT, INTERRUPTED, TIMEOUT
-    slip_rms_max: float | None = None          # every reference phase's slip RMS error (second half)
-    slip_rms_max_by_phase: dict[str, float] = field(default_factory=dict)  # by phase name, over slip_rms_max
-    pd_share_max: float | None = None          # every phase's share of the PD part, sum|tau_c| / sum|tau|
-    chatter_max_nm: float | None = None        # every phase's chatter
-    stop_ratio_max: float | None = None        # stop distance over the ideal stop
-    missed_per_1000_max: float | None = None   # cycles without a usable reply, per 1000 cycles
-    faults_allowed: tuple[str, ...] | None = None  # fault kinds the run may end in (None: not checked)
-
-    def __post_init__(self) -> None:
-        for name in ("slip_rms_max", "pd_share_max", "chatter_max_nm", "stop_ratio_max", "missed_per_1000_max"):
-            value = getattr(self, name)
-            if value is not None:
-                check_range(name, value, 0.0)
-        for phase, bound in self.slip_rms_max_by_phase.items():
-            check_range(f"slip_rms_max_by_phase.{phase}", bound, 0.0)
-
-    @property
-    def empty(self) -> bool:
-        return self == Expectations()
+from abs_hil.config import Expectations
+from abs_hil.endings import ending_of_summary
 
 
 @dataclass(frozen=True)
@@ -70,11 +47,11 @@ def checks(summary: dict, expect: Expectations) -> list[Check]:
     """Each expectation of `expect` against the summary, in the block's order."""
     out: list[Check] = []
     if expect.result is not None:
-        if "result" not in summary:
-            out.append(Check("result", False, None, expect.result, "this kind of run has no result (a SIL run)"))
+        ending = ending_of_summary(summary)
+        if ending is None:
+            out.append(Check("result", False, None, expect.result, "this kind of run has no ending (a SIL run)"))
         else:
-            word = (str(summary["result"]).split(";")[0].split(":")[0].split() or [""])[0]
-            out.append(Check("result", word == expect.result, word, expect.result))
+            out.append(Check("result", ending.value == expect.result, ending.value, expect.result))
     segments = summary.get("segments") or []
     no_phases = "no reference phase was braked (the run ended before ABS)"
     if expect.slip_rms_max is not None:

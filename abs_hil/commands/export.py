@@ -35,10 +35,10 @@ def main(args: argparse.Namespace) -> int:
     from abs_hil.export.formats import ExportUnavailable
     from abs_hil.export.formats import export as export_run
     from abs_hil.export.mat import MatTooLarge
-    from abs_hil.records.run_folder import RunFolderError
+    from abs_hil.records.run_folder import UnreadableRunFolder
     try:
         out = export_run(Path(args.run_dir), args.to, Path(args.out) if args.out else None, args.force)
-    except (RunFolderError, MatTooLarge) as exc:
+    except (UnreadableRunFolder, MatTooLarge) as exc:
         print(f"abs-hil export: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except ExportUnavailable as exc:

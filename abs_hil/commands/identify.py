@@ -76,12 +76,12 @@ def main(args: argparse.Namespace) -> int:
     for name, clearance in zip(names, clearances, strict=True):
         run_dir = out / name
         try:
-            code = hil.run(clearance, run_dir, rerun=rerun_options(args))
+            outcome = hil.run(clearance, run_dir, rerun=rerun_options(args))
         except START_FAILURES as exc:
             code = start_failed("identify", exc)
             runs.append({"experiment": name, "folder": name, "exit": code, "result": f"did not start: {exc}"})
             break
-        summary = json.loads((run_dir / "summary.json").read_text())
+        code, summary = outcome.code, outcome.summary
         duration = summary.get("cycles", 0) * clearance.config.period_s
         runs.append({"experiment": name, "folder": name, "exit": code, "result": summary.get("result", "?"),
                      "rig_time_s": round(duration, 3)})

@@ -17,6 +17,7 @@ from abs_hil.analysis.verdict import missed_expectations
 from abs_hil.config import HilConfig
 from abs_hil.config import load as load_config
 from abs_hil.exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE
+from abs_hil.records.run_folder import read_json
 from abs_hil.records.runs import with_controller_mode
 from abs_hil.runtime import hil
 from abs_hil.runtime.emulator_child import EmulatorConfigError
@@ -60,13 +61,13 @@ def quiet(cfg: HilConfig) -> HilConfig:
     return dataclasses.replace(cfg, status_line=False)
 
 
-START_FAILURES = (BusUnavailable, RealtimeSetupError, TelemetryUnavailable, hil.RunFolderError,
+START_FAILURES = (BusUnavailable, RealtimeSetupError, TelemetryUnavailable, hil.UnwritableRunFolder,
                   EmulatorConfigError)
 
 
 def start_failed(command: str, exc: Exception) -> int:
     """A run that could not start: one line, and the exit code the help text names."""
-    if isinstance(exc, hil.RunFolderError):
+    if isinstance(exc, hil.UnwritableRunFolder):
         print(f"abs-hil {command}: {exc}; check --out", file=sys.stderr)
         return EXIT_USAGE
     if isinstance(exc, EmulatorConfigError):
@@ -88,7 +89,7 @@ def series_result(command: str, out: Path, report: dict, text: str, junit: str |
     if report["stopped"] != report["runs"]:
         return EXIT_FAULT
     unmet = [p.parent.name for p in sorted(out.glob("*/summary.json"))
-             if missed_expectations(json.loads(p.read_text()))]
+             if missed_expectations(read_json(p))]
     if unmet:
         print(f"abs-hil {command}: {len(unmet)} runs failed their expectations: {', '.join(unmet[:5])}",
               file=sys.stderr)

@@ -26,10 +26,10 @@ def add_parser(sub: Commands) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from abs_hil.analysis.report import write_report
-    from abs_hil.records.run_folder import RunFolderError
+    from abs_hil.records.run_folder import UnreadableRunFolder
     try:
         out = write_report(Path(args.run_dir), Path(args.out) if args.out else None)
-    except (RunFolderError, OSError, json.JSONDecodeError, KeyError) as exc:
+    except (UnreadableRunFolder, OSError, json.JSONDecodeError, KeyError) as exc:
         print(f"abs-hil report: {exc}", file=sys.stderr)
         return EXIT_USAGE
     print(out)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -54,25 +53,25 @@ def main(args: argparse.Namespace) -> int:
     if isinstance(clearance, int):
         return clearance
     out = Path(args.out) if args.out else default_run_dir("run")
-    code = _run(clearance, out, rerun_options(args))
+    code, summary = _run(clearance, out, rerun_options(args))
     if args.junit:
-        summary_path = out / "summary.json"
-        cases = (cases_of_run(out.name, json.loads(summary_path.read_text())) if summary_path.exists()
+        cases = (cases_of_run(out.name, summary) if summary is not None
                  else [Case(out.name, "run", f"the run did not start (exit {code})")])
         write_junit(Path(args.junit), "abs-hil run", cases)
     return code
 
 
-def _run(clearance: Clearance, out: Path, rerun: RerunOptions) -> int:
+def _run(clearance: Clearance, out: Path, rerun: RerunOptions) -> tuple[int, dict | None]:
+    """The run, its summary printed; its exit code and summary (None when it did not start)."""
     from abs_hil.analysis.summary import format_hil_summary
     from abs_hil.analysis.verdict import failed_text
     from abs_hil.commands.launch import START_FAILURES, start_failed
     from abs_hil.runtime import hil
     try:
-        code = hil.run(clearance, out, rerun=rerun)
+        outcome = hil.run(clearance, out, rerun=rerun)
     except START_FAILURES as exc:
-        return start_failed("run", exc)
-    summary = json.loads((out / "summary.json").read_text())
+        return start_failed("run", exc), None
+    code, summary = outcome.code, outcome.summary
     print(format_hil_summary(summary))
     print(f"run folder: {out}")
     if "trace_missing" in summary:  # the run itself went on, but its record did not: never silent
@@ -81,4 +80,4 @@ def _run(clearance: Clearance, out: Path, rerun: RerunOptions) -> int:
         print(f"abs-hil run: {failed_text(summary['verdict'])}", file=sys.stderr)
     elif code:
         print(f"abs-hil run: {summary['result']}", file=sys.stderr)
-    return code
+    return code, summary

@@ -9,6 +9,7 @@ from pathlib import Path
 from abs_hil.commands.options import Commands
 from abs_hil.exitcodes import EXIT_UNAVAILABLE, EXIT_USAGE
 from abs_hil.runtime.rerun_options import VIEWER_GRPC_PORT, VIEWER_WEB_PORT, web_viewer_url
+from firmware_protocol.run_files import RUN_RRD, TRUTH_RRD
 
 
 def add_parser(sub: Commands) -> None:
@@ -26,7 +27,7 @@ def add_parser(sub: Commands) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from abs_hil.runtime.dashboard import rerun_cli
-    rrd = Path(args.run_dir) / "run.rrd"
+    rrd = Path(args.run_dir) / RUN_RRD
     if not rrd.exists():
         print(f"abs-hil show: {rrd} not found (runs record it unless --rerun off)", file=sys.stderr)
         return EXIT_USAGE
@@ -34,7 +35,7 @@ def main(args: argparse.Namespace) -> int:
     if viewer_binary is None:
         print("abs-hil show: no rerun viewer binary in this environment (rerun-sdk installs one)", file=sys.stderr)
         return EXIT_UNAVAILABLE
-    truth = rrd.with_name("truth.rrd")  # there only if the end-of-run merge failed: opened alongside
+    truth = rrd.with_name(TRUTH_RRD)  # there only if the end-of-run merge failed: opened alongside
     cmd = [viewer_binary, str(rrd), *([str(truth)] if truth.exists() else [])]
     if args.web:
         cmd += ["--serve-web", "--bind", "127.0.0.1", "--port", str(args.grpc_port),

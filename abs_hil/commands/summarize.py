@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 
 from abs_hil.commands.options import Commands
-from abs_hil.config import RUN_CONFIG
 from abs_hil.exitcodes import EXIT_FAULT, EXIT_OK, EXIT_USAGE
+from firmware_protocol.run_files import RUN_CONFIG, RUN_RECORD, SUMMARY
 from firmware_protocol.yamlconfig import ConfigError
 
 
@@ -28,8 +28,8 @@ def add_parser(sub: Commands) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from abs_hil.analysis.summary import RUN_RECORD, SUMMARY, summary_text
     from abs_hil.analysis.summary import summarize as summarize_run
+    from abs_hil.analysis.summary import summary_text
     from firmware_protocol.files import write_text_atomic
     run_dir = Path(args.run_dir)
     for name in (RUN_CONFIG, RUN_RECORD):

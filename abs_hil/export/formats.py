@@ -50,16 +50,16 @@ FORMATS = {"mf4": "run.mf4", "mat": "run.mat", "blf": "run.blf", "asc": "run.asc
 
 
 def export(run_dir: Path, fmt: str, out: Path | None = None, force: bool = False) -> Path:
-    """Writes the export and returns its path. RunFolderError (also for an `out` that
+    """Writes the export and returns its path. UnreadableRunFolder (also for an `out` that
     exists without `force`), MatTooLarge and ExportUnavailable say why not in one line."""
-    from abs_hil.records.run_folder import RunFolderError, read_run_folder
+    from abs_hil.records.run_folder import UnreadableRunFolder, read_run_folder
     if fmt not in FORMATS:
-        raise RunFolderError(f"--to {fmt}: not a format; allowed: {', '.join(FORMATS)}")
+        raise UnreadableRunFolder(f"--to {fmt}: not a format; allowed: {', '.join(FORMATS)}")
     out = out if out is not None else run_dir / FORMATS[fmt]
     if out.exists() and not force:
-        raise RunFolderError(f"{out}: exists; give --force to replace it, or another --out")
+        raise UnreadableRunFolder(f"{out}: exists; give --force to replace it, or another --out")
     if not out.parent.is_dir():
-        raise RunFolderError(f"{out.parent}: no such folder for --out")
+        raise UnreadableRunFolder(f"{out.parent}: no such folder for --out")
     write = _writer(fmt)
     run = read_run_folder(run_dir)
     partial = out.with_name(f".{out.stem}.partial-{os.getpid()}{out.suffix}")  # asammdf keeps a suffix

@@ -22,11 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from abs_hil.records.columns import HIL_DESCRIPTIONS, TRUTH_DESCRIPTIONS, unit
-from abs_hil.records.rows import ENUMS, TRACE_CSV
+from abs_hil.records.rows import ENUMS
 from abs_hil.records.run_folder import Frames, RunFolder
-from abs_hil.runtime.rings import CAN_LOG
 from firmware_protocol.codec import DBC_PATH
-from firmware_protocol.truth import TRUTH_CSV
+from firmware_protocol.run_files import CAN_LOG, TRACE_CSV, TRUTH_CSV
 
 # ASAM MDF bus logging, CAN data frames (the field names the standard and asammdf use).
 CAN_DATA_FRAME = np.dtype([

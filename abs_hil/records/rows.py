@@ -13,8 +13,6 @@ from abs_hil.control.controller import SlipController
 from abs_hil.safety.supervisor import Phase
 from firmware_protocol.frames import FirmwareState, Request
 
-TRACE_CSV = "trace.csv"  # a run folder's trace, its header the row type's fields
-
 # tau_brake: the torque commanded to the brake (tau within its range, after the lag compensation)
 CONTROL_FIELDS = ("e", "e_dot", "tau_c", "tau_n", "tau", "tau_brake")
 NFFC_FIELDS = (*(f"mf_c{i}" for i in range(1, 7)), *(f"mf_sigma{i}" for i in range(1, 7)),

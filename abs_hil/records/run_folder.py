@@ -17,16 +17,15 @@ from typing import Any
 import numpy as np
 import yaml
 
-from abs_hil.analysis.summary import RUN_RECORD, SUMMARY
-from abs_hil.config import RUN_CONFIG, HilConfig, load_run_config
+from abs_hil.config import HilConfig, load_run_config
 from abs_hil.records.columns import HIL_TEXT_COLUMNS, TRUTH_TEXT_COLUMNS
-from abs_hil.records.rows import TRACE_CSV, HilRow
-from abs_hil.runtime.rings import CAN_LOG
-from firmware_protocol.truth import TRUTH_CSV, TruthRow
+from abs_hil.records.rows import HilRow
+from firmware_protocol.run_files import CAN_LOG, RUN_CONFIG, RUN_RECORD, SUMMARY, TELEMETRY_JSON, TRACE_CSV, TRUTH_CSV
+from firmware_protocol.truth import TruthRow
 from firmware_protocol.yamlconfig import ConfigError
 
 
-class RunFolderError(ValueError):
+class UnreadableRunFolder(ValueError):
     """A run folder that cannot be read whole; the message names the file."""
 
 
@@ -66,27 +65,44 @@ class RunFolder:
 
 
 def read_run_folder(path: Path) -> RunFolder:
-    """The whole folder, checked; RunFolderError names the first file that is not right."""
+    """The whole folder, checked; UnreadableRunFolder names the first file that is not right."""
     if not path.is_dir():
-        raise RunFolderError(f"{path}: not a folder")
+        raise UnreadableRunFolder(f"{path}: not a folder")
     summary = _json(path / SUMMARY)
     if "fidelity" in summary and not (path / CAN_LOG).exists():
-        raise RunFolderError(f"{path}: a SIL run's folder (abs-hil simulate), which has no frames; this takes a "
+        raise UnreadableRunFolder(f"{path}: a SIL run's folder (abs-hil simulate), which has no frames; this takes a "
                              "HIL run's (abs-hil run, or simulate --experiment)")
     config_text = _required(path / RUN_CONFIG).read_text()
     try:
         config = load_run_config(path)
     except (ConfigError, yaml.YAMLError, ValueError, TypeError) as exc:
-        raise RunFolderError(f"{path / RUN_CONFIG}: {_first_line(exc)}") from None
+        raise UnreadableRunFolder(f"{path / RUN_CONFIG}: {_first_line(exc)}") from None
     record = _json(path / RUN_RECORD) if (path / RUN_RECORD).exists() else None
     trace = _table(path / TRACE_CSV, HilRow._fields, HIL_TEXT_COLUMNS)
     truth = _table(path / TRUTH_CSV, TruthRow._fields, TRUTH_TEXT_COLUMNS) if config.emulator.start else None
     return RunFolder(path, summary, config, config_text, record, trace, truth, _frames(path / CAN_LOG))
 
 
+def read_json(path: Path) -> dict:
+    """A run folder's JSON file, checked: UnreadableRunFolder when it is missing, truncated or
+    not an object."""
+    return _json(path)
+
+
+def read_summary(run_dir: Path) -> dict | None:
+    """summary.json, checked, or None for a folder without one (a run that did not start)."""
+    return _json(run_dir / SUMMARY) if (run_dir / SUMMARY).exists() else None
+
+
+def read_telemetry(run_dir: Path) -> dict:
+    """The logger's counts (telemetry.json), or why there are none."""
+    path = run_dir / TELEMETRY_JSON
+    return _json(path) if path.exists() else {"error": "the logger wrote no statistics"}
+
+
 def _required(path: Path) -> Path:
     if not path.is_file():
-        raise RunFolderError(f"{path}: missing (every HIL run writes it)")
+        raise UnreadableRunFolder(f"{path}: missing (every HIL run writes it)")
     return path
 
 
@@ -98,9 +114,9 @@ def _json(path: Path) -> dict:
     try:
         data = json.loads(_required(path).read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise RunFolderError(f"{path}: truncated or corrupt JSON ({_first_line(exc)})") from None
+        raise UnreadableRunFolder(f"{path}: truncated or corrupt JSON ({_first_line(exc)})") from None
     if not isinstance(data, dict):
-        raise RunFolderError(f"{path}: not a JSON object")
+        raise UnreadableRunFolder(f"{path}: not a JSON object")
     return data
 
 
@@ -109,19 +125,19 @@ def _table(path: Path, fields: tuple[str, ...], text_columns: tuple[str, ...]) -
     from abs_hil.records.trace import read_csv
     raw = _required(path).read_bytes()
     if raw and not raw.endswith(b"\n"):
-        raise RunFolderError(f"{path}: truncated (its last line is not whole)")
+        raise UnreadableRunFolder(f"{path}: truncated (its last line is not whole)")
     try:
         table = read_csv(path)
     except Exception as exc:  # Arrow's CSV errors have no common public base
-        raise RunFolderError(f"{path}: truncated or corrupt CSV ({_first_line(exc)})") from None
+        raise UnreadableRunFolder(f"{path}: truncated or corrupt CSV ({_first_line(exc)})") from None
     if tuple(table) != fields:
-        raise RunFolderError(f"{path}: its columns are not those of this version's {len(fields)} "
+        raise UnreadableRunFolder(f"{path}: its columns are not those of this version's {len(fields)} "
                              f"({', '.join(fields[:4])}, ...)")
     for name, column in table.items():
         if name not in text_columns and column.dtype.kind not in "fiu":
-            raise RunFolderError(f"{path}: column {name} holds text where a number belongs")
+            raise UnreadableRunFolder(f"{path}: column {name} holds text where a number belongs")
     if not len(table[fields[0]]):
-        raise RunFolderError(f"{path}: no rows")
+        raise UnreadableRunFolder(f"{path}: no rows")
     return table
 
 
@@ -131,13 +147,13 @@ def _frames(path: Path) -> Frames:
     raw = _required(path).read_bytes()
     lines = raw.count(b"\n")
     if raw and not raw.endswith(b"\n"):
-        raise RunFolderError(f"{path}: truncated (its last line is not whole)")
+        raise UnreadableRunFolder(f"{path}: truncated (its last line is not whole)")
     try:
         messages = list(can.CanutilsLogReader(str(path)))
     except Exception as exc:  # python-can raises plain ValueError/IndexError on a bad line
-        raise RunFolderError(f"{path}: corrupt candump line ({_first_line(exc)})") from None
+        raise UnreadableRunFolder(f"{path}: corrupt candump line ({_first_line(exc)})") from None
     if len(messages) != lines:
-        raise RunFolderError(f"{path}: {lines - len(messages)} of {lines} lines are not candump frames")
+        raise UnreadableRunFolder(f"{path}: {lines - len(messages)} of {lines} lines are not candump frames")
     n = len(messages)
     data = np.zeros((n, 8), dtype=np.uint8)
     for i, msg in enumerate(messages):

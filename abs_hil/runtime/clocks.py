@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import time
 
+from abs_hil.config import LOCKSTEP_REPLY_TIMEOUT_S
 from firmware_protocol.contract import REPLY_DEADLINE_S
-
-LOCKSTEP_REPLY_TIMEOUT_S = 0.5  # no wall-clock deadline in lockstep; only a peer that is gone
 
 
 class CycleClock:

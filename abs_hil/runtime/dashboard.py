@@ -23,6 +23,7 @@ import numpy as np
 from abs_hil.records.rows import CONTROL_FIELDS, NFFC_FIELDS
 from abs_hil.runtime.rerun_options import VIEWER_GRPC_PORT, VIEWER_GRPC_URL, VIEWER_WEB_PORT, web_viewer_url
 from firmware_protocol.recording import Streams
+from firmware_protocol.run_files import RUN_RRD, TRUTH_RRD
 
 LOG = logging.getLogger(__name__)
 
@@ -114,7 +115,7 @@ class Dashboard:
         import rerun as rr
 
         self.rr = rr
-        self.path = run_dir / "run.rrd"
+        self.path = run_dir / RUN_RRD
         self.viewer = None    # a desktop viewer stays open after the run
         self.serving = None   # a web viewer server stops with the run
         self.thresholds_kmh = thresholds_kmh or {}
@@ -207,7 +208,7 @@ def rerun_cli() -> str | None:
 def merge_truth(run_dir: Path) -> None:
     """Fold the emulator's truth.rrd into run.rrd (one recording id, so one recording):
     through run.rrd.part, so a failed merge leaves both files as they were."""
-    truth, run = run_dir / "truth.rrd", run_dir / "run.rrd"
+    truth, run = run_dir / TRUTH_RRD, run_dir / RUN_RRD
     if not truth.exists() or not run.exists():
         return
     part = run_dir / "run.rrd.part"

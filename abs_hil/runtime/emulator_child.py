@@ -18,6 +18,7 @@ from abs_hil.runtime.dashboard import live_url
 from abs_hil.runtime.rerun_options import RerunOptions
 from firmware_protocol.bus import BusUnavailable
 from firmware_protocol.process import NotReady, start_ready
+from firmware_protocol.run_files import EMULATOR_LOG
 
 RIG_SIM_EXIT_USAGE = 2  # rig-sim's exit code for a bad config or arguments (rig-sim --help)
 
@@ -55,7 +56,7 @@ class EmulatorProcess:
         # Its messages go to a file: a pipe that nobody drains would block it mid-run. Its own
         # session: a Ctrl-C at the terminal reaches the controller, which stops it after
         # the safe command, as a real rig's firmware would see it.
-        self.log_path = run_dir / "emulator.log"
+        self.log_path = run_dir / EMULATOR_LOG
         try:
             with open(self.log_path, "w") as log:
                 self.proc = start_ready(cmd, stderr=log, new_session=True)

@@ -17,22 +17,22 @@ import logging
 import signal
 import threading
 import uuid
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from types import FrameType
 from typing import Protocol
 
 import yaml
 
-from abs_hil.analysis.summary import RUN_RECORD, SUMMARY, fallback_summary, run_record, summarize, summary_text
+from abs_hil.analysis.summary import fallback_summary, summarize, summary_text
 from abs_hil.analysis.verdict import missed_expectations
-from abs_hil.config import RUN_CONFIG
 from abs_hil.exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from abs_hil.runtime.clocks import CycleClock, LockstepClock
 from abs_hil.runtime.dashboard import viewer_warning
 from abs_hil.runtime.emulator_child import EmulatorProcess
 from abs_hil.runtime.loop import HilLoop
 from abs_hil.runtime.rerun_options import RerunOptions
+from abs_hil.runtime.run_record import run_record
 from abs_hil.runtime.telemetry import Telemetry
 from abs_hil.safety.arming import Clearance
 from abs_hil.safety.cycle import ControlCycle
@@ -43,15 +43,25 @@ from firmware_protocol.bus_lock import BusLock
 from firmware_protocol.contract import WATCHDOG_TIMEOUT_S
 from firmware_protocol.files import write_text_atomic
 from firmware_protocol.realtime import apply, release, under_fifo
+from firmware_protocol.run_files import RUN_CONFIG, RUN_RECORD, SUMMARY
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # each ends the run in order: EXIT_INTERRUPTED
 
 
-class RunFolderError(RuntimeError):
+class UnwritableRunFolder(RuntimeError):
     """The run folder cannot be created or written (nothing was sent)."""
 
 
 LOG = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """How a run ended, as `run` returns it: what its callers would otherwise read back."""
+
+    code: int       # the process exit code (README: exit codes)
+    summary: dict   # summary.json's content, as written
+    folder: Path
 
 
 class RigSide(Protocol):
@@ -64,9 +74,9 @@ class RigSide(Protocol):
 
 
 def run(clearance: Clearance, run_dir: Path, emulator: RigSide | None = None, rerun: RerunOptions | None = None,
-        telemetry_in_process: bool = False) -> int:
+        telemetry_in_process: bool = False) -> RunOutcome:
     """One HIL run of the config the arm gate cleared (abs_hil.safety.arming.clear), in `run_dir`;
-    returns the process exit code (README: exit codes).
+    returns its outcome: the exit code (README: exit codes), the summary it wrote, the folder.
 
     `emulator`: something with stop() -> exit code that runs the rig side (the SIL harness
     passes an in-process one); by default rig-sim is started when the config says so.
@@ -103,7 +113,7 @@ def _release_memory() -> None:
 
 def _run(clearance: Clearance, run_dir: Path, emulator: RigSide | None, rerun: RerunOptions | None,
          stop: dict[str, int | None],
-         telemetry_in_process: bool) -> int:
+         telemetry_in_process: bool) -> RunOutcome:
     if not isinstance(clearance, Clearance):
         raise TypeError("hil.run takes the arm gate's Clearance (abs_hil.safety.arming.clear), not a bare config")
     cfg = clearance.verify()  # the arm gate's decision, checked again where the bus is opened
@@ -120,7 +130,7 @@ def _run(clearance: Clearance, run_dir: Path, emulator: RigSide | None, rerun: R
             run_dir.mkdir(parents=True, exist_ok=True)
             (run_dir / RUN_CONFIG).write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
         except OSError as exc:
-            raise RunFolderError(f"cannot write the run folder {run_dir}: {exc.strerror}") from None
+            raise UnwritableRunFolder(f"cannot write the run folder {run_dir}: {exc.strerror}") from None
         ex = cfg.experiment
         rerun = (rerun or RerunOptions()).for_run(
             uuid.uuid4().hex, {"spin_up_threshold_kmh": ex.spin_up_speed_kmh, "min_threshold_kmh": ex.min_speed_kmh},
@@ -179,7 +189,7 @@ def _run(clearance: Clearance, run_dir: Path, emulator: RigSide | None, rerun: R
         code = EXIT_EXPECTATIONS  # it stopped as it should, but not as well as its config expects
     if raised is not None and not isinstance(raised, Exception):
         raise raised  # SystemExit and the like go on, once the rig is safe and the summary written
-    return code
+    return RunOutcome(code, summary, run_dir)
 
 
 def _result(cycle: ControlCycle, safe_stop: SafeStop | None, signalled: bool) -> tuple[str, int]:

@@ -22,21 +22,21 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from abs_hil.records.rows import ENUMS, TRACE_CSV, HilRow, status_text
-from abs_hil.runtime.cpu import cpu_shares
+from abs_hil.analysis.cpu import cpu_shares
+from abs_hil.records.frame_rows import EXTENDED_ID_FLAG, FRAME_COLUMNS, FRAMES_PER_TRACE_ROW
+from abs_hil.records.rows import ENUMS, HilRow, status_text
 from abs_hil.runtime.rerun_options import RerunOptions
-from abs_hil.runtime.rings import CAN_LOG, EXTENDED_ID_FLAG, FRAME_COLUMNS, FRAMES_PER_TRACE_ROW
 from firmware_protocol.diagnostics import show_project_logs
 from firmware_protocol.files import AtomicFile, write_text_atomic
 from firmware_protocol.recording import BATCH_S
 from firmware_protocol.rings import DONE, READY, Ring, RingReader
+from firmware_protocol.run_files import CAN_LOG, TELEMETRY_JSON, TRACE_CSV
 
 if TYPE_CHECKING:  # the Rerun SDK loads only when a dashboard is asked for
     from abs_hil.runtime.dashboard import Dashboard
 
 LOG = logging.getLogger(__name__)
 DRAIN_EVERY_S = 0.05
-STATS_FILE = "telemetry.json"  # the logger's counts, written last
 _FIELDS = HilRow._fields
 _ENUM_INDEX = {_FIELDS.index(name): names for name, names in ENUMS.items()}
 _PHASE, _K, _T = _FIELDS.index("phase"), _FIELDS.index("k"), _FIELDS.index("t_s")
@@ -249,7 +249,7 @@ class Drain:
                  "frames_lost": frames.lost, "orphaned": orphaned, "cpu_share": self.cpu.shares()}
         peak_rss_mb = round(_own_peak_rss_kb() / 1024, 1)
         stats["process_peak_rss_mb" if self.in_process else "peak_rss_mb"] = peak_rss_mb
-        write_text_atomic(self.out / STATS_FILE, json.dumps(stats) + "\n")
+        write_text_atomic(self.out / TELEMETRY_JSON, json.dumps(stats) + "\n")
 
 
 def _own_peak_rss_kb() -> int:

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import can
 
+from abs_hil.records.frame_rows import EXTENDED_ID_FLAG
 from abs_hil.records.rows import HilRow, controller_fields
 from abs_hil.runtime.clocks import CycleClock, LockstepClock
-from abs_hil.runtime.rings import EXTENDED_ID_FLAG
 from abs_hil.runtime.telemetry import Telemetry
 from abs_hil.safety.cycle import ControlCycle
 from abs_hil.safety.safe_stop import SafeStop, send_safe_commands

@@ -1,5 +1,5 @@
 """Telemetry off the hot path, the loop's side: it writes rows into shared-memory rings
-(abs_hil/runtime/rings.py), and a logger process (abs_hil/runtime/logger.py) turns them into files
+(abs_hil/records/frame_rows.py), and a logger process (abs_hil/runtime/logger.py) turns them into files
 (trace.csv, can.log), the live status line and the dashboard.
 
 The loop never blocks on it: a full ring overwrites its oldest rows, and the loss is
@@ -20,10 +20,11 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from abs_hil.records.frame_rows import FRAME_COLUMNS, FRAMES_PER_TRACE_ROW, frame_row
 from abs_hil.records.rows import HilRow
-from abs_hil.runtime.logger import DRAIN_EVERY_S, STATS_FILE, Drain
+from abs_hil.records.run_folder import read_telemetry
+from abs_hil.runtime.logger import DRAIN_EVERY_S, Drain
 from abs_hil.runtime.rerun_options import RERUN_OFF, RerunOptions
-from abs_hil.runtime.rings import FRAME_COLUMNS, FRAMES_PER_TRACE_ROW, frame_row
 from firmware_protocol.rings import DONE, Ring, reader_ready
 
 START_TIMEOUT_S = 15.0
@@ -47,12 +48,6 @@ def _rings(rows: int) -> tuple[Ring, Ring]:
                   if isinstance(exc, BrokenPipeError) else exc.strerror or str(exc))
         raise TelemetryUnavailable(f"the telemetry rings cannot be made in shared memory (/dev/shm): "
                                    f"{reason}") from None
-
-
-def read_stats(run_dir: Path) -> dict:
-    """The logger's counts (telemetry.json), or why there are none."""
-    stats = run_dir / STATS_FILE
-    return json.loads(stats.read_text()) if stats.exists() else {"error": "the logger wrote no statistics"}
 
 
 class Telemetry:
@@ -136,7 +131,7 @@ class Telemetry:
         else:
             self._stop_process(timeout_s)
         self._release_rings()
-        self._stats = read_stats(self.run_dir)
+        self._stats = read_telemetry(self.run_dir)
         return self._stats
 
     def _stop_process(self, timeout_s: float) -> None:

@@ -11,7 +11,6 @@ Optionally a CPU hog keeps one core busy for the whole bench, cyclictest include
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import re
 import shutil
@@ -28,12 +27,12 @@ from abs_hil.config import HilConfig
 from abs_hil.exitcodes import EXIT_INTERRUPTED
 from abs_hil.logs import quiet
 from abs_hil.provenance import code_commit, machine_line
-from abs_hil.records.rows import TRACE_CSV
 from abs_hil.records.trace import read_csv
 from abs_hil.runtime import hil
 from abs_hil.runtime.rerun_options import RerunOptions
 from abs_hil.safety.arming import Clearance
 from firmware_protocol.contract import PERIOD_S
+from firmware_protocol.run_files import TRACE_CSV
 
 FLOOR_LATE_US = 1000.0   # a wake-up more than one period late: a missed cycle for the loop
 
@@ -120,8 +119,8 @@ def run_bench(runs: int, out: Path, clearance: Clearance, hog: bool, floor_cycle
             run_dir = out / f"run-{i + 1:02d}"
             steal0 = host_steal_s()
             with quiet(hil.LOG):  # the bench prints one line per run instead
-                code = hil.run(clearance, run_dir, rerun=rerun)
-            summary = json.loads((run_dir / "summary.json").read_text())
+                outcome = hil.run(clearance, run_dir, rerun=rerun)
+            code, summary = outcome.code, dict(outcome.summary)
             summary["host_steal_ms"] = round(1000 * (host_steal_s() - steal0), 1)
             results.append((code, summary, run_dir))
             print(f"run {i + 1}/{runs}: {summary['result'][:70]}  missed {summary['missed_cycles']} of "

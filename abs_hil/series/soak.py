@@ -10,7 +10,6 @@ run ended.
 from __future__ import annotations
 
 import csv
-import json
 import os
 import subprocess
 import sys
@@ -41,8 +40,8 @@ def run_soak(minutes: float, out: Path, clearance: Clearance, rerun: RerunOption
             marker.write_text(f"{n}\n")
             run_dir = out / f"run-{n:03d}"
             with quiet(hil.LOG):
-                code = hil.run(clearance, run_dir, rerun=rerun)
-            summary = json.loads((run_dir / "summary.json").read_text())
+                outcome = hil.run(clearance, run_dir, rerun=rerun)
+            code, summary = outcome.code, outcome.summary
             results.append(summary)
             print(f"run {n}: {summary['result'][:70]}  missed {summary['missed_cycles']} of {summary['cycles']}",
                   flush=True)

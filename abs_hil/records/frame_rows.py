@@ -1,4 +1,4 @@
-"""The controller's rows in the shared-memory rings (firmware_protocol/rings.py) between the
+"""The frame rows the loop puts in the shared-memory rings (firmware_protocol/rings.py) between the
 loop and its logger process: the trace ring holds `HilRow`s, the frames ring `FRAME_COLUMNS`.
 """
 
@@ -7,7 +7,6 @@ from __future__ import annotations
 # t_kernel: the interface's own receive timestamp (python-can's msg.timestamp: the kernel's
 # software timestamp on SocketCAN and on the host-local udp_multicast bus, hop_limit 0), wall
 # clock; 0 where it gives none.
-CAN_LOG = "can.log"  # a run folder's frames, in candump format
 FRAME_COLUMNS = ("t_mono", "t_kernel", "frame_id", "is_rx", "dlc", *(f"b{i}" for i in range(8)))
 EXTENDED_ID_FLAG = 0x8000_0000  # frame_id | this: a 29-bit identifier (the contract uses 11-bit ones)
 _PAD = (0,) * 8
