@@ -1,16 +1,37 @@
-"""The traces' headers are their row types' fields, and each field holds its own value."""
+"""The traces' headers are their row types' fields, each field holds its own value, and each
+column's text (what the exports carry) says what the code puts in it."""
 
 import math
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
 
 from abs_hil.config import HilConfig
-from abs_hil.records.rows import CONTROL_FIELDS, ENUMS, NFFC_FIELDS, HilRow, SilRow, controller_fields
+from abs_hil.records.columns import HIL_DESCRIPTIONS, TRUTH_DESCRIPTIONS, unit
+from abs_hil.records.rows import (
+    CONTROL_FIELDS,
+    ENUMS,
+    HIL_COLUMNS,
+    LATE_WAKE_US,
+    NFFC_FIELDS,
+    HilRow,
+    SilRow,
+    controller_fields,
+)
+from abs_hil.records.trace import read_csv
 from abs_hil.runtime.dashboard import SERIES
 from abs_hil.runtime.loop import trace_row
 from abs_hil.safety.cycle import ControlCycle
 from abs_hil.safety.supervisor import Phase
-from firmware_protocol.truth import TruthRow
+from firmware_protocol.truth import TRUTH_COLUMNS, TruthRow
 from rig_sim.config import EmulatorConfig
 from rig_sim.emulator import Emulator
+
+from helpers import BIN, ROOT, hil_config
 
 
 def test_hil_row_fields_hold_the_cycle_values_they_are_named_for():
@@ -78,3 +99,42 @@ def test_emulator_truth_row_is_the_truth_csv_header(tmp_path):
     assert tuple(header.split(",")) == TruthRow._fields
     values = dict(zip(TruthRow._fields, first.split(","), strict=False))
     assert (values["state"], values["road"], values["cycle"]) == ("IDLE", EmulatorConfig().rig.road, "-1")
+
+
+# The name's suffix is the project's unit rule (road_speed_mps); longest suffix first.
+SUFFIX_UNITS = (("_radps", "rad/s"), ("_mps", "m/s"), ("_nm", "N m"), ("_us", "us"), ("_m", "m"), ("_s", "s"))
+
+
+def test_each_column_has_one_text_and_a_unit_its_name_agrees_with():
+    for columns, fields in ((HIL_COLUMNS, HilRow._fields), (TRUTH_COLUMNS, TruthRow._fields)):
+        assert tuple(columns) == fields
+        for name, column in columns.items():
+            suffix = next((u for s, u in SUFFIX_UNITS if name.endswith(s)), None)
+            assert suffix is None or column.unit == suffix, name
+            assert column.text and unit(name) in (HIL_COLUMNS.get(name, column).unit, column.unit)
+    assert HIL_DESCRIPTIONS["late_cycles"] == HIL_COLUMNS["late_cycles"].text  # the exports' text is the table's
+    assert TRUTH_DESCRIPTIONS["cpu_s"] == TRUTH_COLUMNS["cpu_s"].text
+
+
+@pytest.mark.realtime
+def test_the_counters_count_what_their_texts_say_late_wake_ups_and_skipped_deadlines(tmp_path):
+    """late_cycles: wake-ups more than LATE_WAKE_US late; missed_cycles: deadlines the clock
+    skipped. A realtime run whose loop is stopped (SIGSTOP) for 30 ms mid-run has both."""
+    assert f"more than {LATE_WAKE_US:g} us late" in HIL_COLUMNS["late_cycles"].text
+    assert "skipped" in HIL_COLUMNS["missed_cycles"].text
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(hil_config(tmp_path)), "--quiet",
+                             "--rerun", "off", "--out", str(out), "--set", "experiment.max_duration_s=4"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)  # start-up, then the loop spinning the wheel up
+    os.kill(proc.pid, signal.SIGSTOP)
+    time.sleep(0.03)
+    os.kill(proc.pid, signal.SIGCONT)
+    proc.communicate(timeout=60)
+    trace = read_csv(out / "trace.csv")
+    k, lateness = trace["k"].astype(int), trace["lateness_us"]
+    late, missed = trace["late_cycles"].astype(int), trace["missed_cycles"].astype(int)
+    assert np.array_equal(late, np.cumsum(lateness > LATE_WAKE_US))
+    skipped = np.diff(k) - 1  # the cycles with no row: deadlines the clock skipped
+    assert np.array_equal(np.diff(missed), skipped)
+    assert skipped.max() >= 20 and late[-1] >= 1  # the 30 ms stop shows in both (a 1 ms period)

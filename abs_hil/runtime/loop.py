@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 
 from abs_hil.records.frame_rows import EXTENDED_ID_FLAG
-from abs_hil.records.rows import HilRow, controller_fields
+from abs_hil.records.rows import LATE_WAKE_US, HilRow, controller_fields
 from abs_hil.runtime.clocks import CycleClock, LockstepClock
 from abs_hil.runtime.telemetry import Telemetry
 from abs_hil.safety.cycle import ControlCycle
@@ -24,7 +24,6 @@ from firmware_protocol.bus import discard_queued
 from firmware_protocol.codec import BRAKE_COMMAND, WHEEL_ENCODERS, E2ESender, FrameError
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 
-LATE_US = 100.0            # a wake-up this late counts as a late cycle
 # The reply wait blocks until this long before its deadline, then polls: a blocking recv
 # overshoots its timeout by 50-200 us here, which would eat the compute budget.
 REPLY_POLL_S = 150e-6
@@ -68,7 +67,7 @@ class HilLoop:
             # wait
             k = clock.k
             lateness = clock.wait()
-            if lateness * 1e6 > LATE_US:
+            if lateness * 1e6 > LATE_WAKE_US:
                 self.late += 1
             # send: a signal during start-up makes even the first command the safe one
             stop_signal = stop["signal"] or 0
