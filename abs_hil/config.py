@@ -41,7 +41,7 @@ class Expectations:
     pd_share_max: float | None = None          # every phase's share of the PD part, sum|tau_c| / sum|tau|
     chatter_max_nm: float | None = None        # every phase's chatter
     stop_ratio_max: float | None = None        # stop distance over the ideal stop
-    missed_per_1000_max: float | None = None   # cycles without a usable reply, per 1000 cycles
+    missed_per_1000_max: float | None = None   # deadlines the clock skipped (missed_cycles), per 1000 cycles
     faults_allowed: tuple[str, ...] | None = None  # fault kinds the run may end in (None: not checked)
 
     def __post_init__(self) -> None:
