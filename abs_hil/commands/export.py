@@ -25,8 +25,8 @@ def add_parser(sub: Commands) -> None:
     exp.add_argument("run_dir", metavar="DIR")
     exp.add_argument("--to", required=True, choices=tuple(FORMATS), help="the format")
     exp.add_argument("--out", default=None, metavar="FILE",
-                     help="where to write it (default DIR/run.mf4, run.mat, run.blf, run.asc or the folder "
-                          "run.parquet)")
+                     help="where to write it (default in DIR: "
+                          + ", ".join(f.default_name for f in FORMATS.values()) + "; parquet's is a folder)")
     exp.add_argument("--force", action="store_true", help="replace an --out that exists")
     exp.set_defaults(func=main)
 

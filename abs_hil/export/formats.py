@@ -8,9 +8,11 @@ so a refused or failed export leaves nothing behind.
 
 from __future__ import annotations
 
+import importlib
 import os
 import shutil
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -24,29 +26,40 @@ class ExportUnavailable(RuntimeError):
     """The format's library is not installed (the `export` extra)."""
 
 
+@dataclass(frozen=True)
+class Format:
+    """An export format: where it goes by default and which module writes it (cf. python-can's
+    MESSAGE_WRITERS). Modules load with the command, not with the CLI's parser."""
+
+    default_name: str              # in the run folder (parquet: a folder)
+    module: str                    # abs_hil.export.<module>
+    writer: str                    # its function (run: RunFolder, out: Path) -> None
+    needs: tuple[str, ...] = ()    # libraries of the export extra it imports
+
+
+# The formats: their one table (`--to`'s choices, default names, writers).
+FORMATS = {
+    "mf4": Format("run.mf4", "mf4", "write_mf4", ("asammdf",)),
+    "mat": Format("run.mat", "mat", "write_mat", ("scipy.io",)),
+    "blf": Format("run.blf", "vector", "write_blf"),
+    "asc": Format("run.asc", "vector", "write_asc"),
+    "parquet": Format("run.parquet", "parquet", "write_parquet"),
+}
+
+
 def _writer(fmt: str) -> Callable[[RunFolder, Path], None]:
+    spec = FORMATS[fmt]
     try:
-        if fmt == "mf4":
-            no_asammdf.allow()
-            import asammdf  # noqa: F401
-
-            from abs_hil.export.mf4 import write_mf4
-            return write_mf4
-        if fmt == "mat":
-            import scipy.io  # noqa: F401
-
-            from abs_hil.export.mat import write_mat
-            return write_mat
+        for library in spec.needs:
+            if library == "asammdf":
+                no_asammdf.allow()  # the runtime's processes keep it out; an export may load it
+            importlib.import_module(library)
     except ImportError as exc:
         raise ExportUnavailable(f"--to {fmt} needs {exc.name}, of the export extra: "
                                 "pip install -e '.[export]' (make venv installs it)") from None
-    from abs_hil.export.parquet import write_parquet
-    from abs_hil.export.vector import write_asc, write_blf
-    return {"blf": write_blf, "asc": write_asc, "parquet": write_parquet}[fmt]
-
-
-# The formats and the name each takes by default in the run folder (parquet: a folder).
-FORMATS = {"mf4": "run.mf4", "mat": "run.mat", "blf": "run.blf", "asc": "run.asc", "parquet": "run.parquet"}
+    writer: Callable[[RunFolder, Path], None] = getattr(importlib.import_module(f"abs_hil.export.{spec.module}"),
+                                                        spec.writer)
+    return writer
 
 
 def export(run_dir: Path, fmt: str, out: Path | None = None, force: bool = False) -> Path:
@@ -55,7 +68,7 @@ def export(run_dir: Path, fmt: str, out: Path | None = None, force: bool = False
     from abs_hil.records.run_folder import UnreadableRunFolder, read_run_folder
     if fmt not in FORMATS:
         raise UnreadableRunFolder(f"--to {fmt}: not a format; allowed: {', '.join(FORMATS)}")
-    out = out if out is not None else run_dir / FORMATS[fmt]
+    out = out if out is not None else run_dir / FORMATS[fmt].default_name
     if out.exists() and not force:
         raise UnreadableRunFolder(f"{out}: exists; give --force to replace it, or another --out")
     if not out.parent.is_dir():
