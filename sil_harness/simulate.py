@@ -198,7 +198,7 @@ def _record(trace: Trace, out: Path, args: argparse.Namespace, cfg: SilConfig) -
 
 
 def _experiment_from_args(args: argparse.Namespace) -> int:
-    from abs_hil.analysis.summary import format_hil_summary
+    from abs_hil.analysis.summary_text import format_hil_summary
     from abs_hil.config import load as load_hil
 
     from .emulator_config import emulator_config

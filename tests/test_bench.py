@@ -48,7 +48,7 @@ def test_the_report_gives_missed_cycles_over_the_floor_only_where_the_floor_saw_
 
 
 def test_the_loops_lateness_counts_each_skipped_deadline_as_cyclictest_would():
-    from abs_hil.analysis.summary import lateness_as_cyclictest_counts_it
+    from abs_hil.series.bench import lateness_as_cyclictest_counts_it
     k = np.array([0, 1, 2, 6, 7])               # the wake-up of cycle 6 skipped deadlines 3, 4 and 5
     lateness = np.array([10.0, 20.0, 30.0, 40.0, 15.0])
     counted = lateness_as_cyclictest_counts_it(lateness, k, 0.001)

@@ -66,8 +66,10 @@ def test_the_residuals_are_at_the_noise_floor_at_the_truth_and_far_above_it_else
 def test_the_fit_never_opens_the_emulators_truth(moved_identification, tmp_path):
     run = tmp_path / "brake_steps"
     shutil.copytree(moved_identification / "brake_steps", run)
-    (run / "truth.csv").write_text("not a truth file\n")
-    (run / "truth.csv").chmod(0)
+    # A folder where the file was: opening it fails, also as root (CI runs as root, so a
+    # chmod 0 would not stop a read).
+    (run / "truth.csv").unlink()
+    (run / "truth.csv").mkdir()
     assert read_bus_record(run).commands  # what it reads is can.log and config.yaml alone
 
 
@@ -276,7 +278,13 @@ def test_plant_with_moves_only_the_fitted_parameters():
     for fixed in ("wheel_radius_m", "road_radius_m", "road_inertia_kgm2", "gravity_moment_nm", "lever_angle_deg"):
         assert getattr(moved.params, fixed) == getattr(manual.params, fixed)
     assert moved.surface.c2 == manual.surface.c2
-    assert json.dumps([p.name for p in FITTED])  # a fixed, named list (docs/model.md)
+
+
+def test_the_fitted_parameters_are_the_ones_docs_model_md_lists():
+    text = (ROOT / "docs" / "model.md").read_text()
+    table = text[text.index("| parameter | fitted from | why |"):text.index("| fixed: radii")]
+    named = set(re.findall(r"`([a-z_0-9]+)`", table))
+    assert {p.name for p in FITTED} == named - {"brake_dead_zone_duty"}  # the dead zone follows from the jump
 
 
 def test_plant_with_gives_plain_floats_that_the_physics_runs_at_full_speed():

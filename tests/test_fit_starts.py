@@ -2,26 +2,14 @@
 begin, from the counts around it, which a window's residuals then carry to its end."""
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from firmware_protocol.encoder import RAD_PER_COUNT
-from firmware_protocol.frames import BrakeCommand, Request
-from rig_sim.bus_record import BusRecord
 from rig_sim.fit import measured_speeds, speeds, starts
 
-
-def record(wheel_rad: np.ndarray, road_rad: np.ndarray, jitter: int = 0, seed: int = 3) -> BusRecord:
-    """Replies every ms of these angles, as an encoder counts them (floor, plus a jitter)."""
-    n = len(wheel_rad)
-    rng = np.random.default_rng(seed)
-    noise = [rng.integers(-jitter, jitter + 1, n) * (np.arange(n) > 0) for _ in range(2)]  # none on the first
-    counts = [np.floor(a / RAD_PER_COUNT) + e for a, e in zip((wheel_rad, road_rad), noise, strict=True)]
-    return BusRecord(Path("synthetic"), "coast_down", 20.0, 10.0, 80.0, np.arange(n) * 1e-3,
-                     (BrakeCommand(Request.RELEASE, 0, 0.0, 0.0),) * n, np.arange(n), counts[0] - counts[0][0],
-                     counts[1] - counts[1][0])
+from synthetic_runs import record
 
 
 def test_a_start_in_a_smooth_deceleration_is_far_closer_than_a_difference_of_counts():

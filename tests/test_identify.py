@@ -2,10 +2,12 @@
 within the firmware's state machine, each ended STOPPED through the same loop and gate."""
 
 import json
+import math
 
 import pytest
 
 from abs_hil.safety.programs import PROGRAMS
+from firmware_protocol.contract import OVERSPEED_TRIP_RPM
 from firmware_protocol.identification import EXPERIMENTS
 from tests.helpers import hil_config, run_cli, yaml_config
 
@@ -13,6 +15,7 @@ pytestmark = pytest.mark.slow
 
 # The issue's budget for the whole identification, in rig time.
 IDENTIFICATION_BUDGET_S = 300.0
+OVERSPEED_TRIP_RADPS = OVERSPEED_TRIP_RPM * 2 * math.pi / 60
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +65,7 @@ def test_the_programs_drive_only_while_spinning_up_and_brake_only_while_braking(
         driven, braked = truth["drive_duty"] > 0, truth["brake_duty"] > 0
         assert set(truth["state"][driven]) <= {"SPIN_UP"}, name
         assert set(truth["state"][braked]) <= {"BRAKING", "FULL_BRAKE"}, name
-        assert truth["road_omega_radps"].max() < 2344 * 2 * 3.14159 / 60, name  # the overspeed trip
+        assert truth["road_omega_radps"].max() < OVERSPEED_TRIP_RADPS, name  # never near the rig's trip
 
 
 def test_an_identification_run_replays_to_the_same_commands(identification):

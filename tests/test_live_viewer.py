@@ -9,12 +9,12 @@ import time
 
 import psutil
 import pytest
-from test_dashboard import series
 
 from abs_hil.records.trace import read_csv
 from abs_hil.runtime.dashboard import rerun_cli, viewer_warning
 
 from helpers import BIN, fifo_allowed, free_port, hil_config, realtime_run
+from recordings import series
 
 # A software-rendered web viewer on the run's two cores takes all the CPU it can get: the
 # default loop, at SCHED_FIFO 50, stays on time; at normal priority it missed 4-18 % of its

@@ -80,3 +80,9 @@ def test_every_room_is_in_the_table():
     rooms = {p.name for p in (ROOT / "abs_hil").iterdir() if (p / "__init__.py").exists()}
     top = {p.stem for p in (ROOT / "abs_hil").glob("*.py")}
     assert rooms | top == set(ROOM_MAY_IMPORT)
+
+
+def test_a_test_module_imports_helpers_never_another_test_module():
+    wrong = [f"{path.name} imports {name}" for path in sorted((ROOT / "tests").glob("test_*.py"))
+             for name, _level in imports(path) if name.split(".")[-1].startswith("test_")]
+    assert wrong == []

@@ -52,7 +52,7 @@ def test_abs_starts_when_the_estimate_reaches_the_spin_up_threshold_not_at_the_n
 def test_a_wake_up_that_skipped_cycles_counts_them_as_lateness_in_the_stall_evidence():
     import numpy as np
 
-    from abs_hil.analysis.summary import stall_evidence
+    from abs_hil.analysis.stalls import stall_evidence
     k = np.array([0, 1, 2, 103, 104])            # the loop skipped 100 cycles
     lateness = np.array([10.0, 20.0, 30.0, 24.0, 15.0])
     evidence = stall_evidence(lateness, k, 0.001)
@@ -65,7 +65,7 @@ def test_a_wake_up_that_skipped_cycles_counts_them_as_lateness_in_the_stall_evid
 def test_a_stall_is_looked_for_only_inside_the_give_up_window_before_the_fault_and_never_for_an_overrun():
     import numpy as np
 
-    from abs_hil.analysis.summary import give_up_s, machine_stall
+    from abs_hil.analysis.stalls import give_up_s, machine_stall
     from abs_hil.config import HilConfig
     cfg = HilConfig()
     assert give_up_s(cfg, FaultKind.REPLIES_LOST, False) == 0.041            # 40 missed + the 41st

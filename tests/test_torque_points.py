@@ -1,16 +1,13 @@
 """The torque points' kinematics (rig_sim/torque_points.py) where replies are missing."""
 
 import dataclasses
-import sys
-from pathlib import Path
 
 import numpy as np
 
 from rig_sim.params import param_set
 from rig_sim.torque_points import MAX_GAP_S, MU_GROUP, curve_samples
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_fit_starts import record  # noqa: E402 - the synthetic run of a test next door
+from synthetic_runs import record
 
 
 def test_no_point_of_the_curve_is_taken_across_a_stall_of_the_replies():

@@ -8,7 +8,6 @@ the summary.json the run wrote, and a fix to this module can be applied to old r
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -16,19 +15,15 @@ import numpy as np
 from abs_hil import plugins
 from abs_hil.analysis.cpu import cpu_shares
 from abs_hil.analysis.metrics import segment_metrics
+from abs_hil.analysis.stalls import machine_stall, stall_evidence
 from abs_hil.analysis.verdict import with_verdict
 from abs_hil.config import HilConfig, load_run_config
 from abs_hil.control.controller import departures_from_paper
 from abs_hil.endings import ending_of
 from abs_hil.records.run_folder import read_json, read_telemetry
 from abs_hil.records.trace import read_csv
-from abs_hil.safety.supervisor import REPLY_WINDOW_CYCLES, FaultKind
-from firmware_protocol.codec import RIG_STATUS
 from firmware_protocol.contract import (
     CYCLE_COUNTER_MODULO,
-    FIRMWARE_REPLY_BUDGET_US,
-    REPLY_DELAY_MAX_US,
-    WATCHDOG_TIMEOUT_S,
 )
 from firmware_protocol.frames import FirmwareState
 from firmware_protocol.run_files import EMULATOR_JSON, RUN_RECORD, TRACE_CSV, TRUTH_CSV
@@ -69,50 +64,6 @@ def _with_safe_stop(summary: dict, record: dict) -> dict:
         summary["safe_stop"] = record["safe_stop"]
         summary["internal_error"] = record["internal_error"]
     return summary
-
-
-def format_hil_summary(s: dict) -> str:
-    """The summary as `abs-hil run` prints it at the end."""
-    lines = [f"result: {s['result']}",
-             f"controller {s['controller']}  clock {s['clock']}  cycles {s['cycles']}  "
-             f"missed {s['missed_cycles']}  late {s['late_cycles']}  rejected frames {s['frames']['bad_frames']}"
-             f" ({s['frames']['wheel_encoders']['STALE']} answers to earlier cycles)  read late "
-             f"{s['frames']['late_frames']}"]
-    for seg in s.get("segments", []):
-        share = "-" if seg["pd_share"] is None else f"{seg['pd_share']:.3f}"
-        lines.append(f"  {seg['road']:17s} slip_ref {seg['slip_ref']:.3f}  rms error {seg['slip_rms_error']:.4f}"
-                     f" ({s.get('slip_measured_against', '')})  PD share {share}  chatter {seg['chatter_nm']:.2f} N m")
-    if s.get("stop_distance_m") is not None:
-        ideal = (f", {s['stop_distance_ratio']:.3f} x the ideal {s['ideal_stop_distance_m']:.2f} m"
-                 if s.get("stop_distance_ratio") is not None else "")
-        lines.append(f"stop: {s['stop_distance_m']:.2f} m in {s['stop_time_s']:.2f} s "
-                     f"({s.get('stop_measured_by')}){ideal}")
-    over = s["frames"].get("firmware_windows_over_reply_budget")
-    if over:
-        timing, worst = s["frames"]["rig_timing"], s["frames"]["firmware_reply_delay_max_us"]
-        lines.append(f"firmware: a reply later than its {FIRMWARE_REPLY_BUDGET_US} us budget in {over} of "
-                     f"{timing['OK'] + timing['OK_SOME_LOST']} RigTiming windows (worst "
-                     f"{'at least ' if worst >= REPLY_DELAY_MAX_US else ''}{worst} us)")
-    cpu = {proc: phases["run"] for proc, phases in s.get("cpu_share", {}).items() if "run" in phases}
-    if cpu:
-        lines.append("cpu, share of one core over the run: " + "  ".join(f"{p} {v:.3f}" for p, v in cpu.items())
-                     + "  (summary.json cpu_share: per phase)")
-    verdict = s.get("verdict")
-    if verdict is not None:
-        lines.append(f"expectations: {'all met' if verdict['pass'] else 'FAILED'} "
-                     f"({sum(c['pass'] for c in verdict['checks'])} of {len(verdict['checks'])} held)")
-    timing = s.get("timing_us")
-    if timing:
-        for name, p in timing.items():
-            if p and p["n"]:
-                lines.append(f"  {name:14s} p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  p99.9 {p['p99.9']:8.1f}"
-                             f"  max {p['max']:8.1f} us")
-    return "\n".join(lines)
-
-
-def summary_text(summary: dict) -> str:
-    """summary.json's bytes."""
-    return json.dumps(summary, indent=2) + "\n"
 
 
 def _telemetry(run_dir: Path, record: dict) -> dict:
@@ -219,102 +170,6 @@ def _ideal(cfg: HilConfig, run_dir: Path, trace: dict, truth: dict | None, stop_
     ideal = ideal_stop(cfg, plant, initial_speed)
     ratio = stop_distance_m / ideal["ideal_stop_distance_m"] if stop_distance_m is not None else None
     return {**ideal, "stop_distance_ratio": round(ratio, 4) if ratio is not None else None}
-
-
-# A wake-up this late is not the loop's own doing: the machine (a VM stall) or another
-# process held it off its CPU. Which one the loop cannot tell: the emulator's Rerun threads,
-# at FIFO priority, once did it (the test suite's FIFO-99 witnesses tell them apart).
-EXTERNAL_STALL_US = 20_000.0
-
-
-def stall_evidence(lateness_us: np.ndarray, k: np.ndarray | None = None, period_s: float = 0.001,
-                   t0_unix_s: float | None = None) -> dict:
-    """The loop's worst wake lateness, and whether it proves an external stall: a run whose
-    link fault follows such a stall was stopped by something outside the loop, and says
-    so. A wake-up that skipped cycles (the clock counts them missed and measures from the
-    next deadline) was late by those cycles too: a loop held off its CPU for 100 ms once
-    showed 0.02 ms. With the wall time of cycle 0's deadline, also when that wake-up came,
-    to be matched with what else on the machine saw a stall then."""
-    measured = np.asarray(lateness_us, dtype=float)
-    late = measured
-    if k is not None and len(k) > 1:
-        late = measured.copy()
-        late[1:] += np.maximum(np.diff(np.asarray(k, dtype=float)) - 1.0, 0.0) * period_s * 1e6
-    if not len(late):
-        return {"max_wake_lateness_ms": 0.0, "external_stall": False}
-    i = int(late.argmax())
-    worst = float(late[i])
-    evidence = {"max_wake_lateness_ms": round(worst / 1000, 2), "external_stall": worst > EXTERNAL_STALL_US}
-    if t0_unix_s is not None and k is not None:
-        evidence["max_wake_lateness_at_unix_s"] = round(t0_unix_s + float(k[i]) * period_s + measured[i] / 1e6, 3)
-    return evidence
-
-
-# A stall lies "before the fault" when it ends at most this long after its give-up window
-# began: a fault is seen a cycle, or a RigStatus period (the firmware's SAFE), after its cause.
-STALL_WINDOW_SLACK_S = 2 * RIG_STATUS.cycle_time_s
-
-
-def give_up_s(cfg: HilConfig, kind: FaultKind, firmware_watchdog: bool) -> float | None:
-    """How long a stall must last to cause a fault of this kind: the cycles or the time after
-    which it is declared. None where no stall of the machine can: the loop's own overruns,
-    a firmware SAFE that its watchdog did not cause (the overspeed trip), every other kind."""
-    safety, period = cfg.safety, cfg.period_s
-    if kind is FaultKind.REPLIES_LOST:
-        return (safety.max_missed_replies + 1) * period
-    if kind is FaultKind.REPLY_SHARE:
-        return (REPLY_WINDOW_CYCLES - round(safety.min_reply_share * REPLY_WINDOW_CYCLES)) * period
-    if kind is FaultKind.STATUS_LOST:
-        return safety.status_timeout_s
-    if kind is FaultKind.FIRMWARE_SAFE and firmware_watchdog:
-        return WATCHDOG_TIMEOUT_S
-    return None
-
-
-def machine_stall(cfg: HilConfig, fault: dict | None, firmware_watchdog: bool, trace: dict | None,
-                  t0_unix_s: float | None) -> dict | None:
-    """For a run that ended in a fault (run.json's: kind, detail, cycle): whether a stall of
-    the machine could have caused it, the window it must overlap (its give-up before the
-    fault, on the wall clock, to be matched with what else saw a stall), and the loop's own
-    longest hold-up overlapping it. None: no fault."""
-    if fault is None:
-        return None
-    give_up = give_up_s(cfg, FaultKind(fault["kind"]), firmware_watchdog)
-    if give_up is None or fault["cycle"] is None:
-        return {"fault": fault["kind"], "a_stall_can_cause_it": False}
-    period = cfg.period_s
-    fault_s = fault["cycle"] * period
-    start_s = fault_s - give_up - STALL_WINDOW_SLACK_S
-    held_ms = 0.0
-    if trace is not None and len(trace.get("k", [])):
-        k = np.asarray(trace["k"], dtype=float)
-        late_s = np.asarray(trace["lateness_us"], dtype=float) * 1e-6
-        late_s[1:] += np.maximum(np.diff(k) - 1.0, 0.0) * period   # a wake-up that skipped cycles was late by them
-        woke_s = k * period + np.asarray(trace["lateness_us"], dtype=float) * 1e-6
-        overlapping = (woke_s >= start_s) & (woke_s - late_s <= fault_s + period)
-        held_ms = round(float(late_s[overlapping].max()) * 1000, 2) if overlapping.any() else 0.0
-    window = None if t0_unix_s is None else [round(t0_unix_s + start_s, 3), round(t0_unix_s + fault_s + period, 3)]
-    return {"fault": fault["kind"], "a_stall_can_cause_it": True, "give_up_ms": round(give_up * 1000, 1),
-            "window_unix_s": window, "loop_held_up_ms": held_ms, "loop_held_up_long_enough": held_ms >= give_up * 1000}
-
-
-def lateness_as_cyclictest_counts_it(lateness_us: np.ndarray, k: np.ndarray, period_s: float) -> np.ndarray:
-    """The loop's wake lateness with every skipped deadline counted as cyclictest counts it.
-
-    After an overrun the loop skips the deadlines it missed and measures its lateness from
-    the next one; cyclictest, held up as long, wakes once for each missed deadline, late by
-    its distance from each. So a wake x late after s skipped deadlines is s + 1 samples:
-    x + s periods, x + (s - 1) periods, ..., x.
-    """
-    measured = np.asarray(lateness_us, dtype=float)
-    skipped = np.zeros(len(measured), dtype=np.int64)
-    if len(measured) > 1:
-        skipped[1:] = np.maximum(np.diff(np.asarray(k, dtype=np.int64)) - 1, 0)
-    if not skipped.any():
-        return measured
-    period_us = period_s * 1e6
-    extra = [measured[i] + period_us * np.arange(1, s + 1) for i, s in enumerate(skipped) if s]
-    return np.concatenate([measured, *extra])
 
 
 def _cpu(trace: dict, truth: dict | None, telemetry: dict) -> dict:

@@ -63,7 +63,7 @@ def main(args: argparse.Namespace) -> int:
 
 def _run(clearance: Clearance, out: Path, rerun: RerunOptions) -> tuple[int, dict | None]:
     """The run, its summary printed; its exit code and summary (None when it did not start)."""
-    from abs_hil.analysis.summary import format_hil_summary
+    from abs_hil.analysis.summary_text import format_hil_summary
     from abs_hil.analysis.verdict import failed_text
     from abs_hil.commands.launch import START_FAILURES, start_failed
     from abs_hil.runtime import hil

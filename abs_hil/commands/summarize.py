@@ -29,7 +29,7 @@ def add_parser(sub: Commands) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from abs_hil.analysis.summary import summarize as summarize_run
-    from abs_hil.analysis.summary import summary_text
+    from abs_hil.analysis.summary_text import summary_text
     from firmware_protocol.files import write_text_atomic
     run_dir = Path(args.run_dir)
     for name in (RUN_CONFIG, RUN_RECORD):

@@ -24,7 +24,8 @@ from typing import Protocol
 
 import yaml
 
-from abs_hil.analysis.summary import fallback_summary, summarize, summary_text
+from abs_hil.analysis.summary import fallback_summary, summarize
+from abs_hil.analysis.summary_text import summary_text
 from abs_hil.analysis.verdict import missed_expectations
 from abs_hil.exitcodes import EXIT_EXPECTATIONS, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from abs_hil.runtime.clocks import CycleClock, LockstepClock

@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from abs_hil.analysis.summary import lateness_as_cyclictest_counts_it, percentiles_us
+from abs_hil.analysis.stalls import skipped_before
+from abs_hil.analysis.summary import percentiles_us
 from abs_hil.config import HilConfig
 from abs_hil.exitcodes import EXIT_INTERRUPTED
 from abs_hil.logs import quiet
@@ -35,6 +36,24 @@ from firmware_protocol.contract import PERIOD_S
 from firmware_protocol.run_files import TRACE_CSV
 
 FLOOR_LATE_US = 1000.0   # a wake-up more than one period late: a missed cycle for the loop
+
+
+
+def lateness_as_cyclictest_counts_it(lateness_us: np.ndarray, k: np.ndarray, period_s: float) -> np.ndarray:
+    """The loop's wake lateness with every skipped deadline counted as cyclictest counts it.
+
+    After an overrun the loop skips the deadlines it missed and measures its lateness from
+    the next one; cyclictest, held up as long, wakes once for each missed deadline, late by
+    its distance from each. So a wake x late after s skipped deadlines is s + 1 samples:
+    x + s periods, x + (s - 1) periods, ..., x.
+    """
+    measured = np.asarray(lateness_us, dtype=float)
+    skipped = skipped_before(k)
+    if not skipped.any():
+        return measured
+    period_us = period_s * 1e6
+    extra = [measured[i] + period_us * np.arange(1, s + 1) for i, s in enumerate(skipped) if s]
+    return np.concatenate([measured, *extra])
 
 
 def bench_config(base: HilConfig, fifo: int, cpu: int | None, emulator_cpu: int | None,
