@@ -141,9 +141,8 @@ def test_the_emulators_firmware_process_never_loads_the_rerun_sdk_its_live_truth
     """No viewer can delay a reply: the Rerun SDK is not even in the process that answers."""
     from pathlib import Path
 
-    from test_dashboard import timed_series
-
     from helpers import RigSimProcess
+    from recordings import timed_series
     with RigSimProcess("--rerun-recording-id", "0123456789abcdef", out=tmp_path) as rig:
         time.sleep(1.5)
         # Its children: the live-truth process, and Python's resource tracker of its ring.
