@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint venv clean browser cyclictest bench fault-table socketcan-tools test-socketcan mutation \
+.PHONY: run test check soak lint venv clean browser cyclictest bench fault-table socketcan-tools test-socketcan mutation \
         arm-tools firmware-arm bench-firmware
 
 venv: $(STAMP)
@@ -21,6 +21,14 @@ run: $(STAMP)
 # pytest's own JUnit XML is kept in test-output/ (CI reads it, as a lab's Jenkins would).
 test: $(STAMP) lint browser cyclictest socketcan-tools arm-tools
 	$(BIN)/python -m pytest --junitxml=test-output/pytest-junit.xml
+
+# The quick inner loop: every test that neither runs in realtime nor is slow, and the lint.
+check: $(STAMP) lint
+	$(BIN)/python -m pytest -m "not realtime and not slow" -p no:cacheprovider
+
+# The 3-minute lockstep soak (make test soaks for one): the same test, the same checks.
+soak: $(STAMP)
+	SOAK_MINUTES=3 $(BIN)/python -m pytest tests/test_soak.py -k test_a_soak_stops_every_run -p no:cacheprovider
 
 # Style and static checks, as python-can and cantools run them (rules in pyproject.toml).
 lint: $(STAMP)

@@ -16,7 +16,6 @@ from sil_harness.campaign_spec import load_campaign
 
 from helpers import BIN, ROOT, run_cli
 
-pytestmark = pytest.mark.slow
 
 SMALL = """name: small
 kind: sil
@@ -97,6 +96,7 @@ def finished(tmp_path_factory):
     return tmp, out, result.stdout
 
 
+@pytest.mark.slow
 def test_a_local_cluster_runs_every_run_and_writes_the_table_the_parquet_and_the_report(finished):
     _, out, stdout = finished
     assert "4 of 4 runs done (0 from before), 0 failed" in stdout and "on 2 workers" in stdout
@@ -110,6 +110,7 @@ def test_a_local_cluster_runs_every_run_and_writes_the_table_the_parquet_and_the
     assert (out / "report.png").stat().st_size > 10_000 and (out / "results.csv").read_text().count("\n") == 5
 
 
+@pytest.mark.slow
 def test_the_report_is_redrawn_from_the_table_alone(finished):
     _, out, _ = finished
     (out / "report.png").unlink()
@@ -117,6 +118,7 @@ def test_the_report_is_redrawn_from_the_table_alone(finished):
     assert result.returncode == 0 and (out / "report.png").exists(), result.stderr
 
 
+@pytest.mark.slow
 def test_the_same_run_gives_the_same_summary_alone_and_in_a_campaign(finished):
     tmp, out, _ = finished
     run = load_campaign(small_campaign(tmp)).runs[0]
@@ -124,6 +126,7 @@ def test_the_same_run_gives_the_same_summary_alone_and_in_a_campaign(finished):
     assert comparable(run_one(run.kind, run.data)) == comparable(in_campaign)
 
 
+@pytest.mark.slow
 def test_an_interrupted_campaign_run_again_skips_what_is_done_and_runs_the_rest(finished):
     tmp, out, _ = finished
     kept = sorted((out / "runs").glob("*.json"))
@@ -142,6 +145,7 @@ def _free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_a_separate_scheduler_and_worker_processes_survive_a_killed_worker(tmp_path):
     from dask.distributed import Client
     port = _free_tcp_port()

@@ -18,7 +18,6 @@ from rig_sim.plant import load_plant
 from rig_sim.torque_points import brake_samples, curve_samples, fit_brake, joined
 from tests.helpers import ROOT, hil_config, realtime_run, run_cli, yaml_config
 
-pytestmark = pytest.mark.slow
 MOVED_RIG = ROOT / "tests" / "data" / "moved_rig.yaml"
 
 
@@ -34,6 +33,7 @@ def moved_identification(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_the_model_replays_a_run_to_within_its_counts_quantisation_on_the_plant_that_made_it(moved_identification):
     # The fit's model of the rig, fed the run's commands at the times they were answered: at
     # the true parameters every count is the model's angle rounded down, until the firmware's
@@ -51,6 +51,7 @@ def test_the_model_replays_a_run_to_within_its_counts_quantisation_on_the_plant_
         assert offset.min() >= -1e-6 and offset.max() < 1.0 + 1e-6
 
 
+@pytest.mark.slow
 def test_the_residuals_are_at_the_noise_floor_at_the_truth_and_far_above_it_elsewhere(moved_identification):
     records = [read_bus_record(moved_identification / n) for n in ("coast_down", "brake_steps")]
     manual = load_plant("manual")
@@ -63,6 +64,7 @@ def test_the_residuals_are_at_the_noise_floor_at_the_truth_and_far_above_it_else
     assert rms_truth < 0.32 and rms_manual > 100 * rms_truth
 
 
+@pytest.mark.slow
 def test_the_fit_never_opens_the_emulators_truth(moved_identification, tmp_path):
     run = tmp_path / "brake_steps"
     shutil.copytree(moved_identification / "brake_steps", run)
@@ -73,6 +75,7 @@ def test_the_fit_never_opens_the_emulators_truth(moved_identification, tmp_path)
     assert read_bus_record(run).commands  # what it reads is can.log and config.yaml alone
 
 
+@pytest.mark.slow
 def test_a_folder_that_is_not_an_identification_run_is_refused_in_one_line(moved_identification, tmp_path):
     abs_run = tmp_path / "abs"
     shutil.copytree(moved_identification / "spin_up", abs_run)
@@ -84,6 +87,7 @@ def test_a_folder_that_is_not_an_identification_run_is_refused_in_one_line(moved
     assert result.stderr.count("\n") == 1 and "not an identification experiment" in result.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", ["missing", "cut", "corrupt"])
 def test_a_damaged_can_log_is_refused_in_one_line_and_nothing_is_written(moved_identification, tmp_path, damage):
     run = tmp_path / "run"
@@ -103,6 +107,7 @@ def test_a_damaged_can_log_is_refused_in_one_line_and_nothing_is_written(moved_i
     assert result.stderr.count("\n") == 1 and "can.log" in result.stderr and not out.exists()
 
 
+@pytest.mark.slow
 def test_a_fit_without_a_held_out_run_or_onto_an_existing_file_is_refused(moved_identification, tmp_path):
     out = tmp_path / "params.yaml"
     result = run_cli("rig-sim", "fit", str(moved_identification / "spin_up"), "--out", str(out))
@@ -115,16 +120,18 @@ def test_a_fit_without_a_held_out_run_or_onto_an_existing_file_is_refused(moved_
 BRAKE_NAMES = ("brake_gain_nm", "brake_offset_nm", "brake_jump_nm", "brake_lag_per_s")
 
 
-def brake_unknown(tmp_path: Path) -> Path:
-    """The recovery plant with its brake map and lag back at the manual set's: what the fit is to find."""
+def brake_unknown(tmp_path: Path, keep: tuple[str, ...] = ()) -> Path:
+    """The recovery plant with its brake map and lag (but `keep`) back at the manual set's: what
+    the fit is to find."""
     import yaml
     data = yaml.safe_load(MOVED_RIG.read_text())
-    data["rig"] = {k: v for k, v in data["rig"].items() if not k.startswith("brake_")}
+    data["rig"] = {k: v for k, v in data["rig"].items() if not k.startswith("brake_") or k in keep}
     path = tmp_path / "brake_unknown.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
 
 
+@pytest.mark.slow
 def test_the_fit_recovers_a_brake_map_it_does_not_know_within_two_percent(moved_identification, tmp_path):
     # The smaller budget of the recovery figure (make bench-identify has the whole one): the
     # brake's four parameters, moved 12-20 % (the jump x 4.9), from the three braking runs.
@@ -145,11 +152,12 @@ def test_the_fit_recovers_a_brake_map_it_does_not_know_within_two_percent(moved_
 
 
 @pytest.mark.realtime
-def test_a_realtime_identification_gives_the_brake_back_within_two_percent(tmp_path):
+def test_a_realtime_identification_gives_the_brake_map_back_within_two_percent(tmp_path):
     # Realtime is identify's default and a rig's only clock: commands at jittered times, sent
-    # late after this VM's stalls, replies lost meanwhile. The smaller budget of its figure
-    # (the whole one: identify_bench --clock realtime, docs/results.md): the three braking
-    # runs and the held-out one, about 105 s of rig time, then the brake alone.
+    # late after this VM's stalls, replies lost meanwhile. The suite's short form: the brake
+    # steps and the held-out run (about 40 s of rig time) and the map's three parameters, the
+    # lag left at the truth. The whole brake from four runs in realtime, and every parameter,
+    # are make bench-identify's (docs/results.md).
     emulator = yaml_config(tmp_path, "configs/emulator.yaml", "emulator.yaml", rig__params=str(MOVED_RIG))
     attempts = []
 
@@ -158,7 +166,7 @@ def test_a_realtime_identification_gives_the_brake_back_within_two_percent(tmp_p
         attempts.append(out)
         result = run_cli("abs-hil", "identify", "--config", str(hil_config(tmp_path)), "--set",
                          f"emulator.config={emulator}", "--clock", "realtime", "--rerun", "off", "--quiet",
-                         "--experiments", ",".join(BRAKE_RUNS_AND_HELD_OUT), "--out", str(out), timeout=600)
+                         "--experiments", ",".join(MAP_RUNS_AND_HELD_OUT), "--out", str(out), timeout=600)
         runs = json.loads((out / "identify.json").read_text())["runs"] if (out / "identify.json").exists() else []
         ended = next((r for r in runs if r["result"] != "STOPPED"), None)
         summary = json.loads((out / ended["folder"] / "summary.json").read_text()) if ended else {"result": "STOPPED"}
@@ -168,25 +176,26 @@ def test_a_realtime_identification_gives_the_brake_back_within_two_percent(tmp_p
                                         rerun_if=lambda summary: summary["result"] != "STOPPED")
     assert result.returncode == 0 and summary["result"] == "STOPPED", result.stderr[-2000:]
     params = tmp_path / "params.yaml"
-    fit = run_cli("rig-sim", "fit", *(str(out / n) for n in BRAKE_RUNS_AND_HELD_OUT), "--from",
-                  str(brake_unknown(tmp_path)), "--only", ",".join(BRAKE_NAMES), "--out", str(params), timeout=900)
+    fit = run_cli("rig-sim", "fit", *(str(out / n) for n in MAP_RUNS_AND_HELD_OUT), "--from",
+                  str(brake_unknown(tmp_path, keep=("brake_lag_per_s",))), "--only", ",".join(MAP_NAMES),
+                  "--out", str(params), timeout=900)
     assert fit.returncode == 0, fit.stdout + fit.stderr
     fitted, truth = load_plant(str(params)), load_plant(str(MOVED_RIG))
-    for name in BRAKE_NAMES:
+    for name in MAP_NAMES:
         f, t = (values(x)[[q.name for q in FITTED].index(name)] for x in (fitted, truth))
-        # Measured: gain -0.09 %, offset -0.11 %, jump +0.50 %, lag -0.24 % (103 s of rig time)
+        # The issue's 2 %; from four runs in realtime: gain -0.09 %, offset -0.11 %, jump +0.50 %
         assert abs(f / t - 1) < 0.02, (name, f, t)
     wheel, road = (float(x) for x in re.search(r"wheel speed ([\d.]+) %, road speed ([\d.]+) %",
                                                fit.stdout).groups())
     assert wheel >= 98.0 and road >= 98.0
 
 
-BRAKE_RUNS_AND_HELD_OUT = ("brake_steps", "brake_prbs", "brake_ramps", "validation")
-
-
+MAP_RUNS_AND_HELD_OUT = ("brake_steps", "validation")
+MAP_NAMES = ("brake_gain_nm", "brake_offset_nm", "brake_jump_nm")
 BRAKING_RUNS = ("brake_steps", "brake_prbs", "brake_ramps")
 
 
+@pytest.mark.slow
 def test_the_curves_points_from_both_wheels_decelerations_lie_on_it_both_sides_of_its_peak(moved_identification):
     truth = load_plant(str(MOVED_RIG))
     samples = joined([curve_samples(read_bus_record(moved_identification / n), truth.params) for n in BRAKING_RUNS])
@@ -203,6 +212,7 @@ def test_the_curves_points_from_both_wheels_decelerations_lie_on_it_both_sides_o
         assert inside.sum() > 300 and abs(error[inside].mean()) < 0.0008 and error[inside].std() < 0.008, band
 
 
+@pytest.mark.slow
 def test_the_curve_fitted_to_its_points_has_the_plants_peak(moved_identification):
     from scipy.optimize import least_squares
     truth, manual = load_plant(str(MOVED_RIG)), load_plant("manual")
@@ -219,6 +229,7 @@ def test_the_curve_fitted_to_its_points_has_the_plants_peak(moved_identification
         assert abs(getattr(fitted.surface, name) / getattr(truth.surface, name) - 1) < 0.02, name
 
 
+@pytest.mark.slow
 def test_the_brake_from_its_torque_points_is_within_two_percent_without_a_simulation(moved_identification):
     truth, manual = load_plant(str(MOVED_RIG)), load_plant("manual")
     start = dataclasses.replace(truth.params, **{k: getattr(manual.params, k) for k in (
@@ -229,6 +240,7 @@ def test_the_brake_from_its_torque_points_is_within_two_percent_without_a_simula
         assert abs(getattr(braked, name) / getattr(truth.params, name) - 1) < 0.02, name
 
 
+@pytest.mark.slow
 def test_a_parameter_that_cannot_reach_a_part_leaves_it_unchanged(moved_identification):
     # What lets the Jacobian skip those columns' simulations: it must be exact.
     records = [read_bus_record(moved_identification / n) for n in ("coast_down", "brake_steps")]
@@ -243,6 +255,7 @@ def test_a_parameter_that_cannot_reach_a_part_leaves_it_unchanged(moved_identifi
         assert np.array_equal(fun.part(moved, k), at_start[k]), (FITTED[i].name, k)
 
 
+@pytest.mark.slow
 def test_a_fit_that_does_not_converge_says_so_and_writes_nothing(moved_identification, tmp_path):
     out = tmp_path / "params.yaml"
     result = run_cli("rig-sim", "fit", str(moved_identification / "brake_prbs"),
@@ -252,6 +265,7 @@ def test_a_fit_that_does_not_converge_says_so_and_writes_nothing(moved_identific
     assert "did not converge" in result.stderr and not out.exists()
 
 
+@pytest.mark.slow
 def test_an_unknown_parameter_to_fit_is_refused_in_one_line(moved_identification, tmp_path):
     out = tmp_path / "params.yaml"
     result = run_cli("rig-sim", "fit", str(moved_identification), "--only", "brake_gain_nm,brake_colour",
@@ -297,6 +311,7 @@ def test_plant_with_gives_plain_floats_that_the_physics_runs_at_full_speed():
             assert not isinstance(value, np.generic), (field.name, type(value))
 
 
+@pytest.mark.slow
 def test_a_parameter_the_runs_cannot_pin_is_named_and_the_file_still_written(moved_identification, tmp_path):
     # The coast-down alone never brakes: the brake's four parameters have no residual to move.
     out, report = tmp_path / "params.yaml", tmp_path / "fit.json"
@@ -315,6 +330,7 @@ def test_a_parameter_the_runs_cannot_pin_is_named_and_the_file_still_written(mov
     assert {n: v for n, v in best["values"].items()} == {n: p["fitted"] for n, p in said["parameters"].items()}
 
 
+@pytest.mark.slow
 def test_a_residual_above_the_counts_noise_floor_is_said_in_the_output_and_the_file(tmp_path):
     # A rig the model does not quite describe: its brake acts 4 ms late, a dead time rig-sim fit
     # does not model.

@@ -11,7 +11,6 @@ from firmware_protocol.contract import OVERSPEED_TRIP_RPM
 from firmware_protocol.identification import EXPERIMENTS
 from tests.helpers import hil_config, run_cli, yaml_config
 
-pytestmark = pytest.mark.slow
 
 # The budget for the whole identification, in rig time.
 IDENTIFICATION_BUDGET_S = 300.0
@@ -28,6 +27,7 @@ def identification(tmp_path_factory):
     return result, out
 
 
+@pytest.mark.slow
 def test_identify_prints_its_plan_before_the_first_experiment_and_ends_every_one_stopped(identification):
     result, out = identification
     assert result.returncode == 0, result.stderr[-2000:]
@@ -45,6 +45,7 @@ def test_identify_prints_its_plan_before_the_first_experiment_and_ends_every_one
             assert (folder / name).is_file(), folder / name
 
 
+@pytest.mark.slow
 def test_each_experiment_takes_about_what_its_plan_says_and_all_of_them_under_five_minutes(identification):
     _, out = identification
     record = json.loads((out / "identify.json").read_text())
@@ -57,6 +58,7 @@ def test_each_experiment_takes_about_what_its_plan_says_and_all_of_them_under_fi
     assert record["rig_time_s"] < IDENTIFICATION_BUDGET_S
 
 
+@pytest.mark.slow
 def test_the_programs_drive_only_while_spinning_up_and_brake_only_while_braking(identification):
     from abs_hil.records.trace import read_csv
     _, out = identification
@@ -68,6 +70,7 @@ def test_the_programs_drive_only_while_spinning_up_and_brake_only_while_braking(
         assert truth["road_omega_radps"].max() < OVERSPEED_TRIP_RADPS, name  # never near the rig's trip
 
 
+@pytest.mark.slow
 def test_an_identification_run_replays_to_the_same_commands(identification):
     _, out = identification
     result = run_cli("abs-hil", "replay", str(out / "brake_ramps"))

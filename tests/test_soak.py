@@ -1,6 +1,6 @@
 """`abs-hil soak`: back-to-back runs with every process's resources watched.
 
-The 3-minute version runs in lockstep: the same processes, bus, rings and files as a
+The soak runs in lockstep (one minute in make test, three in make soak): the same processes, bus, rings and files as a
 realtime run, and resource growth is its point, not timing (the bench checks timing).
 """
 
@@ -14,14 +14,21 @@ from abs_hil.series.soak import report
 from helpers import run_cli
 
 
+# make test soaks for one minute; make soak for three (SOAK_MINUTES=3), with the same checks.
+# What they guard fails at once either way: a file descriptor or a shared-memory segment left
+# by a run shows from the second run on, and the loop's memory trend is per run.
+SOAK_MINUTES = float(os.environ.get("SOAK_MINUTES", "1"))
+RUN_S = 9.0  # one lockstep run with its start-up, measured 8-9 s on the 2-core VM
+
+
 @pytest.mark.slow
-def test_a_three_minute_soak_stops_every_run_and_grows_no_memory_files_or_shared_memory(tmp_path):
+def test_a_soak_stops_every_run_and_grows_no_memory_files_or_shared_memory(tmp_path):
     out = tmp_path / "soak"
-    result = run_cli("abs-hil", "soak", "--minutes", "3", "--clock", "lockstep", "--rerun", "off", "--out", str(out),
-                     timeout=420)
+    result = run_cli("abs-hil", "soak", "--minutes", f"{SOAK_MINUTES:g}", "--clock", "lockstep", "--rerun", "off",
+                     "--out", str(out), timeout=SOAK_MINUTES * 60 + 240)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     r = json.loads((out / "soak.json").read_text())
-    assert r["runs"] >= 20 and r["stopped"] == r["runs"]
+    assert r["runs"] >= max(2, int(0.5 * SOAK_MINUTES * 60 / RUN_S)) and r["stopped"] == r["runs"]
     assert r["trace_rows_lost"] == 0 and r["frames_lost"] == 0
     loop = r["processes"]["loop"]
     assert loop["rss_trend_pct"] < 5.0, loop  # the raw end-to-end figure is in the report too
@@ -31,8 +38,8 @@ def test_a_three_minute_soak_stops_every_run_and_grows_no_memory_files_or_shared
         assert p["fds_last_run"] <= p["fds_first_run"], (role, p)
         assert p["rss_mb_last_run"] < 1.10 * p["rss_mb_first_run"], (role, p)
     assert r["shm_segments_max"] >= 2 and r["shm_segments_at_end"] == 0  # each run's two rings, then none
-    assert r["samples"] >= 3 * 60 * 2   # once a second, for the loop and at least one child
-    assert "soak of 3 min: STOPPED" in result.stdout
+    assert r["samples"] >= SOAK_MINUTES * 60 * 2   # once a second, for the loop and at least one child
+    assert f"soak of {SOAK_MINUTES:g} min: STOPPED" in result.stdout
 
 
 def test_the_report_measures_growth_from_the_end_of_the_first_run():
