@@ -16,7 +16,6 @@ from sil_harness.campaign_spec import load_campaign
 
 from helpers import BIN, ROOT, run_cli
 
-
 SMALL = """name: small
 kind: sil
 base: {base}

@@ -11,7 +11,6 @@ from firmware_protocol.contract import OVERSPEED_TRIP_RPM
 from firmware_protocol.identification import EXPERIMENTS
 from tests.helpers import hil_config, run_cli, yaml_config
 
-
 # The budget for the whole identification, in rig time.
 IDENTIFICATION_BUDGET_S = 300.0
 OVERSPEED_TRIP_RADPS = OVERSPEED_TRIP_RPM * 2 * math.pi / 60

@@ -13,7 +13,6 @@ from abs_hil.series.soak import report
 
 from helpers import run_cli
 
-
 # make test soaks for one minute; make soak for three (SOAK_MINUTES=3), with the same checks.
 # What they guard fails at once either way: a file descriptor or a shared-memory segment left
 # by a run shows from the second run on, and the loop's memory trend is per run.
