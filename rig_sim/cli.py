@@ -19,6 +19,7 @@ from firmware_protocol.yamlconfig import ConfigError, add_set_option, load_with_
 
 from .actuator import SIMULATION_DUTY_CLAMP
 from .config import FIRMWARE_DEFAULT, EmulatorConfig
+from .exitcodes import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from .faults import FaultEvent
 from .friction import ROADS, peak, reference_table
 from .open_loop import OpenLoopRun, simulate, write_csv
@@ -45,7 +46,6 @@ def _checked(test: Callable[[float], bool], problem: str) -> Callable[[str], flo
     return parse
 
 
-EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2  # clean stop; runtime failure (the bus, a file); bad config or arguments
 
 def _params(text: str) -> str:
     """An argparse type: a published parameter set's name or a parameter file that loads."""

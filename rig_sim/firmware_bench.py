@@ -23,6 +23,7 @@ from firmware_protocol.frames import BrakeCommand, Request
 
 from .cbuild import compiler
 from .config import EmulatorConfig, RigConfig
+from .exitcodes import EXIT_OK
 from .firmware_c import INCLUDE_DIRS, ROOT, SOURCES, CFirmwareCore
 from .firmware_core import FirmwareCore
 
@@ -72,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         runs = [through_python(core_type, args.calls) for _ in range(args.repeats)]
         print(f"{name} as rig-sim calls it: {statistics.median(runs):.2f} us per tick + command "
               f"(median of {args.repeats} x {args.calls}; min {min(runs):.2f}, max {max(runs):.2f})")
-    return 0
+    return EXIT_OK
 
 
 if __name__ == "__main__":

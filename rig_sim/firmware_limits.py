@@ -19,6 +19,7 @@ from firmware_protocol.files import write_text_atomic
 from firmware_protocol.yamlconfig import ConfigError, add_set_option, load_with_sets
 
 from .config import EmulatorConfig
+from .exitcodes import EXIT_OK, EXIT_USAGE
 
 
 def header(limits: FirmwareLimits, source: str) -> str:
@@ -42,12 +43,12 @@ def main(argv: list[str] | None = None) -> int:
         limits = cfg.limits()
     except (ConfigError, ValueError) as exc:
         print(f"rig_sim.firmware_limits: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, header(limits, args.config))
     print(f"wrote {out}: {limits}")
-    return 0
+    return EXIT_OK
 
 
 if __name__ == "__main__":

@@ -69,6 +69,35 @@ SPIN_UP_BAND_MPS = 0.5  # the road speed's peak within this of the spin-up speed
 SMOOTH_RADPS = 0.5      # a window starts only where the two differences agree within this ...
 MOVING_RADPS = 2.0      # ... and both wheels turn faster than this
 SPEED_SPAN = 10         # replies each side of the central difference that gives speeds (20 ms)
+START_SPANS = (20, 50, 100, 200)  # replies each side of a start's quadratic: the longest the counts allow
+START_SLACK = 1.25      # a longer span is taken while its residual stays within this of the shortest's
+# The stages before the last to 1e-4 of their cost, the last to 1e-6 (make bench-identify;
+# docs/results.md).
+STAGE_TOL = 1e-4
+FINAL_TOL = 1e-6
+FINAL_STARTS = 4            # the whole fit from the stages' values and from three more starts (_starts_from)
+START_SPREAD = 0.15         # the last moves each parameter by up to this ratio of its value ...
+START_JUMP_SPREAD_NM = 0.1  # ... the jump by up to this
+START_SEED = 36             # fixed: a fit of the same runs is the same fit
+# A start that ends this much above the best RMS ended in a local minimum. Measured on the
+# benches of 2026-12-22 (30 fits, 120 starts): starts in the result's valley ended within
+# 0.18 % of its RMS (most within 0.01 %); the nearest other minima 0.84-1.55 % above it, which
+# 2 % took for as low, and so refused three good fits on their values.
+START_COST_SLACK = 0.004
+# While the wheels roll together the runs see only r2² d1 / r1 + r1 d2, their viscous
+# frictions' sum at the tyre; each one alone only in the last metre a second of the
+# coast-down and in the upper wheel's 1 % share of the torque while braking. So their split
+# is weakly pinned (docs/model.md): two of the starts move it (their sum kept), and where as
+# good a start puts one elsewhere, that is its interval.
+WEAK = ("wheel_viscous_nms", "road_viscous_nms")
+WEAK_SPLIT = (0.7, 1.4)     # the upper wheel's viscous friction times these, the sum kept
+DEAD_ZONE_SCAN = 0.03       # the dead zone is looked for within this duty of where it stands ...
+DEAD_ZONE_STRIDE = 8        # ... at every eighth duty used, then at each near the best
+DEAD_ZONE_COST_SLACK = 1e-4  # its interval: the dead zones whose cost is within this of the best's
+FLOOR_SPAN = 21  # replies of the local quadratic whose residual is the counts' noise
+LM_DAMPING = (1e-3, 1e-10, 1e8)  # Marquardt's lambda: first, least, most (relative to diag(JᵀJ))
+LM_STEP_TOL = 1e-4       # converged too when an accepted step moves no parameter by this of itself ...
+LM_STEP_FLOOR = 1e-2     # ... (a coordinate near zero, the jump's, against this)
 
 
 # The brake's jump is fitted in N m, not as a ratio: a map without one (the maker's) has 0.
@@ -224,10 +253,6 @@ class Starts:
     road_counts: np.ndarray
     wheel_radps: np.ndarray
     road_radps: np.ndarray
-
-
-START_SPANS = (20, 50, 100, 200)  # replies each side of a start's quadratic: the longest the counts allow
-START_SLACK = 1.25      # a longer span is taken while its residual stays within this of the shortest's
 
 
 def starts(rec: BusRecord, index: np.ndarray) -> Starts:
@@ -438,14 +463,14 @@ def _picks(rec: BusRecord) -> tuple[np.ndarray, np.ndarray]:
     first = np.concatenate(([True], window[1:] != window[:-1]))
     smooth = smooth_replies(rec)[keep]
     # A window starts at the first smooth reply of its span; one that has none goes on from the last.
-    starts = np.zeros(len(keep), dtype=bool)
+    begins = np.zeros(len(keep), dtype=bool)
     pending = True
     for i in range(len(keep)):
         pending = pending or first[i]
         if pending and smooth[i]:
-            starts[i], pending = True, False
-    starts[0] = True
-    anchor = keep[starts][np.cumsum(starts) - 1]
+            begins[i], pending = True, False
+    begins[0] = True
+    anchor = keep[begins][np.cumsum(begins) - 1]
     return keep, anchor
 
 
@@ -529,25 +554,6 @@ CURVE = tuple(i for i, p in enumerate(FITTED) if p.section == "surface")
 WHEELS_AND_MOTOR = tuple(i for i in NOT_BRAKE if i not in CURVE)
 # The fitted parameters the curve's points are computed with (rig_sim/torque_points.py)
 CURVE_POINTS_USE = ("wheel_inertia_kgm2", "road_viscous_nms", "road_static_nm")
-# The stages before the last to 1e-4 of their cost, the last to 1e-6 (make bench-identify;
-# docs/results.md).
-STAGE_TOL = 1e-4
-FINAL_TOL = 1e-6
-FINAL_STARTS = 4            # the whole fit from the stages' values and from three more starts (_starts_from)
-START_SPREAD = 0.15         # the last moves each parameter by up to this ratio of its value ...
-START_JUMP_SPREAD_NM = 0.1  # ... the jump by up to this
-START_SEED = 36             # fixed: a fit of the same runs is the same fit
-# A start that ends this much above the best RMS ended in a local minimum. Measured on the
-# benches of 2026-12-22 (30 fits, 120 starts): starts in the result's valley ended within
-# 0.18 % of its RMS (most within 0.01 %); the nearest other minima 0.84-1.55 % above it, which
-# 2 % took for as low, and so refused three good fits on their values.
-START_COST_SLACK = 0.004
-# While the wheels roll together the runs see only r2² d1 / r1 + r1 d2, their viscous
-# frictions' sum at the tyre; each one alone only in the last metre a second of the
-# coast-down and in the upper wheel's 1 % share of the torque while braking. So their split
-# is weakly pinned (docs/model.md): two of the starts move it (their sum kept), and where as
-# good a start puts one elsewhere, that is its interval.
-WEAK = ("wheel_viscous_nms", "road_viscous_nms")
 # Each interval at least what `make bench-identify` measured: the 95th percentile of each
 # parameter's error over 20 plants nobody chose (seed 301, commit b4298ad and this fit;
 # docs/results.md), relative, the jump's in N m; the lag's and the jump's over 40 (seed 301 and
@@ -560,14 +566,13 @@ INTERVAL_FLOORS = {
     "wheel_inertia_kgm2": 0.04, "wheel_viscous_nms": 0.25, "road_viscous_nms": 0.15, "wheel_static_nm": 0.055,
     "road_static_nm": 0.0065, "brake_gain_nm": 0.0095, "brake_offset_nm": 0.01, JUMP: 0.0115, "brake_lag_per_s": 0.002,
     "stall_torque_nm": 0.007, "no_load_speed_radps": 0.00015, "c1": 0.025, "c4": 0.0025, "a": 0.035, "p": 0.005}
-WEAK_SPLIT = (0.7, 1.4)     # the upper wheel's viscous friction times these, the sum kept
 
 
-def _starts_from(fun: Residuals, coords: np.ndarray, fitted: Sequence[int], starts: int) -> list[np.ndarray]:
+def _starts_from(fun: Residuals, coords: np.ndarray, fitted: Sequence[int], n_starts: int) -> list[np.ndarray]:
     """The whole fit's starts, as all FITTED coordinates: the stages' values; the viscous
     frictions' split moved by each of WEAK_SPLIT, their sum at the tyre kept; the fitted
     ones that some residual of `fun` sees each moved at random by up to START_SPREAD (the
-    jump by START_JUMP_SPREAD_NM), from START_SEED. `starts` of them."""
+    jump by START_JUMP_SPREAD_NM), from START_SEED. `n_starts` of them."""
     base = fun.base
     fitted = list(fitted)
     low, high = bounds(fitted)
@@ -584,19 +589,14 @@ def _starts_from(fun: Residuals, coords: np.ndarray, fitted: Sequence[int], star
             out.append(c)
     rng = np.random.default_rng(START_SEED)
     seen = [i for i in fitted if any(fun.reaches(i, k) for k in range(fun.parts))]  # the others stay as they are
-    while len(out) < starts:
+    while len(out) < n_starts:
         c = coords.copy()
         c[seen] = coords[seen] * rng.uniform(1.0 - START_SPREAD, 1.0 + START_SPREAD, len(seen))
         if JUMP_INDEX in seen:
             c[JUMP_INDEX] = coords[JUMP_INDEX] + rng.uniform(-START_JUMP_SPREAD_NM, START_JUMP_SPREAD_NM)
         c[fitted] = np.clip(c[fitted], low, high)
         out.append(c)
-    return out[:starts]
-
-
-DEAD_ZONE_SCAN = 0.03       # the dead zone is looked for within this duty of where it stands ...
-DEAD_ZONE_STRIDE = 8        # ... at every eighth duty used, then at each near the best
-DEAD_ZONE_COST_SLACK = 1e-4  # its interval: the dead zones whose cost is within this of the best's
+    return out[:n_starts]
 
 
 def used_brake_duties(records: Sequence[BusRecord]) -> np.ndarray:
@@ -659,10 +659,18 @@ def scan_dead_zone(fun: Residuals, coords: np.ndarray, duties: np.ndarray, jobs:
     return out, float(half), simulated
 
 
+class BrakeFromTorquePoints:
+    """A stage of fit() that simulates nothing: the brake map and lag from the brake's torque
+    points (equation error, rig_sim/torque_points.py)."""
+
+
+BRAKE_FROM_TORQUE_POINTS = BrakeFromTorquePoints()
+
+
 def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, jobs: int = 2,
-        only: Sequence[str] | None = None, starts: int = FINAL_STARTS) -> FitResult:
+        only: Sequence[str] | None = None, n_starts: int = FINAL_STARTS) -> FitResult:
     """A start for the whole fit in four stages, each from the last one's values, and then the
-    whole fit itself from `starts` starts. Two of the stages need no simulation: they use
+    whole fit itself from `n_starts` starts. Two of the stages need no simulation: they use
     what the wheels' decelerations say about the torques (rig_sim/torque_points.py).
     1. the friction curve on its points measured while braking, both sides of the peak,
        which the simulated residuals do not see (the start set's wheels);
@@ -672,7 +680,7 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
     3. the curve on its points again, with those wheels (the points depend on J1, d2, M20);
     4. the brake map and lag from the brake's torque points (equation error);
     5. everything, simulated on every run, with the curve's points (weighed by the two
-       residuals' RMS at its start), from the stages' values and from starts-1 more, each
+       residuals' RMS at its start), from the stages' values and from n_starts-1 more, each
        of them moved from it at random (a fixed seed) by up to START_SPREAD. The lowest
        cost is the result, its Jacobian gives the intervals. A start that ends well above
        it (START_COST_SLACK) ended in a local minimum, and is said; starts that end as low
@@ -688,22 +696,23 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
     braking = [r for r in records if _first_brake(r) < len(r.commands)]
     if only:
         chosen = [i for i, p in enumerate(FITTED) if p.name in only]
-        stages: list[Residuals | None] = [Residuals(base, records, chosen, curve=any(i in CURVE for i in chosen))]
+        stages: list[Residuals | BrakeFromTorquePoints] = [
+            Residuals(base, records, chosen, curve=any(i in CURVE for i in chosen))]
         if set(BRAKE) <= set(chosen):  # the whole brake: from its torque points first
-            stages.insert(0, None)
-        starts = 1
+            stages.insert(0, BRAKE_FROM_TORQUE_POINTS)
+        n_starts = 1
     else:
         wheels = Residuals(base, records, WHEELS_AND_MOTOR, brake_off=True)
         if braking:
             points = Residuals(base, braking, CURVE, curve=True, counts=False)
-            stages = [points, wheels, points, None, Residuals(base, records, curve=True)]
+            stages = [points, wheels, points, BRAKE_FROM_TORQUE_POINTS, Residuals(base, records, curve=True)]
         else:  # nothing brakes: no points of the curve, no torques of the brake, which stay as they start
             stages = [wheels, Residuals(base, records)]
     coords = coordinates(base, base)
     iterations = evaluations = 0
     *leading, final = stages
     for fun in leading:
-        if fun is None:  # the brake from its torque points
+        if isinstance(fun, BrakeFromTorquePoints):
             plant = plant_with(base, coords)
             braked = fit_brake([brake_samples(r) for r in braking], plant.params)
             coords = coordinates(dataclasses.replace(plant, params=braked), base)
@@ -713,7 +722,8 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
                                                  jacobian_at_end=False)
         coords = fun.coords(result.x)
         iterations, evaluations = iterations + n_jac, evaluations + n_sim
-    assert final is not None  # the last stage is a fit, never the brake's scan
+    if not isinstance(final, Residuals):
+        raise TypeError("the last stage is a fit of residuals, never the brake's torque points")
     final.start = coords
     if final.curve is not None and final.records:
         final.curve_weight = _curve_weight(final)
@@ -725,7 +735,7 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
     fitted_all, final.fitted = list(final.fitted), smooth
     duties = used_brake_duties(records)
     outcomes = []
-    for k, c0 in enumerate(_starts_from(final, coords, fitted_all, starts)):
+    for k, c0 in enumerate(_starts_from(final, coords, fitted_all, n_starts)):
         c, jump_half = c0, 0.0
         for round_ in range(2 if scans_jump else 1):
             final.start = c
@@ -738,7 +748,7 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
                 evaluations += n_sim
         final.start = c
         outcomes.append((result, j, final.counts_rms(c) if final.records else 0.0, c, jump_half))
-    best = min(range(starts), key=lambda k: float(outcomes[k][0].fun @ outcomes[k][0].fun))
+    best = min(range(n_starts), key=lambda k: float(outcomes[k][0].fun @ outcomes[k][0].fun))
     result, j, cost, best_coords, jump_half = outcomes[best]
     final.start = best_coords
     if not len(j):  # the Jacobian was taken at the first start's end only
@@ -778,9 +788,6 @@ def compare_starts(ends: Sequence[tuple[np.ndarray, float, bool]], best: np.ndar
                 ci[i] = max(ci[i], abs(c[i] - best[i]) / abs(best[i]))
         summaries.append(StartOutcome(c, rms, converged, local, tuple(FITTED[i].name for i in apart)))
     return summaries, tuple(sorted({name for o in summaries for name in o.apart} - set(WEAK)))
-
-
-FLOOR_SPAN = 21  # replies of the local quadratic whose residual is the counts' noise
 
 
 def noise_floor_counts(records: Sequence[BusRecord]) -> float:
@@ -910,11 +917,6 @@ class Solution:
     status: int                     # 1 converged (the cost's relative change under tol), 0 out of evaluations
     message: str
     nfev: int
-
-
-LM_DAMPING = (1e-3, 1e-10, 1e8)  # Marquardt's lambda: first, least, most (relative to diag(JᵀJ))
-LM_STEP_TOL = 1e-4       # converged too when an accepted step moves no parameter by this of itself ...
-LM_STEP_FLOOR = 1e-2     # ... (a coordinate near zero, the jump's, against this)
 
 
 def levenberg_marquardt(residuals: Any, jacobian: Any, x0: np.ndarray, low: np.ndarray, high: np.ndarray,

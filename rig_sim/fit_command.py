@@ -21,11 +21,10 @@ from firmware_protocol.identification import HELD_OUT
 from firmware_protocol.run_files import RUN_CONFIG
 
 from .bus_record import BadRunFolder, BusRecord, read_bus_record
+from .exitcodes import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from .fit import FITTED, JUMP_INDEX, MAX_CI, WEAK, FitResult, fit, peak_of, plant_with, validate, values
 from .plant import PARAM_FILE_SUFFIXES, Plant, load_plant
 from .replay_c import engine
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
 def run_folders(paths: list[str]) -> list[Path]:
@@ -82,7 +81,7 @@ def fit_command(args: argparse.Namespace) -> int:
         write_text_atomic(Path(args.json), json.dumps(result_json(base, result, fits, refusal), indent=2) + "\n")
     if refusal:
         print(f"rig-sim fit: {refusal}", file=sys.stderr)
-        return EXIT_FAILED
+        return EXIT_FAILURE
     for line in warnings(result):
         print(f"rig-sim fit: {line}", file=sys.stderr)
     write_params(out, args.start, result, fits, records)
@@ -134,7 +133,7 @@ def warnings(result: FitResult) -> list[str]:
 def report(base: Plant, result: FitResult, fits: list[tuple[float, float]]) -> str:
     start = values(base)
     widened = {name for o in result.starts for name in o.apart} & set(WEAK)
-    lines = [f"{'parameter':22s} {'start':>12s} {'fitted':>12s} {'95% CI':>8s}"]
+    lines = [f"{'parameter':30s} {'start':>12s} {'fitted':>12s} {'95% CI':>8s}"]
     for i, (p, v0, v) in enumerate(zip(FITTED, start, values(result.plant), strict=True)):
         interval = f"{interval_text(i, result.ci[i]):>8s}" if i in result.fitted else "   fixed"
         note = "  (as wide as the starts: their split is weakly pinned)" if p.name in widened else ""

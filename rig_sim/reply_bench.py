@@ -36,6 +36,7 @@ from firmware_protocol.process import start_ready
 from firmware_protocol.run_files import EMULATOR_JSON
 
 from .config import FIRMWARE_DEFAULT
+from .exitcodes import EXIT_OK
 
 SPIN_S = 150e-6  # the client sleeps until this long before a deadline, then spins: on time, to time the emulator
 
@@ -139,7 +140,7 @@ def main(duration_s: float, firmwares: tuple[str, ...] = (FIRMWARE_DEFAULT,)) ->
         print("emulator CPU by firmware (median of its runs): " + ", ".join(
             f"{f} {100 * statistics.median(v):.1f} % ({len(v)} runs: {', '.join(f'{100 * x:.1f}' for x in v)})"
             for f, v in shares.items()))
-    return 0
+    return EXIT_OK
 
 
 def _print(r: dict, duration_s: float, firmware: str) -> None:
