@@ -18,13 +18,18 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/abs-hil run
 
-# pytest's own JUnit XML is kept in test-output/ (CI reads it, as a lab's Jenkins would).
+# Two parts, one after the other: the tests that neither run in realtime nor time anything on
+# two workers (pytest-xdist), then the realtime ones alone, so that nothing else shares the
+# machine with a realtime loop. Both always run; either failing fails make test. pytest's own
+# JUnit XML of each is kept in test-output/ (CI reads them, as a lab's Jenkins would).
 test: $(STAMP) lint browser cyclictest socketcan-tools arm-tools
-	$(BIN)/python -m pytest --junitxml=test-output/pytest-junit.xml
+	@$(BIN)/python -m pytest -m "not realtime" -n 2 --dist loadgroup --junitxml=test-output/pytest-junit-not-realtime.xml; a=$$?; \
+	  $(BIN)/python -m pytest -m realtime --junitxml=test-output/pytest-junit-realtime.xml; b=$$?; \
+	  exit $$(( a || b ))
 
 # The quick inner loop: every test that neither runs in realtime nor is slow, and the lint.
 check: $(STAMP) lint
-	$(BIN)/python -m pytest -m "not realtime and not slow" -p no:cacheprovider
+	$(BIN)/python -m pytest -m "not realtime and not slow" -n 2 --dist loadgroup -p no:cacheprovider
 
 # The 3-minute lockstep soak (make test soaks for one): the same test, the same checks.
 soak: $(STAMP)

@@ -1,15 +1,35 @@
 """pytest hooks: the fault table is of one run and of tests that passed, the machine's stall
 witnesses watch the realtime tests, and more than one run excused as the machine's fails
-the suite."""
+the suite.
+
+make test runs the suite in two parts, one after the other: `-m "not realtime"` on two
+workers (pytest-xdist), then `-m realtime` alone. Each part (a worker's rows too) writes its
+own file under test-output/fault_matrix.parts/; every session merges them into
+test-output/fault_matrix.json, which is a whole run only when one session ran everything
+or the two parts of make test both ran, on the same commit (tests/fault_table.py checks)."""
 
 import json
+import os
 
 import pytest
 
-from helpers import EXCUSED_RUNS, FAULT_RESULTS, MAX_EXCUSED_RUNS, ROOT, run_facts, settle_rows, start_witnesses
+from helpers import (
+    EXCUSED_RUNS,
+    FAULT_PARTS,
+    FAULT_RESULTS,
+    MAX_EXCUSED_RUNS,
+    ROOT,
+    merge_fault_parts,
+    part_file,
+    run_facts,
+    settle_rows,
+    start_witnesses,
+)
 
 _witnesses = []
 _realtime = []
+# The two parts of make test: after the first, the second completes the run.
+MAKE_TEST_PARTS = ("not realtime", "realtime")
 
 
 @pytest.fixture(scope="session")
@@ -17,20 +37,51 @@ def root():
     return ROOT
 
 
+def _part(config) -> str:
+    return config.option.markexpr or "all"
+
+
+def _worker() -> str:
+    return os.environ.get("PYTEST_XDIST_WORKER", "main")
+
+
+def _controller(config) -> bool:
+    return not hasattr(config, "workerinput")  # an xdist worker has it
+
+
 def pytest_sessionstart(session):
-    # The fault table is written from one test run's figures, never a mix of runs.
-    FAULT_RESULTS.parent.mkdir(exist_ok=True)
-    FAULT_RESULTS.write_text(json.dumps({"_run": run_facts()}, indent=2) + "\n")
+    # The fault table is written from one test run's figures, never a mix of runs: a part
+    # starts its own files afresh, and a whole run or the first part of make test every file.
+    if not _controller(session.config):
+        return
+    FAULT_PARTS.mkdir(parents=True, exist_ok=True)
+    part = _part(session.config)
+    first = part in ("all", MAKE_TEST_PARTS[0])
+    for f in FAULT_PARTS.glob("*.json"):
+        if first or f.name.startswith(part_file(part).stem + "."):
+            f.unlink()
 
 
 _failed: list[str] = []
 
 
 def pytest_runtest_logreport(report):
-    """A test's fault-table rows reach the table only once its call has passed."""
-    settle_rows(report)
+    """A test's fault-table rows reach the table only once its call has passed. The rows are
+    kept in the process that ran the test (an xdist worker's own file)."""
+    settle_rows(report, part_file(_part_of_running(), _worker()))
     if report.failed:
         _failed.append(report.nodeid)
+
+
+_CONFIG = []
+
+
+def pytest_configure(config):
+    _CONFIG.append(config)
+
+
+def _part_of_running() -> str:
+    return _part(_CONFIG[0]) if _CONFIG else "all"
 
 
 def pytest_collection_finish(session):
@@ -56,14 +107,22 @@ def pytest_sessionfinish(session, exitstatus):
     for proc in _witnesses:
         proc.terminate()
         proc.wait(5)
+    if not _controller(session.config):
+        return
     if len(EXCUSED_RUNS) > MAX_EXCUSED_RUNS:
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
     # Whether this session may give the fault table its figures (tests/fault_table.py checks).
     option = session.config.option
-    whole = not option.keyword and not option.markexpr and not option.deselect and \
+    unselected = not option.keyword and not option.deselect and \
         session.config.args == list(session.config.getini("testpaths"))
-    data = json.loads(FAULT_RESULTS.read_text()) if FAULT_RESULTS.exists() else {"_run": run_facts()}
-    data["_session"] = {"exit_status": int(session.exitstatus), "failed": sorted(set(_failed)),
-                        "collected": session.testscollected, "whole_suite": whole,
-                        "excused_runs": EXCUSED_RUNS}
-    FAULT_RESULTS.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    part = _part(session.config)
+    rows = {}
+    for f in sorted(FAULT_PARTS.glob(part_file(part, "*").name)):  # this part's rows, each worker's
+        rows.update(json.loads(f.read_text()))
+        f.unlink()
+    record = {**rows, "_run": run_facts(),
+              "_session": {"part": part, "exit_status": int(session.exitstatus), "failed": sorted(set(_failed)),
+                           "collected": session.testscollected, "unselected": unselected,
+                           "excused_runs": EXCUSED_RUNS}}
+    part_file(part).write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+    FAULT_RESULTS.write_text(json.dumps(merge_fault_parts(MAKE_TEST_PARTS), indent=2, sort_keys=True) + "\n")

@@ -23,7 +23,8 @@ session = results.get("_session")
 if session is None:
     refuse("no session record: the test run did not finish")
 if not session["whole_suite"]:
-    refuse("from a partial test run (a -k, -m, --deselect or path selection), not make test")
+    refuse("from a partial test run (a -k, -m, --deselect or path selection, or only one of make test's two "
+           "parts), not make test")
 # The one test that judges the committed table, not the figures: it fails whenever the
 # table's form changed, until this script has written the new one.
 failed = [t for t in session["failed"] if t != TABLE_DOC_TEST]

@@ -31,7 +31,11 @@ def run_cli(name: str, *args: str, cwd: Path = ROOT, timeout: float = 120) -> su
                           timeout=timeout)
 
 
-_next_port = [44000 + (os.getpid() % 400) * 20]
+# Each test process its own block of ports: xdist's workers (gw0, gw1) run side by side, and
+# a worker takes a port for nearly every test it runs, so their blocks must not meet.
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "")
+_WORKER_INDEX = int(_WORKER[2:]) + 1 if _WORKER.startswith("gw") and _WORKER[2:].isdigit() else 0
+_next_port = [40000 + _WORKER_INDEX * 5000 + (os.getpid() % 10) * 400]
 
 
 def free_port() -> int:
@@ -102,6 +106,51 @@ class RigSimProcess:
 
 
 FAULT_RESULTS = ROOT / "test-output" / "fault_matrix.json"
+FAULT_PARTS = ROOT / "test-output" / "fault_matrix.parts"  # each part's session record and its workers' rows
+
+
+def part_file(part: str, worker: str | None = None) -> Path:
+    """A part's session record (part: its -m expression, or "all"), or with `worker` that
+    worker's rows ("*" for a glob of them)."""
+    slug = part.replace(" ", "_")
+    return FAULT_PARTS / (f"{slug}.json" if worker is None else f"{slug}.rows-{worker}.json")
+
+
+def merge_fault_parts(make_test_parts: tuple[str, str]) -> dict:
+    """test-output/fault_matrix.json from the parts' records: a whole run's (one session that
+    ran everything, or make test's two parts on the same commit), else the latest part's,
+    marked not whole."""
+    records = {}
+    for f in sorted(FAULT_PARTS.glob("*.json"), key=lambda f: f.stat().st_mtime):
+        if ".rows-" not in f.name:
+            record = json.loads(f.read_text())
+            records[record["_session"]["part"]] = record
+    if not records:
+        return {"_run": run_facts()}
+    whole = records.get("all")
+    pair = [records[p] for p in make_test_parts if p in records]
+    if whole is not None:
+        chosen = [whole]
+    elif len(pair) == 2:
+        chosen = pair
+    else:
+        chosen = [list(records.values())[-1]]
+    merged: dict = {}
+    for record in chosen:
+        merged.update({k: v for k, v in record.items() if not k.startswith("_")})
+    sessions = [r["_session"] for r in chosen]
+    same_run = len({r["_run"]["commit"] for r in chosen}) == 1
+    merged["_run"] = chosen[-1]["_run"]
+    merged["_session"] = {
+        "parts": [s["part"] for s in sessions],
+        "exit_status": max(s["exit_status"] for s in sessions),
+        "failed": sorted({t for s in sessions for t in s["failed"]}),
+        "collected": sum(s["collected"] for s in sessions),
+        "whole_suite": same_run and all(s["unselected"] for s in sessions) and (
+            whole is not None or len(pair) == 2),
+        "excused_runs": [line for s in sessions for line in s["excused_runs"]],
+    }
+    return merged
 FAULT_GROUPS = ("loss", "delay", "stall", "duplicate", "corrupt", "kill", "loop", "signal", "bus", "traffic", "input",
                 "rig", "config")
 FAULT_TABLE = ROOT / "docs" / "fault-matrix.md"

@@ -22,7 +22,11 @@ import pytest
 
 from helpers import ROOT
 
-pytestmark = [pytest.mark.slow, pytest.mark.realtime]
+# Every block is slow to run; a block whose commands run a realtime loop or emulator (or a
+# bench) is also realtime, and runs in make test's part that has the machine to itself. All of
+# them share the host-local bus's default address, so under xdist they run one after another,
+# on one worker (the group "docs").
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("docs")]
 
 DOCS = (ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")))
 LINKED = (".venv", "configs", "examples", "tests", "Makefile", "pyproject.toml")  # a clone's, beside each block
@@ -124,6 +128,24 @@ def blocks() -> list[Block]:
 
 
 BLOCKS = blocks()
+# What runs against the wall clock unless it says --clock lockstep: the loop, the emulator, the benches.
+REALTIME_PREFIXES = ("abs-hil run", "abs-hil bench", "abs-hil soak", "abs-hil identify", "abs-hil show", "make bench",
+                     "make run", "rig-sim")
+OFFLINE_PREFIXES = ("rig-sim fit", "rig-sim roads", "rig-sim open-loop")
+
+
+def runs_in_realtime(written: str) -> bool:
+    """Whether the command as it runs here (RUN_AS applied) runs against the wall clock."""
+    if written in NOT_RUN:
+        return False
+    command = RUN_AS.get(written, (written, ""))[0].removeprefix(".venv/bin/")
+    return ("--clock lockstep" not in command and command.startswith(REALTIME_PREFIXES)
+            and not command.startswith(OFFLINE_PREFIXES))
+
+
+def block_params() -> list:
+    return [pytest.param(b, id=b.id, marks=[pytest.mark.realtime] if any(map(runs_in_realtime, b.commands)) else [])
+            for b in BLOCKS]
 
 
 def test_the_docs_have_command_blocks_and_every_exception_is_still_in_them():
@@ -169,7 +191,7 @@ def _stop(proc: subprocess.Popen, command: str) -> None:
     assert proc.returncode == 0, f"{command}: exit {proc.returncode} on SIGTERM: {err[-1000:]}"
 
 
-@pytest.mark.parametrize("block", BLOCKS, ids=[b.id for b in BLOCKS])
+@pytest.mark.parametrize("block", block_params())
 def test_a_command_block_runs_as_written(block, clone):
     ws = _workspace(clone, block)
     services: list[tuple[subprocess.Popen, str]] = []

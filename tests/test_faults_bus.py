@@ -20,6 +20,7 @@ def timed_run(*args):
     return result, time.monotonic() - start
 
 
+@pytest.mark.realtime  # it times itself: in make test's part that runs alone
 def test_missing_vcan0_says_how_to_create_it(tmp_path):
     skip_unless_interface_absent("vcan0")
     cfg = ROOT / "configs/vcan0.yaml"
@@ -32,6 +33,7 @@ def test_missing_vcan0_says_how_to_create_it(tmp_path):
     assert took_s < 1.5  # process start-up included
 
 
+@pytest.mark.realtime  # it times itself: in make test's part that runs alone
 def test_real_rig_config_refuses_to_run_without_its_interface(tmp_path):
     skip_unless_interface_absent("can0")  # --arm, so only where no rig can be on can0
     result, took_s = timed_run("--config", "configs/rig.yaml", "--arm", "--out", str(tmp_path / "run"))

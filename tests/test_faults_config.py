@@ -114,7 +114,8 @@ def test_rig_sim_with_a_bad_config_exits_2_in_one_line(tmp_path):
 def test_an_out_folder_that_cannot_be_written_is_one_line_exit_2(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")  # a file where the run folder's parent should be
-    result = run_cli("abs-hil", "run", "--rerun", "off", "--out", str(blocker / "run"))
+    result = run_cli("abs-hil", "run", "--config", str(hil_config(tmp_path)), "--rerun", "off", "--out",
+                     str(blocker / "run"))
     assert result.returncode == 2, result.stderr
     assert result.stderr.strip() == f"abs-hil run: cannot write the run folder {blocker / 'run'}: Not a directory; " \
                                     "check --out"

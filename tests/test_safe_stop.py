@@ -2,6 +2,7 @@
 receiver, retried when the bus refuses one, and never a lost frame counted as sent."""
 
 import can
+import pytest
 
 from abs_hil.safety.cycle import SAFE_COMMAND, SAFE_COMMAND_CYCLES
 from abs_hil.safety.safe_stop import SAFE_SEND_WINDOW_S, safe_frame, send_safe_commands
@@ -63,6 +64,7 @@ def test_refused_sends_are_retried_and_the_rig_takes_every_frame_that_went_out()
         assert [c.counter for c in taken] == [5, 6, 7, 8, 9]  # advanced only for frames the bus took
 
 
+@pytest.mark.realtime  # it times itself: in make test's part that runs alone
 def test_a_bus_that_takes_nothing_is_tried_until_the_watchdog_has_acted_and_never_raises():
     import time
     with RefusingBus("safe-stop-dead", refuse=10**9) as bus:

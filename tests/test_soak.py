@@ -11,7 +11,7 @@ import pytest
 
 from abs_hil.series.soak import report
 
-from helpers import run_cli
+from helpers import hil_config, run_cli
 
 # make test soaks for one minute; make soak for three (SOAK_MINUTES=3), with the same checks.
 # What they guard fails at once either way: a file descriptor or a shared-memory segment left
@@ -23,8 +23,8 @@ RUN_S = 9.0  # one lockstep run with its start-up, measured 8-9 s on the 2-core 
 @pytest.mark.slow
 def test_a_soak_stops_every_run_and_grows_no_memory_files_or_shared_memory(tmp_path):
     out = tmp_path / "soak"
-    result = run_cli("abs-hil", "soak", "--minutes", f"{SOAK_MINUTES:g}", "--clock", "lockstep", "--rerun", "off",
-                     "--out", str(out), timeout=SOAK_MINUTES * 60 + 240)
+    result = run_cli("abs-hil", "soak", "--minutes", f"{SOAK_MINUTES:g}", "--config", str(hil_config(tmp_path)),
+                     "--clock", "lockstep", "--rerun", "off", "--out", str(out), timeout=SOAK_MINUTES * 60 + 240)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     r = json.loads((out / "soak.json").read_text())
     assert r["runs"] >= max(2, int(0.5 * SOAK_MINUTES * 60 / RUN_S)) and r["stopped"] == r["runs"]
