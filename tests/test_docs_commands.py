@@ -62,8 +62,6 @@ RUN_AS = {  # (what runs instead, why)
                                                             "half a minute of it, not 3"),
     ".venv/bin/abs-hil identify --out runs/id": (".venv/bin/abs-hil identify --clock lockstep --out runs/id",
                                                  "lockstep, as the line's comment offers"),
-    "abs-hil identify --out runs/id": ("abs-hil identify --clock lockstep --out runs/id",
-                                       "lockstep, as the line's comment offers"),
     ".venv/bin/abs-hil campaign configs/campaigns/retune_on_plant.yaml --set emulator.rig.params=my_rig.yaml": (
         f".venv/bin/abs-hil campaign configs/campaigns/retune_on_plant.yaml --set emulator.rig.params={MOVED_RIG}",
         "a fitted plant's file of the tests' own: this block has no identification of its own"),
@@ -238,5 +236,4 @@ def _fitted_within_tolerance(ws: Path, done: subprocess.CompletedProcess) -> Non
     assert not misses, misses
 
 
-CHECKS = {"rig-sim fit runs/id --out my_rig.yaml": _fitted_within_tolerance,
-          ".venv/bin/rig-sim fit runs/id --from maker --out my_rig.yaml": _fitted_within_tolerance}
+CHECKS = {".venv/bin/rig-sim fit runs/id --from maker --out my_rig.yaml": _fitted_within_tolerance}
