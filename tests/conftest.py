@@ -10,6 +10,7 @@ or the two parts of make test both ran, on the same commit (tests/fault_table.py
 
 import json
 import os
+import shutil
 
 import pytest
 
@@ -17,6 +18,7 @@ from helpers import (
     EXCUSED_RUNS,
     FAULT_PARTS,
     FAULT_RESULTS,
+    IDENTIFICATIONS,
     MAX_EXCUSED_RUNS,
     ROOT,
     merge_fault_parts,
@@ -60,6 +62,8 @@ def pytest_sessionstart(session):
     for f in FAULT_PARTS.glob("*.json"):
         if first or f.name.startswith(part_file(part).stem + "."):
             f.unlink()
+    if first:  # identifications made by an earlier run's code are not this run's
+        shutil.rmtree(IDENTIFICATIONS, ignore_errors=True)
 
 
 _failed: list[str] = []

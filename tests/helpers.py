@@ -71,6 +71,37 @@ def yaml_config(tmp_path: Path, base: str = "configs/hil.yaml", name: str = "con
     return path
 
 
+# One lockstep identification per plant for a whole test run, every xdist worker included: the
+# first test that asks makes it (under a lock), the others read it. make test's first part
+# (or a whole run) starts without any (tests/conftest.py).
+IDENTIFICATIONS = ROOT / "test-output" / "identifications"
+MOVED_RIG = ROOT / "tests" / "data" / "moved_rig.yaml"
+IDENTIFIED_PLANTS = {"maker": None, "moved": MOVED_RIG}  # the emulator's default plant, and one the fit does not know
+
+
+def shared_identification(plant: str) -> tuple[subprocess.CompletedProcess, Path]:
+    """`abs-hil identify --clock lockstep` of every experiment against the emulator running
+    `plant` (IDENTIFIED_PLANTS): what it printed and exited with, and its folder."""
+    import fcntl
+    IDENTIFICATIONS.mkdir(parents=True, exist_ok=True)
+    out, said = IDENTIFICATIONS / plant, IDENTIFICATIONS / f"{plant}.json"
+    with open(IDENTIFICATIONS / f"{plant}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not said.exists():
+            work = IDENTIFICATIONS / f"{plant}-config"
+            sets = []
+            if IDENTIFIED_PLANTS[plant] is not None:
+                emulator = yaml_config(work, "configs/emulator.yaml", "emulator.yaml",
+                                       rig__params=str(IDENTIFIED_PLANTS[plant]))
+                sets = ["--set", f"emulator.config={emulator}"]
+            result = run_cli("abs-hil", "identify", "--config", str(hil_config(work)), *sets, "--clock", "lockstep",
+                             "--rerun", "off", "--quiet", "--out", str(out), timeout=600)
+            said.write_text(json.dumps({"returncode": result.returncode, "stdout": result.stdout,
+                                        "stderr": result.stderr}))
+    done = json.loads(said.read_text())
+    return subprocess.CompletedProcess(["abs-hil", "identify"], done["returncode"], done["stdout"], done["stderr"]), out
+
+
 def skip_unless_interface_absent(name: str) -> None:
     """A test outside the SocketCAN guest passes --arm only after this: on a lab PC the rig
     may be on can0. It skips, before anything starts, when the interface exists here."""

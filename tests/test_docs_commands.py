@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from helpers import ROOT
+from helpers import IDENTIFICATIONS, ROOT, shared_identification
 
 # Every block is slow to run; a block whose commands run a realtime loop or emulator (or a
 # bench) is also realtime, and runs in make test's part that has the machine to itself. All of
@@ -60,8 +60,10 @@ RUN_AS = {  # (what runs instead, why)
                                           "2 runs and a 3 s cyclictest floor: make bench has the 30"),
     ".venv/bin/abs-hil soak --minutes 3 --clock lockstep": (".venv/bin/abs-hil soak --minutes 0.5 --clock lockstep",
                                                             "half a minute of it, not 3"),
-    ".venv/bin/abs-hil identify --out runs/id": (".venv/bin/abs-hil identify --clock lockstep --out runs/id",
-                                                 "lockstep, as the line's comment offers"),
+    ".venv/bin/abs-hil identify --out runs/id": (
+        f"cp -r {IDENTIFICATIONS / 'maker'} runs/id",
+        "the suite's one identification of the maker plant (tests/helpers.py shared_identification: this "
+        "command with --clock lockstep, as the line's comment offers, on a port of its own), copied"),
     ".venv/bin/abs-hil campaign configs/campaigns/retune_on_plant.yaml --set emulator.rig.params=my_rig.yaml": (
         f".venv/bin/abs-hil campaign configs/campaigns/retune_on_plant.yaml --set emulator.rig.params={MOVED_RIG}",
         "a fitted plant's file of the tests' own: this block has no identification of its own"),
@@ -203,6 +205,9 @@ def test_a_command_block_runs_as_written(block, clone):
                 skipped.append(f"{written}: {NOT_RUN[written]}")
                 continue
             command = RUN_AS.get(written, (written, ""))[0]
+            if str(IDENTIFICATIONS) in command:
+                made, _ = shared_identification("maker")
+                assert made.returncode == 0, made.stderr[-2000:]
             if command in SERVICES:
                 _stop(_service(command, ws), command)
                 continue

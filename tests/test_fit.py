@@ -16,19 +16,15 @@ from rig_sim.bus_record import BadRunFolder, read_bus_record
 from rig_sim.fit import BRAKE, CURVE, FITTED, JUMP_INDEX, Residuals, coordinates, peak_of, plant_with, values
 from rig_sim.plant import load_plant
 from rig_sim.torque_points import brake_samples, curve_samples, fit_brake, joined
-from tests.helpers import ROOT, hil_config, realtime_run, run_cli, yaml_config
 
-MOVED_RIG = ROOT / "tests" / "data" / "moved_rig.yaml"
+from helpers import MOVED_RIG, ROOT, hil_config, realtime_run, run_cli, shared_identification, yaml_config
 
 
 @pytest.fixture(scope="module")
-def moved_identification(tmp_path_factory):
-    """abs-hil identify in lockstep against the emulator running a plant the fit does not know."""
-    tmp = tmp_path_factory.mktemp("moved")
-    emulator = yaml_config(tmp, "configs/emulator.yaml", "emulator.yaml", rig__params=str(MOVED_RIG))
-    out = tmp / "id"
-    result = run_cli("abs-hil", "identify", "--config", str(hil_config(tmp)), "--set", f"emulator.config={emulator}",
-                     "--clock", "lockstep", "--rerun", "off", "--quiet", "--out", str(out), timeout=600)
+def moved_identification():
+    """abs-hil identify in lockstep against the emulator running a plant the fit does not know:
+    the suite's one identification of it."""
+    result, out = shared_identification("moved")
     assert result.returncode == 0, result.stderr[-2000:]
     return out
 

@@ -9,7 +9,8 @@ import pytest
 from abs_hil.safety.programs import PROGRAMS
 from firmware_protocol.contract import OVERSPEED_TRIP_RPM
 from firmware_protocol.identification import EXPERIMENTS
-from tests.helpers import hil_config, run_cli, yaml_config
+
+from helpers import run_cli, shared_identification, yaml_config
 
 # The issue's budget for the whole identification, in rig time.
 IDENTIFICATION_BUDGET_S = 300.0
@@ -17,13 +18,10 @@ OVERSPEED_TRIP_RADPS = OVERSPEED_TRIP_RPM * 2 * math.pi / 60
 
 
 @pytest.fixture(scope="module")
-def identification(tmp_path_factory):
-    """Every experiment against the emulator's default (maker) plant, in lockstep."""
-    tmp = tmp_path_factory.mktemp("identify")
-    out = tmp / "id"
-    result = run_cli("abs-hil", "identify", "--config", str(hil_config(tmp)), "--clock", "lockstep",
-                     "--rerun", "off", "--quiet", "--out", str(out), timeout=600)
-    return result, out
+def identification():
+    """Every experiment against the emulator's default (maker) plant, in lockstep: the suite's
+    one such identification (the docs' quickstart fits it too)."""
+    return shared_identification("maker")
 
 
 @pytest.mark.slow

@@ -10,7 +10,8 @@ import sys
 import pytest
 
 from sil_harness.fit_score import BRAKE_START
-from tests.helpers import ROOT, free_port
+
+from helpers import ROOT, free_port
 
 # Plant PLANT of seed SEED's draw of PLANTS (the bench's seed of 2026-12-22, docs/results.md),
 # chosen for its margins there: every parameter within 0.3 of its tolerance (the viscous
