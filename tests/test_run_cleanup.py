@@ -8,11 +8,18 @@ from pathlib import Path
 
 import pytest
 
+from firmware_protocol.rings import ring_creator
+
 from helpers import hil_config, run_cli
 
 
 def _shared_memory() -> set[str]:
-    return {p.name for p in Path("/dev/shm").iterdir()} if Path("/dev/shm").is_dir() else set()
+    """/dev/shm but the rings of a run still under way (another xdist worker's): a ring names
+    the process that made it (ring_creator), so one whose maker is gone is left behind."""
+    if not Path("/dev/shm").is_dir():
+        return set()
+    return {p.name for p in Path("/dev/shm").iterdir()
+            if (pid := ring_creator(p.name)) is None or not Path(f"/proc/{pid}").exists()}
 
 
 def _processes_writing_to(folder: Path) -> list[str]:

@@ -16,6 +16,9 @@ from helpers import hil_config, run_cli
 # make test soaks for one minute; make soak for three (SOAK_MINUTES=3), with the same checks.
 # What they guard fails at once either way: a file descriptor or a shared-memory segment left
 # by a run shows from the second run on, and the loop's memory trend is per run.
+# One worker runs this module's tests one after another: the sampler's test leaves a ring of a
+# process that is gone on purpose, which a soak beside it would count as its own leak.
+pytestmark = pytest.mark.xdist_group("soak")
 SOAK_MINUTES = float(os.environ.get("SOAK_MINUTES", "1"))
 RUN_S = 9.0  # one lockstep run with its start-up, measured 8-9 s on the 2-core VM
 
