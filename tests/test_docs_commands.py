@@ -208,6 +208,7 @@ def test_a_command_block_runs_as_written(block, clone):
             if str(IDENTIFICATIONS) in command:
                 made, _ = shared_identification("maker")
                 assert made.returncode == 0, made.stderr[-2000:]
+                (ws / "runs").mkdir(exist_ok=True)  # where identify would have made it
             if command in SERVICES:
                 _stop(_service(command, ws), command)
                 continue

@@ -24,7 +24,9 @@ from firmware_protocol.frames import Request
 
 from helpers import ROOT, hil_config, record_fault, run_cli
 
-pytestmark = [pytest.mark.socketcan, pytest.mark.slow]  # about 2 minutes, one guest boot
+# realtime too: its one boot holds a realtime smoke run, and the guest kernel (user-mode Linux)
+# panicked ("Segfault with no mm") once it shared the machine with a second test worker.
+pytestmark = [pytest.mark.socketcan, pytest.mark.slow, pytest.mark.realtime]  # about 2 minutes, one guest boot
 SOCKETCAN = ROOT / "tests" / "socketcan"
 INTERFACES = ("vcan0", "vcan1", "can0")
 FOREIGN_ID = 0x7F1
