@@ -62,7 +62,8 @@ PARENT_CHECK_TICKS = 500
 LOCKSTEP_SESSION_GAP_S = 1.0
 LOCKSTEP_GAP_TICKS = round(WATCHDOG_TIMEOUT_S / PERIOD_S) + 2
 TICK_SLACK_S = 0.0009
-WINDING_DOWN_S = WATCHDOG_TIMEOUT_S + 2 * RIG_STATUS.cycle_time_s
+WINDING_DOWN_S = WATCHDOG_TIMEOUT_S + 2 * RIG_STATUS.cycle_time_s  # of the firmware's clock
+WINDING_DOWN_WALL_MAX_S = 1.0  # ... and at most this of the wall clock, an emulator far behind
 U32 = 0xFFFFFFFF
 
 
@@ -117,21 +118,25 @@ class Emulator:
         self._pending: list[tuple[float, int, int, bytes]] = []  # (due, seq, id, data)
         self._seq = 0
         self._stop = False
-        self._stop_at = 0.0
+        self._stop_at = 0.0     # the wall clock when the stop was asked ...
+        self._stop_at_fw_s = 0.0  # ... and the firmware's
         self.send_failures = 0
         self._last_send_report = 0.0
 
     # -- process --------------------------------------------------------------------------
     def request_stop(self, *_args: object) -> None:
         if not self._stop:
-            self._stop_at = time.monotonic()
+            self._stop_at, self._stop_at_fw_s = time.monotonic(), self.ticks * PERIOD_S
         self._stop = True
 
     def _winding_down(self) -> bool:
         """Realtime, asked to stop while spinning up or braking: go on, as the rig would, until
         the firmware is out of its active states (the last RELEASE taken, or its watchdog),
-        at most a watchdog and two status periods; so that its truth shows how the rig ended."""
-        return self.state in _ACTIVE and time.monotonic() - self._stop_at < WINDING_DOWN_S
+        at most a watchdog and two status periods; so that its truth shows how the rig ended.
+        Of the firmware's own clock: an emulator held off its CPU catches its ticks up, and a
+        wall-clock bound ended one still braking (rig ended in SPIN_UP, CI, 2026-12-22)."""
+        return (self.state in _ACTIVE and self.ticks * PERIOD_S - self._stop_at_fw_s < WINDING_DOWN_S
+                and time.monotonic() - self._stop_at < WINDING_DOWN_WALL_MAX_S)
 
     def run(self) -> int:
         in_main = threading.current_thread() is threading.main_thread()

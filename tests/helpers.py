@@ -443,3 +443,26 @@ def lockstep_run(args=(), reply_timeout=1.0):
             client.close()
         assert rig.stop() == 0
     return [(i, d) for _, i, d in client.frames]
+
+
+def held(config, role: str) -> bool:
+    """Whether someone holds `role`'s lock of the bus (firmware_protocol/bus_lock.py)."""
+    from firmware_protocol.bus_lock import BusInUse, BusLock
+    try:
+        BusLock(config, role).acquire().release()
+    except BusInUse:
+        return True
+    return False
+
+
+def wait_held(config, role: str, run: subprocess.Popen, timeout_s: float = 20.0) -> None:
+    """Until the run's `role` holds the bus; what the run said if it ended first."""
+    import pytest
+    end = time.monotonic() + timeout_s
+    while not held(config, role):
+        if run.poll() is not None:
+            out, err = run.communicate()
+            pytest.fail(f"the run ended (exit {run.returncode}) before its {role} held the bus: "
+                        f"{out[-800:]} {err[-1500:]}")
+        assert time.monotonic() < end, f"nobody took the {role} lock of {config.describe()}"
+        time.sleep(0.02)

@@ -13,29 +13,25 @@ import pytest
 
 from abs_hil.safety.supervisor import FaultKind
 from firmware_protocol.bus import BusConfig
-from firmware_protocol.bus_lock import BusInUse, BusLock
 from firmware_protocol.codec import BRAKE_COMMAND
 from firmware_protocol.contract import CYCLE_COUNTER_MODULO
 from firmware_protocol.frames import Request
 
-from helpers import BIN, ROOT, Client, free_port, hil_config, realtime_run, record_fault, rig_ended_safe, run_cli
+from helpers import (
+    BIN,
+    ROOT,
+    Client,
+    free_port,
+    held,
+    hil_config,
+    realtime_run,
+    record_fault,
+    rig_ended_safe,
+    run_cli,
+    wait_held,
+)
 
 pytestmark = pytest.mark.realtime
-
-
-def held(config: BusConfig, role) -> bool:
-    try:
-        BusLock(config, role).acquire().release()
-    except BusInUse:
-        return True
-    return False
-
-
-def wait_held(config: BusConfig, role, timeout_s: float = 20.0) -> None:
-    end = time.monotonic() + timeout_s
-    while not held(config, role):
-        assert time.monotonic() < end, f"nobody took the {role} lock of {config.describe()}"
-        time.sleep(0.02)
 
 
 def start_run(cfg, out):
@@ -49,7 +45,7 @@ def test_a_second_run_or_emulator_on_the_same_bus_is_refused_before_it_sends_any
     cfg = hil_config(tmp_path, port)
     first = start_run(cfg, tmp_path / "first")
     try:
-        wait_held(bus, "rig")  # the first run's emulator is up: its controller holds the bus already
+        wait_held(bus, "rig", first)  # the first run's emulator is up: its controller holds the bus already
         assert held(bus, "controller")
         heard = []
         with can.Bus(interface="udp_multicast", channel=bus.channel, port=port, hop_limit=0) as listener:
@@ -91,7 +87,7 @@ def test_a_brake_command_this_run_did_not_send_ends_it_with_the_safe_command(tmp
     run = start_run(cfg, out)
     other = Client(port)  # another host's controller on a real bus: one RELEASE of its own
     try:
-        wait_held(BusConfig(port=port), "rig")
+        wait_held(BusConfig(port=port), "rig", run)
         time.sleep(2.0)  # into the run's spin-up (about 4 s of it)
         other.send(Request.RELEASE)
         _, err = run.communicate(timeout=60)

@@ -116,12 +116,11 @@ def test_a_fit_without_a_held_out_run_or_onto_an_existing_file_is_refused(moved_
 BRAKE_NAMES = ("brake_gain_nm", "brake_offset_nm", "brake_jump_nm", "brake_lag_per_s")
 
 
-def brake_unknown(tmp_path: Path, keep: tuple[str, ...] = ()) -> Path:
-    """The recovery plant with its brake map and lag (but `keep`) back at the manual set's: what
-    the fit is to find."""
+def brake_unknown(tmp_path: Path) -> Path:
+    """The recovery plant with its brake map and lag back at the manual set's: what the fit is to find."""
     import yaml
     data = yaml.safe_load(MOVED_RIG.read_text())
-    data["rig"] = {k: v for k, v in data["rig"].items() if not k.startswith("brake_") or k in keep}
+    data["rig"] = {k: v for k, v in data["rig"].items() if not k.startswith("brake_")}
     path = tmp_path / "brake_unknown.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -151,9 +150,10 @@ def test_the_fit_recovers_a_brake_map_it_does_not_know_within_two_percent(moved_
 def test_a_realtime_identification_gives_the_brake_map_back_within_two_percent(tmp_path):
     # Realtime is identify's default and a rig's only clock: commands at jittered times, sent
     # late after this VM's stalls, replies lost meanwhile. The suite's short form: the brake
-    # steps and the held-out run (about 40 s of rig time) and the map's three parameters, the
-    # lag left at the truth. The whole brake from four runs in realtime, and every parameter,
-    # are make bench-identify's (docs/results.md).
+    # ramps and the held-out run (35 s of rig time) and the brake's four parameters. (The
+    # steps alone and the map's three with the lag held at the truth gave the gain +15 %,
+    # even in lockstep: the steps do not separate gain and offset.) Every parameter from
+    # every run is make bench-identify's (docs/results.md).
     emulator = yaml_config(tmp_path, "configs/emulator.yaml", "emulator.yaml", rig__params=str(MOVED_RIG))
     attempts = []
 
@@ -173,21 +173,20 @@ def test_a_realtime_identification_gives_the_brake_map_back_within_two_percent(t
     assert result.returncode == 0 and summary["result"] == "STOPPED", result.stderr[-2000:]
     params = tmp_path / "params.yaml"
     fit = run_cli("rig-sim", "fit", *(str(out / n) for n in MAP_RUNS_AND_HELD_OUT), "--from",
-                  str(brake_unknown(tmp_path, keep=("brake_lag_per_s",))), "--only", ",".join(MAP_NAMES),
-                  "--out", str(params), timeout=900)
+                  str(brake_unknown(tmp_path)), "--only", ",".join(BRAKE_NAMES), "--out", str(params), timeout=900)
     assert fit.returncode == 0, fit.stdout + fit.stderr
     fitted, truth = load_plant(str(params)), load_plant(str(MOVED_RIG))
-    for name in MAP_NAMES:
+    for name in BRAKE_NAMES:
         f, t = (values(x)[[q.name for q in FITTED].index(name)] for x in (fitted, truth))
-        # The issue's 2 %; from four runs in realtime: gain -0.09 %, offset -0.11 %, jump +0.50 %
+        # The issue's 2 %; measured in realtime: gain -0.02 %, offset -0.07 %, lag -0.66 % (lockstep
+        # +0.00 %, +0.03 %, +0.5 %)
         assert abs(f / t - 1) < 0.02, (name, f, t)
     wheel, road = (float(x) for x in re.search(r"wheel speed ([\d.]+) %, road speed ([\d.]+) %",
                                                fit.stdout).groups())
     assert wheel >= 98.0 and road >= 98.0
 
 
-MAP_RUNS_AND_HELD_OUT = ("brake_steps", "validation")
-MAP_NAMES = ("brake_gain_nm", "brake_offset_nm", "brake_jump_nm")
+MAP_RUNS_AND_HELD_OUT = ("brake_ramps", "validation")
 BRAKING_RUNS = ("brake_steps", "brake_prbs", "brake_ramps")
 
 

@@ -27,11 +27,12 @@ from abs_hil.runtime.dashboard import SERIES
 from abs_hil.runtime.loop import trace_row
 from abs_hil.safety.cycle import ControlCycle
 from abs_hil.safety.supervisor import Phase
+from firmware_protocol.bus import BusConfig
 from firmware_protocol.truth import TRUTH_COLUMNS, TruthRow
 from rig_sim.config import EmulatorConfig
 from rig_sim.emulator import Emulator
 
-from helpers import BIN, ROOT, hil_config
+from helpers import BIN, ROOT, free_port, hil_config, wait_held
 
 
 def test_hil_row_fields_hold_the_cycle_values_they_are_named_for():
@@ -122,11 +123,14 @@ def test_the_counters_count_what_their_texts_say_late_wake_ups_and_skipped_deadl
     skipped. A realtime run whose loop is stopped (SIGSTOP) for 30 ms mid-run has both."""
     assert f"more than {LATE_WAKE_US:g} us late" in HIL_COLUMNS["late_cycles"].text
     assert "skipped" in HIL_COLUMNS["missed_cycles"].text
-    out = tmp_path / "run"
-    proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(hil_config(tmp_path)), "--quiet",
+    out, port = tmp_path / "run", free_port()
+    proc = subprocess.Popen([str(BIN / "abs-hil"), "run", "--config", str(hil_config(tmp_path, port)), "--quiet",
                              "--rerun", "off", "--out", str(out), "--set", "experiment.max_duration_s=4"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)  # start-up, then the loop spinning the wheel up
+    # The emulator up, the loop starts: a fixed wait from the launch stopped it still starting
+    # up (no deadline yet) in a suite run on the AMD VM.
+    wait_held(BusConfig(port=port), "rig", proc)
+    time.sleep(1.0)
     os.kill(proc.pid, signal.SIGSTOP)
     time.sleep(0.03)
     os.kill(proc.pid, signal.SIGCONT)
