@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from abs_hil.exitcodes import EXIT_FAULT
+
 from helpers import IDENTIFICATIONS, ROOT, shared_identification
 
 # Every block is slow to run; a block whose commands run a realtime loop or emulator (or a
@@ -83,6 +85,11 @@ RUN_AS = {  # (what runs instead, why)
     ".venv/bin/abs-hil simulate --config configs/rig_sim.yaml --out DIR": (
         ".venv/bin/abs-hil simulate --config configs/rig_sim.yaml --out runs/rig", "DIR filled in"),
 }
+# The benches that load the machine on purpose (a CPU hog; the loop at normal priority) measure
+# how often a run still stops there. A run that faults instead is their finding, not an error in
+# the doc: exit 1 is then the bench's documented answer (abs_hil/exitcodes.py), every run
+# accounted for in its bench.json and each one ended with the safe command.
+STRESS_BENCHES = {RUN_AS[f".venv/bin/abs-hil bench --runs 10 {flag}"][0] for flag in ("--hog", "--fifo 0")}
 # Blocks that need a run folder of their own first (runs/one): the first line of the block
 # they begin with, and how it is made.
 PREPARE = {"canplayer -I DIR/can.log vcan0=can0": ".venv/bin/abs-hil run --clock lockstep --rerun off --out runs/one"}
@@ -217,6 +224,9 @@ def test_a_command_block_runs_as_written(block, clone):
                 services.append((_service(command, ws), command))
                 continue
             done = _run(command, ws)
+            if command in STRESS_BENCHES and done.returncode == EXIT_FAULT:
+                _every_bench_run_ended_safe(ws, command)
+                continue
             assert done.returncode == 0, f"{command}: exit {done.returncode}: {done.stderr[-2000:]}"
             check = CHECKS.get(command)
             if check is not None:
@@ -232,6 +242,18 @@ def test_a_command_block_runs_as_written(block, clone):
         pytest.skip("; ".join(skipped))
     for line in skipped:
         print(f"not run: {line}")
+
+
+def _every_bench_run_ended_safe(ws: Path, command: str) -> None:
+    """A stress bench that exited 1: its report has every run, each STOPPED or ended by a fault
+    with the safe command sent, and it says how many stopped."""
+    import json
+    report = json.loads(max((ws / "runs").glob("*-bench/bench.json")).read_text())
+    runs = int(re.search(r"--runs (\d+)", command).group(1))
+    results = report["results"]
+    assert len(results) == runs and report["stopped"] < runs, report
+    assert all(r == "STOPPED" or (r.startswith("FAULT") and r.endswith("safe command sent")) for r in results), results
+    print(f"{command}: {report['stopped']} of {runs} STOPPED, exit 1 as documented; {results}")
 
 
 def _fitted_within_tolerance(ws: Path, done: subprocess.CompletedProcess) -> None:
