@@ -17,6 +17,7 @@ from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS
 from firmware_protocol.contract import (
     CONTROLLER_MAX_MISSED_REPLIES,
+    CYCLE_COUNTER_MODULO,
     FIRMWARE_REPLY_BUDGET_US,
     PERIOD_S,
     REPLY_DELAY_MAX_US,
@@ -49,20 +50,53 @@ def start_run(tmp_path, port, firmware: str = FIRMWARE_DEFAULT):
     return proc, out
 
 
+BRAKING_WAIT_S = 30.0  # the launch to braking: about 5 s on an idle machine
+
+
 def braking_run(tmp_path, what: str, firmware: str = FIRMWARE_DEFAULT):
-    """A run that is braking now (5.5 s in; the spin-up takes about 4.5 s). One that ended
-    before is run again once, and counted, only if a proven external stall ended it; else,
-    or a second time, the test fails: it never passes with nothing tested."""
+    """A run that is braking now: its rig's RigStatus said BRAKING half a second ago (a fixed
+    5.5 s from the launch killed one still spinning up in a make test, AMD VM, 2026-12-22).
+    One that ended before is run again once, and counted, only if a proven external stall
+    ended it; else, or a second time, the test fails: it never passes with nothing tested."""
     for attempt in range(2):
         port = free_port()
-        proc, out = start_run(tmp_path / f"a{attempt}", port, firmware)
-        time.sleep(5.5)
-        if proc.poll() is None:
+        with open_bus(BusConfig(port=port)) as bus:  # before the run: its first RigStatus is heard
+            proc, out = start_run(tmp_path / f"a{attempt}", port, firmware)
+            braked_at = rig_reports(bus, FirmwareState.BRAKING, proc, BRAKING_WAIT_S)
+        # Half a second into braking by the frame's own stamp: a listener held off its CPU reads
+        # the stream behind, and then sleeps less.
+        time.sleep(max(0.5 - (time.time() - braked_at), 0.0) if braked_at else 0.0)
+        braked = braked_at is not None
+        if braked and proc.poll() is None:
             return proc, out, port
+        assert proc.poll() is not None, f"the rig did not report BRAKING within {BRAKING_WAIT_S:g} s"
         summary = json.loads((out / "summary.json").read_text())
         assert not attempt and counted_external_stall(what, summary), f"the run ended before the kill: " \
             f"{summary['result']}"
     raise AssertionError("unreachable")
+
+
+def rig_reports(bus: can.BusABC, state: FirmwareState, proc: subprocess.Popen, timeout_s: float) -> float | None:
+    """The kernel stamp (wall clock) of the first RigStatus with `state` heard within timeout_s
+    while proc runs; None if none was."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and proc.poll() is None:
+        msg = bus.recv(0.1)
+        if msg is not None and msg.arbitration_id == RIG_STATUS.frame_id and \
+                RIG_STATUS.decode(bytes(msg.data)).state is state:
+            return msg.timestamp
+    return None
+
+
+def unwrapped(cycle_counter: np.ndarray) -> np.ndarray:
+    """truth.csv's cycle column (the CycleCounter, modulo CYCLE_COUNTER_MODULO; -1 before the
+    first command) as the loop's cycle number k, which starts at 0."""
+    seen = cycle_counter >= 0
+    c = cycle_counter[seen]
+    wraps = np.cumsum(np.diff(c, prepend=c[:1]) < -CYCLE_COUNTER_MODULO // 2) * CYCLE_COUNTER_MODULO
+    full = cycle_counter.copy()
+    full[seen] = c + wraps
+    return full
 
 
 def emulator_pid(port):
@@ -177,7 +211,8 @@ def test_an_emulator_held_off_its_cpu_mid_brake_is_counted_against_the_reply_bud
     # The cycles sent during the stop, from the loop's t0; truth.csv has each one's reply delay.
     k_stop = round((stopped_unix_s - json.loads((out / "run.json").read_text())["loop"]["t0_unix_s"]) / PERIOD_S)
     truth = read_csv(out / TRUTH_CSV)
-    during = truth["reply_latency_us"][(truth["cycle"] >= k_stop) & (truth["cycle"] <= k_stop + 5)]
+    cycle = unwrapped(truth["cycle"])
+    during = truth["reply_latency_us"][(cycle >= k_stop) & (cycle <= k_stop + 5)]
     worst_during_us = float(np.nanmax(during))
     over = frames["firmware_windows_over_reply_budget"]
     record_fault("stall", "emulator process stopped (SIGSTOP) 10 ms mid-brake",
