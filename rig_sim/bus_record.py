@@ -99,7 +99,7 @@ def read_bus_record(path: Path) -> BusRecord:
     # stamps: a command the loop sent late, after a stall, is sampled late, by more than half
     # the wrap (4.096 ms) past its cycle.
     if lockstep:
-        grid_s = _unwrap_cycles([c.cycle_counter for _, c in sent]) * PERIOD_S
+        grid_s = unwrap_cycles([c.cycle_counter for _, c in sent]) * PERIOD_S
     else:
         grid_s = np.array([t for t, _ in sent]) - sent[0][0]
     rows = [replies[i] for i in index]
@@ -139,7 +139,7 @@ def _run_config(path: Path) -> tuple[str, tuple[float, float, float], bool]:
     return program, (spin_up, minimum, over), lockstep
 
 
-def _unwrap_cycles(counters: list[int]) -> np.ndarray:
+def unwrap_cycles(counters: list[int]) -> np.ndarray:
     """The commands' cycle numbers from the first, unwrapped from their CycleCounter."""
     steps = [(b - a) % CYCLE_COUNTER_MODULO for a, b in zip(counters, counters[1:], strict=False)]
     return np.concatenate(([0], np.cumsum(steps, dtype=np.int64)))

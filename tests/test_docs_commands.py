@@ -9,6 +9,7 @@ SIGTERM. A quickstart that fails fails here."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shlex
@@ -247,7 +248,6 @@ def test_a_command_block_runs_as_written(block, clone):
 def _every_bench_run_ended_safe(ws: Path, command: str) -> None:
     """A stress bench that exited 1: its report has every run, each STOPPED or ended by a fault
     with the safe command sent, and it says how many stopped."""
-    import json
     report = json.loads(max((ws / "runs").glob("*-bench/bench.json")).read_text())
     runs = int(re.search(r"--runs (\d+)", command).group(1))
     results = report["results"]

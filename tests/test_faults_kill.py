@@ -17,7 +17,6 @@ from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.codec import BRAKE_COMMAND, RIG_STATUS
 from firmware_protocol.contract import (
     CONTROLLER_MAX_MISSED_REPLIES,
-    CYCLE_COUNTER_MODULO,
     FIRMWARE_REPLY_BUDGET_US,
     PERIOD_S,
     REPLY_DELAY_MAX_US,
@@ -25,6 +24,7 @@ from firmware_protocol.contract import (
 )
 from firmware_protocol.frames import FirmwareState
 from firmware_protocol.run_files import TRUTH_CSV
+from rig_sim.bus_record import unwrap_cycles
 from rig_sim.config import FIRMWARE_DEFAULT
 
 from helpers import (
@@ -63,12 +63,12 @@ def braking_run(tmp_path, what: str, firmware: str = FIRMWARE_DEFAULT):
         with open_bus(BusConfig(port=port)) as bus:  # before the run: its first RigStatus is heard
             proc, out = start_run(tmp_path / f"a{attempt}", port, firmware)
             braked_at = rig_reports(bus, FirmwareState.BRAKING, proc, BRAKING_WAIT_S)
-        # Half a second into braking by the frame's own stamp: a listener held off its CPU reads
-        # the stream behind, and then sleeps less.
-        time.sleep(max(0.5 - (time.time() - braked_at), 0.0) if braked_at else 0.0)
-        braked = braked_at is not None
-        if braked and proc.poll() is None:
-            return proc, out, port
+        if braked_at is not None:
+            # Half a second into braking by the frame's own stamp: a listener held off its CPU
+            # reads the stream behind, and then sleeps less.
+            time.sleep(max(0.5 - (time.time() - braked_at), 0.0))
+            if proc.poll() is None:
+                return proc, out, port
         assert proc.poll() is not None, f"the rig did not report BRAKING within {BRAKING_WAIT_S:g} s"
         summary = json.loads((out / "summary.json").read_text())
         assert not attempt and counted_external_stall(what, summary), f"the run ended before the kill: " \
@@ -89,13 +89,11 @@ def rig_reports(bus: can.BusABC, state: FirmwareState, proc: subprocess.Popen, t
 
 
 def unwrapped(cycle_counter: np.ndarray) -> np.ndarray:
-    """truth.csv's cycle column (the CycleCounter, modulo CYCLE_COUNTER_MODULO; -1 before the
-    first command) as the loop's cycle number k, which starts at 0."""
+    """truth.csv's cycle column (the CycleCounter; -1 before the first command) as the loop's
+    cycle number k, which starts at 0: the first command's counter is its k."""
     seen = cycle_counter >= 0
-    c = cycle_counter[seen]
-    wraps = np.cumsum(np.diff(c, prepend=c[:1]) < -CYCLE_COUNTER_MODULO // 2) * CYCLE_COUNTER_MODULO
     full = cycle_counter.copy()
-    full[seen] = c + wraps
+    full[seen] = unwrap_cycles(cycle_counter[seen].astype(int).tolist()) + cycle_counter[seen][0]
     return full
 
 
