@@ -20,7 +20,7 @@ from abs_hil.records.trace import read_csv
 from abs_hil.safety.cycle import SAFE_COMMAND_CYCLES
 from abs_hil.safety.supervisor import FaultKind
 from firmware_protocol.codec import BRAKE_COMMAND
-from firmware_protocol.contract import PERIOD_S, WATCHDOG_TIMEOUT_S
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO, PERIOD_S, WATCHDOG_TIMEOUT_S
 from firmware_protocol.frames import Request
 
 from helpers import BIN, ROOT, hil_config, record_fault, run_cli, summarizes_as_it_ran
@@ -68,7 +68,7 @@ def test_an_error_in_the_loop_mid_brake_ends_with_the_safe_command_the_rig_takes
     assert all(c.request is Request.RELEASE and c.brake_duty == 0 and c.drive_duty == 0 for c in decoded)
     assert all(BRAKE_COMMAND.crc_ok(d) for _, d in safe)
     cycles = [c.cycle_counter for c in decoded]
-    assert cycles == [(cycles[0] + i) % 4096 for i in range(SAFE_COMMAND_CYCLES)]
+    assert cycles == [(cycles[0] + i) % CYCLE_COUNTER_MODULO for i in range(SAFE_COMMAND_CYCLES)]
     safe_ms = (safe[0][0] - t_brake) * 1000
     # The first safe command leaves in the cycle after the last brake command: one period,
     # plus the wake-up's lateness (p99.9 about 0.2 ms here), plus the error's own cycle.
