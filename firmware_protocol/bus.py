@@ -1,12 +1,11 @@
 """Which CAN bus to join: one config for both sides, opened through python-can.
 
 - `udp_multicast` (the default): host-local, hop_limit 0, so no frame leaves the
-  machine. It echoes a node's own frames back to it (receivers filter by ID), has no
-  back-pressure (about 256 unread frames fill the socket buffer; later ones are dropped
-  silently). python-can binds every bus to the port on all addresses, and Linux then
-  delivers each multicast group on that port to every such socket; open_bus turns that
-  off (IP_MULTICAST_ALL = 0) so buses on one host are separated by group address
-  (channel) as well as by port.
+  machine. It has no back-pressure (about 256 unread frames fill the socket buffer;
+  later ones are dropped silently). open_bus opens it as firmware_protocol/udp_bus.py's
+  HostLocalUdpBus: python-can's wire, but the kernel drops a node's own frames before they
+  wake it, and buses on one host are separated by group address (channel) as well as by
+  port (python-can binds every bus to the port on all addresses; IP_MULTICAST_ALL = 0).
 - `socketcan` on `vcan0` or `can0` where the kernel has SocketCAN: a node does not
   receive its own frames (`receive_own_messages=False`), and a node that names the
   frames it needs gets only those, filtered in the kernel (`can_filters`).
@@ -15,12 +14,13 @@
 
 from __future__ import annotations
 
-import socket
 from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 
 import can
+
+from firmware_protocol.udp_bus import HostLocalUdpBus
 
 # How help texts name the default bus; the module docstring says why it is safe.
 HOST_LOCAL_BUS = "the host-local udp_multicast bus with hop_limit 0"
@@ -32,7 +32,6 @@ INLINE_INTERFACE = "abs_hil_inline"
 # can reach a CAN adapter (udp_multicast: with hop_limit 0, which BusConfig enforces).
 HOST_LOCAL_INTERFACES = frozenset(("udp_multicast", "virtual", INLINE_INTERFACE))  # udp_multicast: hop_limit 0
 VIRTUAL_SOCKETCAN_PREFIX = "vcan"
-_IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # Linux; not in Python's socket module
 
 
 @dataclass(frozen=True)
@@ -76,15 +75,6 @@ def hardware_reach(config: BusConfig, sysfs: Path = Path("/sys/class/net")) -> s
     return f"{config.describe()} can reach a CAN adapter"
 
 
-def _receive_own_group_only(bus: can.BusABC) -> None:
-    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
-    if sock is not None and sock.family == socket.AF_INET:
-        try:
-            sock.setsockopt(socket.IPPROTO_IP, _IP_MULTICAST_ALL, 0)
-        except OSError:
-            pass  # not Linux: buses then need distinct ports to stay apart
-
-
 class BusUnavailable(RuntimeError):
     """The configured bus cannot be opened; the message says what to check."""
 
@@ -124,10 +114,7 @@ def open_bus(config: BusConfig, receive_ids: Collection[int] | None = None) -> c
     the interface filters in the kernel (SocketCAN) it delivers only those."""
     try:
         if config.interface == "udp_multicast":  # hop_limit is 0: BusConfig refuses anything else
-            bus = can.Bus(interface="udp_multicast", hop_limit=config.hop_limit, channel=config.channel,
-                          port=config.port, fd=False, receive_own_messages=False)
-            _receive_own_group_only(bus)
-            return bus
+            return HostLocalUdpBus(channel=config.channel, port=config.port, hop_limit=config.hop_limit)
         if config.interface == "socketcan":
             filters = None if receive_ids is None else [
                 {"can_id": frame_id, "can_mask": 0x7FF, "extended": False} for frame_id in sorted(receive_ids)]

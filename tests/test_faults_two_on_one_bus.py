@@ -119,8 +119,10 @@ def test_a_brake_command_this_run_did_not_send_ends_it_with_the_safe_command(tmp
 
 def test_its_own_commands_echoed_back_cycles_late_are_not_another_controller(tmp_path):
     # The loop held up after each of 20 sends mid-brake, past the reply deadline: it reads
-    # nothing in those cycles, and the host-local bus's echoes of its commands are read
-    # cycles later (a realtime identify's coast-down once stopped on them after a 50 ms stall).
+    # nothing in those cycles. Where a bus echoes its commands they are read cycles later (a
+    # realtime identify's coast-down once stopped on them after a 50 ms stall, on python-can's
+    # udp_multicast); the host-local bus now drops them in the kernel (test_udp_bus.py), and
+    # the loop's own check (loop._sent_here) stays for buses that do not.
     attempt = iter(range(2))
 
     def start():

@@ -60,8 +60,10 @@ class HilLoop:
         if self.queued:
             LOG.info("abs-hil: %d frames queued before the first cycle, read off and not used", self.queued)
         data = b""
-        # Each cycle counter's last command: the host-local bus echoes ours, and after the loop
-        # overran (it reads nothing then) an echo comes in cycles late; none is another's.
+        # Each cycle counter's last command: a bus that echoes ours (python-can's own
+        # udp_multicast, where the kernel filter of firmware_protocol/udp_bus.py is missing)
+        # delivers an echo cycles late after the loop overran (it reads nothing then); none
+        # is another's.
         sent_by_counter = [b""] * CYCLE_COUNTER_MODULO
         while True:
             # wait
@@ -101,7 +103,7 @@ class HilLoop:
                 if msg.is_extended_id:
                     fid |= EXTENDED_ID_FLAG  # never one of the contract's: counted as foreign
                 elif fid == cmd_id and (payload == data or _sent_here(payload, sent_by_counter)):
-                    continue  # our own frame, echoed back by the host-local bus (another's is a fault)
+                    continue  # our own frame, echoed back by a bus that does (another's is a fault)
                 t_rx = now()
                 frame(t_rx, fid, payload, True, msg.timestamp)
                 if discards_late and t_rx > deadline and fid == reply_id:
