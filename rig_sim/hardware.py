@@ -41,7 +41,7 @@ class RigHardware:
         rig = config.rig
         self.plant = plant or load_plant(rig.params)
         self.params = self.plant.params
-        self.physics = RigPhysics(self.params, self.plant.curve(rig.road), self.plant.drive, substeps=1)
+        self.physics = RigPhysics(self.params, self.plant.curve(rig.road), self.plant.drive, substeps=1, engine="c")
         self.time_s = 0.0                 # the physics is integrated up to here
         # The brake driver's extra transport delay: the PWM it gets reaches the brake this
         # many ticks later (the firmware reports the PWM it sets, not the delayed one).

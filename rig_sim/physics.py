@@ -21,6 +21,7 @@ from .friction import BurckhardtCurve, RigCurve
 from .params import RigParams
 
 MIN_SPEED_MPS = 1e-9  # only guards the slip division at exact standstill
+ENGINES = ("python", "c")
 
 
 @dataclass
@@ -74,23 +75,50 @@ def rig_derivatives(params: RigParams, drive: DriveMotor, direct_brake: bool) ->
 class RigPhysics:
     def __init__(self, params: RigParams, road: RigCurve | BurckhardtCurve,
                  drive: DriveMotor = DriveMotor(), substeps: int = 1,
-                 direct_brake: bool = False):
+                 direct_brake: bool = False, engine: str = "python"):
+        """engine: "python", or "c": the step in C where it can be (rig_sim/replay_c.py's
+        PhysicsSteps, the same arithmetic to the last bit; the rig's own curve, not
+        direct_brake), else in Python, and `engine_used` says why."""
         if substeps < 1:
             raise ValueError(f"substeps={substeps} must be >= 1")
+        if engine not in ENGINES:
+            raise ValueError(f"engine={engine!r}: allowed {', '.join(ENGINES)}")
         self.params = params
-        self.road = road
         self.drive = drive
         self.substeps = substeps
         # Direct: the brake torque is what is commanded (no actuator lag), as the paper simulated.
         self.direct_brake = direct_brake
+        self.engine = engine
         self.derivatives = rig_derivatives(params, drive, direct_brake)
         self.state = RigState()
+        self.road = road
+
+    @property
+    def road(self) -> RigCurve | BurckhardtCurve:
+        return self._road
+
+    @road.setter
+    def road(self, road: RigCurve | BurckhardtCurve) -> None:
+        """The road, and the step that runs on it (a road change rebinds the C step)."""
+        self._road = road
+        self._c_steps = None
+        self.engine_used = "Python"
+        if self.engine == "c":
+            if self.direct_brake:
+                self.engine_used = "Python (direct_brake has no C step)"
+                return
+            from .replay_c import physics_steps
+            self._c_steps, why = physics_steps(self.params, road, self.drive)
+            self.engine_used = "C" if self._c_steps is not None else f"Python ({why})"
 
     def reset(self, wheel_omega_radps: float, road_omega_radps: float) -> None:
         self.state = RigState(wheel_omega_radps, road_omega_radps)
 
     def step(self, period_s: float, brake_target_nm: float, drive_duty: float = 0.0) -> None:
         """Advance one period with the brake target and drive duty held (zero-order hold)."""
+        if self._c_steps is not None:
+            self._c_steps(self.state, self.substeps, period_s / self.substeps, brake_target_nm, drive_duty)
+            return
         st = self.state
         x1, x2, m1, a1, a2 = (st.wheel_omega_radps, st.road_omega_radps, st.brake_torque_nm,
                               st.wheel_angle_rad, st.road_angle_rad)

@@ -21,8 +21,10 @@ from firmware_protocol.frames import BrakeCommand
 from firmware_protocol.pwm import PWM_LEVELS
 
 from .cbuild import build_shared
+from .drive import DriveMotor
 from .friction import RigCurve
-from .physics import MIN_SPEED_MPS
+from .params import RigParams
+from .physics import MIN_SPEED_MPS, RigState
 
 C_DIR = Path(__file__).resolve().parent / "c"
 PROTOCOL_C_DIR = Path(__file__).resolve().parent.parent / "firmware_protocol" / "c"  # abs_rig.h: the DBC's enums
@@ -77,6 +79,9 @@ def _load() -> ctypes.CDLL | None:
     library.rig_replay.restype = ctypes.c_int64
     library.rig_replay.argtypes = [ctypes.POINTER(_Plant), ctypes.POINTER(_State), ctypes.c_int64,
                                    *[ctypes.c_void_p] * 4, ctypes.c_int64, *[ctypes.c_void_p] * 6]
+    library.rig_replay_physics_steps.restype = None
+    library.rig_replay_physics_steps.argtypes = [ctypes.POINTER(_Plant), ctypes.POINTER(_State), ctypes.c_int32,
+                                                 ctypes.c_double, ctypes.c_double, ctypes.c_double]
     _library = library
     return library
 
@@ -103,19 +108,57 @@ def bind(firmware: object) -> _Plant | None:
     if not isinstance(surface, RigCurve) or actuator._config.dead_time_ms or physics.substeps != 1 \
             or physics.direct_brake:
         return None
-    p, drive = firmware.params, firmware.plant.drive
+    p = firmware.params
     return _Plant(
-        r1=p.wheel_radius_m, r2=p.road_radius_m, inv_fade=1.0 / p.friction_fade_speed_mps,
-        inv_eps=1.0 / p.sign_smoothing_radps, mg=p.gravity_moment_nm, m10=p.wheel_static_nm, m20=p.road_static_nm,
-        d1=p.wheel_viscous_nms, d2=p.road_viscous_nms, lever=p.lever_length_m, sin_phi=p.sin_phi, cos_phi=p.cos_phi,
-        inv_j1=1.0 / p.wheel_inertia_kgm2, inv_j2=1.0 / p.road_inertia_kgm2, lag=p.brake_lag_per_s,
-        min_speed_mps=MIN_SPEED_MPS, c1=surface.c1, c2=surface.c2, c3=surface.c3, c4=surface.c4, a=surface.a,
-        p=surface.p, stall_torque_nm=drive.stall_torque_nm, no_load_speed_radps=drive.no_load_speed_radps,
+        **physics_fields(p, surface, firmware.plant.drive),
         brake_gain_nm=p.brake_gain_nm, brake_offset_nm=p.brake_offset_nm, brake_dead_zone_duty=p.brake_dead_zone_duty,
         duty_clamp=actuator._config.duty_clamp, quantise=int(actuator._config.quantise), pwm_levels=float(PWM_LEVELS),
         spin_up_radps=firmware.spin_up_radps, min_speed_radps=firmware.min_speed_radps,
         overspeed_radps=firmware.overspeed_radps, period_s=PERIOD_S, step_slack=STEP_SLACK,
         watchdog_timeout_s=WATCHDOG_TIMEOUT_S, stopped_speed_radps=STOPPED_SPEED_RADPS, stopped_hold_s=STOPPED_HOLD_S)
+
+
+def physics_fields(p: RigParams, surface: RigCurve, drive: DriveMotor) -> dict[str, float]:
+    """The plant's physics fields, bound as physics.rig_derivatives binds them (with lag)."""
+    return dict(
+        r1=p.wheel_radius_m, r2=p.road_radius_m, inv_fade=1.0 / p.friction_fade_speed_mps,
+        inv_eps=1.0 / p.sign_smoothing_radps, mg=p.gravity_moment_nm, m10=p.wheel_static_nm, m20=p.road_static_nm,
+        d1=p.wheel_viscous_nms, d2=p.road_viscous_nms, lever=p.lever_length_m, sin_phi=p.sin_phi, cos_phi=p.cos_phi,
+        inv_j1=1.0 / p.wheel_inertia_kgm2, inv_j2=1.0 / p.road_inertia_kgm2, lag=p.brake_lag_per_s,
+        min_speed_mps=MIN_SPEED_MPS, c1=surface.c1, c2=surface.c2, c3=surface.c3, c4=surface.c4, a=surface.a,
+        p=surface.p, stall_torque_nm=drive.stall_torque_nm, no_load_speed_radps=drive.no_load_speed_radps)
+
+
+class PhysicsSteps:
+    """physics.RigPhysics.step's RK4 in C (rig_replay_physics_steps), on a RigState: the
+    same arithmetic to the last bit (tests/test_replay_c.py), about a tenth of the CPU."""
+
+    def __init__(self, library: ctypes.CDLL, params: RigParams, surface: RigCurve, drive: DriveMotor):
+        self._plant = _Plant(**physics_fields(params, surface, drive))
+        self._state = _State()
+        self._steps = library.rig_replay_physics_steps
+        self._plant_ref, self._state_ref = ctypes.byref(self._plant), ctypes.byref(self._state)
+
+    def __call__(self, st: RigState, substeps: int, h: float, brake_target_nm: float, drive_duty: float) -> None:
+        c = self._state
+        c.wheel_omega_radps, c.road_omega_radps, c.brake_torque_nm = st.wheel_omega_radps, st.road_omega_radps, \
+            st.brake_torque_nm
+        c.wheel_angle_rad, c.road_angle_rad = st.wheel_angle_rad, st.road_angle_rad
+        self._steps(self._plant_ref, self._state_ref, substeps, h, brake_target_nm, drive_duty)
+        st.wheel_omega_radps, st.road_omega_radps, st.brake_torque_nm = c.wheel_omega_radps, c.road_omega_radps, \
+            c.brake_torque_nm
+        st.wheel_angle_rad, st.road_angle_rad = c.wheel_angle_rad, c.road_angle_rad
+
+
+def physics_steps(params: RigParams, surface: object, drive: DriveMotor) -> tuple[PhysicsSteps | None, str]:
+    """(the C step for this plant, '') or (None, why the physics stays in Python): another
+    road than the rig's own curve, or no C replay (engine())."""
+    if not isinstance(surface, RigCurve):
+        return None, f"the road {type(surface).__name__} is not the rig's own curve"
+    library = _load()
+    if library is None:
+        return None, str(_why_not)
+    return PhysicsSteps(library, params, surface, drive), ""
 
 
 def replay(plant: _Plant, commands: CommandArrays, reply_index: np.ndarray,

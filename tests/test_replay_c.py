@@ -1,9 +1,11 @@
 """rig_sim/c/replay.c against the Python it mirrors (rig_sim/fit.py simulate: ReplayModel,
-its actuator and RigPhysics): the same angles, bit for bit, for plants and command streams
+its actuator and RigPhysics; and RigPhysics.step alone, which the emulator runs on): the
+same angles and states, bit for bit, for plants and command streams
 drawn by hypothesis (every request in every state, jittered times, speed resets, watchdog
 gaps, the thresholds crossed), through ctypes as rig-sim fit runs it and through a driver
 built with -fsanitize=address,undefined; warnings are errors."""
 
+import dataclasses
 import shutil
 import struct
 import subprocess
@@ -17,6 +19,7 @@ from firmware_protocol.frames import BrakeCommand, Request
 from rig_sim import fit, replay_c
 from rig_sim.bus_record import BusRecord
 from rig_sim.config import EmulatorConfig, ThresholdConfig
+from rig_sim.physics import RigPhysics, RigState
 from rig_sim.plant import load_plant
 from rig_sim.replay_model import ReplayModel
 
@@ -195,3 +198,41 @@ def test_the_plant_struct_has_the_c_headers_fields_in_its_order():
                 for n in re.findall(r"([a-z_0-9]+)\s*[,;]", line.split("/*")[0])]
     assert declared == [name for name, _ in replay_c._Plant._fields_]
     assert struct.calcsize("d") == 8
+
+
+def _state_bits(physics: RigPhysics) -> bytes:
+    return struct.pack("=5d", *dataclasses.astuple(physics.state))
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(plant=plants(), substeps=st.integers(1, 3),
+       start=st.tuples(st.floats(0.0, 260.0), st.floats(0.0, 260.0), st.floats(0.0, 40.0), st.floats(-1e4, 1e4),
+                       st.floats(-1e4, 1e4)),
+       inputs=st.lists(st.tuples(st.floats(1e-6, 3e-3), st.floats(-5.0, 40.0),
+                                 st.one_of(st.just(0.0), st.floats(0.0, 1.2))), min_size=1, max_size=300))
+def test_the_emulators_c_physics_step_is_the_pythons_bit_for_bit(plant, substeps, start, inputs):
+    """The emulator's physics runs on replay.c's step (rig_sim/hardware.py): from any state,
+    for any step length, brake target and drive duty, the same five values to the last bit."""
+    if replay_c.engine() != "C":
+        pytest.skip(f"the C replay is not available here: {replay_c.engine()}")
+    c, py = (RigPhysics(plant.params, plant.curve("rig"), plant.drive, substeps=substeps, engine=engine)
+             for engine in ("c", "python"))
+    assert (c.engine_used, py.engine_used) == ("C", "Python")
+    for physics in (c, py):
+        physics.state = RigState(*start)
+    for h, brake_target_nm, drive_duty in inputs:
+        c.step(h, brake_target_nm, drive_duty)
+        py.step(h, brake_target_nm, drive_duty)
+        assert _state_bits(c) == _state_bits(py), (c.state, py.state)
+
+
+def test_a_road_that_is_not_the_rigs_curve_steps_in_python_and_says_why():
+    physics = RigPhysics(MAKER.params, MAKER.curve("rig"), MAKER.drive, engine="c")
+    expected = "C" if replay_c.engine() == "C" else f"Python ({replay_c.engine()[len('Python ('):-1]})"
+    assert physics.engine_used == expected
+    physics.road = MAKER.curve("burckhardt_wet_asphalt")  # a scenario's road change
+    assert physics.engine_used == "Python (the road BurckhardtCurve is not the rig's own curve)"
+    direct = RigPhysics(MAKER.params, MAKER.curve("rig"), MAKER.drive, engine="c", direct_brake=True)
+    assert direct.engine_used == "Python (direct_brake has no C step)"
+    with pytest.raises(ValueError, match="allowed python, c"):
+        RigPhysics(MAKER.params, MAKER.curve("rig"), MAKER.drive, engine="fortran")

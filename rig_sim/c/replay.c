@@ -100,6 +100,14 @@ static void physics_step(const rig_replay_plant *p, rig_replay_state *s, double 
     s->road_angle_rad = a2;
 }
 
+void rig_replay_physics_steps(const rig_replay_plant *p, rig_replay_state *s, int32_t substeps, double h,
+                              double brake_target_nm, double drive_duty)
+{
+    for (int32_t i = 0; i < substeps; i++) {
+        physics_step(p, s, h, brake_target_nm, drive_duty);
+    }
+}
+
 /* actuator.BrakeActuator.command (no dead time), then params.RigParams.brake_torque_nm */
 static double actuator_command(const rig_replay_plant *p, double duty)
 {

@@ -3,7 +3,8 @@
  * rig_sim/physics.py and the rig's own friction curve (rig_sim/friction.py RigCurve), in the
  * same order, so that the angles are the Python's to the last bit
  * (tests/test_replay_c.py). Only what a replay of an identification run reaches: no faults,
- * no road change, no brake dead time.
+ * no road change, no brake dead time. Its physics step alone is exported too, for the
+ * emulator's physics (rig_replay_physics_steps).
  *
  * C11, no heap, no global state: the plant is the caller's, bound once as the Python binds
  * it (every derived constant computed there), and the state is one struct the caller owns. */
@@ -47,6 +48,13 @@ typedef struct {
 
 /* The state a fresh RigFirmware starts in (IDLE, at rest, time 0). */
 void rig_replay_init(rig_replay_state *s);
+
+/* physics.RigPhysics.step (not direct_brake) on the rig's own curve: `substeps` RK4 steps of
+ * h each with the brake target and drive duty held; only the plant's physics fields (the
+ * derivatives' constants, the curve, the drive) and the state's five physical values are
+ * used. The emulator's physics (rig_sim/hardware.py) runs on it. */
+void rig_replay_physics_steps(const rig_replay_plant *p, rig_replay_state *s, int32_t substeps, double h,
+                              double brake_target_nm, double drive_duty);
 
 /* fit.simulate: the commands (t_s[i], request[i], brake_duty[i], drive_duty[i]) applied in
  * turn; at each answered one (reply_index, ascending, the first n_wanted of them) the
