@@ -11,8 +11,11 @@ or the two parts of make test both ran, on the same commit (tests/fault_table.py
 import json
 import os
 import shutil
+import time
 
 import pytest
+from transport_floor import describe as describe_floor
+from transport_floor import measure as measure_floor
 
 from helpers import (
     EXCUSED_RUNS,
@@ -21,6 +24,7 @@ from helpers import (
     IDENTIFICATIONS,
     MAX_EXCUSED_RUNS,
     ROOT,
+    free_port,
     merge_fault_parts,
     part_file,
     run_facts,
@@ -30,6 +34,16 @@ from helpers import (
 
 _witnesses = []
 _realtime = []
+# The machine's transport floor (tests/transport_floor.py) before each realtime test that keeps
+# time on this host, measured afresh when the last figure is older than FLOOR_MAX_AGE_S: this
+# VM's speed swings within minutes (a bare exchange's p99 481 us, then 1305 us ten minutes
+# later, AMD EPYC, 2026-12-22), so one figure at the start would not say how the machine was
+# during a test a quarter of an hour later.
+_floors: list[dict] = []
+_floor_skips: list[str] = []
+FLOOR_SECONDS = 3.0
+FLOOR_MAX_AGE_S = 60.0
+FLOOR_FILE = ROOT / "test-output" / "transport-floor.json"
 # The two parts of make test: after the first, the second completes the run.
 MAKE_TEST_PARTS = ("not realtime", "realtime")
 
@@ -91,10 +105,43 @@ def _part_of_running() -> str:
 def pytest_collection_finish(session):
     if any(item.get_closest_marker("realtime") for item in session.items):
         _realtime.append(True)
+        FLOOR_FILE.unlink(missing_ok=True)
         _witnesses.extend(start_witnesses())
 
 
+def _needs_host_timing(item) -> bool:
+    """A realtime test whose runs keep time on this host (the SocketCAN guest's run in its own
+    kernel, in lockstep: correctness, not timing)."""
+    return item.get_closest_marker("realtime") is not None and item.get_closest_marker("socketcan") is None
+
+
+def _floor_now() -> dict:
+    if not _floors or time.time() - _floors[-1]["at_unix_s"] > FLOOR_MAX_AGE_S:
+        _floors.append(measure_floor(FLOOR_SECONDS, free_port()))
+        FLOOR_FILE.parent.mkdir(parents=True, exist_ok=True)
+        FLOOR_FILE.write_text(json.dumps(_floors, indent=2) + "\n")
+    return _floors[-1]
+
+
+def pytest_runtest_setup(item):
+    # A machine whose bare exchange cannot keep the contract now lacks what a realtime test
+    # needs; the floor has no product code in it (tests/transport_floor.py).
+    if not _needs_host_timing(item) or not _controller(item.config):
+        return
+    floor = _floor_now()
+    if floor["below_floor"]:
+        _floor_skips.append(item.nodeid)
+        pytest.skip(f"{describe_floor(floor)} (measured {time.time() - floor['at_unix_s']:.0f} s before; "
+                    f"test-output/{FLOOR_FILE.name})")
+
+
 def pytest_terminal_summary(terminalreporter):
+    if _floors:
+        below = [f for f in _floors if f["below_floor"]]
+        worst = max(_floors, key=lambda f: f["rtt_p99_us"])
+        terminalreporter.write_line(
+            f"transport floor (tests/transport_floor.py, before the realtime tests): {len(_floors)} measured, "
+            f"{len(below)} below it; {len(_floor_skips)} tests skipped for it; the worst: {describe_floor(worst)}")
     if _realtime:
         terminalreporter.write_line(f"stall witnesses (SCHED_FIFO 99, one per CPU): {len(_witnesses)} ran"
                                     + ("" if _witnesses else ", SCHED_FIFO not permitted"))
