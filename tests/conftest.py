@@ -35,14 +35,16 @@ from helpers import (
 _witnesses = []
 _realtime = []
 # The machine's transport floor (tests/transport_floor.py) before each realtime test that keeps
-# time on this host, measured afresh when the last figure is older than FLOOR_MAX_AGE_S: this
-# VM's speed swings within minutes (a bare exchange's p99 481 us, then 1305 us ten minutes
-# later, AMD EPYC, 2026-12-22), so one figure at the start would not say how the machine was
-# during a test a quarter of an hour later.
+# time on this host: a figure under it serves the tests of the next FLOOR_MAX_AGE_S; one over
+# it is measured again, up to FLOOR_TRIES times, before the test is skipped. This VM's speed
+# swings within minutes (a bare exchange's p99 481 us, then 1305 us ten minutes later, AMD
+# EPYC, 2026-12-22): one figure at the start would not say how the machine was a quarter of
+# an hour later, and one slow figure would skip every test after it (they take no time).
 _floors: list[dict] = []
 _floor_skips: list[str] = []
 FLOOR_SECONDS = 3.0
 FLOOR_MAX_AGE_S = 60.0
+FLOOR_TRIES = 3
 FLOOR_FILE = ROOT / "test-output" / "transport-floor.json"
 # The two parts of make test: after the first, the second completes the run.
 MAKE_TEST_PARTS = ("not realtime", "realtime")
@@ -115,12 +117,23 @@ def _needs_host_timing(item) -> bool:
     return item.get_closest_marker("realtime") is not None and item.get_closest_marker("socketcan") is None
 
 
-def _floor_now() -> dict:
-    if not _floors or time.time() - _floors[-1]["at_unix_s"] > FLOOR_MAX_AGE_S:
-        _floors.append(measure_floor(FLOOR_SECONDS, free_port()))
-        FLOOR_FILE.parent.mkdir(parents=True, exist_ok=True)
-        FLOOR_FILE.write_text(json.dumps(_floors, indent=2) + "\n")
+def _measure_floor() -> dict:
+    _floors.append(measure_floor(FLOOR_SECONDS, free_port()))
+    FLOOR_FILE.parent.mkdir(parents=True, exist_ok=True)
+    FLOOR_FILE.write_text(json.dumps(_floors, indent=2) + "\n")
     return _floors[-1]
+
+
+def _floor_now() -> list[dict]:
+    """The figures this test is judged on: a recent one under the floor, or up to FLOOR_TRIES
+    new ones, the last under it or all over it."""
+    last = _floors[-1] if _floors else None
+    if last is not None and not last["below_floor"] and time.time() - last["at_unix_s"] <= FLOOR_MAX_AGE_S:
+        return [last]
+    tried = [_measure_floor()]
+    while tried[-1]["below_floor"] and len(tried) < FLOOR_TRIES:
+        tried.append(_measure_floor())
+    return tried
 
 
 def pytest_runtest_setup(item):
@@ -128,11 +141,12 @@ def pytest_runtest_setup(item):
     # needs; the floor has no product code in it (tests/transport_floor.py).
     if not _needs_host_timing(item) or not _controller(item.config):
         return
-    floor = _floor_now()
-    if floor["below_floor"]:
+    figures = _floor_now()
+    if figures[-1]["below_floor"]:
         _floor_skips.append(item.nodeid)
-        pytest.skip(f"{describe_floor(floor)} (measured {time.time() - floor['at_unix_s']:.0f} s before; "
-                    f"test-output/{FLOOR_FILE.name})")
+        best = min(figures, key=lambda f: f["rtt_p99_us"])
+        pytest.skip(f"{len(figures)} measurements in a row, the best: {describe_floor(best)} "
+                    f"(test-output/{FLOOR_FILE.name})")
 
 
 def pytest_terminal_summary(terminalreporter):
