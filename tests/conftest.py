@@ -188,6 +188,6 @@ def pytest_sessionfinish(session, exitstatus):
     record = {**rows, "_run": run_facts(),
               "_session": {"part": part, "exit_status": int(session.exitstatus), "failed": sorted(set(_failed)),
                            "collected": session.testscollected, "unselected": unselected,
-                           "excused_runs": EXCUSED_RUNS}}
+                           "excused_runs": EXCUSED_RUNS, "skipped_for_the_floor": _floor_skips}}
     part_file(part).write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
     FAULT_RESULTS.write_text(json.dumps(merge_fault_parts(MAKE_TEST_PARTS), indent=2, sort_keys=True) + "\n")

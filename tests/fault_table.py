@@ -30,6 +30,10 @@ if not session["whole_suite"]:
 failed = [t for t in session["failed"] if t != TABLE_DOC_TEST]
 if failed or (session["exit_status"] != 0 and not session["failed"]):
     refuse(f"from a test run that failed ({', '.join(failed) or 'exit status ' + str(session['exit_status'])})")
+skipped = session.get("skipped_for_the_floor", [])
+if skipped:
+    refuse(f"from a test run that skipped {len(skipped)} realtime tests for the machine's transport floor "
+           "(tests/transport_floor.py): the table would lack their rows")
 rows = table_rows(results)
 if not rows:
     refuse("no rows")

@@ -180,6 +180,7 @@ def merge_fault_parts(make_test_parts: tuple[str, str]) -> dict:
         "whole_suite": same_run and all(s["unselected"] for s in sessions) and (
             whole is not None or len(pair) == 2),
         "excused_runs": [line for s in sessions for line in s["excused_runs"]],
+        "skipped_for_the_floor": [t for s in sessions for t in s.get("skipped_for_the_floor", [])],
     }
     return merged
 FAULT_GROUPS = ("loss", "delay", "stall", "duplicate", "corrupt", "kill", "loop", "signal", "bus", "traffic", "input",

@@ -63,7 +63,7 @@ def test_only_a_passed_tests_rows_reach_the_table(tmp_path):
     assert not PENDING_ROWS
 
 
-def test_make_fault_table_refuses_a_failed_or_partial_test_run(tmp_path):
+def test_make_fault_table_refuses_a_failed_partial_or_floor_skipped_test_run(tmp_path):
     """Run against a copy of the results, so the real run's are not touched."""
     script = tmp_path / "fault_table.py"
     script.write_text((ROOT / "tests" / "fault_table.py").read_text())
@@ -75,6 +75,8 @@ def test_make_fault_table_refuses_a_failed_or_partial_test_run(tmp_path):
     cases = {"partial": ({"exit_status": 0, "failed": [], "whole_suite": False}, "partial test run"),
              "failed": ({"exit_status": 1, "failed": ["tests/test_x.py::t"], "whole_suite": True},
                         "failed (tests/test_x.py::t)"),
+             "floor": ({"exit_status": 0, "failed": [], "whole_suite": True,
+                        "skipped_for_the_floor": ["tests/test_x.py::t"]}, "skipped 1 realtime tests"),
              "unfinished": (None, "no session record")}
     for name, (session, said) in cases.items():
         res, table = tmp_path / f"{name}.json", tmp_path / f"{name}.md"
