@@ -5,9 +5,8 @@ Two processes on the product's bus (firmware_protocol.bus.open_bus, udp_multicas
 its answer until the contract's reply deadline (REPLY_DEADLINE_S), at the loop's SCHED_FIFO
 priority; and an echo that answers each frame at once, at the emulator's. No codec, no
 controller, no physics, no logging: what any Python HIL pays at least on this machine,
-now. The product's firmware may take FIRMWARE_REPLY_BUDGET_US of the deadline for itself,
-so a machine whose bare exchange needs more than the rest at p99 cannot keep the contract
-whatever the product does (FLOOR_P99_MAX_US).
+now. A machine whose bare exchange needs more at p99 than the braking cycle leaves it
+(FLOOR_P99_MAX_US) cannot keep the contract whatever the product does.
 
 Usage: python tests/transport_floor.py [seconds]: prints the figures as JSON.
 """
@@ -25,7 +24,14 @@ import can
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.contract import FIRMWARE_REPLY_BUDGET_US, PERIOD_S, REPLY_DEADLINE_S
 
-FLOOR_P99_MAX_US = REPLY_DEADLINE_S * 1e6 - FIRMWARE_REPLY_BUDGET_US  # 600 us
+# The limit, from the braking cycle's budget: of the 1000 us period the loop needs its wake-up
+# (40 us), compute (170 us) and publishing (50 us) after the reply, the firmware may take its
+# FIRMWARE_REPLY_BUDGET_US, and 40 us are kept for the jitter between the two: 500 us for the
+# exchange itself. Those three figures are the loop's in a slow spell (default runs, AMD EPYC
+# VM, 2026-12-22); tests run with a floor of 541 and 578 us that day failed, with 289-481 us passed.
+LOOP_AFTER_REPLY_US = 40 + 170 + 50
+JITTER_MARGIN_US = 40
+FLOOR_P99_MAX_US = float(PERIOD_S * 1e6 - LOOP_AFTER_REPLY_US - FIRMWARE_REPLY_BUDGET_US - JITTER_MARGIN_US)
 LOOP_PRIORITY, EMULATOR_PRIORITY = 50, 1  # configs/hil.yaml's
 COMMAND_ID, REPLY_ID = 0x100, 0x101
 
@@ -77,11 +83,12 @@ def _master(config: BusConfig, seconds: float, out) -> None:
             cycles += 1
         cpu = (time.process_time() - cpu0) / (time.monotonic() - start)
     # A reply that did not come by the deadline counts as later than every one that did.
-    rtts = sorted(rtts) + [float("inf")] * (cycles - len(rtts))
+    missed = cycles - len(rtts)
+    rtts = sorted(rtts) + [float("inf")] * missed
 
     def pct(p: float) -> float:
         return round(rtts[min(len(rtts) - 1, int(p * len(rtts)))] * 1e6, 1) if rtts else float("inf")
-    out.put(("master", {"cycles": cycles, "missed": cycles - len(rtts), "rtt_p50_us": pct(0.5),
+    out.put(("master", {"cycles": cycles, "missed": missed, "rtt_p50_us": pct(0.5),
                         "rtt_p99_us": pct(0.99), "master_cpu": round(cpu, 3), "sched_fifo": fifo}))
 
 
@@ -113,8 +120,10 @@ def describe(f: dict) -> str:
                f"{f['rtt_p99_us']:.0f} us, {f['missed']} replies after the {REPLY_DEADLINE_S * 1e6:.0f} us deadline")
     if not f["below_floor"]:
         return figures
-    return (f"{figures}: its p99 is over the {FLOOR_P99_MAX_US:.0f} us that the deadline leaves when the firmware "
-            f"takes its {FIRMWARE_REPLY_BUDGET_US} us, so no run here can keep the contract whatever the product does")
+    return (f"{figures}: its p99 is over the {FLOOR_P99_MAX_US:.0f} us that a braking cycle leaves the exchange (the "
+            f"period less the loop's {LOOP_AFTER_REPLY_US} us after the reply, the firmware's "
+            f"{FIRMWARE_REPLY_BUDGET_US} us and {JITTER_MARGIN_US} us of jitter), so no run here can keep the contract "
+            f"whatever the product does")
 
 
 if __name__ == "__main__":
