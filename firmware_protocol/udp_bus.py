@@ -1,4 +1,4 @@
-"""python-can's `udp_multicast`, host-local, that does not read its own frames back.
+"""python-can's `udp_multicast`, host-local (hop_limit 0 only), that does not read its own frames back.
 
 On the same wire as python-can's (one msgpack datagram a frame, to the group and port),
 so `can.logger` or `can.viewer` on the group hear every frame. The difference: python-can
@@ -53,15 +53,19 @@ DROP_ALL = [(_BPF_RET_K, 0, 0, 0)]
 
 
 class HostLocalUdpBus(UdpMulticastBus):
-    """python-can's UdpMulticastBus (CAN 2.0 frames) whose own frames the kernel drops.
+    """python-can's UdpMulticastBus (CAN 2.0 frames) whose own frames the kernel drops; its
+    frames never leave the host: hop_limit must be 0, on both of its sockets.
 
     `own_frames_filtered` says whether that holds: where the kernel has no socket filters
     (not Linux) the bus sends as python-can does, and its own frames come back."""
 
-    def __init__(self, channel: str, port: int, hop_limit: int) -> None:
+    def __init__(self, channel: str, port: int, hop_limit: int = 0) -> None:
+        if hop_limit != 0:
+            raise ValueError(f"hop_limit={hop_limit} would let frames leave this host; allowed: 0")
         super().__init__(channel=channel, port=port, hop_limit=hop_limit, fd=False, receive_own_messages=False)
         rx: socket.socket = self._multicast._socket
         self._tx: socket.socket | None = None
+        self._tx_timeout: float | None = None  # the sending socket's, set only when a send asks another
         self._destination = (self._multicast.group, port)
         self._rx, self._readable = rx, [rx]
         if rx.family == socket.AF_INET:
@@ -117,7 +121,8 @@ class HostLocalUdpBus(UdpMulticastBus):
         if msg.is_fd:
             raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
         data = pack_message(msg)
-        if self._tx.gettimeout() != timeout:
+        if timeout != self._tx_timeout:
+            self._tx_timeout = timeout
             self._tx.settimeout(timeout)
         try:
             if self._tx.sendto(data, self._destination) < len(data):
@@ -134,8 +139,8 @@ class HostLocalUdpBus(UdpMulticastBus):
 
 
 def _sending_socket(family: socket.AddressFamily, hop_limit: int) -> socket.socket:
-    """A socket that sends to the group with python-can's options (the hop limit, looped
-    back to this host) and receives nothing."""
+    """A socket that sends to the group with python-can's options (the hop limit, 0: looped
+    back to this host only) and receives nothing."""
     sock = socket.socket(family, socket.SOCK_DGRAM)
     try:
         ttl = struct.pack("@I", hop_limit)

@@ -28,6 +28,8 @@ def test_the_socket_that_sends_keeps_frames_on_this_host():
         ttl = bus._tx.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL)
         loop = bus._tx.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP)
     assert (ttl, loop) == (0, 1)  # hop limit 0: only the loopback copy exists
+    with pytest.raises(ValueError, match="hop_limit=1 would let frames leave this host"):
+        HostLocalUdpBus(channel="239.74.163.2", port=free_port(), hop_limit=1)
 
 
 def test_a_node_never_reads_its_own_frames_and_every_other_node_reads_them():

@@ -61,7 +61,8 @@ class HilLoop:
             LOG.info("abs-hil: %d frames queued before the first cycle, read off and not used", self.queued)
         data = b""
         # Each cycle counter's last command: a bus that echoes ours (python-can's own
-        # udp_multicast, where the kernel filter of firmware_protocol/udp_bus.py is missing)
+        # udp_multicast with hop_limit 0, where the kernel filter of firmware_protocol/udp_bus.py
+        # is missing)
         # delivers an echo cycles late after the loop overran (it reads nothing then); none
         # is another's.
         sent_by_counter = [b""] * CYCLE_COUNTER_MODULO
