@@ -36,8 +36,8 @@ _witnesses = []
 _realtime = []
 # The machine's transport floor (tests/transport_floor.py) before each realtime test that keeps
 # time on this host: a figure under it serves the tests of the next FLOOR_MAX_AGE_S; one over
-# it is measured again, up to FLOOR_TRIES times, before the test is skipped (once, after a skip). This VM's speed
-# swings within minutes (a bare exchange's p99 481 us, then 1305 us ten minutes later, AMD
+# it is measured again, up to FLOOR_TRIES times (once, after a skip), before the test is
+# skipped. This VM's speed swings within minutes (a bare exchange's p99 481 us, then 1305 us ten minutes later, AMD
 # EPYC, 2026-12-22): one figure at the start would not say how the machine was a quarter of
 # an hour later, and one slow figure would skip every test after it (they take no time).
 _floors: list[dict] = []
@@ -148,8 +148,8 @@ def pytest_runtest_setup(item):
     if figures[-1]["below_floor"]:
         _floor_skips.append(item.nodeid)
         best = min(figures, key=lambda f: f["rtt_p99_us"])
-        pytest.skip(f"{len(figures)} measurement(s) over the limit (after {len(_floor_skips) - 1} tests skipped "
-                    f"for it), the best: {describe_floor(best)} (test-output/{FLOOR_FILE.name})")
+        pytest.skip(f"{len(figures)} measurement(s) in a row over the limit, the best: {describe_floor(best)} "
+                    f"(test-output/{FLOOR_FILE.name})")
 
 
 def pytest_terminal_summary(terminalreporter):

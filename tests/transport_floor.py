@@ -21,6 +21,7 @@ import time
 
 import can
 
+from abs_hil.config import HilConfig
 from firmware_protocol.bus import BusConfig, open_bus
 from firmware_protocol.contract import FIRMWARE_REPLY_BUDGET_US, PERIOD_S, REPLY_DEADLINE_S
 
@@ -32,7 +33,8 @@ from firmware_protocol.contract import FIRMWARE_REPLY_BUDGET_US, PERIOD_S, REPLY
 LOOP_AFTER_REPLY_US = 40 + 170 + 50
 JITTER_MARGIN_US = 40
 FLOOR_P99_MAX_US = float(PERIOD_S * 1e6 - LOOP_AFTER_REPLY_US - FIRMWARE_REPLY_BUDGET_US - JITTER_MARGIN_US)
-LOOP_PRIORITY, EMULATOR_PRIORITY = 50, 1  # configs/hil.yaml's
+_DEFAULTS = HilConfig()  # configs/hil.yaml's: the priorities a default run asks for
+LOOP_PRIORITY, EMULATOR_PRIORITY = _DEFAULTS.realtime.sched_fifo_priority, _DEFAULTS.emulator.fifo_priority
 COMMAND_ID, REPLY_ID = 0x100, 0x101
 
 
