@@ -8,7 +8,9 @@ import signal
 from abs_hil.config import HilConfig
 from abs_hil.safety.cycle import SAFE_COMMAND, SAFE_COMMAND_CYCLES, ControlCycle
 from abs_hil.safety.supervisor import FaultKind, Phase
-from firmware_protocol.frames import Request
+from firmware_protocol.codec import RIG_STATUS, WHEEL_ENCODERS, E2ESender
+from firmware_protocol.contract import CYCLE_COUNTER_MODULO
+from firmware_protocol.frames import FirmwareState, Request, RigStatus, WheelEncoders
 
 
 def cycle_of(**experiment) -> ControlCycle:
@@ -51,20 +53,49 @@ def test_the_time_limit_is_decided_at_the_start_of_the_first_cycle_past_it():
     assert sent[50:] == [SAFE_COMMAND] * SAFE_COMMAND_CYCLES
 
 
+def answered(cycle: ControlCycle, replies: E2ESender, statuses: E2ESender, k: int) -> None:
+    """A rig's answer in cycle k: the WheelEncoders reply, and an IDLE RigStatus."""
+    cycle.on_frame(RIG_STATUS.frame_id, statuses.encode(RigStatus(FirmwareState.IDLE, 0, 0, 0, 0, 0, 0.0, 0.0, k)))
+    cycle.on_frame(WHEEL_ENCODERS.frame_id, replies.encode(WheelEncoders(k % CYCLE_COUNTER_MODULO, 0, 0, 0)))
+
+
 def test_overruns_are_read_from_the_cycle_index_and_the_26th_in_a_row_is_the_fault():
     cycle = ControlCycle(HilConfig())
+    replies, statuses = E2ESender(WHEEL_ENCODERS), E2ESender(RIG_STATUS)
     limit = cycle.config.safety.max_overruns
     ks = [0, *range(2, 2 * (limit + 1) + 1, 2), *range(2 * (limit + 1) + 1, 2000)]  # every step skips one
-    sent = run_until_finished(cycle, ks)
+    sent = []
+    for k in ks:                           # every cycle answered: the overruns are the loop's own
+        sent.append(cycle.begin(k))
+        answered(cycle, replies, statuses, k)
+        cycle.compute()
+        if cycle.finished:
+            break
     assert cycle.supervisor.fault.kind is FaultKind.OVERRUN
     assert cycle.fault_cycle == ks[limit + 1]  # the (limit + 1)-th overrun in a row
     assert sent[limit + 1:] == [SAFE_COMMAND] * SAFE_COMMAND_CYCLES
     # One cycle on time between them starts the count again.
     fresh = ControlCycle(HilConfig())
+    replies, statuses = E2ESender(WHEEL_ENCODERS), E2ESender(RIG_STATUS)
     for k in [0, 2, 4, 5, 7, 9]:
         fresh.begin(k)
+        answered(fresh, replies, statuses, k)
         fresh.compute()
     assert fresh.supervisor.overrun_streak == 2 and fresh.supervisor.fault is None
+
+
+def test_a_silent_rig_is_replies_lost_after_41_periods_however_many_cycles_the_loop_skipped():
+    cycle = ControlCycle(HilConfig())
+    replies, statuses = E2ESender(WHEEL_ENCODERS), E2ESender(RIG_STATUS)
+    for k in range(10):
+        cycle.begin(k)
+        answered(cycle, replies, statuses, k)
+        cycle.compute()
+    # Then silence, and each cycle waits out its reply deadline and so skips the next period.
+    sent = run_until_finished(cycle, range(10, 2000, 2))
+    fault = cycle.supervisor.fault
+    assert fault.kind is FaultKind.REPLIES_LOST and cycle.fault_cycle == 10 + 2 * 20  # periods 10-50: 41
+    assert sent[-SAFE_COMMAND_CYCLES:] == [SAFE_COMMAND] * SAFE_COMMAND_CYCLES
 
 
 def test_a_signal_after_a_fault_does_not_change_the_fault_and_the_countdown_goes_on():

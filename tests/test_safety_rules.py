@@ -216,13 +216,41 @@ def test_the_reply_share_is_judged_from_the_500th_reply_on_below_100_usable():
 def test_the_26th_overrun_in_a_row_is_the_fault_and_one_on_time_cycle_starts_the_count_again():
     sup = connected()
     for _ in range(25):
-        sup.note_overruns(1)
-    sup.note_overruns(0)
+        sup.note_skipped(1)
+    sup.note_skipped(0)
     for _ in range(25):
-        sup.note_overruns(3)
+        sup.note_skipped(3)
     assert sup.fault is None and sup.overrun_streak == 25
-    sup.note_overruns(1)
+    sup.note_skipped(1)
     assert sup.fault.kind is FaultKind.OVERRUN and sup.fault.detail == "the 1 ms loop overran 26 cycles in a row"
+
+
+def test_periods_skipped_after_a_cycle_without_a_reply_are_missed_replies_and_not_overruns():
+    sup = connected()
+    sup.note_skipped(1)                       # after a usable reply: the loop's own overrun
+    assert sup.overrun_streak == 1 and sup.missed_streak == 0
+    for _ in range(20):                       # a silent rig: each cycle waits out the deadline and skips one
+        sup.note_reply(False)
+        sup.note_skipped(1)
+    assert sup.fault is None and sup.missed_streak == 40 and sup.overrun_streak == 1
+    sup.note_reply(False)                     # the 41st period without a reply
+    assert sup.fault.kind is FaultKind.REPLIES_LOST
+    assert sup.fault.detail.startswith("no usable WheelEncoders reply for 41 cycles in a row")
+    sup = connected()
+    sup.note_reply(False)
+    sup.note_skipped(40)                      # 41 periods: a wait past the deadline, then a stall of 40
+    assert sup.fault.kind is FaultKind.REPLIES_LOST and sup.missed_streak == 41
+    sup.note_reply(True)
+    sup.note_skipped(0)
+    assert sup.missed_streak == 0 and sup.overrun_streak == 0
+
+
+def test_before_the_first_answer_skipped_periods_are_neither_missed_replies_nor_overruns():
+    sup = Supervisor(LIMITS)
+    for _ in range(LIMITS.max_overruns + 1):
+        sup.note_reply(False)
+        sup.note_skipped(LIMITS.max_missed_replies + 1)
+    assert sup.fault is None and sup.missed_streak == 0 and sup.overrun_streak == 0
 
 
 def test_status_lost_is_the_101st_cycle_without_a_fresh_status_and_a_fresh_one_resets_the_count():

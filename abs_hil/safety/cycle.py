@@ -105,7 +105,7 @@ class ControlCycle:
         replaces the command by the safe one in this same cycle.
         """
         sup = self.supervisor
-        sup.note_overruns(max(k - self._k_begun - 1, 0))
+        sup.note_skipped(max(k - self._k_begun - 1, 0))
         if stop_signal and not self.stop_signal:
             self.stop_signal = stop_signal
             if sup.phase not in _ENDED:  # a run already ending safely ends as it was

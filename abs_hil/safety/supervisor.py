@@ -115,10 +115,10 @@ class Supervisor:
         self.last_reply_ok = ok
         if not self.connected:
             return  # before the first answer, silence is start-up, not a fault
-        self.missed_streak = 0 if ok else self.missed_streak + 1
-        if self.missed_streak > self.limits.max_missed_replies:
-            self.fail(FaultKind.REPLIES_LOST, f"no usable WheelEncoders reply for {self.missed_streak} cycles in a row "
-                      f"(the rig or emulator stopped answering)")
+        if ok:
+            self.missed_streak = 0
+        else:
+            self._note_missed(1)
         i = self._window_k % REPLY_WINDOW_CYCLES
         self._window_ok += ok - self._window[i]
         self._window[i] = ok
@@ -128,8 +128,26 @@ class Supervisor:
                       f"only {self._window_ok} of the last {REPLY_WINDOW_CYCLES} cycles had a usable WheelEncoders "
                       f"reply (minimum {self.limits.min_replies_per_window}): the link loses most frames")
 
-    def note_overruns(self, missed: int) -> None:
-        self.overrun_streak = self.overrun_streak + 1 if missed else 0
+    def _note_missed(self, periods: int) -> None:
+        self.missed_streak += periods
+        if self.missed_streak > self.limits.max_missed_replies:
+            self.fail(FaultKind.REPLIES_LOST, f"no usable WheelEncoders reply for {self.missed_streak} cycles in a row "
+                      f"(the rig or emulator stopped answering)")
+
+    def note_skipped(self, periods: int) -> None:
+        """The deadlines the loop skipped before this cycle began (0: it is on time).
+
+        After a cycle with a usable reply that is the loop's own slowness: an overrun. After
+        one without, the loop waited out the reply deadline, and the periods it skipped had
+        no reply either: they are missed replies and leave the overrun count as it was. A
+        rig that stops answering is so named (REPLIES_LOST) after max_missed_replies periods
+        without a reply, not as the loop's overrun after max_overruns slow silent cycles.
+        """
+        if periods and not self.last_reply_ok:
+            if self.connected:
+                self._note_missed(periods)
+            return
+        self.overrun_streak = self.overrun_streak + 1 if periods else 0
         if self.overrun_streak > self.limits.max_overruns:
             self.fail(FaultKind.OVERRUN, f"the 1 ms loop overran {self.overrun_streak} cycles in a row")
 
