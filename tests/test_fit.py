@@ -308,16 +308,20 @@ def test_plant_with_gives_plain_floats_that_the_physics_runs_at_full_speed():
 
 @pytest.mark.slow
 def test_a_parameter_the_runs_cannot_pin_is_named_and_the_file_still_written(moved_identification, tmp_path):
-    # The coast-down alone never brakes: the brake's four parameters have no residual to move.
+    # The coast-down alone never brakes: the brake's parameters have no residual to move. Fitted
+    # with two it does pin (the road's static friction) or pins loosely: the same rule as a whole
+    # fit's, in 7 s of wall time rather than 96 s (AMD EPYC VM, 2026-12-24).
     out, report = tmp_path / "params.yaml", tmp_path / "fit.json"
     result = run_cli("rig-sim", "fit", str(moved_identification / "coast_down"),
-                     str(moved_identification / "validation"), "--from", "manual", "--out", str(out), "--json",
-                     str(report), timeout=900)
+                     str(moved_identification / "validation"), "--from", "manual", "--only",
+                     "brake_gain_nm,brake_offset_nm,brake_lag_per_s,wheel_viscous_nms,road_static_nm",
+                     "--out", str(out), "--json", str(report), timeout=900)
     assert result.returncode == 0, result.stdout + result.stderr
     said = json.loads(report.read_text())
     named = next(w for w in said["warnings"] if "not pinned by these runs" in w)
     for name in ("brake_gain_nm", "brake_offset_nm", "brake_lag_per_s"):
         assert name in named and name in result.stderr
+    assert "road_static_nm" not in named  # the coast-down pins it
     assert "not pinned by these runs" in out.read_text()  # said in the file's header too
     assert said["written"] and load_plant(str(out)).params.brake_gain_nm == load_plant("manual").params.brake_gain_nm
     # Each start's values, as the result's: where the starts ended can be read back
