@@ -25,10 +25,11 @@ from abs_hil.exitcodes import EXIT_FAULT
 
 from helpers import IDENTIFICATIONS, ROOT, shared_identification
 
-# Every block is slow to run; a block whose commands run a realtime loop or emulator (or a
-# bench) is also realtime, and runs in make test's part that has the machine to itself. All of
-# them share the host-local bus's default address, so under xdist they run one after another,
-# on one worker (the group "docs").
+# Every block is slow to run; a block whose commands run a realtime loop, an emulator that is
+# talked to (a service left alone for SERVICE_UP_S is not) or a bench is also realtime, and
+# runs in make test's part that has the machine to itself. All of them share the host-local
+# bus's default address, so under xdist they run one after another, on one worker (the group
+# "docs").
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("docs")]
 
 DOCS = (ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")))
@@ -143,8 +144,9 @@ OFFLINE_PREFIXES = ("rig-sim fit", "rig-sim roads", "rig-sim open-loop")
 
 
 def runs_in_realtime(written: str) -> bool:
-    """Whether the command as it runs here (RUN_AS applied) runs against the wall clock."""
-    if written in NOT_RUN:
+    """Whether the command as it runs here (RUN_AS applied) keeps time against the wall clock.
+    A service is not: nothing talks to it in its SERVICE_UP_S, and nothing of it is timed."""
+    if written in NOT_RUN or written in SERVICES:
         return False
     command = RUN_AS.get(written, (written, ""))[0].removeprefix(".venv/bin/")
     return ("--clock lockstep" not in command and command.startswith(REALTIME_PREFIXES)
