@@ -172,7 +172,8 @@ def test_controller_killed_mid_brake_puts_the_rig_in_safe_within_the_watchdog(tm
         record_fault("kill", f"controller killed (SIGKILL) mid-brake, {FIRMWARE_NAME[firmware]}",
                      f"rig SAFE (its watchdog) within "
                      f"{WATCHDOG_TIMEOUT_S * 1000:.0f} ms plus one status period and a tick on each of the last "
-                     "command; files finished, nothing lost", f"RigStatus SAFE {latency * 1000:.1f} ms after the last command "
+                     "command; files finished, nothing lost",
+                     f"RigStatus SAFE {latency * 1000:.1f} ms after the last command "
                      f"(frame stamps); trace.csv and can.log finished by the orphaned logger; rig-sim gone "
                      f"{gone_s:.1f} s after the kill", safe_ms=latency * 1000)
     finally:
