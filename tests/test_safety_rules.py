@@ -483,6 +483,30 @@ def test_braking_ends_in_full_brake_below_the_minimum_and_stopped_after_half_a_s
     assert rig.out.brake_pwm == 0 and rig.out.drive_pwm == 0
 
 
+def test_full_brake_stops_on_a_road_counter_that_dithers_within_two_counts_and_a_third_starts_over(core):
+    rig = CoreRig(core)
+    rig.spin_up()
+    settle(rig, rig.limits.min_speed_counts - 1)
+    assert rig.state is FirmwareState.FULL_BRAKE
+    rig.road_per_tick = 0
+    stood = rig.road                    # the last tick that moved: the hold's anchor
+
+    def dither(around: int, ticks: int) -> int:
+        """Commands a tick, the counter at around +/- STANDSTILL_MAX_COUNTS in turn, until STOPPED."""
+        for n in range(1, ticks + 1):
+            rig.road = (around + (STANDSTILL_MAX_COUNTS if n % 2 else -STANDSTILL_MAX_COUNTS)) & 0xFFFFFFFF
+            rig.command(Request.FULL_BRAKE)
+            if rig.state is FirmwareState.STOPPED:
+                return n
+        return 0
+
+    assert dither(stood, STANDSTILL_TICKS // 2) == 0
+    rig.road = stood + STANDSTILL_MAX_COUNTS + 1    # one count more than the dither: the hold starts over
+    rig.command(Request.FULL_BRAKE)
+    assert rig.state is FirmwareState.FULL_BRAKE
+    assert dither(rig.road, 2 * STANDSTILL_TICKS) == STANDSTILL_TICKS
+
+
 def test_the_spin_up_ends_at_its_threshold_exactly(core):
     rig = CoreRig(core)
     rig.command(Request.SPIN_UP, drive_raw=2000)
@@ -535,6 +559,17 @@ def test_bad_frames_are_counted_up_to_255_and_flagged_once_per_status(core):
     rig.tick(10)
     flags = [st.fault_bad_frames for st in rig.statuses()]
     assert flags[-2:] == [1, 0] and rig.statuses()[-1].bad_frames == 255
+
+
+def test_a_frame_of_any_other_id_is_counted_as_another_nodes_and_never_judged_as_a_command(core):
+    rig = CoreRig(core)
+    from firmware_protocol.codec import E2ESender
+    from firmware_protocol.frames import BrakeCommand
+    command = E2ESender(BRAKE_COMMAND).encode(BrakeCommand(Request.SPIN_UP, 1, 0.0, 1.0))  # valid, CRC and all
+    for frame_id in (0x000, BRAKE_COMMAND.frame_id - 1, BRAKE_COMMAND.frame_id + 1, 0x7FF):
+        assert rig.frame(frame_id, command).frames == ()
+    assert rig.field("other_frames") == 4 and rig.field("bad_frames") == 0 and rig.field("rx_ok") == 0
+    assert rig.state is FirmwareState.IDLE
 
 
 def test_a_request_that_is_not_one_is_a_bad_frame_and_changes_nothing(core):
