@@ -154,11 +154,12 @@ def pytest_runtest_setup(item):
 
 def pytest_terminal_summary(terminalreporter):
     if _floors:
-        below = [f for f in _floors if f["below_floor"]]
+        over = [f for f in _floors if f["below_floor"]]
         worst = max(_floors, key=lambda f: f["rtt_p99_us"])
         terminalreporter.write_line(
             f"transport floor (tests/transport_floor.py, before the realtime tests): {len(_floors)} measured, "
-            f"{len(below)} below it; {len(_floor_skips)} tests skipped for it; the worst: {describe_floor(worst)}")
+            f"{len(over)} over the {worst['p99_max_us']:.0f} us limit at p99; {len(_floor_skips)} tests skipped "
+            f"for it; the worst: {describe_floor(worst)}")
     if _realtime:
         terminalreporter.write_line(f"stall witnesses (SCHED_FIFO 99, one per CPU): {len(_witnesses)} ran"
                                     + ("" if _witnesses else ", SCHED_FIFO not permitted"))
