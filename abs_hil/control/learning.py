@@ -48,22 +48,31 @@ class SlidingModeLearning:
             self._variant_mf_step(net, sgn * r.mf_rate * self.period_s)
         # (26): f_ij' = -(Wbar_ij / Wbar^T Wbar) alpha sign(tau_c)
         wbar = net.wbar
-        norm = max(sum(w * w for w in wbar), r.denominator_floor)
-        gain = sgn * r.weight_rate * self.period_s / norm
-        lim = r.weight_limit_nm
+        squares = 0.0
+        for w in wbar:
+            squares += w * w
+        floor = r.denominator_floor
+        gain = sgn * r.weight_rate * self.period_s / (floor if floor > squares else squares)
+        lim, low = r.weight_limit_nm, -r.weight_limit_nm
         f = net.f
         for k, w in enumerate(wbar):
-            f[k] = min(max(f[k] - w * gain, -lim), lim)
+            # min(max(v, -lim), lim), as the builtins order it (a NaN stays NaN)
+            v = f[k] - w * gain
+            v = low if low > v else v
+            f[k] = lim if lim < v else v
         self._prev_x1, self._prev_x2 = x1, x2
 
     def _printed_mf_step(self, net: NeuroFuzzyNetwork, step: float) -> None:
         # (22)-(25) with s = x - c: c' = sigma' = -(s_i / s^T s) alpha sign(tau_c)
+        floor, width_min = self.rates.denominator_floor, self.rates.width_min
         for centres, widths, x in ((net.ca, net.sa, net.x1), (net.cb, net.sb, net.x2)):
-            s = [x - c for c in centres]
-            k = step / max(sum(v * v for v in s), self.rates.denominator_floor)
-            for i, si in enumerate(s):
+            s0, s1, s2 = x - centres[0], x - centres[1], x - centres[2]
+            squares = 0.0 + s0 * s0 + s1 * s1 + s2 * s2
+            k = step / (floor if floor > squares else squares)
+            for i, si in ((0, s0), (1, s1), (2, s2)):
                 centres[i] -= si * k
-                widths[i] = max(widths[i] - si * k, self.rates.width_min)
+                v = widths[i] - si * k
+                widths[i] = width_min if width_min > v else v
 
     def _variant_mf_step(self, net: NeuroFuzzyNetwork, step: float) -> None:
         # c' = x', sigma' = -sigma^3 / ((x - c)^2 + eps) alpha sign(tau_c)
