@@ -151,7 +151,9 @@ def test_a_run_whose_logger_dies_still_ends_in_order_and_writes_its_summary(tmp_
     assert not (out / "trace.csv").exists() and "trace.csv was not written" in summary["trace_missing"]
     assert summary["telemetry"] == {"error": "the logger wrote no statistics"}
     assert f"abs-hil run: {summary['trace_missing']}" in err.splitlines()
-    assert summary["safe_commands_sent"] == SAFE_COMMAND_CYCLES and summary["cycles"] > 8000
+    # Ran on to its STOPPED long after the kill at about cycle 3000: a whole default run is 7880-8328
+    # cycles (30 runs of abs-hil bench, 2026-12-24); it was held to 8000, which 7916 missed today
+    assert summary["safe_commands_sent"] == SAFE_COMMAND_CYCLES and summary["cycles"] > 7000
     summarizes_as_it_ran(out)  # from the loop's run.json: there is no trace to read
     record_fault("loop", "telemetry logger killed (SIGKILL) mid-run", "the run ends in order, summary written, "
                  "the loss said", "STOPPED; summary.json from the loop's own counts, 'trace.csv was not written' "
