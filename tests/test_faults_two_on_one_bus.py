@@ -119,11 +119,12 @@ def test_a_brake_command_this_run_did_not_send_ends_it_with_the_safe_command(tmp
 
 def test_its_own_commands_echoed_back_cycles_late_are_not_another_controller(tmp_path):
     # The loop held up after each of 15 sends mid-brake, past the reply deadline: it reads
-    # nothing in those cycles, and skips the next deadline (30 periods without a reply: 20, as
-    # before e35cf44, are 40 and more, the give-up). Where a bus echoes its commands they are read cycles later (a
-    # realtime identify's coast-down once stopped on them after a 50 ms stall, on python-can's
-    # udp_multicast); the host-local bus now drops them in the kernel (test_udp_bus.py), and
-    # the loop's own check (loop._sent_here) stays for buses that do not.
+    # nothing in those cycles and skips the next deadline, 30 periods without a reply (20 holds,
+    # as before e35cf44, are 40 and more: the give-up). Where a bus echoes its commands they are
+    # read cycles later (a realtime identify's coast-down once stopped on them after a 50 ms
+    # stall, on python-can's udp_multicast); the host-local bus (hop_limit 0, hil_config's) now
+    # drops them in the kernel (test_udp_bus.py), and the loop's own check (loop._sent_here)
+    # stays for buses that do not.
     attempt = iter(range(2))
 
     def start():

@@ -69,7 +69,7 @@ class SlidingModeLearning:
             s0, s1, s2 = x - centres[0], x - centres[1], x - centres[2]
             squares = 0.0 + s0 * s0 + s1 * s1 + s2 * s2
             k = step / (floor if floor > squares else squares)
-            for i, si in ((0, s0), (1, s1), (2, s2)):
+            for i, si in enumerate((s0, s1, s2)):
                 centres[i] -= si * k
                 v = widths[i] - si * k
                 widths[i] = width_min if width_min > v else v

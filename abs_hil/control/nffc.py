@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-RULES_PER_INPUT = 3  # MFs per input: 9 rules
+RULES_PER_INPUT = 3  # MFs per input
+RULES = RULES_PER_INPUT * RULES_PER_INPUT
 
 
 class NeuroFuzzyNetwork:
@@ -60,7 +61,7 @@ class NeuroFuzzyNetwork:
                        w7 / total, w8 / total)  # (13)
         else:
             # Inputs far outside every MF: no rule fires; share equally rather than divide by 0.
-            wbar[:] = (1.0 / 9,) * 9
+            wbar[:] = (1.0 / RULES,) * RULES
         f = self.f
         return (0.0 + wbar[0] * f[0] + wbar[1] * f[1] + wbar[2] * f[2] + wbar[3] * f[3] + wbar[4] * f[4]
                 + wbar[5] * f[5] + wbar[6] * f[6] + wbar[7] * f[7] + wbar[8] * f[8])  # (12), from 0.0 as sum()
