@@ -447,13 +447,18 @@ def lockstep_run(args=(), reply_timeout=1.0):
 
 
 def held(config, role: str) -> bool:
-    """Whether someone holds `role`'s lock of the bus (firmware_protocol/bus_lock.py)."""
-    from firmware_protocol.bus_lock import BusInUse, BusLock
+    """Whether someone holds `role`'s lock of the bus (firmware_protocol/bus_lock.py), read
+    from the kernel's /proc/locks without taking it: a probe that took the lock for a moment
+    once refused the very emulator it waited for ("a process that has not said", CI of
+    stop 42)."""
+    from firmware_protocol.bus_lock import lock_path
     try:
-        BusLock(config, role).acquire().release()
-    except BusInUse:
-        return True
-    return False
+        st = os.stat(lock_path(config, role))
+    except FileNotFoundError:
+        return False
+    inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    return any(line.split()[1] == "FLOCK" and line.split()[5] == inode
+               for line in Path("/proc/locks").read_text().splitlines() if len(line.split()) > 5)
 
 
 def wait_held(config, role: str, run: subprocess.Popen, timeout_s: float = 20.0) -> None:
