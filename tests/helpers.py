@@ -285,6 +285,12 @@ def settle_rows(report, results: Path = FAULT_RESULTS) -> None:
 EXCUSED_RUNS: list[str] = []
 FIRMWARE_NAME = {"c": "C firmware", "python": "Python firmware"}  # in the fault matrix's rows
 MAX_EXCUSED_RUNS = 1
+# Runs excused by the floor measured right after them (helpers.slow_floor_after), shown with
+# the others; more than MAX_FLOOR_EXCUSED_RUNS fail the suite: a slow spell of a quarter of a
+# minute took three runs in a row on 2026-12-25 (a fresh clone of f405168, AMD EPYC), while a
+# product that fails on a fast machine fails whatever the floor says.
+FLOOR_EXCUSED_RUNS: list[str] = []
+MAX_FLOOR_EXCUSED_RUNS = 4
 WITNESS_DIR = ROOT / "test-output" / "stall-witness"
 WITNESS_SLACK_S = 0.005  # the witness's 2 ms period and both records' 1 ms rounding
 
@@ -353,12 +359,42 @@ def counted_external_stall(what: str, summary: dict) -> bool:
 
 def realtime_run(what: str, start, rerun_if=lambda summary: True):
     """start() -> (completed process, summary dict, ...). Run again once, and count it, only
-    when the first run was ended by a proven external stall and rerun_if(summary) (by default
-    any such run); any other outcome is the test's."""
+    when rerun_if(summary) (by default any run) and the first run was ended by a proven
+    external stall, or by a fault a slow machine can cause while the bare exchange measured
+    right after it is over the floor's limit (tests/floor_gate.py). In the second case the
+    run waits for the floor to come back under the limit, and the test is skipped for the
+    floor if it does not. Any other outcome is the test's."""
     outcome = start()
-    if rerun_if(outcome[1]) and counted_external_stall(what, outcome[1]):
-        outcome = start()
+    if not rerun_if(outcome[1]):
+        return outcome
+    if counted_external_stall(what, outcome[1]):
+        return start()
+    if slow_floor_after(what, outcome[1]):
+        return start()
     return outcome
+
+
+def slow_floor_after(what: str, summary: dict) -> bool:
+    """True, and listed with its evidence, when a run ended in a fault that a stall can cause
+    and the bare exchange measured at once after it is over the limit; it then returns once
+    the floor is back under the limit, or skips the test for the floor."""
+    import floor_gate
+    import pytest
+    from transport_floor import describe
+    if not (summary.get("machine_stall") or {}).get("a_stall_can_cause_it"):
+        return False
+    after = floor_gate.measure_now()
+    if not after["below_floor"]:
+        return False
+    FLOOR_EXCUSED_RUNS.append(f"{what}: {summary['result'][:90]}; right after it the bare exchange's round trip "
+                              f"(tests/transport_floor.py) had p99 {after['rtt_p99_us']:.0f} us, over the "
+                              f"{after['p99_max_us']:.0f} us limit, {after['missed']} replies after the deadline")
+    figures = floor_gate.floor_now(fresh=True)
+    if figures[-1]["below_floor"]:
+        floor_gate.SKIPS.append(os.environ.get("PYTEST_CURRENT_TEST", what).split(" ")[0])
+        pytest.skip(f"a run ended in a slow spell and the floor stayed over the limit, {len(figures) + 1} measurements "
+                    f"in a row; the best: {describe(min(figures, key=lambda f: f['rtt_p99_us']))}")
+    return True
 
 
 def rig_ended_safe(run_dir: Path) -> str:

@@ -49,3 +49,44 @@ def test_the_machine_is_blamed_only_for_a_fault_a_stall_can_cause_and_on_a_long_
         is None  # 21 ms held up, no witness: a 50 ms watchdog is not the machine's
     assert machine_evidence({"machine_stall": {"fault": "overrun", "a_stall_can_cause_it": False}}) is None
     assert machine_evidence({"machine_stall": None}) is None and machine_evidence({}) is None
+
+
+def _floor(p99_us: float) -> dict:
+    """A figure as tests/transport_floor.py measures it (the limit its own)."""
+    from transport_floor import FLOOR_P99_MAX_US
+    return {"rtt_p99_us": p99_us, "rtt_p50_us": 200.0, "missed": 0 if p99_us < 800 else 40, "cycles": 3000,
+            "p99_max_us": FLOOR_P99_MAX_US, "below_floor": p99_us > FLOOR_P99_MAX_US}
+
+
+@pytest.mark.parametrize("case", ["overrun", "fast floor", "slow then fast", "stays slow"])
+def test_a_run_is_excused_by_the_floor_after_it_only_when_a_stall_can_cause_its_fault_and_the_floor_is_over(
+        case, monkeypatch):
+    import floor_gate
+
+    import helpers
+    ended = {"result": "FAULT: no usable WheelEncoders reply for 41 cycles in a row",
+             "machine_stall": {"a_stall_can_cause_it": case != "overrun", "loop_held_up_long_enough": False,
+                               "give_up_ms": 41.0, "window_unix_s": [0.0, 0.05]}}  # no witness saw 1970
+    figures = iter({"overrun": [], "fast floor": [300.0], "slow then fast": [900.0, 700.0, 300.0],
+                    "stays slow": [900.0] * 4}[case])
+    measured = []
+    monkeypatch.setattr(floor_gate, "measure_now", lambda: measured.append(1) or _floor(next(figures)))
+    monkeypatch.setattr(helpers, "FLOOR_EXCUSED_RUNS", [])
+    monkeypatch.setattr(floor_gate, "SKIPS", [])
+    runs = []
+
+    def start():
+        runs.append(1)
+        return None, ended if len(runs) == 1 else {"result": "STOPPED"}
+    if case == "stays slow":
+        with pytest.raises(pytest.skip.Exception, match="the floor stayed over the limit, 4 measurements"):
+            helpers.realtime_run("a run", start)
+        assert len(runs) == 1 and len(floor_gate.SKIPS) == 1 and len(helpers.FLOOR_EXCUSED_RUNS) == 1
+        return
+    _, summary = helpers.realtime_run("a run", start)
+    excused = case == "slow then fast"
+    assert summary["result"] == ("STOPPED" if excused else ended["result"])
+    assert len(runs) == 1 + excused and len(measured) == {"overrun": 0, "fast floor": 1, "slow then fast": 3}[case]
+    assert len(helpers.FLOOR_EXCUSED_RUNS) == excused and floor_gate.SKIPS == []
+    if excused:
+        assert "had p99 900 us, over the 500 us limit, 40 replies after the deadline" in helpers.FLOOR_EXCUSED_RUNS[0]
