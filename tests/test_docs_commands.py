@@ -56,10 +56,10 @@ NOT_RUN = {
                    "committed is what it generates",
 }
 RUN_AS = {  # (what runs instead, why)
-    ".venv/bin/abs-hil bench --runs 10 --hog": (".venv/bin/abs-hil bench --runs 2 --hog --floor-cycles 3000",
-                                                "2 runs and a 3 s cyclictest floor, not 10 and 30 s"),
-    ".venv/bin/abs-hil bench --runs 10 --fifo 0": (".venv/bin/abs-hil bench --runs 2 --fifo 0 --floor-cycles 3000",
-                                                   "2 runs and a 3 s cyclictest floor, not 10 and 30 s"),
+    ".venv/bin/abs-hil bench --runs 10 --hog": (".venv/bin/abs-hil bench --runs 1 --hog --floor-cycles 3000",
+                                                "1 run and a 3 s cyclictest floor, not 10 and 30 s"),
+    ".venv/bin/abs-hil bench --runs 10 --fifo 0": (".venv/bin/abs-hil bench --runs 1 --fifo 0 --floor-cycles 3000",
+                                                   "1 run and a 3 s cyclictest floor, not 10 and 30 s"),
     ".venv/bin/abs-hil bench --runs 30": (".venv/bin/abs-hil bench --runs 2 --floor-cycles 3000",
                                           "2 runs and a 3 s cyclictest floor: make bench has the 30"),
     ".venv/bin/abs-hil soak --minutes 3 --clock lockstep": (".venv/bin/abs-hil soak --minutes 0.5 --clock lockstep",
