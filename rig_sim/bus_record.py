@@ -49,6 +49,7 @@ class BusRecord:
     reply_index: np.ndarray        # the commands that were answered (indices into commands)
     wheel_counts: np.ndarray       # their unwrapped counts, from the first reply's
     road_counts: np.ndarray
+    realtime: bool = False         # recorded against the wall clock: commands at the host's jittered times
 
     @property
     def reply_t_s(self) -> np.ndarray:
@@ -110,7 +111,7 @@ def read_bus_record(path: Path) -> BusRecord:
     nearest = np.where(grid_s < grid_s[index[0]], index[0], index[-1])
     times[outside] = times[nearest[outside]] + (grid_s[outside] - grid_s[nearest[outside]])
     return BusRecord(path, program, *thresholds, times - times[0], tuple(c for _, c in sent), index,
-                     _unwrap_counts([r[1] for r in rows]), _unwrap_counts([r[2] for r in rows]))
+                     _unwrap_counts([r[1] for r in rows]), _unwrap_counts([r[2] for r in rows]), not lockstep)
 
 
 def _run_config(path: Path) -> tuple[str, tuple[float, float, float], bool]:

@@ -21,7 +21,8 @@ parallel, in the stages fit() lists, the last from several starts; the jump, whi
 gradient sees, by a scan of the duties used (scan_dead_zone). The runs are replayed in C
 (rig_sim/replay_c.py; the Python firmware and physics where no compiler is). The confidence
 intervals come from the best start's Jacobian, as a sandwich over windows
-(window_covariance), at least INTERVAL_FLOORS, and as wide as the starts that end as low
+(window_covariance), at least INTERVAL_FLOORS (REALTIME_INTERVAL_FLOORS where a run was
+recorded in realtime), and as wide as the starts that end as low
 disagree; the fit in percent is MATLAB compare's normalised RMSE, on wheel and road speed,
 of a held-out run.
 """
@@ -566,6 +567,13 @@ INTERVAL_FLOORS = {
     "wheel_inertia_kgm2": 0.04, "wheel_viscous_nms": 0.25, "road_viscous_nms": 0.15, "wheel_static_nm": 0.055,
     "road_static_nm": 0.0065, "brake_gain_nm": 0.0095, "brake_offset_nm": 0.01, JUMP: 0.0115, "brake_lag_per_s": 0.002,
     "stall_torque_nm": 0.007, "no_load_speed_radps": 0.00015, "c1": 0.025, "c4": 0.0025, "a": 0.035, "p": 0.005}
+# Where any run was recorded in realtime, the commands reach the firmware at the host's
+# jittered times, and the brake's lag moves with them: 13 realtime identifications of the
+# brake map on the moved plant (2026-12-25, AMD EPYC; docs/results.md) put it -4.2 % to +1.1 %
+# from the truth (+2.6 % once the day before), and the Jacobian's interval, 0.25-5.1 %, held
+# the truth in 4 of the 8 where it was printed alone. The other three brake parameters stayed
+# within their floors above (at most 0.05 %, 0.21 % and 0.006 N m off).
+REALTIME_INTERVAL_FLOORS = {"brake_lag_per_s": 0.045}
 
 
 def _starts_from(fun: Residuals, coords: np.ndarray, fitted: Sequence[int], n_starts: int) -> list[np.ndarray]:
@@ -758,7 +766,9 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
     ci[smooth] = half / np.abs(result.x)
     if scans_jump:
         ci[JUMP_INDEX] = jump_half
-    floors = np.array([INTERVAL_FLOORS[p.name] for p in FITTED])
+    realtime = any(r.realtime for r in records)
+    floors = np.array([(REALTIME_INTERVAL_FLOORS if realtime else {}).get(p.name, INTERVAL_FLOORS[p.name])
+                       for p in FITTED])
     ci[fitted_all] = np.maximum(ci[fitted_all], floors[fitted_all])
     summaries, disagree = compare_starts([(c, rms, res.status > 0) for res, _, rms, c, _ in outcomes], best_coords,
                                          cost, ci, fitted_all)

@@ -25,7 +25,7 @@ from pathlib import Path
 import yaml
 
 from abs_hil.provenance import code_commit, machine_line
-from rig_sim.fit import FITTED, JUMP
+from rig_sim.fit import BRAKE, FITTED, JUMP
 from rig_sim.plant import load_plant
 
 from .fit_score import BRAKE_START, score
@@ -40,17 +40,24 @@ NOISY = {"drop_tx": 0.02, "encoder_jitter_counts": 1, "seed": 7}
 # the 1 600 lost replies of a noisy coast-down 13 minutes); the emulator answers within a ms.
 LOST_REPLY_WAIT_S = 0.02
 BUS_PORT = 43290  # a port of the bench's own on the host-local bus
+# --brake-only: the brake map's runs and the held-out one (35 s of rig time, as the realtime
+# test of tests/test_fit.py), and the brake's four parameters fitted from the truth with
+# those four at the maker's: what the commands' timing in realtime does to the brake alone.
+BRAKE_MAP_RUNS = ("brake_ramps", "validation")
+BRAKE_NAMES = tuple(FITTED[i].name for i in BRAKE)
 
 
-def run_plant(k: int, plant_file: Path, clock: str, noisy: bool, case: Path, port: int = BUS_PORT) -> dict:
+def run_plant(k: int, plant_file: Path, clock: str, noisy: bool, case: Path, port: int = BUS_PORT,
+              brake_only: bool = False) -> dict:
     """Identify and fit one plant; its fit's JSON report, with the commands' exit codes and times."""
     sets = ["--set", f"bus.port={port}", "--set", f"emulator.rig.params={plant_file}",
             "--set", f"emulator.lockstep_reply_timeout_s={LOST_REPLY_WAIT_S}"]
     for key, value in (NOISY.items() if noisy else ()):
         sets += ["--set", f"emulator.faults.{key}={value}"]
+    which = ["--experiments", ",".join(BRAKE_MAP_RUNS)] if brake_only else []
     t0 = time.monotonic()
     ident = subprocess.run([str(BIN / "abs-hil"), "identify", "--clock", clock, "--rerun", "off", "--quiet", *sets,
-                            "--out", str(case / "id")], capture_output=True, text=True)
+                            *which, "--out", str(case / "id")], capture_output=True, text=True)
     out: dict = {"plant": k, "clock": clock, "identify_exit": ident.returncode,
                  "identify_wall_s": round(time.monotonic() - t0, 1)}
     if ident.returncode != 0:
@@ -58,7 +65,13 @@ def run_plant(k: int, plant_file: Path, clock: str, noisy: bool, case: Path, por
         return out
     out["rig_time_s"] = json.loads((case / "id" / "identify.json").read_text())["rig_time_s"]
     report = case / "fit.json"
-    fit = subprocess.run([str(BIN / "rig-sim"), "fit", str(case / "id"), "--from", "maker", "--out",
+    start = ["--from", "maker"]
+    if brake_only:
+        data = yaml.safe_load(plant_file.read_text())
+        data["rig"] = {key: v for key, v in data["rig"].items() if not key.startswith("brake_")}  # the maker's
+        (case / "brake_unknown.yaml").write_text(yaml.safe_dump(data))
+        start = ["--from", str(case / "brake_unknown.yaml"), "--only", ",".join(BRAKE_NAMES)]
+    fit = subprocess.run([str(BIN / "rig-sim"), "fit", str(case / "id"), *start, "--out",
                           str(case / "fitted.yaml"), "--json", str(report)], capture_output=True, text=True)
     out.update(fit_exit=fit.returncode, fit_output=fit.stdout + fit.stderr)
     if report.exists():
@@ -126,6 +139,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="only plant K (0-based) of the seed's draw, as the whole bench would run it: "
                              "to rerun one that missed (the goals are then that plant's)")
     parser.add_argument("--noisy", action="store_true", help=f"the emulator's faults on every plant: {NOISY}")
+    parser.add_argument("--brake-only", action="store_true",
+                        help=f"identify only {' and '.join(BRAKE_MAP_RUNS)} and fit only the brake "
+                             f"({', '.join(BRAKE_NAMES)}) from the truth with those at the maker's")
     parser.add_argument("--port", type=int, default=BUS_PORT,
                         help=f"the host-local bus's port (default {BUS_PORT}; another for a second bench beside it)")
     parser.add_argument("--json", default=None, metavar="FILE", help="also write every plant's figures here")
@@ -138,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     seed = args.seed if args.seed is not None else int.from_bytes(os.urandom(4), "little")
     print(f"identify-bench: {machine_line()}, commit {code_commit()}, seed {seed}, {args.plants} plants "
           f"({args.realtime} in realtime){', noisy' if args.noisy else ''}"
+          f"{', the brake only' if args.brake_only else ''}"
           + (f", only plant {args.plant}" if args.plant is not None else ""), flush=True)
     maker = load_plant("maker")
     drawn = draw_plants(seed, args.plants, maker)
@@ -152,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
             truth_file = case / "truth.yaml"
             truth_file.write_text(yaml.safe_dump(param_file_data(d.plant), sort_keys=False))
             clock = "realtime" if k >= args.plants - args.realtime else "lockstep"
-            r = run_plant(k, truth_file, clock, args.noisy, case, args.port)
+            r = run_plant(k, truth_file, clock, args.noisy, case, args.port, args.brake_only)
             r["drawn"] = describe(d.plant, maker)
             r["score"] = scored(r, truth_file, case)
             results.append(r)
