@@ -766,9 +766,8 @@ def fit(base: Plant, records: Sequence[BusRecord], max_iterations: int = 30, job
     ci[smooth] = half / np.abs(result.x)
     if scans_jump:
         ci[JUMP_INDEX] = jump_half
-    realtime = any(r.realtime for r in records)
-    floors = np.array([(REALTIME_INTERVAL_FLOORS if realtime else {}).get(p.name, INTERVAL_FLOORS[p.name])
-                       for p in FITTED])
+    floor_of = {**INTERVAL_FLOORS, **(REALTIME_INTERVAL_FLOORS if any(r.realtime for r in records) else {})}
+    floors = np.array([floor_of[p.name] for p in FITTED])
     ci[fitted_all] = np.maximum(ci[fitted_all], floors[fitted_all])
     summaries, disagree = compare_starts([(c, rms, res.status > 0) for res, _, rms, c, _ in outcomes], best_coords,
                                          cost, ci, fitted_all)

@@ -29,7 +29,7 @@ from rig_sim.fit import BRAKE, FITTED, JUMP
 from rig_sim.plant import load_plant
 
 from .fit_score import BRAKE_START, score
-from .random_plants import describe, draw_plants, param_file_data
+from .random_plants import brake_at_base, describe, draw_plants, param_file_data
 
 BIN = Path(sys.executable).parent
 COVERAGE_GOAL = 0.90
@@ -67,9 +67,7 @@ def run_plant(k: int, plant_file: Path, clock: str, noisy: bool, case: Path, por
     report = case / "fit.json"
     start = ["--from", "maker"]
     if brake_only:
-        data = yaml.safe_load(plant_file.read_text())
-        data["rig"] = {key: v for key, v in data["rig"].items() if not key.startswith("brake_")}  # the maker's
-        (case / "brake_unknown.yaml").write_text(yaml.safe_dump(data))
+        (case / "brake_unknown.yaml").write_text(yaml.safe_dump(brake_at_base(yaml.safe_load(plant_file.read_text()))))
         start = ["--from", str(case / "brake_unknown.yaml"), "--only", ",".join(BRAKE_NAMES)]
     fit = subprocess.run([str(BIN / "rig-sim"), "fit", str(case / "id"), *start, "--out",
                           str(case / "fitted.yaml"), "--json", str(report)], capture_output=True, text=True)

@@ -178,6 +178,12 @@ def param_file_data(plant: Plant) -> dict:
             "surface": section(plant.surface, [p.name for p in FITTED if p.section == "surface"])}
 
 
+def brake_at_base(data: dict) -> dict:
+    """A parameter file's data with its brake (the map, the dead zone and the lag) left to its
+    base's: the start of a fit that is to find the brake alone."""
+    return {**data, "rig": {k: v for k, v in data.get("rig", {}).items() if not k.startswith("brake_")}}
+
+
 def describe(plant: Plant, base: Plant) -> str:
     """Each drawn value as a percent of the base's, one line."""
     ratios = coordinates(plant, base)

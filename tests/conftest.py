@@ -124,9 +124,8 @@ def pytest_terminal_summary(terminalreporter):
         worst = max(floor_gate.FLOORS, key=lambda f: f["rtt_p99_us"])
         terminalreporter.write_line(
             f"transport floor (tests/transport_floor.py, before the realtime tests): {len(floor_gate.FLOORS)} "
-            f"measured, "
-            f"{len(over)} over the {worst['p99_max_us']:.0f} us limit at p99; {len(floor_gate.SKIPS)} tests skipped "
-            f"for it; the worst: {describe_floor(worst)}")
+            f"measured, {len(over)} over the {worst['p99_max_us']:.0f} us limit at p99; {len(floor_gate.SKIPS)} "
+            f"tests skipped for it; the worst: {describe_floor(worst)}")
     if _realtime:
         terminalreporter.write_line(f"stall witnesses (SCHED_FIFO 99, one per CPU): {len(_witnesses)} ran"
                                     + ("" if _witnesses else ", SCHED_FIFO not permitted"))

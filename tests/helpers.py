@@ -493,8 +493,9 @@ def held(config, role: str) -> bool:
     except FileNotFoundError:
         return False
     inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
-    return any(line.split()[1] == "FLOCK" and line.split()[5] == inode
-               for line in Path("/proc/locks").read_text().splitlines() if len(line.split()) > 5)
+    # "1: FLOCK  ADVISORY  WRITE pid maj:min:inode 0 EOF"; a waiter's line has "->" second
+    rows = (line.split() for line in Path("/proc/locks").read_text().splitlines())
+    return any(len(row) > 5 and row[1] == "FLOCK" and row[5] == inode for row in rows)
 
 
 def wait_held(config, role: str, run: subprocess.Popen, timeout_s: float = 20.0) -> None:

@@ -27,6 +27,9 @@ from rig_sim.fit import (
 )
 from rig_sim.plant import load_plant
 from rig_sim.torque_points import brake_samples, curve_samples, fit_brake, joined
+from sil_harness.identify_bench import BRAKE_MAP_RUNS as MAP_RUNS_AND_HELD_OUT
+from sil_harness.identify_bench import BRAKE_NAMES
+from sil_harness.random_plants import brake_at_base
 
 from helpers import MOVED_RIG, ROOT, hil_config, realtime_run, run_cli, shared_identification, yaml_config
 
@@ -130,16 +133,11 @@ def test_a_fit_without_a_held_out_run_or_onto_an_existing_file_is_refused(moved_
     assert result.returncode == 2 and "--force" in result.stderr and out.read_text() == "kept\n"
 
 
-BRAKE_NAMES = ("brake_gain_nm", "brake_offset_nm", "brake_jump_nm", "brake_lag_per_s")
-
-
 def brake_unknown(tmp_path: Path) -> Path:
     """The recovery plant with its brake map and lag back at the manual set's: what the fit is to find."""
     import yaml
-    data = yaml.safe_load(MOVED_RIG.read_text())
-    data["rig"] = {k: v for k, v in data["rig"].items() if not k.startswith("brake_")}
     path = tmp_path / "brake_unknown.yaml"
-    path.write_text(yaml.safe_dump(data))
+    path.write_text(yaml.safe_dump(brake_at_base(yaml.safe_load(MOVED_RIG.read_text()))))
     return path
 
 
@@ -212,7 +210,6 @@ def test_a_realtime_identification_gives_the_brake_map_back_within_two_percent(t
     assert wheel >= 98.0 and road >= 98.0
 
 
-MAP_RUNS_AND_HELD_OUT = ("brake_ramps", "validation")
 BRAKING_RUNS = ("brake_steps", "brake_prbs", "brake_ramps")
 
 
